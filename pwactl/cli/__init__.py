@@ -1,0 +1,45 @@
+"""The ``pwactl`` command: a thin click group; one module per subcommand."""
+
+import sys
+
+import click
+
+from pwactl import __version__
+from pwactl.errors import PwactlError, SolverError
+
+
+class _Group(click.Group):
+    """Maps pwactl's errors to exit codes: bad input 2, runtime failure 1. No tracebacks."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except PwactlError as exc:
+            click.echo(f"pwactl: error: {exc}", err=True)
+            ctx.exit(2)
+        except SolverError as exc:
+            click.echo(f"pwactl: solver failure: {exc}", err=True)
+            ctx.exit(1)
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="pwactl")
+def main():
+    """Explicit minimum-time controllers for piecewise-affine systems."""
+
+
+# One module per subcommand, each exposing ``command`` (a click.Command).
+_COMMANDS = ("check",)
+
+
+def _register():
+    from importlib import import_module
+
+    for name in _COMMANDS:
+        main.add_command(import_module(f"pwactl.cli.{name}").command)
+
+
+_register()
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,262 @@
+"""The LP/QP core: every small dense LP or QP pwactl solves goes through here.
+
+Backends
+--------
+``daqp``
+    DAQP, a dual active-set solver written for MPC: a few microseconds per
+    tiny LP.  The default.
+``highs``
+    HiGHS through :func:`scipy.optimize.linprog` (LPs only): about a
+    millisecond per call, used as the cross-check and as the fallback when
+    DAQP reports anything but a clean optimum/infeasibility/unboundedness, or
+    when its returned point fails the feasibility check.
+
+Every result's status is checked; callers get an :class:`LPResult` whose
+``status`` is one of ``"optimal"``, ``"infeasible"``, ``"unbounded"`` and
+never a silent failure: if no backend can solve the problem,
+:class:`~pwactl.geometry.errors.SolverError` is raised.
+
+Calls are counted per backend (:func:`lp_counts`), so that synthesis and
+verification can report how many LPs they solved.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import SolverError
+from .tolerances import FEAS_TOL, LP_ITER_LIMIT
+
+__all__ = ["LPResult", "solve_lp", "solve_qp", "lp_counts", "reset_lp_counts",
+           "OPTIMAL", "INFEASIBLE", "UNBOUNDED"]
+
+OPTIMAL = "optimal"
+INFEASIBLE = "infeasible"
+UNBOUNDED = "unbounded"
+
+_COUNTS: Counter = Counter()
+_NEG_INF = -1e30  # DAQP's "no lower bound"
+
+# DAQP exit flags (see its documentation)
+_DAQP_OPTIMAL = (1, 2)
+_DAQP_INFEASIBLE = -1
+_DAQP_UNBOUNDED = -3
+
+
+@dataclass(frozen=True, slots=True)
+class LPResult:
+    """Outcome of one LP or QP.
+
+    Attributes
+    ----------
+    status : str
+        ``"optimal"``, ``"infeasible"`` or ``"unbounded"``.
+    x : numpy.ndarray or None
+        Optimal point (None unless optimal).
+    fun : float
+        Optimal value (``+inf`` infeasible, ``-inf`` unbounded).
+    dual : numpy.ndarray or None
+        Multipliers of the inequality rows (then equality rows), >= 0 for
+        active inequalities, when the backend provides them.
+    backend : str
+        Which backend produced the answer.
+    """
+
+    status: str
+    x: np.ndarray | None
+    fun: float
+    dual: np.ndarray | None
+    backend: str
+
+    @property
+    def optimal(self) -> bool:
+        return self.status == OPTIMAL
+
+
+def lp_counts() -> dict:
+    """Number of LP/QP solves per backend since the last reset (this process)."""
+    return dict(_COUNTS)
+
+
+def reset_lp_counts() -> None:
+    _COUNTS.clear()
+
+
+def _as2d(A, n):
+    if A is None:
+        return np.zeros((0, n))
+    A = np.asarray(A, dtype=np.float64)
+    return A.reshape(-1, n)
+
+
+def _prepare(n, A_ub, b_ub, A_eq, b_eq, lb, ub):
+    A_ub = _as2d(A_ub, n)
+    b_ub = np.zeros(0) if b_ub is None else np.asarray(b_ub, dtype=np.float64).reshape(-1)
+    A_eq = _as2d(A_eq, n)
+    b_eq = np.zeros(0) if b_eq is None else np.asarray(b_eq, dtype=np.float64).reshape(-1)
+    if A_ub.shape[0] != b_ub.size or A_eq.shape[0] != b_eq.size:
+        raise ValueError("LP constraint matrix and right-hand side differ in length")
+    lb = np.full(n, -np.inf) if lb is None else np.broadcast_to(np.asarray(lb, float), (n,))
+    ub = np.full(n, np.inf) if ub is None else np.broadcast_to(np.asarray(ub, float), (n,))
+    return A_ub, b_ub, A_eq, b_eq, lb, ub
+
+
+def _feasible(x, A_ub, b_ub, A_eq, b_eq, lb, ub):
+    tol = 1e3 * FEAS_TOL
+    scale = 1.0 + np.abs(x).max(initial=0.0)
+    ok = True
+    if A_ub.shape[0]:
+        ok &= bool(np.all(A_ub @ x <= b_ub + tol * (1.0 + np.abs(b_ub)) * scale))
+    if A_eq.shape[0]:
+        ok &= bool(np.all(np.abs(A_eq @ x - b_eq) <= tol * (1.0 + np.abs(b_eq)) * scale))
+    ok &= bool(np.all(x >= lb - tol * scale) and np.all(x <= ub + tol * scale))
+    return ok
+
+
+def _daqp(H, c, A_ub, b_ub, A_eq, b_eq, lb, ub):
+    import daqp
+
+    n = c.size
+    A = np.ascontiguousarray(np.vstack([A_ub, A_eq]))
+    bu = np.concatenate([np.where(np.isfinite(ub), ub, 1e30), b_ub, b_eq])
+    bl = np.concatenate([np.where(np.isfinite(lb), lb, _NEG_INF),
+                         np.full(b_ub.size, _NEG_INF), b_eq])
+    sense = np.zeros(bu.size, dtype=np.int32)
+    sense[n + b_ub.size:] = 5
+    if A.shape[0] == 0:  # DAQP needs at least one general row
+        A = np.zeros((1, n))
+        bu = np.append(bu, 1.0)
+        bl = np.append(bl, _NEG_INF)
+        sense = np.append(sense, np.int32(0))
+    Hm = np.zeros((n, n)) if H is None else np.ascontiguousarray(H, dtype=np.float64)
+    x, fval, flag, info = daqp.solve(Hm, np.ascontiguousarray(c), A, np.ascontiguousarray(bu),
+                                     np.ascontiguousarray(bl), sense, iter_limit=LP_ITER_LIMIT,
+                                     primal_tol=FEAS_TOL)
+    _COUNTS["daqp"] += 1
+    if flag in _DAQP_OPTIMAL:
+        x = np.asarray(x, dtype=np.float64)
+        if np.all(np.isfinite(x)) and _feasible(x, A_ub, b_ub, A_eq, b_eq, lb, ub):
+            lam = np.asarray(info["lam"], dtype=np.float64)[n:n + b_ub.size + b_eq.size]
+            # DAQP's reported value includes its proximal term: recompute it.
+            fun = float(c @ x) if H is None else float(0.5 * x @ H @ x + c @ x)
+            return LPResult(OPTIMAL, x, fun, np.abs(lam), "daqp")
+        return None
+    if flag == _DAQP_INFEASIBLE:
+        return LPResult(INFEASIBLE, None, np.inf, None, "daqp")
+    if flag == _DAQP_UNBOUNDED and H is None:
+        return LPResult(UNBOUNDED, None, -np.inf, None, "daqp")
+    return None
+
+
+def _highs(c, A_ub, b_ub, A_eq, b_eq, lb, ub):
+    from scipy.optimize import linprog
+
+    res = linprog(c, A_ub=A_ub if A_ub.shape[0] else None, b_ub=b_ub if b_ub.size else None,
+                  A_eq=A_eq if A_eq.shape[0] else None, b_eq=b_eq if b_eq.size else None,
+                  bounds=list(zip(np.where(np.isfinite(lb), lb, None),
+                                  np.where(np.isfinite(ub), ub, None))),
+                  method="highs")
+    _COUNTS["highs"] += 1
+    if res.status == 0:
+        dual = None
+        if A_ub.shape[0] or A_eq.shape[0]:
+            parts = []
+            if A_ub.shape[0]:
+                parts.append(-np.asarray(res.ineqlin.marginals))
+            if A_eq.shape[0]:
+                parts.append(np.abs(np.asarray(res.eqlin.marginals)))
+            dual = np.concatenate(parts)
+        return LPResult(OPTIMAL, np.asarray(res.x, dtype=np.float64), float(res.fun), dual, "highs")
+    if res.status == 2:
+        return LPResult(INFEASIBLE, None, np.inf, None, "highs")
+    if res.status == 3:
+        return LPResult(UNBOUNDED, None, -np.inf, None, "highs")
+    raise SolverError(f"HiGHS failed on an LP with {c.size} variables and "
+                      f"{A_ub.shape[0] + A_eq.shape[0]} rows: {res.message}")
+
+
+def solve_lp(c, A_ub=None, b_ub=None, A_eq=None, b_eq=None, lb=None, ub=None,
+             backend="auto") -> LPResult:
+    """Minimise ``c'x`` s.t. ``A_ub x <= b_ub``, ``A_eq x = b_eq``, ``lb <= x <= ub``.
+
+    Parameters
+    ----------
+    c : array_like, shape (n,)
+    A_ub, b_ub, A_eq, b_eq : array_like, optional
+    lb, ub : array_like or None
+        Variable bounds; ``None`` means free.
+    backend : {"auto", "daqp", "highs"}
+        ``"auto"`` tries DAQP and falls back to HiGHS when DAQP reports
+        trouble or returns a point that fails the feasibility check;
+        ``"daqp"`` raises :class:`SolverError` instead of falling back.
+
+    Returns
+    -------
+    LPResult
+        With status checked; feasibility of an optimal point is verified to
+        ``1e3 * FEAS_TOL`` (relative).
+    """
+    c = np.asarray(c, dtype=np.float64).reshape(-1)
+    A_ub, b_ub, A_eq, b_eq, lb, ub = _prepare(c.size, A_ub, b_ub, A_eq, b_eq, lb, ub)
+    if backend == "highs":
+        return _highs(c, A_ub, b_ub, A_eq, b_eq, lb, ub)
+    if backend not in ("auto", "daqp"):
+        raise ValueError(f"unknown LP backend {backend!r}")
+    res = _daqp(None, c, A_ub, b_ub, A_eq, b_eq, lb, ub)
+    if res is not None:
+        return res
+    if backend == "daqp":
+        raise SolverError("DAQP could not solve the LP")
+    return _highs(c, A_ub, b_ub, A_eq, b_eq, lb, ub)
+
+
+def solve_qp(H, f, A_ub=None, b_ub=None, A_eq=None, b_eq=None, lb=None, ub=None,
+             backend="auto") -> LPResult:
+    """Minimise ``0.5 x'Hx + f'x`` under the same constraints as :func:`solve_lp`.
+
+    ``H`` must be symmetric positive definite.  DAQP first; when it fails,
+    Clarabel through cvxpy (slow, but independent).
+    """
+    f = np.asarray(f, dtype=np.float64).reshape(-1)
+    H = np.asarray(H, dtype=np.float64)
+    A_ub, b_ub, A_eq, b_eq, lb, ub = _prepare(f.size, A_ub, b_ub, A_eq, b_eq, lb, ub)
+    if backend in ("auto", "daqp"):
+        res = _daqp(H, f, A_ub, b_ub, A_eq, b_eq, lb, ub)
+        if res is not None:
+            return res
+        if backend == "daqp":
+            raise SolverError("DAQP could not solve the QP")
+    return _clarabel_qp(H, f, A_ub, b_ub, A_eq, b_eq, lb, ub)
+
+
+def _clarabel_qp(H, f, A_ub, b_ub, A_eq, b_eq, lb, ub):
+    import cvxpy as cp
+
+    n = f.size
+    x = cp.Variable(n)
+    cons = []
+    if A_ub.shape[0]:
+        cons.append(A_ub @ x <= b_ub)
+    if A_eq.shape[0]:
+        cons.append(A_eq @ x == b_eq)
+    if np.any(np.isfinite(lb)):
+        i = np.isfinite(lb)
+        cons.append(x[i] >= lb[i])
+    if np.any(np.isfinite(ub)):
+        i = np.isfinite(ub)
+        cons.append(x[i] <= ub[i])
+    prob = cp.Problem(cp.Minimize(0.5 * cp.quad_form(x, cp.psd_wrap(H)) + f @ x), cons)
+    prob.solve(solver=cp.CLARABEL)
+    _COUNTS["clarabel"] += 1
+    if prob.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+        dual = None
+        if cons and A_ub.shape[0]:
+            dual = np.asarray(cons[0].dual_value, dtype=np.float64)
+        return LPResult(OPTIMAL, np.asarray(x.value, dtype=np.float64), float(prob.value), dual,
+                        "clarabel")
+    if prob.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
+        return LPResult(INFEASIBLE, None, np.inf, None, "clarabel")
+    raise SolverError(f"Clarabel failed on a QP with {n} variables: {prob.status}")

@@ -1,0 +1,53 @@
+"""The explicit law as data: regions, affine feedback, layer order.
+
+A :class:`PiecewiseAffineLaw` is what a controller runs for one phase:
+on region ``r`` (polytope ``regions[r]``) apply ``u = F[r] @ x + G[r]``.
+Regions are ordered by layer (ascending); where regions of different
+layers overlap, the lowest layer wins (first hit in this order gives
+minimum time).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pwactl.geometry.polytope import PolytopeStack
+
+__all__ = ["PiecewiseAffineLaw"]
+
+
+@dataclass(frozen=True, eq=False)
+class PiecewiseAffineLaw:
+    """One phase's explicit law.
+
+    Attributes
+    ----------
+    phase : str
+    regions : PolytopeStack
+        R polytopes in x (dimension n), ordered by ``layer``.
+    F : numpy.ndarray, shape (R, m, n)
+    G : numpy.ndarray, shape (R, m)
+    layer : numpy.ndarray of int64, shape (R,)
+        Steps to the target from the region (>= 1).
+    mode : numpy.ndarray of int64, shape (R,)
+        Index into ``Problem.modes`` of the dynamics the law was computed for.
+    piece : numpy.ndarray of int64, shape (R,)
+        Index of the synthesized layer piece the region belongs to
+        (flat index in the phase's list of pieces of that layer).
+    successor : numpy.ndarray of int64, shape (R,)
+        Index (within layer ``layer - 1``) of the piece the region maps into.
+    """
+
+    phase: str
+    regions: PolytopeStack
+    F: np.ndarray
+    G: np.ndarray
+    layer: np.ndarray
+    mode: np.ndarray
+    piece: np.ndarray
+    successor: np.ndarray
+
+    def __len__(self):
+        return len(self.regions)

@@ -1,0 +1,193 @@
+"""The compiled problem: discrete-time PWA modes, constraints, phases.
+
+This is what the spec compiles into (:func:`pwactl.load_spec`) and what
+every later stage reads.  All sets are :class:`~pwactl.geometry.Polytope`;
+all matrices are float64 numpy arrays.  Objects are frozen; nothing here
+reads files.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.linalg import expm
+
+from pwactl.geometry.polytope import Polytope
+
+__all__ = ["Mode", "Cost", "CoverSet", "StopRules", "Phase", "Simulation", "Problem",
+           "zoh_discretize"]
+
+
+def zoh_discretize(Ac, Bc, fc, Ts):
+    """Exact zero-order-hold discretization of ``dx/dt = Ac x + Bc u + fc``.
+
+    Uses the matrix exponential of the augmented matrix
+    ``[[Ac, Bc, fc], [0, 0, 0]] * Ts``, so the affine term is integrated
+    exactly even when ``Ac`` is singular.
+
+    Returns
+    -------
+    A, B, f : numpy.ndarray
+        ``x[k+1] = A x[k] + B u[k] + f``.
+    """
+    Ac = np.asarray(Ac, dtype=np.float64)
+    Bc = np.asarray(Bc, dtype=np.float64)
+    fc = np.asarray(fc, dtype=np.float64).reshape(-1)
+    n, m = Bc.shape
+    M = np.zeros((n + m + 1, n + m + 1))
+    M[:n, :n] = Ac
+    M[:n, n:n + m] = Bc
+    M[:n, n + m] = fc
+    E = expm(M * Ts)
+    return E[:n, :n].copy(), E[:n, n:n + m].copy(), E[:n, n + m].copy()
+
+
+@dataclass(frozen=True, eq=False)
+class Mode:
+    """One affine dynamics ``x+ = A x + B u + f`` valid on ``domain``.
+
+    ``Ac, Bc, fc`` hold the continuous-time model when the spec gave one
+    (used by ``pwactl simulate``); they are ``None`` for discrete-only specs.
+    """
+
+    name: str
+    A: np.ndarray
+    B: np.ndarray
+    f: np.ndarray
+    domain: Polytope
+    Ac: np.ndarray | None = None
+    Bc: np.ndarray | None = None
+    fc: np.ndarray | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class Cost:
+    """Per-region one-step cost of the mp-QP, 2-norm:
+    ``(x+ - x_ref)' P (x+ - x_ref) + (u - u_ref)' R (u - u_ref)``.
+
+    ``Q`` is the stage weight on the current state (constant over a region's
+    QP in u, kept for completeness and for the reported value); ``P`` is the
+    terminal weight applied to the successor state.
+    """
+
+    Q: np.ndarray
+    R: np.ndarray
+    P: np.ndarray
+    x_ref: np.ndarray
+    u_ref: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class CoverSet:
+    """What a phase's "until it covers" rule must cover: exactly one of
+    ``points`` (k x n), ``box`` (a Polytope) or ``phase`` (another phase's target)."""
+
+    points: np.ndarray | None = None
+    box: Polytope | None = None
+    phase: str | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class StopRules:
+    """When to stop iterating a phase's layers (first rule that fires wins)."""
+
+    max_steps: int | None = None
+    max_regions: int | None = None
+    time_limit: float | None = None
+    until_converged: bool = True
+    until_covers: CoverSet | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class Phase:
+    """One synthesis phase.
+
+    Attributes
+    ----------
+    constraints : Polytope
+        All constraints in the joint space ``(x, u)`` of dimension ``n + m``:
+        state bounds, input bounds, mixed inequalities, global and this
+        phase's extras.
+    X : Polytope
+        The state-only rows of ``constraints`` (the constrained state space).
+    U : Polytope
+        The input-only rows of ``constraints``.
+    """
+
+    name: str
+    modes: tuple[str, ...]
+    constraints: Polytope
+    X: Polytope
+    U: Polytope
+    target: Polytope
+    cost: Cost
+    stop: StopRules
+    hands_over_to: str | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class Simulation:
+    """The ``[simulation]`` section: scenario for ``pwactl simulate``."""
+
+    x0: np.ndarray
+    t_end: float
+    setpoints: dict = field(default_factory=dict)
+    lq_Q: np.ndarray | None = None
+    lq_R: np.ndarray | None = None
+    lq_Qi: float | None = None
+    options: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False)
+class Problem:
+    """A compiled spec.
+
+    Attributes
+    ----------
+    states, inputs : tuple of str
+    units : dict
+        name -> unit string for states and inputs that declared one.
+    Ts : float
+        Sample time [s].
+    modes : tuple of Mode
+    phases : tuple of Phase, in order
+    parameters : dict
+        name -> float, after evaluation.
+    simulation : Simulation or None
+    spec_text, spec_hash, source : str
+        The spec file's text, its SHA-256 hex digest and path.
+    """
+
+    name: str
+    states: tuple[str, ...]
+    inputs: tuple[str, ...]
+    units: dict
+    Ts: float
+    modes: tuple[Mode, ...]
+    phases: tuple[Phase, ...]
+    parameters: dict
+    simulation: Simulation | None
+    spec_text: str
+    spec_hash: str
+    source: str
+
+    @property
+    def n(self) -> int:
+        return len(self.states)
+
+    @property
+    def m(self) -> int:
+        return len(self.inputs)
+
+    def mode(self, name: str) -> Mode:
+        for md in self.modes:
+            if md.name == name:
+                return md
+        raise KeyError(name)
+
+    def phase(self, name: str) -> Phase:
+        for ph in self.phases:
+            if ph.name == name:
+                return ph
+        raise KeyError(name)
