@@ -128,7 +128,15 @@ class Phase:
 
 @dataclass(frozen=True, eq=False)
 class Simulation:
-    """The ``[simulation]`` section: scenario for ``pwactl simulate``."""
+    """The ``[simulation]`` section: scenario for ``pwactl simulate``.
+
+    ``u0`` is the input held before t = 0 (the quasi-steady input, or the
+    given one; None if the spec gave none); ``initial_condition`` the label of
+    the initial condition, ``initial_mode`` the mode a quasi-steady condition
+    was computed in; ``lq_mode`` the mode whose model the back-up LQ is
+    designed on (None: not given).  ``options`` holds ``[simulation.options]``
+    with numbers/expressions evaluated to float.
+    """
 
     x0: np.ndarray
     t_end: float
@@ -137,6 +145,10 @@ class Simulation:
     lq_R: np.ndarray | None = None
     lq_Qi: float | None = None
     options: dict = field(default_factory=dict)
+    u0: np.ndarray | None = None
+    initial_condition: str | None = None
+    initial_mode: str | None = None
+    lq_mode: str | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -157,6 +169,10 @@ class Problem:
     simulation : Simulation or None
     spec_text, spec_hash, source : str
         The spec file's text, its SHA-256 hex digest and path.
+    discretization : str
+        ``"zoh"`` (modes carry ``Ac, Bc, fc``) or ``"discrete"``.
+    description : str
+        The spec's optional ``description``.
     """
 
     name: str
@@ -171,6 +187,8 @@ class Problem:
     spec_text: str
     spec_hash: str
     source: str
+    discretization: str = "zoh"
+    description: str = ""
 
     @property
     def n(self) -> int:

@@ -1,0 +1,73 @@
+"""The TOML spec language: reading, the safe expression language, validation.
+
+:func:`load_spec` is the entry point (re-exported as :func:`pwactl.load_spec`);
+the language is documented in ``docs/spec.md``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pwactl.model import Problem
+
+from .source import SpecSource
+from .phases import read_phases, split_rows
+from .simulation import read_simulation
+from .system import global_constraints, modes as read_modes, parameters, system
+from .validation import build_phase, check_constraint_set, check_covers, check_modes
+from . import values as V
+
+__all__ = ["load_spec", "SpecSource"]
+
+_TOP_KEYS = ("name", "description", "parameters", "system", "modes", "constraints", "phases",
+             "simulation")
+
+
+def load_spec(path):
+    """Read, validate and compile the spec at ``path``.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+
+    Returns
+    -------
+    pwactl.model.Problem
+        Discrete modes (exact ZOH when ``discretization = "zoh"``), domains,
+        per-phase joint constraint polytopes, targets (intersected with the
+        phase's state constraints), costs, stop rules and the simulation.
+
+    Raises
+    ------
+    pwactl.errors.SpecError
+        For any invalid input: names the file, the TOML key path and, when
+        found, the line; says what was expected and what was found.
+    """
+    src = SpecSource(path)
+    data = src.data
+    V.check_keys(src, "", data, _TOP_KEYS, required=("system", "modes", "phases"))
+    name = V.string(src, "name", data["name"]) if "name" in data else Path(path).stem
+    description = V.string(src, "description", data["description"]) \
+        if "description" in data else ""
+    params = parameters(src, data)
+    states, inputs, units, Ts, disc = system(src, data, params)
+    n = len(states)
+    modes = read_modes(src, data, states, inputs, Ts, disc, params)
+    G0, h0 = global_constraints(src, data, states, inputs, params)
+    joint0, X0, _ = split_rows(G0, h0, n)
+    check_constraint_set(src, "constraints", joint0, X0, states, inputs)
+    check_modes(src, modes, X0, states)
+    simulation = read_simulation(src, data, states, inputs, modes, params)
+    if simulation is not None and not X0.contains_point(simulation.x0):
+        raise src.error("simulation.initial_state", "the initial state "
+                        f"{[round(float(v), 6) for v in simulation.x0]} violates the state "
+                        "constraints")
+    drafts, symbolic = read_phases(src, data, states, inputs, [m.name for m in modes], G0, h0,
+                                   params)
+    phases = tuple(build_phase(src, d, modes, states, inputs, params) for d in drafts)
+    phases = check_covers(src, phases, symbolic,
+                          simulation.x0 if simulation is not None else None, states)
+    return Problem(name=name, states=states, inputs=inputs, units=units, Ts=Ts, modes=modes,
+                   phases=phases, parameters=params, simulation=simulation,
+                   spec_text=src.text, spec_hash=src.hash, source=str(path),
+                   discretization=disc, description=description)

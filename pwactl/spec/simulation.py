@@ -1,0 +1,188 @@
+"""Compiling ``[simulation]``: initial state (given or quasi-steady), setpoints, LQ back-up.
+
+A *quasi-steady* initial state is found by one small linear solve: some
+states/inputs are fixed to values, and for each listed linear expression
+``c . x`` of the states its rate of change under the named mode is zero
+(continuous model: ``c (Ac x + Bc u + fc) = 0``; discrete-only model:
+``c ((A - I) x + B u + f) = 0``).  The remaining unknowns must be exactly
+determined.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pwactl.geometry.tolerances import CONTAIN_TOL
+from pwactl.model import Simulation
+
+from .expressions import ExpressionError, affine_form
+from . import values as V
+
+__all__ = ["read_simulation", "quasi_steady"]
+
+_SIM_KEYS = ("duration", "initial_state", "setpoints", "lq", "options")
+_LQ_KEYS = ("Q", "R", "Qi", "mode")
+
+
+def quasi_steady(mode, fixed, steady_rows, n, m):
+    """Solve for the state and input of a quasi-steady condition.
+
+    Parameters
+    ----------
+    mode : pwactl.model.Mode
+    fixed : dict
+        joint index (0..n+m-1) -> value.
+    steady_rows : list of numpy.ndarray
+        Coefficient vectors ``c`` (length n) whose rate ``c . dx`` is zero.
+    n, m : int
+
+    Returns
+    -------
+    z : numpy.ndarray, shape (n + m,)
+        ``(x, u)``.
+
+    Raises
+    ------
+    ValueError
+        When the equations do not determine the unknowns uniquely.
+    """
+    if mode.Ac is not None:
+        A, B, f = mode.Ac, mode.Bc, mode.fc
+    else:
+        A, B, f = mode.A - np.eye(n), mode.B, mode.f
+    M = np.array([np.concatenate([c @ A, c @ B]) for c in steady_rows]).reshape(-1, n + m)
+    rhs = np.array([-(c @ f) for c in steady_rows])
+    free = [j for j in range(n + m) if j not in fixed]
+    zf = np.zeros(n + m)
+    for j, v in fixed.items():
+        zf[j] = v
+    rhs = rhs - M @ zf
+    Mf = M[:, free]
+    if Mf.shape[0] != Mf.shape[1]:
+        raise ValueError(f"{len(free)} unknowns but {Mf.shape[0]} steady equations")
+    if np.linalg.matrix_rank(Mf) < len(free):
+        raise ValueError(f"the steady equations are singular (rank "
+                         f"{np.linalg.matrix_rank(Mf)} < {len(free)} unknowns)")
+    zf[free] = np.linalg.solve(Mf, rhs)
+    return zf
+
+
+def _initial_state(src, key, tbl, states, inputs, modes, params):
+    n, m = len(states), len(inputs)
+    joint = list(states) + list(inputs)
+    V.table(src, key, tbl)
+    kind = tbl.get("kind")
+    if kind == "given":
+        V.check_keys(src, key, tbl, ("kind", "x0", "u0", "label"), required=("x0",))
+        x0 = _named_vector(src, f"{key}.x0", tbl["x0"], states, params)
+        u0 = _named_vector(src, f"{key}.u0", tbl["u0"], inputs, params) if "u0" in tbl \
+            else None
+        return x0, u0, tbl.get("label", "given"), None
+    if kind != "quasi_steady":
+        raise src.error(f"{key}.kind", f"expected \"given\" or \"quasi_steady\", got "
+                        f"{V.describe(kind) if kind is not None else 'nothing'}")
+    V.check_keys(src, key, tbl, ("kind", "label", "mode", "fix", "steady"),
+                 required=("mode", "fix", "steady"))
+    names = [md.name for md in modes]
+    mname = V.string(src, f"{key}.mode", tbl["mode"])
+    if mname not in names:
+        raise src.error(f"{key}.mode", f"unknown mode {mname!r}; modes are {', '.join(names)}",
+                        mname)
+    mode = modes[names.index(mname)]
+    fix = V.table(src, f"{key}.fix", tbl["fix"])
+    fixed = {}
+    for name, v in fix.items():
+        if name not in joint:
+            raise src.error(f"{key}.fix.{name}", f"unknown state or input {name!r}; states are "
+                            f"{', '.join(states)}; inputs are {', '.join(inputs)}")
+        fixed[joint.index(name)] = V.number(src, f"{key}.fix.{name}", v, params)
+    steady = tbl["steady"]
+    if not isinstance(steady, list):
+        raise src.error(f"{key}.steady", f"expected a list of linear expressions over the "
+                        f"states, got {V.describe(steady)}")
+    rows = []
+    for k, e in enumerate(steady):
+        kk = f"{key}.steady[{k}]"
+        try:
+            c, _ = affine_form(V.string(src, kk, e), joint, params,
+                               None)
+        except ExpressionError as exc:
+            raise src.error(kk, str(exc), e) from None
+        if np.any(c[n:]) or not np.any(c[:n]):
+            raise src.error(kk, f"expected a linear expression over the states "
+                            f"({', '.join(states)}) whose rate is zero, got {e!r}", e)
+        rows.append(c[:n])
+    try:
+        z = quasi_steady(mode, fixed, rows, n, m)
+    except ValueError as exc:
+        raise src.error(key, f"quasi-steady condition: {exc}; free are "
+                        f"{', '.join(joint[j] for j in range(n + m) if j not in fixed)}") \
+            from None
+    x0, u0 = z[:n], z[n:]
+    if not mode.domain.contains_point(x0, CONTAIN_TOL):
+        raise src.error(key, f"the quasi-steady state x0 = {_fmt(x0)} is outside mode "
+                        f"{mname!r}'s domain")
+    return x0, u0, tbl.get("label", "quasi_steady"), mname
+
+
+def _named_vector(src, key, value, names, params):
+    if isinstance(value, dict):
+        for k in value:
+            if k not in names:
+                raise src.error(f"{key}.{k}", f"unknown name {k!r}; expected {', '.join(names)}")
+        missing = [k for k in names if k not in value]
+        if missing:
+            raise src.error(key, f"missing {', '.join(missing)}")
+        return np.array([V.number(src, f"{key}.{k}", value[k], params) for k in names])
+    return V.vector(src, key, value, len(names), params)
+
+
+def _fmt(v):
+    return "[" + ", ".join(f"{x:.6g}" for x in v) + "]"
+
+
+def _options(src, key, value, params):
+    if isinstance(value, dict):
+        return {k: _options(src, f"{key}.{k}", v, params) for k, v in value.items()}
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, list):
+        return [_options(src, f"{key}[{k}]", v, params) for k, v in enumerate(value)]
+    return V.number(src, key, value, params)
+
+
+def read_simulation(src, data, states, inputs, modes, params):
+    """``[simulation]`` -> :class:`~pwactl.model.Simulation` or None when absent."""
+    if "simulation" not in data:
+        return None
+    key = "simulation"
+    tbl = V.table(src, key, data["simulation"])
+    V.check_keys(src, key, tbl, _SIM_KEYS, required=("duration", "initial_state"))
+    t_end = V.number(src, f"{key}.duration", tbl["duration"], params)
+    if not t_end > 0:
+        raise src.error(f"{key}.duration", f"expected a duration > 0 s, got {t_end:g}")
+    x0, u0, label, qs_mode = _initial_state(src, f"{key}.initial_state", tbl["initial_state"],
+                                            states, inputs, modes, params)
+    sp = V.table(src, f"{key}.setpoints", tbl.get("setpoints"), optional=True)
+    setpoints = {k: V.number(src, f"{key}.setpoints.{k}", v, params) for k, v in sp.items()}
+    lq_Q = lq_R = lq_Qi = lq_mode = None
+    if "lq" in tbl:
+        lq = V.table(src, f"{key}.lq", tbl["lq"])
+        V.check_keys(src, f"{key}.lq", lq, _LQ_KEYS, required=("Q", "R"))
+        lq_Q = V.weight_matrix(src, f"{key}.lq.Q", lq["Q"], states, params)
+        lq_R = V.weight_matrix(src, f"{key}.lq.R", lq["R"], inputs, params, definite=True)
+        if "Qi" in lq:
+            lq_Qi = V.number(src, f"{key}.lq.Qi", lq["Qi"], params)
+            if lq_Qi < 0:
+                raise src.error(f"{key}.lq.Qi", f"expected a weight >= 0, got {lq_Qi:g}")
+        if "mode" in lq:
+            names = [md.name for md in modes]
+            lq_mode = V.string(src, f"{key}.lq.mode", lq["mode"])
+            if lq_mode not in names:
+                raise src.error(f"{key}.lq.mode", f"unknown mode {lq_mode!r}; modes are "
+                                f"{', '.join(names)}", lq_mode)
+    opts = _options(src, f"{key}.options",
+                    V.table(src, f"{key}.options", tbl.get("options"), optional=True), params)
+    return Simulation(x0=x0, t_end=t_end, setpoints=setpoints, lq_Q=lq_Q, lq_R=lq_R,
+                      lq_Qi=lq_Qi, options=opts, u0=u0, initial_condition=label,
+                      initial_mode=qs_mode, lq_mode=lq_mode)
