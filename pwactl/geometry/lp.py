@@ -28,9 +28,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import SolverError
-from .tolerances import FEAS_TOL, LP_ITER_LIMIT
+from .tolerances import FEAS_TOL, LP_ITER_LIMIT, LP_PRIMAL_TOL
 
-__all__ = ["LPResult", "solve_lp", "solve_qp", "lp_counts", "reset_lp_counts",
+__all__ = ["LPResult", "solve_lp", "solve_lp_ineq", "solve_qp", "lp_counts", "reset_lp_counts",
            "OPTIMAL", "INFEASIBLE", "UNBOUNDED"]
 
 OPTIMAL = "optimal"
@@ -134,7 +134,7 @@ def _daqp(H, c, A_ub, b_ub, A_eq, b_eq, lb, ub):
     Hm = np.zeros((n, n)) if H is None else np.ascontiguousarray(H, dtype=np.float64)
     x, fval, flag, info = daqp.solve(Hm, np.ascontiguousarray(c), A, np.ascontiguousarray(bu),
                                      np.ascontiguousarray(bl), sense, iter_limit=LP_ITER_LIMIT,
-                                     primal_tol=FEAS_TOL)
+                                     primal_tol=LP_PRIMAL_TOL)
     _COUNTS["daqp"] += 1
     if flag in _DAQP_OPTIMAL:
         x = np.asarray(x, dtype=np.float64)
@@ -190,7 +190,8 @@ def solve_lp(c, A_ub=None, b_ub=None, A_eq=None, b_eq=None, lb=None, ub=None,
         Variable bounds; ``None`` means free.
     backend : {"auto", "daqp", "highs"}
         ``"auto"`` tries DAQP and falls back to HiGHS when DAQP reports
-        trouble or returns a point that fails the feasibility check;
+        trouble or returns a point that fails the feasibility check; DAQP's
+        infeasible/unbounded verdicts are confirmed by HiGHS;
         ``"daqp"`` raises :class:`SolverError` instead of falling back.
 
     Returns
@@ -206,11 +207,72 @@ def solve_lp(c, A_ub=None, b_ub=None, A_eq=None, b_eq=None, lb=None, ub=None,
     if backend not in ("auto", "daqp"):
         raise ValueError(f"unknown LP backend {backend!r}")
     res = _daqp(None, c, A_ub, b_ub, A_eq, b_eq, lb, ub)
-    if res is not None:
+    if res is not None and (res.status == OPTIMAL or backend == "daqp"):
         return res
     if backend == "daqp":
         raise SolverError("DAQP could not solve the LP")
     return _highs(c, A_ub, b_ub, A_eq, b_eq, lb, ub)
+
+
+_FAST_FEAS = 1e3 * FEAS_TOL  # absolute violation accepted without the relative check
+_ZERO_H: dict = {}
+_LOWER: dict = {}
+_SENSE: dict = {}
+
+
+def _workspace(n, m):
+    """Per-shape scratch arrays for the fast path (DAQP needs writable buffers)."""
+    H = _ZERO_H.get(n)
+    if H is None:
+        H = _ZERO_H[n] = np.zeros((n, n))
+    bl = _LOWER.get(m)
+    if bl is None:
+        bl = _LOWER[m] = np.full(m, _NEG_INF)
+        _SENSE[m] = np.zeros(m, dtype=np.int32)
+    return H, bl, _SENSE[m]
+
+
+def solve_lp_ineq(c, A, b) -> LPResult:
+    """Fast path: minimise ``c'x`` s.t. ``A x <= b`` (no equalities, no bounds).
+
+    Same semantics, status checking, counting and HiGHS fallback as
+    :func:`solve_lp` (``backend="auto"``), with a fraction of its Python
+    overhead: ``A`` must be a float64 (m, n) array with ``m >= 1`` (a
+    read-only array is copied, others are used in place and not modified),
+    ``c`` and ``b`` float64 vectors.  An optimal point is accepted only when
+    ``A x <= b + 1e3 FEAS_TOL (1 + |b|)(1 + max|x|)``; otherwise the LP is
+    re-solved by HiGHS.  DAQP's dual is returned as ``dual`` (absolute
+    values of the row multipliers).
+    """
+    m, n = A.shape
+    if m == 0:
+        return solve_lp(c, A, b)
+    if not A.flags.writeable or not A.flags.c_contiguous:
+        A = np.array(A, dtype=np.float64, order="C")
+    if not b.flags.writeable or not b.flags.c_contiguous:
+        b = np.array(b, dtype=np.float64)
+    if not c.flags.writeable or not c.flags.c_contiguous:
+        c = np.array(c, dtype=np.float64)
+    H, bl, sense = _workspace(n, m)
+    x, _, flag, info = _daqp_solve(H, c, A, b, bl, sense, iter_limit=LP_ITER_LIMIT,
+                                   primal_tol=LP_PRIMAL_TOL)
+    _COUNTS["daqp"] += 1
+    if flag == 1 or flag == 2:
+        viol = (A @ x - b).max()  # NaN in x makes every comparison below false
+        if viol <= _FAST_FEAS or (np.all(np.isfinite(x)) and np.all(
+                A @ x - b <= 1e3 * FEAS_TOL * (1.0 + np.abs(b)) * (1.0 + np.abs(x).max()))):
+            return LPResult(OPTIMAL, x, float(c @ x), np.abs(info["lam"]), "daqp")
+    # anything else — including DAQP's infeasible/unbounded verdicts, rare in
+    # geometry and not fully trustworthy on degenerate LPs — is decided by HiGHS
+    return _highs(c, A, b, np.zeros((0, n)), np.zeros(0), np.full(n, -np.inf), np.full(n, np.inf))
+
+
+def _daqp_solve(*args, **kwargs):
+    global _daqp_solve
+    import daqp
+
+    _daqp_solve = daqp.solve
+    return daqp.solve(*args, **kwargs)
 
 
 def solve_qp(H, f, A_ub=None, b_ub=None, A_eq=None, b_eq=None, lb=None, ub=None,

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import GeometryError
-from .lp import INFEASIBLE, OPTIMAL, UNBOUNDED, solve_lp
+from .lp import INFEASIBLE, OPTIMAL, UNBOUNDED, solve_lp, solve_lp_ineq
 from .polytope import Polytope
 from .tolerances import BIG, CONTAIN_TOL, DUPLICATE_TOL, EMPTY_TOL, MIN_RADIUS, REDUNDANT_TOL
 
@@ -46,16 +46,23 @@ def chebyshev_ball(P: Polytope):
     n = P.dim
     if _has_false_zero_row(P):
         return np.full(n, np.nan), -np.inf
-    if P.n_rows == 0:
+    m = P.n_rows
+    if m == 0:
         return np.zeros(n), np.inf
-    A = np.hstack([P.A, np.ones((P.n_rows, 1))])
+    # max r  s.t.  A x + r <= b,  r <= BIG  (always feasible and bounded)
+    A = np.empty((m + 1, n + 1))
+    A[:m, :n] = P.A
+    A[:m, n] = 1.0
+    A[m, :n] = 0.0
+    A[m, n] = 1.0
+    b = np.empty(m + 1)
+    b[:m] = P.b
+    b[m] = BIG
     c = np.zeros(n + 1)
-    c[-1] = -1.0
-    lb = np.full(n + 1, -BIG)
-    ub = np.full(n + 1, BIG)
-    res = solve_lp(c, A, P.b, lb=lb, ub=ub)
+    c[n] = -1.0
+    res = solve_lp_ineq(c, A, b)
     if res.status != OPTIMAL:  # bounded LP, always feasible: anything else is a solver fault
-        res = solve_lp(c, A, P.b, lb=lb, ub=ub, backend="highs")
+        res = solve_lp(c, A, b, backend="highs")
         if res.status != OPTIMAL:
             raise GeometryError(f"Chebyshev LP returned {res.status} (bounded LP, cannot happen)")
     r = float(res.x[-1])
@@ -103,48 +110,168 @@ def remove_duplicate_rows(P: Polytope) -> Polytope:
     return Polytope(A[keep], b[keep], normalise=False)
 
 
+def _ray_exits(A, s, D, alive):
+    """Exit row of each ray ``x0 + t d`` (columns of ``D``) from ``{A x <= b}``, or -1.
+
+    ``s = b - A x0 > 0`` are the slacks at the interior point ``x0``; only
+    rows in the boolean mask ``alive`` are considered.  An exit is reported
+    only when it is *certified*: every other alive row has slack greater than
+    ``10 REDUNDANT_TOL`` at the exit point, so stepping out of the exit row by
+    that amount stays inside all other rows — the row is irredundant in the
+    sense of :func:`minimal`.  No LP is solved.
+    """
+    AD = A @ D
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        T = np.where((AD > 1e-12) & alive[:, None], s[:, None] / AD, np.inf)
+    hit = np.argmin(T, axis=0)
+    cols = np.arange(D.shape[1])
+    tmin = T[hit, cols]
+    ok = np.isfinite(tmin)
+    slack = s[:, None] - np.where(ok, tmin, 0.0)[None, :] * AD
+    slack[hit, cols] = np.inf
+    slack[~alive] = np.inf
+    ok &= slack.min(axis=0, initial=np.inf) > 10.0 * REDUNDANT_TOL
+    return np.where(ok, hit, -1)
+
+
 def minimal(P: Polytope) -> Polytope:
     """Minimal H-representation: no duplicate, scaled-duplicate or redundant row.
 
     A row ``a x <= b_i`` is removed when ``max a x`` over the remaining rows
     (capped at ``b_i + 1`` to keep the LP bounded) is ``<= b_i + REDUNDANT_TOL``:
     this removes strongly and weakly redundant rows (the latter touch ``P``
-    only in a lower-dimensional face).  An empty ``P`` gives the canonical
-    empty polytope; rows of a lower-dimensional ``P`` that define its affine
-    hull are kept.
+    only in a lower-dimensional face).  Rows whose normals agree within
+    ``DUPLICATE_TOL`` are collapsed first (tightest kept).  An empty ``P``
+    (Chebyshev radius below ``-EMPTY_TOL``) gives the canonical empty
+    polytope; rows of a lower-dimensional ``P`` that define its affine hull
+    are kept.
+
+    Notes
+    -----
+    When the Chebyshev radius exceeds ``MIN_RADIUS`` this is Clarkson's
+    algorithm: rays from the Chebyshev centre (along every row normal and
+    random directions) certify irredundant rows without LPs
+    (:func:`_ray_exits`); each undecided row then gets an LP over the
+    certified rows only (small LPs) — if it is redundant there it is
+    redundant in ``P``; otherwise the ray towards the LP optimum certifies a
+    new row.  Where a ray exit is not certified (ties at lower-dimensional
+    faces) and for thin or unbounded-ball sets, the plain LP over all
+    remaining rows decides.
     """
     n = P.dim
-    if is_empty(P):
+    if P.n_rows == 0:
+        return P
+    if _has_false_zero_row(P):
         return empty_polytope(n)
     Q = remove_duplicate_rows(P)
-    A, b = Q.A, Q.b
-    keep = np.ones(A.shape[0], dtype=bool)
-    for i in range(A.shape[0]):
-        keep[i] = False
-        others = keep.copy()
-        Ai = np.vstack([A[others], A[i:i + 1]])
-        bi = np.append(b[others], b[i] + 1.0)
-        res = solve_lp(-A[i], Ai, bi)
-        if res.status == OPTIMAL and -res.fun <= b[i] + REDUNDANT_TOL:
-            continue  # redundant: stays removed
-        if res.status == INFEASIBLE:  # cannot happen for a non-empty P; be safe
-            raise GeometryError("redundancy LP infeasible on a non-empty polytope")
-        keep[i] = True
+    x0, r = chebyshev_ball(Q)
+    if r < -EMPTY_TOL:
+        return empty_polytope(n)
+    A = np.array(Q.A)
+    b = np.array(Q.b)
+    m = A.shape[0]
+    if m == 1:
+        return Q
+    keep = np.ones(m, dtype=bool)  # not (yet) found redundant
+    if not (np.isfinite(r) and r > MIN_RADIUS):
+        for i in range(m):
+            keep[i] = not _redundant_in(A, b, keep, i)
+        return Polytope(A[keep], b[keep], normalise=False)
+    s = b - A @ x0
+    rng = np.random.default_rng(0)
+    normals = A.T if m <= 128 else A[rng.choice(m, 128, replace=False)].T
+    D = np.hstack([normals, rng.standard_normal((n, min(2 * m, 128)))])
+    certified = np.zeros(m, dtype=bool)
+    hits = _ray_exits(A, s, D, keep)
+    certified[hits[hits >= 0]] = True
+    # certified rows live in the head of a buffer; the row under test goes right after them
+    Abuf = np.empty((m + 1, n))
+    bbuf = np.empty(m + 1)
+    idx = np.flatnonzero(certified)
+    c = idx.size
+    Abuf[:c] = A[idx]
+    bbuf[:c] = b[idx]
+    for i in np.flatnonzero(~certified):
+        while not certified[i]:
+            Abuf[c] = A[i]
+            bbuf[c] = b[i] + 1.0
+            res = solve_lp_ineq(-A[i], Abuf[:c + 1], bbuf[:c + 1])
+            if res.status == OPTIMAL and -res.fun <= b[i] + REDUNDANT_TOL:
+                keep[i] = False  # redundant already for the certified rows
+                break
+            if res.status != OPTIMAL:  # cannot happen (bounded, feasible); decide the plain way
+                keep[i] = not _redundant_in(A, b, keep, i)
+                break
+            k = _ray_exit(A, s, res.x - x0, keep)
+            if k < 0 or certified[k]:  # uncertified exit: plain LP over all remaining rows
+                keep[i] = not _redundant_in(A, b, keep, i)
+                break
+            certified[k] = True
+            Abuf[c] = A[k]
+            bbuf[c] = b[k]
+            c += 1
     return Polytope(A[keep], b[keep], normalise=False)
+
+
+def _ray_exit(A, s, d, alive):
+    """:func:`_ray_exits` for one direction ``d`` (same certification rule)."""
+    ad = A @ d
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        t = np.where((ad > 1e-12) & alive, s / ad, np.inf)
+    k = int(np.argmin(t))
+    if not np.isfinite(t[k]):
+        return -1
+    slack = s - t[k] * ad
+    slack[k] = np.inf
+    slack[~alive] = np.inf
+    return k if slack.min() > 10.0 * REDUNDANT_TOL else -1
+
+
+def _redundant_in(A, b, keep, i):
+    """Plain redundancy LP: is row ``i`` implied by the other rows in ``keep``?"""
+    mask = keep.copy()
+    mask[i] = True
+    Ai = A[mask]
+    bi = b[mask].copy()
+    bi[int(np.count_nonzero(mask[:i]))] = b[i] + 1.0
+    res = solve_lp_ineq(-A[i], Ai, bi)
+    if res.status == INFEASIBLE:
+        raise GeometryError("redundancy LP infeasible on a non-empty polytope")
+    return res.status == OPTIMAL and -res.fun <= b[i] + REDUNDANT_TOL
 
 
 def contains(P: Polytope, Q: Polytope, tol: float = CONTAIN_TOL) -> bool:
     """True when ``Q ⊆ P`` up to ``tol``: ``max a_i x`` over ``Q`` is ``<= b_i + tol``
-    for every row of ``P``.  An empty ``Q`` is contained in everything."""
-    if is_empty(Q):
+    for every row of ``P``.  An empty ``Q`` (radius below ``-EMPTY_TOL``) is
+    contained in everything.  Rows of ``P`` that ``Q`` has too (same normal
+    within ``DUPLICATE_TOL``-level agreement, ``b_Q <= b_P + tol``) need no
+    LP; a Chebyshev centre of ``Q`` outside ``P`` (by more than ``tol``)
+    answers False at once."""
+    x0, r = chebyshev_ball(Q)
+    if r < -EMPTY_TOL:
         return True
-    for a, bi in zip(P.A, P.b):
-        res = solve_lp(-a, Q.A, Q.b)
+    if P.n_rows == 0:
+        return True
+    if np.isfinite(r) and np.any(P.A @ x0 > P.b + tol):
+        return False
+    todo = np.ones(P.n_rows, dtype=bool)
+    if Q.n_rows:
+        G = P.A @ Q.A.T
+        same = (G >= 1.0 - 1e3 * DUPLICATE_TOL) & (Q.b[None, :] <= P.b[:, None] + tol)
+        todo &= ~np.any(same, axis=1)
+    if not np.any(todo):
+        return True
+    if Q.n_rows == 0:
+        return False
+    QA = np.array(Q.A)
+    Qb = np.array(Q.b)
+    for i in np.flatnonzero(todo):
+        res = solve_lp_ineq(-P.A[i], QA, Qb)
         if res.status == UNBOUNDED:
             return False
         if res.status != OPTIMAL:
-            return True if res.status == INFEASIBLE else False
-        if -res.fun > bi + tol:
+            return res.status == INFEASIBLE
+        if -res.fun > P.b[i] + tol:
             return False
     return True
 
@@ -159,12 +286,16 @@ def bounding_box(P: Polytope):
         return np.full(n, np.inf), np.full(n, -np.inf)
     lo = np.empty(n)
     hi = np.empty(n)
+    if P.n_rows == 0:
+        return np.full(n, -np.inf), np.full(n, np.inf)
+    A = np.array(P.A)
+    b = np.array(P.b)
     for j in range(n):
         e = np.zeros(n)
         e[j] = 1.0
-        r = solve_lp(e, P.A, P.b)
+        r = solve_lp_ineq(e, A, b)
         lo[j] = r.fun if r.status == OPTIMAL else -np.inf
-        r = solve_lp(-e, P.A, P.b)
+        r = solve_lp_ineq(-e, A, b)
         hi[j] = -r.fun if r.status == OPTIMAL else np.inf
     return lo, hi
 

@@ -45,6 +45,24 @@ BIG : float
 LP_ITER_LIMIT : int
     Iteration limit handed to the active-set LP backend before it falls
     back to HiGHS.
+ODE_RTOL, ODE_ATOL : float
+    Relative and absolute tolerances of the ODE integrator used by
+    ``pwactl simulate`` for the continuous-time plant.
+MPQP_STEP, MPQP_MIN_STEP : float
+    Distances (parameter units) by which the mp-QP solver steps across a
+    facet of a critical region to find the neighbour: ``MPQP_STEP`` first,
+    then smaller ones down to ``MPQP_MIN_STEP`` when the region found does
+    not touch the facet.  ``MPQP_MIN_STEP`` stays ten times ``CONTAIN_TOL``.
+LICQ_TOL : float
+    An active set satisfies LICQ when the smallest eigenvalue of the Gram
+    matrix of its (unit-norm) constraint rows exceeds this.
+ACTIVE_TOL : float
+    Relative slack (and multiplier) below which a constraint counts as active
+    (strongly active) at a QP solution in the mp-QP solver: slack <=
+    ``ACTIVE_TOL * (1 + |rhs|)``.
+CROSSCHECK_TOL, SIM_CONTAIN_TOL : float
+    ``pwactl verify --samples``: agreement of the law's u with a direct QP
+    solve (relative), and the containment slack of the sampled closed loop.
 """
 
 FEAS_TOL = 1e-9
@@ -58,3 +76,47 @@ ZERO_ROW_TOL = 1e-12
 DUPLICATE_TOL = 1e-10
 BIG = 1e7
 LP_ITER_LIMIT = 2000
+
+# --- appended by the simulation engineer (pwactl/sim) ---------------------------------
+#: Relative tolerance of the ODE integrator (``solve_ivp``) in ``pwactl simulate``.
+ODE_RTOL = 1e-9
+#: Absolute tolerance of the ODE integrator in ``pwactl simulate`` (state units).
+ODE_ATOL = 1e-11
+
+# --- appended by the mp-QP engineer (pwactl/law/mpqp*.py) ------------------------------
+#: First facet-stepping distance of the mp-QP exploration (parameter units).
+MPQP_STEP = 1e-5
+#: Smallest facet-stepping distance tried (ten times CONTAIN_TOL).
+MPQP_MIN_STEP = 1e-6
+#: LICQ: smallest Gram eigenvalue of the unit-norm active constraint rows.
+LICQ_TOL = 1e-9
+#: Relative slack / multiplier threshold for "active" at a QP solution.
+ACTIVE_TOL = 1e-8
+
+# --- appended by the store/law engineer (pwactl/law/point_location.py) -------------------
+#: Absolute margin (state units) by which point location widens each region's bounding box
+#: before bucketing, so that points accepted by the ``A x <= b + CONTAIN_TOL`` test just
+#: outside a region (near sharp vertices) are never lost by the bucketing.
+LOCATE_BOX_MARGIN = 1e-6
+#: Leak ``1 - LQ_INTEGRATOR_LEAK`` of the acceleration integrator in the *design* model of the
+#: back-up LQ controller (pwactl/sim/lq.py).  The integral of an acceleration error is an
+#: uncontrollable mode at exactly z = 1 (the DC gain from torque to acceleration is zero), so the
+#: Riccati equation needs it moved inside the unit circle; the gain converges as the leak -> 0.
+LQ_INTEGRATOR_LEAK = 1e-6
+
+# --- appended by the verification engineer (pwactl/verify) -----------------------------
+#: ``pwactl verify --samples``: the law's u and a direct one-step QP solve (cvxpy + Clarabel)
+#: agree when ``max|u_law - u_qp| <= CROSSCHECK_TOL * (1 + max|u_qp|)``, or when the law's u
+#: attains the QP's optimal cost to the same relative tolerance (degenerate QPs).
+CROSSCHECK_TOL = 1e-5
+#: ``pwactl verify --samples``: containment slack (normalised-row distance) used when the
+#: sampled closed loop locates states in regions, domains and the target; looser than
+#: ``CONTAIN_TOL`` because min-time laws put successors on region boundaries and the round-off
+#: of several steps accumulates.
+SIM_CONTAIN_TOL = 1e-6
+LP_PRIMAL_TOL = 1e-6
+SAMPLE_MARGIN = 1e-5
+#: Slack when the open-loop MILP's input sequence is replayed on the discrete PWA model and
+#: its end state tested against the target (HiGHS' MIP feasibility tolerance times the big-M
+#: scale of the powertrain rows stays below it).
+MILP_REPLAY_TOL = 1e-6

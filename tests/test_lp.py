@@ -1,0 +1,97 @@
+"""The LP core agrees with HiGHS (scipy.optimize.linprog) on tiny LPs, statuses included."""
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from scipy.optimize import linprog
+
+from pwactl.geometry import lp
+from pwactl.geometry.lp import lp_counts, reset_lp_counts, solve_lp, solve_lp_ineq, solve_qp
+
+from strategies import geometry_settings
+
+
+def _highs(c, A, b):
+    res = linprog(c, A_ub=A, b_ub=b, bounds=[(None, None)] * len(c), method="highs")
+    return {0: "optimal", 2: "infeasible", 3: "unbounded"}[res.status], res
+
+
+@st.composite
+def tiny_lps(draw):
+    """Random LPs (dim <= 6, rows <= 60): feasible bounded, infeasible or unbounded."""
+    seed = draw(st.integers(0, 2**32 - 1))
+    kind = draw(st.sampled_from(["bounded", "bounded", "infeasible", "unbounded", "degenerate"]))
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 7))
+    m = int(rng.integers(n + 1, 61))
+    A = rng.standard_normal((m, n))
+    x0 = rng.standard_normal(n)
+    b = A @ x0 + rng.uniform(0.01, 2.0, m)
+    c = rng.standard_normal(n)
+    if kind == "infeasible":
+        a = rng.standard_normal(n)
+        A = np.vstack([A, a, -a])
+        b = np.concatenate([b, [a @ x0 - 1.0, -(a @ x0) - 0.5]])
+    elif kind == "unbounded":
+        A[:, 0] = np.abs(A[:, 0]) + 0.1  # -e0 is a recession direction
+        c = np.zeros(n)
+        c[0] = 1.0
+    elif kind == "degenerate":
+        # many rows through one vertex x0 and duplicated rows
+        b[: m // 2] = A[: m // 2] @ x0
+        A = np.vstack([A, A[:3]])
+        b = np.concatenate([b, b[:3]])
+    return c, A, b
+
+
+@geometry_settings(400)
+@given(tiny_lps())
+def test_lp_core_agrees_with_highs(prob):
+    c, A, b = prob
+    status, ref = _highs(c, A, b)
+    for res in (solve_lp_ineq(c, A.copy(), b.copy()), solve_lp(c, A, b)):
+        assert res.status == status
+        if status == "optimal":
+            assert res.fun == pytest.approx(ref.fun, rel=1e-6, abs=1e-6)
+            assert np.all(A @ res.x <= b + 1e-6 * (1 + np.abs(b)))
+
+
+def test_fast_path_does_not_modify_inputs_and_counts():
+    rng = np.random.default_rng(0)
+    A = rng.standard_normal((20, 4))
+    b = np.ones(20) + A @ np.zeros(4)
+    c = rng.standard_normal(4)
+    A0, b0, c0 = A.copy(), b.copy(), c.copy()
+    reset_lp_counts()
+    solve_lp_ineq(c, A, b)
+    A.setflags(write=False)  # read-only input (as Polytope arrays are) must work too
+    solve_lp_ineq(c, A, b)
+    assert np.array_equal(A, A0) and np.array_equal(b, b0) and np.array_equal(c, c0)
+    assert lp_counts().get("daqp", 0) + lp_counts().get("highs", 0) == 2
+
+
+def test_fast_path_falls_back_to_highs_when_daqp_point_is_bad(monkeypatch):
+    """A returned point violating the rows is not trusted: HiGHS re-solves."""
+    A = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, -1.0]])
+    b = np.array([1.0, 1.0, 0.0])
+    c = np.array([-1.0, -1.0])
+
+    def liar(H, c, A, bu, bl, sense, **kw):
+        return np.array([5.0, 5.0]), 0.0, 1, {"lam": np.zeros(A.shape[0])}
+
+    monkeypatch.setattr(lp, "_daqp_solve", liar)
+    reset_lp_counts()
+    res = solve_lp_ineq(c, A, b)
+    assert res.status == "optimal" and res.backend == "highs"
+    assert res.fun == pytest.approx(-2.0)
+    assert lp_counts()["highs"] == 1
+
+
+def test_qp_matches_closed_form():
+    H = np.diag([2.0, 4.0])
+    f = np.array([-2.0, -4.0])  # unconstrained optimum (1, 1)
+    res = solve_qp(H, f, A_ub=np.array([[1.0, 1.0]]), b_ub=np.array([1.0]))
+    # min (x-1)^2 + 2(y-1)^2 s.t. x + y <= 1  ->  x = 1/3, y = 2/3
+    assert res.status == "optimal"
+    assert np.allclose(res.x, [1 / 3, 2 / 3], atol=1e-6)
