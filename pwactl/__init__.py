@@ -20,4 +20,33 @@ def load_spec(path):
     return _load(path)
 
 
-__all__ = ["__version__", "load_spec"]
+def synthesize(problem, **kw):
+    """Minimum-time layers of every phase of ``problem``; see :func:`pwactl.reach.synthesize`."""
+    from pwactl.reach import synthesize as _synthesize
+
+    return _synthesize(problem, **kw)
+
+
+def verify(path, **kw):
+    """Verify the result file at ``path``; returns a report; see :func:`pwactl.verify.verify`."""
+    from pwactl.verify import verify as _verify
+
+    return _verify(path, **kw)
+
+
+def load(path):
+    """Open the result file at ``path``; returns a :class:`~pwactl.controller.Controller`."""
+    from pwactl.controller import load as _load
+
+    return _load(path)
+
+
+def simulate(path_or_controller, **kw):
+    """Closed loop of a stored controller on the continuous-time plant; returns a
+    :class:`~pwactl.sim.SimulationResult`; see :func:`pwactl.sim.simulate`."""
+    from pwactl.sim import simulate as _simulate
+
+    return _simulate(path_or_controller, **kw)
+
+
+__all__ = ["__version__", "load_spec", "load", "verify", "synthesize", "simulate"]

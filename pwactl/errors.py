@@ -8,7 +8,7 @@ runtime failure (exit 1).  Library code never calls ``sys.exit``.
 from pwactl.geometry.errors import GeometryError, SolverError
 
 __all__ = ["PwactlError", "SpecError", "ResultFileError", "CheckpointError",
-           "GeometryError", "SolverError", "Interrupted"]
+           "GeometryError", "SolverError", "Interrupted", "SimulationError"]
 
 
 class PwactlError(Exception):
@@ -52,3 +52,8 @@ class CheckpointError(PwactlError, ValueError):
 
 class Interrupted(PwactlError, RuntimeError):
     """A run was stopped by SIGTERM/SIGINT after writing a valid checkpoint (exit 75)."""
+
+
+class SimulationError(PwactlError, ValueError):
+    """A closed-loop simulation cannot run: no continuous model, a state outside every
+    mode's domain, chattering between modes, or an unusable simulation section."""

@@ -29,7 +29,7 @@ def main():
 
 
 # One module per subcommand, each exposing ``command`` (a click.Command).
-_COMMANDS = ("check",)
+_COMMANDS = ("check", "verify", "simulate", "eval", "synth", "resume", "inspect", "export", "mpqp")
 
 
 def _register():

@@ -1,0 +1,110 @@
+"""``pwactl eval OUT.h5 [--phase NAME] --points FILE.csv|-``: the law at given states, as CSV."""
+
+from __future__ import annotations
+
+import csv
+import io
+import sys
+
+import click
+import numpy as np
+
+
+class _BadInput(click.ClickException):
+    """Bad command-line input: one line on stderr, exit 2."""
+
+    exit_code = 2
+
+    def show(self, file=None):
+        click.echo(f"pwactl: error: {self.format_message()}", err=True)
+
+
+def _is_number(token: str) -> bool:
+    try:
+        float(token)
+    except ValueError:
+        return False
+    return True
+
+
+def read_points(text: str, source: str, states) -> np.ndarray:
+    """Parse CSV ``text`` into an (N, n) array of states.
+
+    The first row is a header when none of its fields is a number; it must
+    then name every state exactly once (any order, no other columns).
+    Without a header every row holds the n states in ``states`` order.
+    """
+    rows = [r for r in csv.reader(io.StringIO(text)) if r and any(f.strip() for f in r)]
+    n = len(states)
+    if not rows:
+        raise _BadInput(f"{source}: no points (expected CSV rows of {n} numbers: {', '.join(states)})")
+    order = list(range(n))
+    header = [f.strip() for f in rows[0]]
+    if not any(_is_number(f) for f in header):
+        unknown = [f for f in header if f not in states]
+        missing = [s for s in states if s not in header]
+        if unknown or missing or len(header) != n:
+            raise _BadInput(f"{source}: line 1: header must name the states {', '.join(states)} "
+                            f"(unknown: {', '.join(unknown) or '-'}; "
+                            f"missing: {', '.join(missing) or '-'})")
+        order = [header.index(s) for s in states]
+        rows, first_line = rows[1:], 2
+    else:
+        first_line = 1
+    X = np.empty((len(rows), n))
+    for i, row in enumerate(rows):
+        if len(row) != n:
+            raise _BadInput(f"{source}: line {i + first_line}: expected {n} values, got {len(row)}")
+        try:
+            X[i] = [float(row[k]) for k in order]
+        except ValueError:
+            raise _BadInput(f"{source}: line {i + first_line}: not a number in {row!r}") from None
+    if not np.all(np.isfinite(X)):
+        bad = int(np.flatnonzero(~np.all(np.isfinite(X), axis=1))[0])
+        raise _BadInput(f"{source}: line {bad + first_line}: values must be finite")
+    return X
+
+
+def write_evaluation(out, ctrl, X, res):
+    """Write states, inputs (named by ``problem.inputs``), region, layer, phase as CSV."""
+    prob = ctrl.problem
+    w = csv.writer(out, lineterminator="\n")
+    w.writerow(list(prob.states) + list(prob.inputs) + ["region", "layer", "phase"])
+    for i in range(X.shape[0]):
+        ph = int(res.phase[i])
+        w.writerow([repr(float(v)) for v in X[i]] + [repr(float(v)) for v in res.u[i]]
+                   + [int(res.region[i]), int(res.layer[i]), ctrl.phase_names[ph] if ph >= 0 else ""])
+
+
+@click.command("eval")
+@click.argument("result", type=click.Path(dir_okay=False))
+@click.option("--phase", "phase", default=None, metavar="NAME",
+              help="Evaluate this phase's law (default: the first phase, in spec order, whose law "
+                   "contains the state).")
+@click.option("--points", "points", required=True, metavar="FILE.csv|-",
+              help="CSV of states (header of state names, or plain rows of numbers); - reads stdin.")
+def command(result, phase, points):
+    """Evaluate the explicit law of RESULT at the states in --points; CSV on stdout.
+
+    Columns: the states, the inputs, region (-1 outside), layer (-1 outside),
+    phase (empty outside).  Inputs are nan outside the controllable set.
+    """
+    from pwactl import load
+
+    ctrl = load(result)
+    if phase is not None and phase not in ctrl.laws:
+        raise _BadInput(f"--phase: no law for phase {phase!r} in {result}; phases: "
+                        f"{', '.join(ctrl.phase_names) or '(none)'}")
+    if points == "-":
+        text, source = sys.stdin.read(), "<stdin>"
+    else:
+        try:
+            with open(points, encoding="utf-8") as fh:
+                text, source = fh.read(), points
+        except OSError as exc:
+            raise _BadInput(f"--points: cannot read {points}: {exc.strerror}") from None
+        except UnicodeDecodeError:
+            raise _BadInput(f"--points: {points} is not a UTF-8 text file") from None
+    X = read_points(text, source, ctrl.problem.states)
+    res = ctrl.evaluate(X, phase=phase)
+    write_evaluation(click.get_text_stream("stdout"), ctrl, X, res)

@@ -1,0 +1,26 @@
+"""``pwactl resume RUN_DIR``: continue an interrupted ``pwactl synth`` and write its result."""
+
+from __future__ import annotations
+
+import click
+
+from .synth import finish, run_or_exit
+
+
+@click.command("resume")
+@click.argument("run_dir", type=click.Path(file_okay=False))
+@click.option("--workers", type=click.IntRange(min=1),
+              help="Local worker processes (default: all cores).")
+@click.option("--scheduler", metavar="ADDRESS", help="dask.distributed scheduler address.")
+@click.pass_context
+def command(ctx, run_dir, workers, scheduler):
+    """Continue the run in RUN_DIR (same spec, same settings) and write its result file."""
+    from pwactl.errors import CheckpointError
+    from pwactl.reach import resume
+
+    result, manifest = run_or_exit(ctx, lambda: resume(run_dir, workers=workers,
+                                                       scheduler=scheduler, progress=True))
+    out = manifest.get("settings", {}).get("out")
+    if not out:
+        raise CheckpointError(f"{run_dir}: the manifest names no result file")
+    finish(result, out)

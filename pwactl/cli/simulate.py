@@ -1,0 +1,104 @@
+"""``pwactl simulate OUT.h5``: the closed loop on the continuous-time plant (the paper's Fig. 3).
+
+Prints the events (controller switches, mode switches, targets reached), the metrics of
+the supervisor and of the two baselines (LQ alone, the "existing strategy"), and the
+open-loop minimum-time lower limit.  ``--sweep`` runs the robustness cases instead.
+"""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+from pwactl.errors import SimulationError
+
+
+def _floats(text, what):
+    try:
+        return [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise SimulationError(f"{what}: expected comma-separated numbers, got {text!r}") from None
+
+
+def _fmt(v, unit=""):
+    return "-" if v is None else f"{v:.4g}{unit}"
+
+
+def _print_run(res, baselines):
+    pb = res.problem
+    click.echo(f"{pb.name}: {res.strategy} from x0 = "
+               f"[{', '.join(f'{v:.6g}' for v in res.scenario.x0)}], "
+               f"request {res.scenario.a_ref:g}, {res.scenario.t_end:g} s")
+    click.echo("events:")
+    for e in res.events:
+        if e["kind"] == "controller":
+            click.echo(f"  {e['t']:8.4f} s  controller {e['from'] or '(start)'} -> {e['to']}")
+        elif e["kind"] == "mode":
+            click.echo(f"  {e['t']:8.4f} s  mode {e['from']} -> {e['to']} "
+                       f"(facet rate {e['facet_rate']:.4g})")
+        else:
+            click.echo(f"  {e['t']:8.4f} s  target of {e['phase']} reached")
+    ol = res.open_loop.times if res.open_loop is not None else {}
+    click.echo("target reached [s]:  " + "  ".join(
+        f"{p} {_fmt(res.metrics['target_times'][p])} (open-loop optimum {_fmt(ol.get(p))})"
+        for p in res.scenario.phase_names))
+    click.echo(f"{'strategy':<12}{'traverse':>10}{'contact':>10}{'rel.speed':>11}{'jerk':>10}"
+               f"{'peak T_s':>10}{'overshoot':>11}")
+    for r in (res, *baselines):
+        m = r.metrics
+        click.echo(f"{r.strategy:<12}{_fmt(m['traverse_time']):>10}{_fmt(m['contact_time']):>10}"
+                   f"{_fmt(m['relative_speed_at_contact']):>11}{_fmt(m['jerk_at_contact']):>10}"
+                   f"{_fmt(m['peak_shaft_torque']):>10}{_fmt(m['acceleration_overshoot']):>11}")
+
+
+@click.command("simulate")
+@click.argument("result", type=click.Path(dir_okay=False))
+@click.option("--x0", "x0_text", help="Initial state, comma-separated (default: the spec's).")
+@click.option("--t-end", type=float, help="Duration [s] (default: the spec's).")
+@click.option("--strategy", type=click.Choice(["supervisor", "lq", "existing"]),
+              default="supervisor", show_default=True, help="Closed loop to run.")
+@click.option("--plot", "plot_path", type=click.Path(dir_okay=False),
+              help="Write the three-panel figure (or, with --sweep, the sweep plot).")
+@click.option("--csv", "csv_path", type=click.Path(dir_okay=False), help="Write the dense trace as CSV.")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+@click.option("--sweep", is_flag=True,
+              help="Robustness sweep: k, J_l, alpha ±20 %, one-sample delay, initial speeds.")
+@click.option("--no-open-loop", is_flag=True, help="Skip the open-loop MILP lower limit.")
+def command(result, x0_text, t_end, strategy, plot_path, csv_path, as_json, sweep, no_open_loop):
+    """Simulate the controller in RESULT on the continuous-time plant."""
+    import pwactl
+    from pwactl.sim import run_sweep, simulate
+
+    ctrl = pwactl.load(result)
+    x0 = _floats(x0_text, "--x0") if x0_text else None
+    if sweep:
+        from pwactl.sim.figure import plot_sweep
+        rows = run_sweep(ctrl.problem, ctrl, t_end=t_end)
+        if plot_path:
+            plot_sweep(rows, plot_path)
+        if as_json:
+            click.echo(json.dumps({"cases": rows}, indent=2))
+            return
+        click.echo(f"{'case':<28}{'success':>8}{'traverse':>10}{'contact':>10}{'jerk':>10}")
+        for r in rows:
+            click.echo(f"{r['case']:<28}{'yes' if r['success'] else 'no':>8}"
+                       f"{_fmt(r['traverse_time']):>10}{_fmt(r['contact_time']):>10}"
+                       f"{_fmt(r['jerk_at_contact']):>10}")
+        n_ok = sum(r["success"] for r in rows)
+        click.echo(f"success rate: {n_ok}/{len(rows)}")
+        return
+    res = simulate(ctrl, strategy=strategy, x0=x0, t_end=t_end, open_loop=not no_open_loop)
+    baselines = [simulate(ctrl, strategy=s, x0=x0, t_end=t_end, open_loop=False)
+                 for s in ("lq", "existing") if s != strategy]
+    if csv_path:
+        res.write_csv(csv_path)
+    if plot_path:
+        from pwactl.sim.figure import plot_tip_in
+        plot_tip_in(res, plot_path, baselines)
+    if as_json:
+        out = res.summary()
+        out["baselines"] = {b.strategy: b.metrics for b in baselines}
+        click.echo(json.dumps(out, indent=2))
+    else:
+        _print_run(res, baselines)

@@ -1,0 +1,71 @@
+"""``pwactl synth SPEC -o OUT.h5``: synthesize every phase, compute the law, write the result."""
+
+from __future__ import annotations
+
+import sys
+
+import click
+
+#: Exit code of a run stopped by SIGTERM/SIGINT with a valid checkpoint (EX_TEMPFAIL).
+EXIT_INTERRUPTED = 75
+
+
+def finish(result, out, echo_table=True):
+    """Compute the explicit law of every phase, write ``out`` and print the diagnostics table."""
+    from pwactl.law.region_law import explicit_law
+    from pwactl.reach import format_table
+    from pwactl.store.writer import write_result
+
+    laws = {}
+    for ph in result.phases:
+        click.echo(f"law of phase {ph.phase}: {ph.n_regions} pieces ...", err=True)
+        laws[ph.phase] = explicit_law(result.problem, ph)
+        click.echo(f"law of phase {ph.phase}: {len(laws[ph.phase])} regions", err=True)
+    write_result(out, result, laws)
+    if echo_table:
+        click.echo(format_table(result))
+    click.echo(f"wrote {out}")
+
+
+def run_or_exit(ctx, fn):
+    """Run ``fn``; on :class:`~pwactl.errors.Interrupted` print the resume hint and exit 75."""
+    from pwactl.errors import Interrupted
+
+    try:
+        return fn()
+    except Interrupted as exc:
+        click.echo(f"pwactl: {exc}", err=True)
+        sys.stderr.flush()
+        ctx.exit(EXIT_INTERRUPTED)
+
+
+@click.command("synth")
+@click.argument("spec", type=click.Path(dir_okay=False))
+@click.option("-o", "--output", "out", required=True, type=click.Path(dir_okay=False),
+              help="Result file (HDF5) to write.")
+@click.option("--run-dir", type=click.Path(file_okay=False),
+              help="Checkpoint directory (default: OUT + '.run').")
+@click.option("--max-steps", type=click.IntRange(min=0), help="Override every phase's max_steps.")
+@click.option("--max-regions", type=click.IntRange(min=1),
+              help="Override every phase's max_regions (regions per phase).")
+@click.option("--time-limit", type=click.FloatRange(min=0),
+              help="Wall-time budget of the whole run in seconds (counted across resumes).")
+@click.option("--checkpoint-every", type=click.FloatRange(min=0), default=300.0,
+              show_default=True, help="Seconds between checkpoints inside a long step.")
+@click.option("--workers", type=click.IntRange(min=1),
+              help="Local worker processes (default: all cores).")
+@click.option("--scheduler", metavar="ADDRESS", help="dask.distributed scheduler address.")
+@click.pass_context
+def command(ctx, spec, out, run_dir, max_steps, max_regions, time_limit, checkpoint_every,
+            workers, scheduler):
+    """Synthesize the minimum-time layers of every phase of SPEC, then the explicit law."""
+    from pwactl import load_spec
+    from pwactl.reach import synthesize
+
+    problem = load_spec(spec)
+    run_dir = run_dir or f"{out}.run"
+    result = run_or_exit(ctx, lambda: synthesize(
+        problem, max_steps=max_steps, max_regions=max_regions, time_limit=time_limit,
+        workers=workers, scheduler=scheduler, run_dir=run_dir,
+        checkpoint_every=checkpoint_every, progress=True, out=out))
+    finish(result, out)

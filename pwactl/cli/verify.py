@@ -1,0 +1,60 @@
+"""``pwactl verify OUT.h5``: check what a result file claims, from the file alone.
+
+Exit 0 when every check passes, 1 when any fails (failing region ids and
+witness points are printed), 2 when the file is unusable.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import click
+
+from pwactl.verify import Progress, verify
+
+
+def _write_json(path, text):
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent or ".")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text + "\n")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+@click.command("verify")
+@click.argument("result", type=click.Path(dir_okay=False))
+@click.option("--samples", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Random states per phase for the sampled cross-checks (closed loop, QP).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the samples.")
+@click.option("--json", "json_file", type=click.Path(dir_okay=False),
+              help="Also write the report as JSON to this file ('-' for stdout).")
+@click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Worker processes for the per-region checks.")
+@click.option("--quiet", is_flag=True, help="No progress output.")
+def command(result, samples, seed, json_file, workers, quiet):
+    """Verify RESULT (a pwactl result file) with exact LP checks over whole regions.
+
+    Checks per phase: stored model = compiled stored spec; regions non-empty and
+    full-dimensional, inside their mode's domain and the state constraints;
+    input and mixed constraints under the law; one-step decrease into lower
+    layers / the target; coverage of the stored layers (no holes); overlaps and
+    layer order; hand-over to the next phase; the reported volume.  With
+    --samples N also a simulated closed loop and a direct QP cross-check.
+    """
+    report = verify(result, samples=samples, workers=workers, seed=seed,
+                    progress=Progress(enabled=not quiet, stream=sys.stderr))
+    if json_file == "-":
+        click.echo(report.to_json())
+    else:
+        click.echo(report.table())
+        if json_file:
+            _write_json(json_file, report.to_json())
+    click.get_current_context().exit(0 if report.passed else 1)

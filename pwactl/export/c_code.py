@@ -1,0 +1,304 @@
+"""Generation of self-contained C99 controller code from explicit laws.
+
+The generated ``.c`` / ``.h`` pair depends on nothing but ``<stdint.h>``, uses
+no dynamic memory and no global mutable state (re-entrant).  Per phase it has
+
+- ``int pwactl_eval[_PHASE](const double x[PWACTL_N], double u[PWACTL_M])``:
+  binary search tree (:mod:`pwactl.export.search_tree`), returns the region
+  index (ascending layer order, as in the result file) or ``-1`` outside the
+  controllable set; ``u`` is written only when the return value is ``>= 0``
+  (left untouched otherwise).  A state with a NaN component is outside.
+- ``int pwactl_eval[_PHASE]_sequential(...)``: the same answer by plain
+  first-hit search over all regions (for comparison and as a reference);
+- ``int pwactl_layer[_PHASE](int region)``: steps to the target of a region.
+
+Naming: with one phase (or ``phase=`` given) the functions carry no suffix;
+exporting several phases at once suffixes every function with the phase name
+(made a C identifier).  Point test: ``x`` is in region ``r`` when every row
+satisfies ``a'x - b <= PWACTL_TOL`` with ``PWACTL_TOL = CONTAIN_TOL``, exactly
+as :meth:`pwactl.geometry.polytope.Polytope.contains_points`.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from pwactl.geometry.tolerances import CONTAIN_TOL, MIN_RADIUS
+
+from .float32 import FLOAT32_UNIT, round_box_outward, round_law_float32
+from .search_tree import SearchTree
+from .tree_builder import build_search_tree
+
+__all__ = ["PhaseExport", "prepare_phase", "generate_c"]
+
+
+@dataclass(frozen=True, eq=False)
+class PhaseExport:
+    """One phase ready for code generation: the (possibly float32-rounded) law and its tree."""
+
+    name: str
+    symbol: str
+    law: object
+    tree: SearchTree
+    float32: bool
+
+
+def c_identifier(name: str) -> str:
+    """A C identifier made of ``name`` (other characters become ``_``)."""
+    s = re.sub(r"[^0-9A-Za-z_]", "_", name)
+    return s if s and not s[0].isdigit() else "p_" + s
+
+
+def prepare_phase(name, law, float32=False, **tree_options) -> PhaseExport:
+    """Round (optionally) and build the search tree of one phase's law."""
+    if float32:
+        law = round_law_float32(law)
+    tree = build_search_tree(law, **tree_options)
+    if float32:
+        lo, hi = round_box_outward(tree.box_lo, tree.box_hi)
+        tree = replace(tree, box_lo=lo, box_hi=hi)
+    return PhaseExport(name=name, symbol=c_identifier(name), law=law, tree=tree, float32=float32)
+
+
+def _index_type(values, signed=False):
+    v = np.asarray(values, dtype=np.int64)
+    lo, hi = (int(v.min()), int(v.max())) if v.size else (0, 0)
+    if signed:
+        return ("int16_t", 2) if -32768 <= lo and hi <= 32767 else ("int32_t", 4)
+    return ("uint16_t", 2) if hi <= 65535 else ("uint32_t", 4)
+
+
+def _fmt(v, as_float):
+    if as_float:
+        return [f"{float(np.float32(x))!r}f" if np.isfinite(x) else "0.0f" for x in v]
+    return [repr(float(x)) for x in v]
+
+
+class _Tables:
+    def __init__(self, scalar):
+        self.scalar = scalar
+        self.parts = []
+        self.bytes = 0
+
+    def array(self, name, values, ctype=None, size=None, comment=""):
+        values = np.asarray(values).reshape(-1)
+        if ctype is None:
+            items = _fmt(values, self.scalar == "float")
+            ctype, size = self.scalar, 4 if self.scalar == "float" else 8
+        else:
+            items = [str(int(x)) for x in values]
+        if not items:  # C forbids empty arrays: one unused element
+            items = ["0"]
+            comment = (comment + " " if comment else "") + "(empty; one unused element)"
+        self.bytes += size * len(items)
+        lines = []
+        for s in range(0, len(items), 8):
+            lines.append("    " + ", ".join(items[s:s + 8]) + ",")
+        c = f"/* {comment} */\n" if comment else ""
+        self.parts.append(f"{c}static const {ctype} {name}[{len(items)}] = {{\n"
+                          + "\n".join(lines) + "\n};\n")
+
+
+def _phase_code(p: PhaseExport, suffix: str, scalar: str):
+    """Tables and functions of one phase; returns (code, table bytes)."""
+    t, law, pool, s = p.tree, p.law, p.tree.pool, p.symbol
+    T = _Tables(scalar)
+    n = t.dim
+    hp = np.hstack([pool.a, pool.b[:, None]]) if pool.count else np.zeros((0, n + 1))
+    T.array(f"{s}_hp", hp, comment=f"{pool.count} hyperplanes: a[0..N-1], b (a'x <= b)")
+    rt, rs = _index_type(pool.refs)
+    T.array(f"{s}_reg_ref", pool.refs, rt, rs, "region rows: 2*h + flip; flip: -(a'x - b) <= 0")
+    ot, os_ = _index_type(pool.offsets)
+    T.array(f"{s}_reg_off", pool.offsets, ot, os_, "region r: reg_ref[reg_off[r] .. reg_off[r+1]-1]")
+    T.array(f"{s}_F", law.F, comment="u = F[r] x + G[r]; F[r] is M x N row-major")
+    T.array(f"{s}_G", law.G)
+    lt, ls = _index_type(law.layer, signed=True)
+    T.array(f"{s}_layer", law.layer, lt, ls, "layer (steps to the target) of each region")
+    T.array(f"{s}_box", np.concatenate([t.box_lo, t.box_hi]), comment="root box: lo[N], hi[N]")
+    pt, ps = _index_type(t.node_plane)
+    T.array(f"{s}_node_plane", t.node_plane, pt, ps, "node -> hyperplane; a'x <= b goes left")
+    ct, cs = _index_type(t.node_child, signed=True)
+    T.array(f"{s}_node_child", t.node_child, ct, cs, "left, right: >= 0 node, < 0 leaf (-c-1)")
+    lot, los = _index_type(t.leaf_offsets)
+    T.array(f"{s}_leaf_off", t.leaf_offsets, lot, los, "leaf l: entries leaf_off[l] .. leaf_off[l+1]-1")
+    ert, ers = _index_type(t.entry_region)
+    T.array(f"{s}_ent_region", t.entry_region, ert, ers, "candidate regions per leaf, ascending")
+    rows_max = int(np.diff(pool.offsets).max(initial=0))
+    mt, ms = next((c, b) for lim, c, b in ((8, "uint8_t", 1), (16, "uint16_t", 2),
+                                           (32, "uint32_t", 4), (10 ** 9, "uint64_t", 8))
+                  if rows_max <= lim)
+    T.array(f"{s}_ent_mask", t.entry_mask, mt, ms,
+            "bit k: test row k of the region (others hold on the leaf cell); rows >= 64 always")
+    R = len(law)
+    m = law.G.shape[1]
+    fn = f"pwactl_eval{suffix}"
+    code = f"""
+/* ======== phase "{p.name}": {R} regions ======== */
+{''.join(T.parts)}
+static double {s}_plane(unsigned long h, const double x[PWACTL_N])
+{{
+    const {scalar} *a = &{s}_hp[h * (PWACTL_N + 1)];
+    double v = 0.0;
+    int j;
+    for (j = 0; j < PWACTL_N; ++j)
+        v += (double)a[j] * x[j];
+    return v - (double)a[PWACTL_N];
+}}
+
+/* 1 when the rows of region r selected by mask hold: s (a'x - b) <= PWACTL_TOL (NaN fails). */
+static int {s}_hold(int r, {mt} mask, const double x[PWACTL_N])
+{{
+    unsigned long k, first = {s}_reg_off[r], count = {s}_reg_off[r + 1] - first;
+    for (k = 0; k < count; ++k) {{
+        unsigned long ref;
+        double v;
+        if (k < {8 * ms} && !((mask >> k) & 1u))
+            continue;
+        ref = {s}_reg_ref[first + k];
+        v = {s}_plane(ref >> 1, x);
+        if (ref & 1u)
+            v = -v;
+        if (!(v <= PWACTL_TOL))
+            return 0;
+    }}
+    return 1;
+}}
+
+static int {s}_apply(int r, const double x[PWACTL_N], double u[PWACTL_M])
+{{
+    const {scalar} *F = &{s}_F[(unsigned long)r * PWACTL_M * PWACTL_N];
+    int i, j;
+    for (i = 0; i < PWACTL_M; ++i) {{
+        double v = (double){s}_G[(unsigned long)r * PWACTL_M + i];
+        for (j = 0; j < PWACTL_N; ++j)
+            v += (double)F[i * PWACTL_N + j] * x[j];
+        u[i] = v;
+    }}
+    return r;
+}}
+
+int {fn}(const double x[PWACTL_N], double u[PWACTL_M])
+{{
+    long c = {int(t.root)};
+    unsigned long e, last;
+    int j;
+    for (j = 0; j < PWACTL_N; ++j)
+        if (!(x[j] >= (double){s}_box[j] && x[j] <= (double){s}_box[PWACTL_N + j]))
+            return -1;
+    while (c >= 0)
+        c = {s}_node_child[2 * c + ({s}_plane({s}_node_plane[c], x) > 0.0)];
+    c = -c - 1;
+    last = {s}_leaf_off[c + 1];
+    for (e = {s}_leaf_off[c]; e < last; ++e)
+        if ({s}_hold((int){s}_ent_region[e], {s}_ent_mask[e], x))
+            return {s}_apply((int){s}_ent_region[e], x, u);
+    return -1;
+}}
+
+int {fn}_sequential(const double x[PWACTL_N], double u[PWACTL_M])
+{{
+    int r;
+    for (r = 0; r < {R}; ++r)
+        if ({s}_hold(r, ({mt})~({mt})0, x))
+            return {s}_apply(r, x, u);
+    return -1;
+}}
+
+int pwactl_layer{suffix}(int region)
+{{
+    return (region >= 0 && region < {R}) ? (int){s}_layer[region] : -1;
+}}
+"""
+    assert m >= 1
+    return code, T.bytes
+
+
+def generate_c(phases, spec_hash="", header_name="pwactl_controller", state_names=None,
+               input_names=None, version="", suffixed=None):
+    """C header and source text for ``phases`` (a list of :class:`PhaseExport`).
+
+    Parameters
+    ----------
+    phases : list of PhaseExport
+        All of one problem (same state and input dimension).
+    suffixed : bool, optional
+        Suffix the function names with the phase name; default: when more
+        than one phase is exported.
+
+    Returns
+    -------
+    header, source : str
+    table_bytes : dict
+        Bytes of the static tables per phase name.
+    """
+    if not phases:
+        raise ValueError("nothing to export: no phase")
+    n = phases[0].tree.dim
+    m = phases[0].law.G.shape[1]
+    if any(p.tree.dim != n or p.law.G.shape[1] != m for p in phases):
+        raise ValueError("all exported phases must have the same state and input dimension")
+    suffixed = len(phases) > 1 if suffixed is None else suffixed
+    symbols = [p.symbol for p in phases]
+    if len(set(symbols)) != len(symbols):
+        raise ValueError(f"phase names collide as C identifiers: {symbols}")
+    f32 = phases[0].float32
+    scalar = "float" if f32 else "double"
+    guard = c_identifier(header_name).upper() + "_H"
+    codes, table_bytes, summary, protos = [], {}, [], []
+    for p in phases:
+        suffix = "_" + p.symbol if suffixed else ""
+        code, nbytes = _phase_code(p, suffix, scalar)
+        codes.append(code)
+        table_bytes[p.name] = nbytes
+        st = p.tree.stats()
+        summary.append(
+            f" * phase \"{p.name}\": pwactl_eval{suffix}: {st.regions} regions, "
+            f"{int(p.tree.pool.refs.size)} region rows,\n"
+            f" *   {st.hyperplanes} distinct hyperplanes; tree: {st.nodes} nodes, {st.leaves} leaves, "
+            f"depth {st.depth},\n"
+            f" *   hyperplane evaluations per call: worst {st.worst_evaluations}, mean over leaves "
+            f"{st.mean_evaluations:.1f} (+ {2 * n} box comparisons);\n"
+            f" *   static tables {nbytes} bytes.")
+        protos.append(f"int pwactl_eval{suffix}(const double x[PWACTL_N], double u[PWACTL_M]);\n"
+                      f"int pwactl_eval{suffix}_sequential(const double x[PWACTL_N], "
+                      f"double u[PWACTL_M]);\n"
+                      f"int pwactl_layer{suffix}(int region);\n")
+    names = ""
+    if state_names:
+        names += f" * x = ({', '.join(state_names)})\n"
+    if input_names:
+        names += f" * u = ({', '.join(input_names)})\n"
+    if f32:
+        prec = (" * Tables are float (--float32), arithmetic is double.  This is exactly the\n"
+                " * controller of the law with every table entry rounded to float32: a row test\n"
+                f" * a'x - b moves by at most 2^-24 (|x|_2 + |b|) = {FLOAT32_UNIT:.3g} (|x|_2 + |b|), and\n"
+                " * |u_i - u_i(double)| <= (2^-24 + (N+2) 2^-53) (sum_j |F_ij x_j| + |G_i|).\n")
+    else:
+        prec = " * Tables and arithmetic are double.\n"
+    head = (f"/* {header_name} -- explicit minimum-time controller exported by pwactl {version}.\n"
+            f" * Generated file: do not edit.  C99, no dependencies beyond <stdint.h>,\n"
+            f" * no dynamic allocation, no mutable state (re-entrant).\n"
+            f" *\n * spec hash: {spec_hash or '(unknown)'}\n"
+            f" * N = {n} states, M = {m} inputs\n{names}"
+            + "\n".join(summary) + "\n *\n"
+            " * pwactl_eval*(x, u): region index (regions in ascending layer order, as in the\n"
+            " * result file; where regions of different layers overlap the lowest layer wins)\n"
+            " * or -1 when x is outside the controllable set (or has a NaN component).\n"
+            " * u = F[r] x + G[r] is written only when the result is >= 0; on -1 u is untouched.\n"
+            " * *_sequential: the same by first-hit search over all regions (reference).\n"
+            f" * x is in region r when every row has a'x - b <= PWACTL_TOL = {CONTAIN_TOL!r}\n"
+            " * (pwactl.geometry.tolerances.CONTAIN_TOL).  The tree returns exactly what the\n"
+            " * sequential search returns for every x farther than 2 MIN_RADIUS\n"
+            f" * = {2 * MIN_RADIUS!r} from the splitting hyperplanes on its path; closer to one it\n"
+            " * may return another region containing x, or -1 if x's regions reach less than\n"
+            " * that distance across the hyperplane.\n" + prec + " */\n")
+    header = (head + f"#ifndef {guard}\n#define {guard}\n\n"
+              f"#define PWACTL_N {n}\n#define PWACTL_M {m}\n\n"
+              "#ifdef __cplusplus\nextern \"C\" {\n#endif\n\n" + "".join(protos)
+              + "\n#ifdef __cplusplus\n}\n#endif\n\n#endif\n")
+    source = (head + f"#include <stdint.h>\n#include \"{header_name}.h\"\n\n"
+              f"#define PWACTL_TOL {CONTAIN_TOL!r}\n" + "".join(codes))
+    return header, source, table_bytes

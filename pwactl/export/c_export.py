@@ -1,0 +1,87 @@
+"""Writing the exported C controller for the laws of a result file (``pwactl export``)."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from pwactl.errors import PwactlError
+
+from .c_code import generate_c, prepare_phase
+
+__all__ = ["ExportResult", "export_c", "HEADER_NAME"]
+
+HEADER_NAME = "pwactl_controller"
+
+
+@dataclass(frozen=True)
+class ExportResult:
+    """What :func:`export_c` wrote.
+
+    Attributes
+    ----------
+    header, source : pathlib.Path
+    phases : dict
+        Per phase name: ``{"function", "tree" (TreeStats.as_dict()), "table_bytes",
+        "build_seconds", "lps", "box_lo", "box_hi"}`` (the root box of the tree).
+    """
+
+    header: Path
+    source: Path
+    phases: dict
+
+
+def _write(path: Path, text: str):
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def export_c(laws, out_dir, phase=None, float32=False, spec_hash="", state_names=None,
+             input_names=None, version="", **tree_options) -> ExportResult:
+    """Generate ``pwactl_controller.h`` / ``.c`` in ``out_dir`` for ``laws``.
+
+    Parameters
+    ----------
+    laws : dict[str, PiecewiseAffineLaw]
+        Phase name -> law (``ctrl.laws``).
+    out_dir : path
+        Created if missing; files are written under a temporary name and
+        renamed into place.
+    phase : str, optional
+        Export only this phase, with unsuffixed function names.  Without it,
+        a single phase gets unsuffixed names and several phases get one
+        suffixed set of functions each (``pwactl_eval_<phase>``).
+    float32 : bool
+        Store tables as ``float`` (see :mod:`pwactl.export.float32`).
+    tree_options
+        Passed to :func:`pwactl.export.tree_builder.build_search_tree`.
+    """
+    if phase is not None:
+        if phase not in laws:
+            raise PwactlError(f"--phase: unknown phase {phase!r}; phases are "
+                              f"{', '.join(laws) or '(none)'}")
+        names = [phase]
+    else:
+        names = list(laws)
+    if not names:
+        raise PwactlError("the result file holds no law to export")
+    prepared = [prepare_phase(name, laws[name], float32=float32, **tree_options) for name in names]
+    header, source, nbytes = generate_c(prepared, spec_hash=spec_hash, header_name=HEADER_NAME,
+                                        state_names=state_names, input_names=input_names,
+                                        version=version)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    h, c = out / f"{HEADER_NAME}.h", out / f"{HEADER_NAME}.c"
+    _write(h, header)
+    _write(c, source)
+    suffixed = len(prepared) > 1
+    info = {}
+    for p in prepared:
+        info[p.name] = {"function": "pwactl_eval" + ("_" + p.symbol if suffixed else ""),
+                        "tree": p.tree.stats().as_dict(), "table_bytes": nbytes[p.name],
+                        "build_seconds": p.tree.build_info["seconds"],
+                        "lps": p.tree.build_info["lps"],
+                        "box_lo": p.tree.box_lo.tolist(), "box_hi": p.tree.box_hi.tolist()}
+    return ExportResult(header=h, source=c, phases=info)

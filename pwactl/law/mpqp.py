@@ -1,0 +1,221 @@
+"""Multi-parametric quadratic programming (mp-QP) by geometric facet exploration.
+
+Problem::
+
+    min_z  ½ z'Hz + (f + Fθ)'z   s.t.   A z <= b + Bθ,   θ ∈ Θ,      H positive definite.
+
+Algorithm
+---------
+Start from a point in the interior of the feasible parameter set, find the
+critical region around it, and explore: for each facet of a region, take a
+point ``p`` in the facet's relative interior, step a small distance across it,
+solve the QP there (DAQP) and take its optimal active set; the region of that
+active set is the neighbour.  A facet is *certified* shared in full with its
+neighbour, without LPs, when it is a simple facet (one row of the unreduced
+description) of a multiplier ``λ_j`` or a constraint ``i`` and the neighbour's
+active set is ``𝒜 \\ {j}`` or ``𝒜 ∪ {i}`` (on that hyperplane both active sets
+give the same KKT point, so the two regions' facets coincide).  Otherwise the
+part of the facet the neighbour covers is cut away by LPs and the rest explored
+again, so the result has no holes even where the facet-to-facet property fails.
+
+Degeneracy
+----------
+* weakly active constraints / LICQ violations at the QP solution: when DAQP's
+  working set does not give a full-dimensional region containing the point,
+  LICQ subsets of the primal active set are tried (cheap KKT filter first);
+* lower-dimensional regions are never accepted (Chebyshev radius must exceed
+  ``MIN_RADIUS``);
+* two full-dimensional regions can only overlap when both are degenerate (an
+  inactive constraint active, or a multiplier zero, on the whole region); such
+  regions are checked against each other and overlaps are cut away, leaving
+  convex pieces with the same law.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter, deque
+from dataclasses import dataclass, field
+from itertools import combinations
+
+import numpy as np
+
+from pwactl.geometry.lp import INFEASIBLE, OPTIMAL, solve_lp, solve_qp
+from pwactl.geometry.polytope import Polytope
+from pwactl.geometry.tolerances import (ACTIVE_TOL, BIG, CONTAIN_TOL, FEAS_TOL, MIN_RADIUS,
+                                        MPQP_MIN_STEP, MPQP_STEP)
+from pwactl.geometry.errors import GeometryError
+
+from .mpqp_explore import Explorer
+from .mpqp_regions import MPQPData
+
+__all__ = ["CriticalRegion", "MPQPSolution", "solve_mpqp", "validate_mpqp"]
+
+
+@dataclass(frozen=True, eq=False)
+class CriticalRegion:
+    """One critical region: on ``polytope`` the optimiser is ``z = K θ + k``.
+
+    Attributes
+    ----------
+    polytope : Polytope
+        Minimal H-representation in θ (unit rows).
+    K : numpy.ndarray, shape (nz, nθ)
+    k : numpy.ndarray, shape (nz,)
+    active : tuple of int
+        Indices of the constraints (rows of ``A``) active on the region.
+    Vq, Vl, Vc : numpy.ndarray, numpy.ndarray, float
+        Optimal value ``V(θ) = θ' Vq θ + Vl' θ + Vc`` (no factor ½; ``Vq`` symmetric).
+    """
+
+    polytope: Polytope
+    K: np.ndarray
+    k: np.ndarray
+    active: tuple
+    Vq: np.ndarray
+    Vl: np.ndarray
+    Vc: float
+
+    def value(self, theta):
+        """Optimal value at θ (one point)."""
+        t = np.asarray(theta, dtype=np.float64)
+        return float(t @ self.Vq @ t + self.Vl @ t + self.Vc)
+
+
+@dataclass(frozen=True, eq=False)
+class MPQPSolution:
+    """Explicit solution of an mp-QP.
+
+    Attributes
+    ----------
+    regions : list of CriticalRegion
+        Full-dimensional regions; interiors pairwise disjoint, union = the
+        feasible parameter set (up to sets thinner than ``MIN_RADIUS``).
+    counters : dict
+        ``lps``, ``qps``, ``regions_explored`` (candidate regions built),
+        ``active_sets_tried``, ``facets``, ``facet_steps``, ``certified_facets``,
+        ``lower_dim``, ``licq_rejected``, ``overlaps_cut``, ``unresolved_facets``, ...
+    seconds : float
+        Wall time of the solve.
+    nz, ntheta : int
+    """
+
+    regions: list
+    counters: dict
+    seconds: float
+    nz: int
+    ntheta: int
+
+    def locate(self, theta, tol=CONTAIN_TOL) -> int:
+        """Index of the first region containing θ, or -1."""
+        t = np.asarray(theta, dtype=np.float64).reshape(-1)
+        for i, r in enumerate(self.regions):
+            if r.polytope.contains_point(t, tol):
+                return i
+        return -1
+
+    def optimizer(self, theta):
+        """``z*(θ)`` from the explicit solution (NaN outside the feasible set)."""
+        t = np.asarray(theta, dtype=np.float64).reshape(-1)
+        i = self.locate(t)
+        if i < 0:
+            return np.full(self.nz, np.nan)
+        r = self.regions[i]
+        return r.K @ t + r.k
+
+
+def validate_mpqp(H, f, F, A, b, B, theta_set):
+    """Check shapes, finiteness and positive definiteness; return float64 arrays.
+
+    Raises
+    ------
+    ValueError
+        With a message naming the offending argument.
+    """
+    H = np.atleast_2d(np.asarray(H, dtype=np.float64))
+    nz = H.shape[0]
+    if H.ndim != 2 or H.shape != (nz, nz):
+        raise ValueError(f"H must be square, got shape {H.shape}")
+    if not isinstance(theta_set, Polytope):
+        raise ValueError("theta_set must be a Polytope")
+    nth = theta_set.dim
+    f = np.asarray(f, dtype=np.float64).reshape(-1)
+    F = np.asarray(F, dtype=np.float64)
+    A = np.asarray(A, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64).reshape(-1)
+    B = np.asarray(B, dtype=np.float64)
+    m = b.size
+    if F.size == nz * nth:
+        F = F.reshape(nz, nth)
+    if A.size == m * nz:
+        A = A.reshape(m, nz)
+    if B.size == m * nth:
+        B = B.reshape(m, nth)
+    for name, arr, shape in (("f", f, (nz,)), ("F", F, (nz, nth)), ("A", A, (m, nz)),
+                             ("b", b, (m,)), ("B", B, (m, nth))):
+        if arr.shape != shape:
+            raise ValueError(f"{name} must have shape {shape} (nz={nz}, ntheta={nth}, m={m}), "
+                             f"got {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name} has non-finite entries")
+    if not np.all(np.isfinite(H)):
+        raise ValueError("H has non-finite entries")
+    if not np.allclose(H, H.T, rtol=1e-9, atol=1e-12 * max(1.0, np.abs(H).max())):
+        raise ValueError("H must be symmetric")
+    H = 0.5 * (H + H.T)
+    ev = np.linalg.eigvalsh(H)
+    if not ev[0] > 1e-12 * max(1.0, ev[-1]):
+        raise ValueError(f"H must be positive definite (smallest eigenvalue {ev[0]:.3g})")
+    return H, f, F, A, b, B
+
+
+def solve_mpqp(H, f, F, A, b, B, theta_set: Polytope, *, seed: int = 0) -> MPQPSolution:
+    """Solve ``min_z ½ z'Hz + (f + Fθ)'z  s.t.  A z <= b + Bθ``, θ ∈ ``theta_set``.
+
+    Parameters
+    ----------
+    H : array_like, shape (nz, nz)
+        Symmetric positive definite.
+    f : array_like, shape (nz,)
+    F : array_like, shape (nz, nθ)
+    A : array_like, shape (m, nz)
+    b : array_like, shape (m,)
+    B : array_like, shape (m, nθ)
+    theta_set : Polytope
+        Bounded parameter set Θ in R^nθ.
+    seed : int
+        Seed of the random perturbations used only when a starting point lies
+        on a region boundary (results do not depend on it otherwise).
+
+    Returns
+    -------
+    MPQPSolution
+        Empty ``regions`` when no θ ∈ Θ is feasible (or the feasible set is
+        lower-dimensional).
+
+    Raises
+    ------
+    ValueError
+        Bad shapes, non-finite data, H not positive definite, Θ unbounded.
+    """
+    t0 = time.perf_counter()
+    H, f, F, A, b, B = validate_mpqp(H, f, F, A, b, B, theta_set)
+    counters = Counter()
+    d = MPQPData(H, f, F, A, b, B, theta_set.A, theta_set.b)
+    explorer = Explorer(d, counters, np.random.default_rng(seed))
+    regions = explorer.run()
+    out = [_critical_region(d, r) for r in regions]
+    counters["regions"] = len(out)
+    return MPQPSolution(out, dict(counters), time.perf_counter() - t0, d.nz, d.nth)
+
+
+def _critical_region(d: MPQPData, r) -> CriticalRegion:
+    K, k = r.K, r.k
+    HK = d.H @ K
+    FK = d.F.T @ K
+    Vq = 0.5 * (K.T @ HK) + 0.5 * (FK + FK.T)
+    Vq = 0.5 * (Vq + Vq.T)
+    Vl = HK.T @ k + K.T @ d.f + d.F.T @ k
+    Vc = float(0.5 * k @ d.H @ k + d.f @ k)
+    poly = Polytope(r.rows, r.rhs, normalise=False)
+    return CriticalRegion(poly, K.copy(), k.copy(), r.active, Vq, Vl, Vc)

@@ -1,0 +1,386 @@
+"""The exploration loop of the mp-QP solver: start region, facet stepping, overlap cuts.
+
+See :mod:`pwactl.law.mpqp` for the algorithm; this module holds the state of
+one solve (:class:`Explorer`).  QPs at single parameter points are solved by
+DAQP directly (a few microseconds; the general :func:`~pwactl.geometry.lp.solve_qp`
+costs ~50 µs of Python overhead per call) with ``solve_qp`` as the fallback.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from itertools import combinations
+
+import numpy as np
+
+from pwactl.geometry.lp import INFEASIBLE, OPTIMAL, solve_lp, solve_lp_ineq, solve_qp
+from pwactl.geometry.tolerances import (ACTIVE_TOL, BIG, CONTAIN_TOL, FEAS_TOL, LP_ITER_LIMIT,
+                                        MIN_RADIUS, MPQP_MIN_STEP, MPQP_STEP, REL_TOL)
+
+from .mpqp_regions import (KIND_CUT, KIND_LAMBDA, KIND_PRIMAL, MPQPData, Region,
+                           FacetFrame, active_set_law, build_region, chebyshev, facet_point, frame_chebyshev,
+                           licq_holds, reduce_rows)
+
+__all__ = ["Explorer"]
+
+_STEPS = (MPQP_STEP, MPQP_MIN_STEP)
+_MAX_PIECES_PER_FACET = 64       # guard against cycling on a pathological facet
+_MAX_SUBSETS = 512               # degenerate active-set enumeration cap per point
+_MAX_START_TRIES = 64
+_INFEASIBLE = -2
+_NOT_FOUND = -1
+
+
+def _daqp():
+    import daqp
+    return daqp.solve
+
+
+class Explorer:
+    """State of one mp-QP solve: the regions found so far and the work queue."""
+
+    def __init__(self, d: MPQPData, counters, rng):
+        self.d = d
+        self.c = counters
+        self.rng = rng
+        self.regions: list[Region] = []
+        self.by_active: dict = {}
+        self.degenerate: list[int] = []
+        self.queue = deque()
+        self._daqp = _daqp()
+        m = max(d.m, 1)
+        self._A = np.ascontiguousarray(d.A) if d.m else np.zeros((1, d.nz))
+        self._H = np.ascontiguousarray(d.H)
+        self._bl = np.full(m, -1e30)
+        self._sense = np.zeros(m, dtype=np.int32)
+
+    # -- QP at one point -------------------------------------------------------------
+    def qp_at(self, theta):
+        """``(status, z, lam)`` of the QP at θ; ``lam`` per row of A (>= 0)."""
+        d = self.d
+        q = d.f + d.F @ theta
+        self.c["qps"] += 1
+        if d.m == 0:
+            return OPTIMAL, d.Hinv @ -q, np.zeros(0)
+        bu = d.b + d.B @ theta
+        x, _, flag, info = self._daqp(self._H, q, self._A, bu, self._bl, self._sense,
+                                      primal_tol=FEAS_TOL, iter_limit=LP_ITER_LIMIT)
+        if flag == 1 or flag == 2:
+            x = np.asarray(x)
+            if np.all(d.A @ x - bu <= 1e3 * FEAS_TOL * (1.0 + np.abs(bu)) * (1.0 + np.abs(x).max())):
+                return OPTIMAL, x, np.abs(np.asarray(info["lam"]))
+        elif flag == -1:
+            return INFEASIBLE, None, None
+        self.c["qp_fallbacks"] += 1
+        res = solve_qp(d.H, q, d.A, bu)
+        if res.status != OPTIMAL:
+            return res.status, None, None
+        lam = np.zeros(d.m) if res.dual is None else np.abs(res.dual)
+        return OPTIMAL, res.x, lam
+
+    # -- which region contains a point ----------------------------------------------
+    def _candidates(self, theta, z, lam):
+        """Active sets to try at θ: DAQP's working set, then LICQ subsets of the primal active set."""
+        d = self.d
+        if d.m == 0:
+            yield ()
+            return
+        strong = tuple(int(i) for i in np.flatnonzero(lam > ACTIVE_TOL * (1.0 + lam.max())))
+        yield strong
+        bu = d.b + d.B @ theta
+        slack = bu - d.A @ z
+        W = set(np.flatnonzero(slack <= ACTIVE_TOL * (1.0 + np.abs(bu)) * (1.0 + np.abs(z).max()))
+                .tolist()) | set(strong)
+        W = sorted(W, key=lambda i: slack[i])[:16]
+        tried = 0
+        zscale = 1e-6 * (1.0 + np.abs(z).max())
+        for size in range(min(d.nz, len(W)), -1, -1):
+            for S in combinations(sorted(W), size):
+                if S == strong:
+                    continue
+                tried += 1
+                if tried > _MAX_SUBSETS:
+                    return
+                if not licq_holds(d, S):
+                    continue
+                K, k, L, l, P, p = active_set_law(d, S)
+                if np.any(L @ theta + l < -zscale) or np.max(np.abs(K @ theta + k - z)) > zscale:
+                    continue
+                yield S
+
+    def region_at(self, theta):
+        """Id of a region containing θ (found or built), ``_INFEASIBLE`` or ``_NOT_FOUND``."""
+        status, z, lam = self.qp_at(theta)
+        if status != OPTIMAL:
+            return _INFEASIBLE
+        for act in self._candidates(theta, z, lam):
+            known = self.by_active.get(act)
+            if known is not None:
+                for rid in known:
+                    if self.regions[rid].contains(theta, CONTAIN_TOL):
+                        return rid
+                continue
+            self.c["regions_explored"] += 1
+            R = build_region(self.d, act, self.c)
+            if R is None:
+                continue
+            if not R.contains(theta, CONTAIN_TOL):
+                self.c["candidate_misses"] += 1
+                continue
+            rid = self._add(R, theta)
+            if rid >= 0:
+                return rid
+        for rid in self.degenerate:       # θ may lie in a piece cut from a degenerate region
+            if self.regions[rid].contains(theta, CONTAIN_TOL):
+                return rid
+        return _NOT_FOUND
+
+    # -- adding regions, cutting overlaps -------------------------------------------
+    def _register(self, R):
+        rid = len(self.regions)
+        self.regions.append(R)
+        self.by_active.setdefault(R.active, []).append(rid)
+        if R.degenerate:
+            self.degenerate.append(rid)
+        self.queue.append(rid)
+        return rid
+
+    def _add(self, R, theta):
+        if not R.degenerate:
+            return self._register(R)
+        for rid in self.degenerate:
+            if self.regions[rid].contains(theta, CONTAIN_TOL):
+                return rid
+        over = []
+        for rid in self.degenerate:
+            E = self.regions[rid]
+            _, rad = chebyshev(np.vstack([R.rows, E.rows]), np.concatenate([R.rhs, E.rhs]))
+            self.c["lps"] += 1
+            if rad > MIN_RADIUS:
+                over.append(E)
+        if not over:
+            return self._register(R)
+        self.c["overlaps_cut"] += len(over)
+        pieces = [(R.rows, R.rhs, R.kind, R.index)]
+        for E in over:
+            nxt = []
+            for rows, rhs, kind, index in pieces:
+                prev_r, prev_b = [], []
+                for j in range(E.rows.shape[0]):
+                    cr = np.vstack([rows, -E.rows[j:j + 1]] + prev_r)
+                    cb = np.concatenate([rhs, [-E.rhs[j]]] + prev_b)
+                    ck = np.concatenate([kind, np.full(1 + len(prev_r), KIND_CUT)])
+                    ci = np.concatenate([index, np.full(1 + len(prev_r), -1)])
+                    nxt.append((cr, cb, ck, ci))
+                    prev_r.append(E.rows[j:j + 1])
+                    prev_b.append([E.rhs[j]])
+            pieces = nxt
+        found = _NOT_FOUND
+        for rows, rhs, kind, index in pieces:
+            red = reduce_rows(rows, rhs, kind, index, self.c)
+            if red is None:
+                continue
+            r, b, k, i, co, centre, radius = red
+            P = Region(r, b, k, i, co, R.K, R.k, R.active, True, True, centre, radius)
+            pid = self._register(P)
+            if found < 0 and P.contains(theta, CONTAIN_TOL):
+                found = pid
+        return found
+
+    # -- start -----------------------------------------------------------------------
+    def _start_points(self):
+        """Interior point of the feasible set (lifted Chebyshev centre), then random points of Θ."""
+        d = self.d
+        n = d.nz + d.nth
+        M = np.hstack([d.A, -d.B]) if d.m else np.zeros((0, n))
+        nm = np.linalg.norm(M, axis=1)
+        ok = nm > 0
+        rows = [M[ok] / nm[ok, None], np.hstack([np.zeros((d.theta_b.size, d.nz)), d.theta_A])]
+        rhs = [d.b[ok] / nm[ok], d.theta_b]
+        if np.any(~ok & (d.b < 0)):
+            return
+        box = np.eye(n)
+        rows += [box[:d.nz], -box[:d.nz]]      # keep z bounded (BIG) for the LP
+        rhs += [np.full(d.nz, BIG), np.full(d.nz, BIG)]
+        centre, rad = chebyshev(np.vstack(rows), np.concatenate(rhs))
+        self.c["lps"] += 1
+        if centre is None:
+            return
+        th = centre[d.nz:]
+        yield th
+        tc, trad = chebyshev(d.theta_A, d.theta_b)
+        self.c["lps"] += 1
+        scale = max(min(rad, trad), MPQP_STEP) if rad > 0 else trad
+        for _ in range(_MAX_START_TRIES):
+            u = self.rng.standard_normal(d.nth)
+            yield th + scale * self.rng.uniform(0.0, 1.0) * u / np.linalg.norm(u)
+            if trad > 0:
+                u = self.rng.standard_normal(d.nth)
+                yield tc + trad * self.rng.uniform(0.0, 1.0) * u / np.linalg.norm(u)
+
+    # -- exploration -----------------------------------------------------------------
+    def run(self):
+        for th in self._start_points():
+            if np.any(self.d.theta_A @ th > self.d.theta_b):
+                continue
+            if self.region_at(th) >= 0:
+                break
+        while self.queue:
+            rid = self.queue.popleft()
+            R = self.regions[rid]
+            for r in range(R.rows.shape[0]):
+                if R.done[r]:
+                    continue
+                self.c["facets"] += 1
+                if not self._on_theta_boundary(R.rows[r], R.rhs[r]):
+                    self._explore_facet(rid, r)
+                R.done[r] = True
+        return self.regions
+
+    def _on_theta_boundary(self, a, beta):
+        d = self.d
+        if d.theta_b.size == 0:
+            return False
+        hit = (d.theta_A @ a >= 1.0 - REL_TOL) & (np.abs(d.theta_b - beta) <= REL_TOL * (1 + abs(beta)))
+        return bool(np.any(hit))
+
+    def _explore_facet(self, rid, r):
+        R = self.regions[rid]
+        a, beta = R.rows[r], R.rhs[r]
+        pieces = deque([None])
+        handled = 0
+        while pieces:
+            piece = pieces.popleft()
+            handled += 1
+            if handled > _MAX_PIECES_PER_FACET:
+                self.c["unresolved_facets"] += 1
+                self.c["unresolved_cycling"] += 1
+                return
+            if piece is None:
+                p, rad, nlp = facet_point(R, r, MPQP_STEP)
+                self.c["lps"] += nlp
+            else:
+                p, rad = frame_chebyshev(self._frame(R, r, piece))
+                self.c["lps"] += 1
+            if p is None or not rad > MIN_RADIUS:
+                continue
+            nid, boundary, gap = self._neighbour(rid, p, a, beta)
+            if boundary:
+                continue
+            if nid < 0:
+                self.c["unresolved_facets"] += 1
+                continue
+            N = self.regions[nid]
+            if gap == 0.0 and piece is None and self._certified(R, r, N):
+                self.c["certified_facets"] += 1
+                continue
+            pieces.extend(self._uncovered(R, r, piece, N, gap))
+
+    def _neighbour(self, rid, p, a, beta):
+        """Region across the facet at ``p``: ``(id, on_boundary, gap)``.
+
+        ``gap > 0`` when the region found lies beyond a sliver thinner than
+        ``2 MIN_RADIUS`` (a lower-dimensional region, dropped): its facet is then
+        ``gap`` beyond ``p``.
+        """
+        d = self.d
+        infeasible = 0
+        fallback = None
+        for eps in _STEPS:
+            th = p + eps * a
+            self.c["facet_steps"] += 1
+            if np.any(d.theta_A @ th > d.theta_b + CONTAIN_TOL):
+                infeasible += 1
+                continue
+            nid = self.region_at(th)
+            if nid == _INFEASIBLE:
+                infeasible += 1
+                continue
+            if nid < 0 or nid == rid:
+                continue
+            N = self.regions[nid]
+            gap = self._gap(N, p, a)
+            if gap <= CONTAIN_TOL:
+                if self._has_opposite(N, a, beta, CONTAIN_TOL):
+                    return nid, False, 0.0
+                continue                      # N touches the facet only in a lower-dim face
+            if gap < eps:                     # something thinner than the step lies between
+                mid = self.region_at(p + 0.5 * gap * a)
+                self.c["facet_steps"] += 1
+                if mid >= 0 and mid != rid and self._gap(self.regions[mid], p, a) <= CONTAIN_TOL \
+                        and self._has_opposite(self.regions[mid], a, beta, CONTAIN_TOL):
+                    return mid, False, 0.0
+                if gap <= 2.0 * MIN_RADIUS and fallback is None \
+                        and self._has_opposite(N, a, beta + gap, CONTAIN_TOL):
+                    fallback = (nid, gap)
+        if fallback is not None:
+            self.c["sliver_facets"] += 1
+            return fallback[0], False, fallback[1]
+        return _NOT_FOUND, infeasible == len(_STEPS), 0.0
+
+    @staticmethod
+    def _gap(N, p, a):
+        """How far beyond ``p`` along ``a`` the closure of ``N`` starts (0 if it contains p)."""
+        viol = N.rows @ p - N.rhs
+        bad = viol > CONTAIN_TOL
+        if not np.any(bad):
+            return 0.0
+        na = N.rows[bad] @ a
+        if np.any(na >= 0):
+            return np.inf
+        return float(np.max(viol[bad] / -na))
+
+    @staticmethod
+    def _has_opposite(N, a, beta, tol):
+        return bool(np.any((N.rows @ a <= -1.0 + REL_TOL) & (np.abs(N.rhs + beta) <= tol * (1.0 + abs(beta)))))
+
+    def _certified(self, R, r, N):
+        """Facet ``r`` of ``R`` provably equals a facet of ``N`` (see module doc of mpqp)."""
+        if R.piece or N.piece or R.coincident[r] != 1:
+            return False
+        kind, j = int(R.kind[r]), int(R.index[r])
+        if kind == KIND_LAMBDA:
+            expected = tuple(i for i in R.active if i != j)
+            back = KIND_PRIMAL
+        elif kind == KIND_PRIMAL:
+            expected = tuple(sorted(R.active + (j,)))
+            back = KIND_LAMBDA
+        else:
+            return False
+        if N.active != expected:
+            return False
+        row = np.flatnonzero((N.kind == back) & (N.index == j))
+        if row.size == 1 and N.coincident[row[0]] == 1:
+            N.done[row[0]] = True
+        return True
+
+    def _frame(self, R, r, piece):
+        keep = np.ones(R.rows.shape[0], dtype=bool)
+        keep[r] = False
+        rows, rhs = R.rows[keep], R.rhs[keep]
+        if piece is not None:
+            rows, rhs = np.vstack([rows, piece[0]]), np.concatenate([rhs, piece[1]])
+        return FacetFrame(rows, rhs, R.rows[r], R.rhs[r])
+
+    def _uncovered(self, R, r, piece, N, gap):
+        """Parts of the facet (piece) not covered by ``N``'s closure (grown by ``gap``),
+        as extra-row sets ``(rows, rhs)``."""
+        a = R.rows[r]
+        fr = self._frame(R, r, piece)
+        violated = []
+        for j in range(N.rows.shape[0]):
+            nj = N.rows[j]
+            if nj @ a <= -1.0 + REL_TOL:
+                continue
+            top = fr.max_of(nj, self.c)
+            if top is not None and top > N.rhs[j] + gap * abs(nj @ a) + CONTAIN_TOL:
+                violated.append(j)
+        out = []
+        extra_r = np.zeros((0, self.d.nth)) if piece is None else piece[0]
+        extra_b = np.zeros(0) if piece is None else piece[1]
+        for t, j in enumerate(violated):
+            prev = violated[:t]
+            rows = np.vstack([extra_r, -N.rows[j:j + 1], N.rows[prev]])
+            rhs = np.concatenate([extra_b, [-N.rhs[j]], N.rhs[prev]])
+            out.append((rows, rhs))
+        return out

@@ -1,0 +1,382 @@
+"""Critical regions of one mp-QP: the affine law of an active set and its minimal region.
+
+The problem is ``min_z ½ z'Hz + (f + Fθ)'z  s.t.  A z <= b + Bθ,  θ ∈ Θ``.
+For an active set ``𝒜`` whose rows ``A_𝒜`` are linearly independent (LICQ),
+the KKT conditions give (with ``S = A_𝒜 H⁻¹ A_𝒜'``)
+
+    λ(θ) = L θ + l,     L = -S⁻¹ (B_𝒜 + A_𝒜 H⁻¹ F),   l = -S⁻¹ (b_𝒜 + A_𝒜 H⁻¹ f)
+    z(θ) = K θ + k,     K = -H⁻¹ (F + A_𝒜' L),        k = -H⁻¹ (f + A_𝒜' l)
+
+and the critical region is ``{θ ∈ Θ : λ(θ) >= 0, A_i z(θ) <= b_i + B_i θ (i ∉ 𝒜)}``.
+Every row of a region remembers where it came from (its *kind*: a multiplier,
+a primal constraint, a row of Θ, or a cut made when removing an overlap), so
+the explorer in :mod:`pwactl.law.mpqp` knows which active set lies across a
+facet.  All small LPs go through :func:`pwactl.geometry.lp.solve_lp_ineq`
+(DAQP with a HiGHS fallback, counted).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.linalg import cho_factor, cho_solve
+
+from pwactl.geometry.lp import OPTIMAL, solve_lp, solve_lp_ineq
+from pwactl.geometry.tolerances import BIG, LICQ_TOL, MIN_RADIUS, REDUNDANT_TOL, REL_TOL
+
+__all__ = ["MPQPData", "Region", "active_set_law", "build_region", "reduce_rows",
+           "KIND_LAMBDA", "KIND_PRIMAL", "KIND_THETA", "KIND_CUT"]
+
+KIND_LAMBDA = 0  #: row says λ_j(θ) >= 0 for constraint j of the active set
+KIND_PRIMAL = 1  #: row says constraint i (not active) holds at z(θ)
+KIND_THETA = 2   #: row of the parameter set Θ
+KIND_CUT = 3     #: row added when an overlapping region was cut away
+
+
+class MPQPData:
+    """The problem's matrices with the products every active set reuses.
+
+    Parameters
+    ----------
+    H, f, F, A, b, B : numpy.ndarray
+        As in :func:`pwactl.law.mpqp.solve_mpqp` (already validated).
+    theta_A, theta_b : numpy.ndarray
+        Θ in H-form with unit-norm rows.
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        When ``H`` is not positive definite.
+    """
+
+    def __init__(self, H, f, F, A, b, B, theta_A, theta_b):
+        self.H, self.f, self.F, self.A, self.b, self.B = H, f, F, A, b, B
+        self.nz, self.nth, self.m = H.shape[0], F.shape[1], A.shape[0]
+        chol = cho_factor(H)
+        Hinv = cho_solve(chol, np.eye(self.nz))
+        self.Hinv = 0.5 * (Hinv + Hinv.T)
+        self.AHinv = A @ self.Hinv                     # m x nz
+        self.G = self.AHinv @ A.T                      # m x m
+        self.AHF = self.AHinv @ F                      # m x nth
+        self.AHf = self.AHinv @ f                      # m
+        self.z0K = -self.Hinv @ F
+        self.z0k = -self.Hinv @ f
+        norms = np.linalg.norm(A, axis=1)
+        self.A_unit = A / np.where(norms > 0, norms, 1.0)[:, None]
+        self.A_norm = norms
+        self.B_norm = np.linalg.norm(B, axis=1)
+        self.theta_A = np.ascontiguousarray(theta_A)
+        self.theta_b = np.ascontiguousarray(theta_b)
+
+
+@dataclass(eq=False)
+class Region:
+    """A full-dimensional critical region (or a piece of one) during exploration.
+
+    ``rows θ <= rhs`` is minimal with unit-norm rows; ``kind[r]``/``index[r]``
+    say where row ``r`` comes from and ``coincident[r]`` how many rows of the
+    unreduced description lie on the same hyperplane (1 = a simple facet).
+    ``degenerate`` is set when some inactive constraint is active on the
+    whole region or some multiplier vanishes on it (only such regions can
+    overlap another).  ``piece`` marks the part of a region left after
+    cutting away overlaps.  ``done[r]`` tells whether facet ``r`` has been
+    explored.
+    """
+
+    rows: np.ndarray
+    rhs: np.ndarray
+    kind: np.ndarray
+    index: np.ndarray
+    coincident: np.ndarray
+    K: np.ndarray
+    k: np.ndarray
+    active: tuple
+    degenerate: bool
+    piece: bool
+    centre: np.ndarray
+    radius: float
+    done: np.ndarray = field(default=None)
+
+    def __post_init__(self):
+        if self.done is None:
+            self.done = np.zeros(self.rows.shape[0], dtype=bool)
+
+    def contains(self, theta, tol) -> bool:
+        return bool(np.all(self.rows @ theta <= self.rhs + tol))
+
+
+def licq_holds(d: MPQPData, act) -> bool:
+    """LICQ of the rows ``A[act]``: Gram matrix of the unit rows well conditioned."""
+    s = len(act)
+    if s == 0:
+        return True
+    if s > d.nz:
+        return False
+    U = d.A_unit[list(act)]
+    if s == 1:
+        return bool(d.A_norm[act[0]] > 0)
+    return bool(np.linalg.eigvalsh(U @ U.T)[0] > LICQ_TOL)
+
+
+def active_set_law(d: MPQPData, act):
+    """Affine optimiser and multipliers of the active set ``act`` (LICQ assumed).
+
+    Returns
+    -------
+    K, k : optimiser ``z = Kθ + k``
+    L, l : multipliers of ``act``, ``λ = Lθ + l``
+    P, p : all primal rows, ``A z(θ) - b - Bθ = Pθ - p`` (``<= 0`` means feasible)
+    """
+    if len(act) == 0:
+        K, k = d.z0K, d.z0k
+        L = np.zeros((0, d.nth))
+        l = np.zeros(0)
+        P = -d.AHF - d.B
+        p = d.b + d.AHf
+        return K, k, L, l, P, p
+    a = list(act)
+    S = d.G[np.ix_(a, a)]
+    rhs = np.hstack([d.B[a] + d.AHF[a], (d.b[a] + d.AHf[a])[:, None]])
+    X = np.linalg.solve(S, rhs)
+    L = -X[:, :-1]
+    l = -X[:, -1]
+    HA = d.AHinv[a].T                         # H⁻¹ A_𝒜'  (nz x s)
+    K = d.z0K - HA @ L
+    k = d.z0k - HA @ l
+    Ga = d.G[:, a]
+    P = -d.AHF - Ga @ L - d.B                 # A K - B
+    p = d.b + d.AHf + Ga @ l                  # b - A k
+    return K, k, L, l, P, p
+
+
+def _coincidence(rows, rhs):
+    """For each row the number of rows on the same hyperplane (itself included),
+    and a mask that keeps one (the first) of each group of parallel rows with the
+    smallest right-hand side."""
+    m = rows.shape[0]
+    M = rows @ rows.T
+    par = M >= 1.0 - REL_TOL
+    same_b = np.abs(rhs[:, None] - rhs[None, :]) <= REL_TOL * (1.0 + np.abs(rhs[:, None]))
+    coinc = (par & same_b).sum(axis=1)
+    keep = np.ones(m, dtype=bool)
+    if m and par.sum() > m:  # some parallel pairs: keep the tightest of each group
+        for i in range(m):
+            if not keep[i]:
+                continue
+            grp = np.flatnonzero(par[i] & keep)
+            if grp.size > 1:
+                best = grp[np.argmin(rhs[grp])]
+                keep[grp] = False
+                keep[best] = True
+    return coinc, keep
+
+
+def chebyshev(rows, rhs):
+    """Centre and radius of the largest ball in ``rows θ <= rhs`` (unit rows); one LP."""
+    m, n = rows.shape
+    Ab = np.empty((m + 1, n + 1))
+    Ab[:m, :n] = rows
+    Ab[:m, n] = 1.0
+    Ab[m, :n] = 0.0
+    Ab[m, n] = 1.0
+    bb = np.empty(m + 1)
+    bb[:m] = rhs
+    bb[m] = BIG
+    c = np.zeros(n + 1)
+    c[n] = -1.0
+    res = solve_lp_ineq(c, Ab, bb)
+    if res.status != OPTIMAL:
+        return None, -np.inf
+    return res.x[:n], float(res.x[n])
+
+
+def reduce_rows(rows, rhs, kind, index, counters):
+    """Minimal form of a polytope given by unit rows, keeping the rows' origins.
+
+    Returns ``(rows, rhs, kind, index, coincident, centre, radius)`` or ``None``
+    when the set is not full-dimensional (Chebyshev radius <= ``MIN_RADIUS``).
+
+    Rows that are certainly facets are found without LPs by shooting a ray from
+    the Chebyshev centre along each normal (a hit point that lies on that row's
+    hyperplane alone proves the row is a facet); only the rest get an LP.
+    """
+    coinc, keep = _coincidence(rows, rhs)
+    rows, rhs, kind, index, coinc = rows[keep], rhs[keep], kind[keep], index[keep], coinc[keep]
+    centre, radius = chebyshev(rows, rhs)
+    counters["lps"] += 1
+    if not radius > MIN_RADIUS:
+        return None
+    m, n = rows.shape
+    s = rhs - rows @ centre                    # distances of the centre to each hyperplane
+    M = rows @ rows.T
+    margin = s[None, :] - s[:, None] * M       # slack of row j at the hit point of ray i
+    np.fill_diagonal(margin, np.inf)
+    facet = margin.min(axis=1) > MIN_RADIUS
+    keep = np.ones(m, dtype=bool)
+    undecided = np.flatnonzero(~facet)
+    if undecided.size > 2 * n:                 # a bounding box (2n LPs) settles most of them
+        lo, hi = _box(rows, rhs, counters)
+        if lo is not None:
+            u = rows[undecided]
+            boxmax = np.maximum(u * hi, u * lo).sum(axis=1)
+            red = boxmax < rhs[undecided] - REDUNDANT_TOL   # strictly inside: cannot be a facet
+            keep[undecided[red]] = False
+            undecided = undecided[~red]
+    for i in undecided:
+        keep[i] = True
+        sel = np.flatnonzero(keep)
+        Ai = rows[sel]
+        bi = rhs[sel].copy()
+        bi[np.searchsorted(sel, i)] += 1.0
+        res = solve_lp_ineq(-rows[i], Ai, bi)
+        counters["lps"] += 1
+        if res.status == OPTIMAL and -res.fun <= rhs[i] + REDUNDANT_TOL:
+            keep[i] = False
+    return (np.ascontiguousarray(rows[keep]), rhs[keep].copy(), kind[keep], index[keep], coinc[keep],
+            centre, radius)
+
+
+def _box(rows, rhs, counters):
+    """Bounding box of ``rows θ <= rhs`` (bounded, non-empty): 2n LPs."""
+    n = rows.shape[1]
+    lo, hi = np.empty(n), np.empty(n)
+    A = np.ascontiguousarray(rows)
+    for j in range(n):
+        e = np.zeros(n)
+        e[j] = 1.0
+        r1 = solve_lp_ineq(e, A, rhs)
+        r2 = solve_lp_ineq(-e, A, rhs)
+        counters["lps"] += 2
+        if r1.status != OPTIMAL or r2.status != OPTIMAL:
+            return None, None
+        lo[j], hi[j] = r1.fun, -r2.fun
+    return lo, hi
+
+
+def build_region(d: MPQPData, act, counters):
+    """The critical region of active set ``act`` (a sorted tuple), or ``None``.
+
+    ``None`` when LICQ fails, the region is empty or lower-dimensional.
+    """
+    counters["active_sets_tried"] += 1
+    if not licq_holds(d, act):
+        counters["licq_rejected"] += 1
+        return None
+    K, k, L, l, P, p = active_set_law(d, act)
+    inactive = np.ones(d.m, dtype=bool)
+    inactive[list(act)] = False
+    Pi, pi = P[inactive], p[inactive]
+    idx_i = np.flatnonzero(inactive)
+    # scales against which a row counts as numerically zero (identically active / zero multiplier)
+    a = list(act)
+    absL, absl = np.abs(L).sum(axis=1), np.abs(l)
+    Ga = np.abs(d.G[np.ix_(idx_i, a)]) if a else np.zeros((idx_i.size, 0))
+    scale_p = np.abs(d.AHF[idx_i]).sum(axis=1) + Ga @ absL + np.abs(d.B[idx_i]).sum(axis=1)
+    rscale_p = np.abs(d.b[idx_i]) + np.abs(d.AHf[idx_i]) + Ga @ absl
+    if a:
+        scale_l = absL + np.abs(d.B[a]).sum(axis=1) + np.abs(d.AHF[a]).sum(axis=1)
+        rscale_l = absl + np.abs(d.b[a]) + np.abs(d.AHf[a])
+    else:
+        scale_l = rscale_l = np.zeros(0)
+    rowsL, rhsL = -L, l
+    rows = np.vstack([rowsL, Pi, d.theta_A])
+    rhs = np.concatenate([rhsL, pi, d.theta_b])
+    kind = np.concatenate([np.full(len(act), KIND_LAMBDA), np.full(idx_i.size, KIND_PRIMAL),
+                           np.full(d.theta_b.size, KIND_THETA)]).astype(np.int64)
+    index = np.concatenate([np.asarray(act, dtype=np.int64), idx_i,
+                            np.arange(d.theta_b.size)]).astype(np.int64)
+    scale = np.concatenate([scale_l, scale_p, np.ones(d.theta_b.size)])
+    rscale = np.concatenate([rscale_l, rscale_p, np.ones(d.theta_b.size)])
+    norms = np.linalg.norm(rows, axis=1)
+    zero = norms <= REL_TOL * (1.0 + scale)
+    degenerate = False
+    if np.any(zero):
+        zb, zs = rhs[zero], REL_TOL * (1.0 + rscale[zero])
+        if np.any(zb < -zs):
+            counters["empty"] += 1
+            return None        # a constant constraint that is violated: empty region
+        # a constraint active everywhere, or a multiplier zero everywhere, on the region
+        degenerate = bool(np.any(zb <= zs))
+        nz = ~zero
+        rows, rhs, kind, index, norms = rows[nz], rhs[nz], kind[nz], index[nz], norms[nz]
+    rows = rows / norms[:, None]
+    rhs = rhs / norms
+    red = reduce_rows(rows, rhs, kind, index, counters)
+    if red is None:
+        counters["lower_dim"] += 1
+        return None
+    rows, rhs, kind, index, coinc, centre, radius = red
+    return Region(rows, rhs, kind, index, coinc, K, k, tuple(int(i) for i in act), degenerate,
+                  False, centre, radius)
+
+
+def facet_point(region: Region, r, step):
+    """A point in the relative interior of facet ``r``, away from its boundary.
+
+    First the hit point of the ray from the Chebyshev centre along the normal;
+    when that lies too close to another row (within ``10 * step``), the
+    Chebyshev centre of the facet (an LP in its hyperplane).  Returns
+    ``(point, radius_in_facet, lps_used)``; radius ``<= MIN_RADIUS`` means the
+    facet is (numerically) lower-dimensional.
+    """
+    rows, rhs = region.rows, region.rhs
+    a = rows[r]
+    s = rhs - rows @ region.centre
+    p = region.centre + s[r] * a
+    slack = rhs - rows @ p
+    slack[r] = np.inf
+    if slack.min() > 10.0 * step:
+        return p, float(slack.min()), 0
+    keep = np.ones(rows.shape[0], dtype=bool)
+    keep[r] = False
+    c, rad = frame_chebyshev(FacetFrame(rows[keep], rhs[keep], a, rhs[r]))
+    return c, rad, 1
+
+
+class FacetFrame:
+    """``{θ : rows θ <= rhs, a θ = beta}`` in coordinates ``y`` of the hyperplane:
+    ``θ = p0 + V y`` (``V`` orthonormal, n x (n-1)), constraints ``Ry y <= by``."""
+
+    def __init__(self, rows, rhs, a, beta):
+        n = a.size
+        self.a, self.beta = a, beta
+        self.p0 = beta * a
+        if n == 1:
+            self.V = np.zeros((1, 0))
+        else:
+            _, _, Vt = np.linalg.svd(a[None, :])
+            self.V = np.ascontiguousarray(Vt[1:].T)
+        Ry = rows @ self.V
+        by = rhs - rows @ self.p0
+        nrm = np.linalg.norm(Ry, axis=1)
+        par = nrm <= REL_TOL
+        self.empty = bool(np.any(by[par] < -REL_TOL * (1.0 + np.abs(rhs[par]))))
+        self.Ry = np.ascontiguousarray(Ry[~par])
+        self.by = by[~par]
+        self.nrm = nrm[~par]
+
+    def max_of(self, c, counters):
+        """``max c'θ`` over the facet (``None`` if the LP is not optimal)."""
+        cy = self.V.T @ c
+        if self.V.shape[1] == 0 or self.Ry.shape[0] == 0:
+            return float(c @ self.p0) if self.V.shape[1] == 0 else None
+        res = solve_lp_ineq(-cy, self.Ry, self.by)
+        counters["lps"] += 1
+        if res.status != OPTIMAL:
+            return None
+        return float(c @ self.p0 - res.fun)
+
+
+def frame_chebyshev(fr: FacetFrame):
+    """Chebyshev centre (as a point θ) and radius of a facet, measured in its hyperplane."""
+    if fr.empty:
+        return None, -np.inf
+    if fr.V.shape[1] == 0:
+        return fr.p0.copy(), np.inf
+    if fr.Ry.shape[0] == 0:
+        return None, np.inf
+    y, rad = chebyshev(fr.Ry / fr.nrm[:, None], fr.by / fr.nrm)
+    if y is None:
+        return None, -np.inf
+    return fr.p0 + fr.V @ y, rad

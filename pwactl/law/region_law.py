@@ -1,0 +1,127 @@
+"""The explicit law of one phase: a one-step mp-QP per synthesized piece.
+
+For a piece ``S`` of layer ``j`` (mode ``i``, successor piece ``P`` of layer
+``j - 1``) the law on ``S`` is the solution of
+
+    min_u  (x+ - x_ref)' P_w (x+ - x_ref) + (u - u_ref)' R (u - u_ref)
+    s.t.   x+ = A_i x + B_i u + f_i ∈ P,   (x, u) ∈ phase.constraints
+
+parametrised by ``θ = x ∈ S`` (``P_w = phase.cost.P``).  Written in the
+solver's form ``min_z ½ z'Hz + (f + Fθ)'z  s.t.  A z <= b + Bθ`` with
+``z = u``:
+
+    H = 2 (B'P_w B + R)                 F = 2 B'P_w A
+    f = 2 (B'P_w (f_i - x_ref) - R u_ref)
+    A = [H_P B; C_u]   b = [k_P - H_P f_i; c]   B = [-H_P A; -C_x]
+
+where ``H_P x <= k_P`` is the successor piece and ``C_x x + C_u u <= c`` the
+phase constraints.  Constraint rows with no ``u`` part restrict θ only; they
+are moved into the parameter set.  Every critical region is intersected with
+the piece; full-dimensional results become regions of the law, ordered by
+layer (ascending), then by piece, then in the solver's order.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pwactl.geometry.operations import chebyshev_ball, intersect, minimal
+from pwactl.geometry.polytope import Polytope, PolytopeStack
+from pwactl.geometry.tolerances import MIN_RADIUS, ZERO_ROW_TOL
+from pwactl.law.table import PiecewiseAffineLaw
+
+__all__ = ["explicit_law", "one_step_mpqp"]
+
+
+def one_step_mpqp(problem, phase, mode_index: int, successor: Polytope, piece: Polytope):
+    """The one-step mp-QP of a piece in the solver's form.
+
+    Parameters
+    ----------
+    problem : pwactl.model.Problem
+    phase : pwactl.model.Phase
+    mode_index : int
+        Index into ``problem.modes``.
+    successor : Polytope
+        The piece ``x+`` must land in (dimension n).
+    piece : Polytope
+        The parameter set (states the law is computed for).
+
+    Returns
+    -------
+    H, f, F, A, b, B : numpy.ndarray
+        ``min_z ½ z'Hz + (f + Fθ)'z  s.t.  A z <= b + Bθ`` with ``z = u``, ``θ = x``.
+    theta_set : Polytope
+        ``piece`` intersected with the constraint rows that involve no input.
+    """
+    n, m = problem.n, problem.m
+    md = problem.modes[mode_index]
+    Am, Bm, fm = md.A, md.B.reshape(n, m), md.f.reshape(n)
+    cost = phase.cost
+    Pw, R = cost.P, cost.R
+    H = 2.0 * (Bm.T @ Pw @ Bm + R)
+    H = 0.5 * (H + H.T)
+    f = 2.0 * (Bm.T @ Pw @ (fm - cost.x_ref) - R @ cost.u_ref)
+    F = 2.0 * Bm.T @ Pw @ Am
+    C = phase.constraints
+    Cx, Cu, c = C.A[:, :n], C.A[:, n:], C.b
+    A = np.vstack([successor.A @ Bm, Cu])
+    b = np.concatenate([successor.b - successor.A @ fm, c])
+    Bth = np.vstack([-successor.A @ Am, -Cx])
+    scale = np.linalg.norm(np.hstack([A, Bth]), axis=1)
+    state_only = np.linalg.norm(A, axis=1) <= ZERO_ROW_TOL * np.maximum(scale, 1.0)
+    theta_set = piece
+    if np.any(state_only):  # 0 <= b + Bθ  <=>  -Bθ <= b
+        theta_set = intersect(piece, Polytope(-Bth[state_only], b[state_only]))
+    keep = ~state_only
+    s = scale[keep]
+    return (H, f, F, A[keep] / s[:, None], b[keep] / s, Bth[keep] / s[:, None], theta_set)
+
+
+def explicit_law(problem, phase_layers, solve=None) -> PiecewiseAffineLaw:
+    """The explicit law of one phase from its synthesized layers.
+
+    Parameters
+    ----------
+    problem : pwactl.model.Problem
+    phase_layers : pwactl.reach.layers.PhaseLayers
+    solve : callable, optional
+        The mp-QP solver, ``solve(H, f, F, A, b, B, theta_set) -> MPQPSolution``;
+        default :func:`pwactl.law.mpqp.solve_mpqp`.
+
+    Returns
+    -------
+    PiecewiseAffineLaw
+        Regions in ascending layer order; ``piece`` is the index of the
+        region's piece within its layer, ``successor`` the index of the
+        target piece within the layer below.
+    """
+    if solve is None:
+        from pwactl.law.mpqp import solve_mpqp as solve
+    phase = problem.phase(phase_layers.phase)
+    n, m = problem.n, problem.m
+    polys, Fs, Gs, meta = [], [], [], []
+    for j in range(1, len(phase_layers.layers)):
+        below = phase_layers.layers[j - 1]
+        for p_idx, piece in enumerate(phase_layers.layers[j]):
+            succ = below[piece.successor].polytope
+            H, f, F, A, b, B, theta = one_step_mpqp(problem, phase, piece.mode, succ,
+                                                    piece.polytope)
+            sol = solve(H, f, F, A, b, B, theta)
+            for cr in sol.regions:
+                region = intersect(cr.polytope, piece.polytope)
+                if chebyshev_ball(region)[1] <= MIN_RADIUS:
+                    continue  # lower-dimensional or empty: not a region of the law
+                polys.append(minimal(region))
+                Fs.append(np.asarray(cr.K, dtype=np.float64).reshape(m, n))
+                Gs.append(np.asarray(cr.k, dtype=np.float64).reshape(m))
+                meta.append((piece.layer, piece.mode, p_idx, piece.successor))
+    meta = np.array(meta, dtype=np.int64).reshape(-1, 4)
+    order = np.argsort(meta[:, 0], kind="stable")  # pieces are already by layer; keep it so
+    return PiecewiseAffineLaw(
+        phase=phase.name,
+        regions=PolytopeStack.from_list([polys[k] for k in order], dim=n),
+        F=np.array([Fs[k] for k in order]).reshape(-1, m, n),
+        G=np.array([Gs[k] for k in order]).reshape(-1, m),
+        layer=meta[order, 0].copy(), mode=meta[order, 1].copy(), piece=meta[order, 2].copy(),
+        successor=meta[order, 3].copy())

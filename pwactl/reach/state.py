@@ -1,0 +1,119 @@
+"""In-memory state of a phase during synthesis, and its (de)serialisation to arrays.
+
+Pieces are kept in scaled coordinates (:mod:`pwactl.reach.scaling`) together
+with their bounding box and Chebyshev radius (used for the box filters of
+the covering tests and for the deterministic ordering of a layer).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pwactl.geometry.polytope import Polytope
+
+from .layers import StepRow
+
+__all__ = ["ZPiece", "PhaseState", "layer_to_arrays", "layer_from_arrays", "row_to_dict",
+           "row_from_dict", "partial_to_arrays", "partial_from_arrays"]
+
+
+@dataclass(frozen=True, eq=False)
+class ZPiece:
+    """A piece in scaled coordinates with its box and Chebyshev radius."""
+
+    polytope: Polytope
+    mode: int
+    successor: int
+    lo: np.ndarray
+    hi: np.ndarray
+    radius: float
+
+
+@dataclass(eq=False)
+class PhaseState:
+    """Progress of one phase: its layers so far, diagnostics, stop reason, time used."""
+
+    name: str
+    layers: list = field(default_factory=list)
+    rows: list = field(default_factory=list)
+    done: bool = False
+    stop_reason: str | None = None
+    elapsed: float = 0.0
+
+    @property
+    def n_regions(self):
+        return sum(len(L) for L in self.layers[1:])
+
+    def all_pieces(self):
+        return [p for L in self.layers for p in L]
+
+
+def _stack(polys, n):
+    counts = [p.n_rows for p in polys]
+    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    rows = np.vstack([p.A for p in polys]) if polys else np.zeros((0, n))
+    b = np.concatenate([p.b for p in polys]) if polys else np.zeros(0)
+    return rows.reshape(-1, n), b, offsets
+
+
+def _unstack(rows, b, offsets):
+    return [Polytope(rows[s:e], b[s:e], normalise=False) for s, e in zip(offsets[:-1], offsets[1:])]
+
+
+def layer_to_arrays(pieces, n) -> dict:
+    rows, b, offsets = _stack([p.polytope for p in pieces], n)
+    return {"rows": rows, "b": b, "offsets": offsets,
+            "mode": np.array([p.mode for p in pieces], dtype=np.int64),
+            "successor": np.array([p.successor for p in pieces], dtype=np.int64),
+            "lo": np.array([p.lo for p in pieces]).reshape(-1, n),
+            "hi": np.array([p.hi for p in pieces]).reshape(-1, n),
+            "radius": np.array([p.radius for p in pieces], dtype=np.float64)}
+
+
+def layer_from_arrays(d) -> list:
+    polys = _unstack(d["rows"], d["b"], d["offsets"])
+    return [ZPiece(P, int(m), int(s), lo.copy(), hi.copy(), float(r))
+            for P, m, s, lo, hi, r in zip(polys, d["mode"], d["successor"], d["lo"], d["hi"],
+                                          d["radius"])]
+
+
+def row_to_dict(row: StepRow) -> dict:
+    return dict(row.__dict__)
+
+
+def row_from_dict(d) -> StepRow:
+    return StepRow(**d)
+
+
+def partial_to_arrays(r1: dict, r2: dict, n) -> dict:
+    """Finished tasks of a step: pre-set results ``r1[task] = (result, lps)`` and cover
+    results ``r2[cand] = (status, lps)``."""
+    ids = sorted(r1)
+    res = [r1[t][0] for t in ids]
+    polys = [Polytope(r[1], r[2], normalise=False) for r in res]
+    rows, b, offsets = _stack(polys, n)
+    ids2 = sorted(r2)
+    return {"r1_ids": np.array(ids, dtype=np.int64),
+            "r1_status": np.array([r[0] for r in res], dtype=np.int64),
+            "r1_rows": rows, "r1_b": b, "r1_offsets": offsets,
+            "r1_radius": np.array([r[3] for r in res], dtype=np.float64),
+            "r1_lo": np.array([r[4] for r in res]).reshape(-1, n),
+            "r1_hi": np.array([r[5] for r in res]).reshape(-1, n),
+            "r1_lps": np.array([r1[t][1] for t in ids], dtype=np.int64),
+            "r2_ids": np.array(ids2, dtype=np.int64),
+            "r2_status": np.array([r2[c][0] for c in ids2], dtype=np.int64),
+            "r2_lps": np.array([r2[c][1] for c in ids2], dtype=np.int64)}
+
+
+def partial_from_arrays(d):
+    r1 = {}
+    polys = _unstack(d["r1_rows"], d["r1_b"], d["r1_offsets"])
+    for k, t in enumerate(d["r1_ids"]):
+        P = polys[k]
+        r1[int(t)] = ((int(d["r1_status"][k]), np.array(P.A), np.array(P.b),
+                       float(d["r1_radius"][k]), d["r1_lo"][k].copy(), d["r1_hi"][k].copy()),
+                      int(d["r1_lps"][k]))
+    r2 = {int(c): (int(s), int(lp)) for c, s, lp in zip(d["r2_ids"], d["r2_status"], d["r2_lps"])}
+    return r1, r2

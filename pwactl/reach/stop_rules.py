@@ -1,0 +1,126 @@
+"""When a phase stops, and the hand-over check between phases.
+
+Rules, checked after every completed step in this order (the first that
+fires names the stop reason):
+
+``converged``
+    the step produced no new piece: ``K_j = K_{j-1}`` is the maximal
+    controllable set (always stops; nothing more can be found);
+``covers``
+    the phase's ``until_covers`` set lies in ``K_j`` — points: every point
+    in some piece; box: the box is covered; phase: the *other* phase's
+    target is covered (this is what the hand-over ``X_set,other ⊂ K_N,this``
+    needs);
+``max_regions``
+    the phase has at least this many regions (pieces of layers 1..j); the
+    command line's ``--max-regions`` overrides the spec;
+``max_steps``
+    j reached the limit (``--max-steps`` overrides the spec);
+``time_limit``
+    the phase's own time limit (spec) or the run's ``--time-limit`` (all
+    phases, counted across resumes) ran out — checked also *inside* a step,
+    whose unfinished work is then dropped.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pwactl.geometry.polytope import Polytope
+from pwactl.geometry.tolerances import MIN_RADIUS
+
+__all__ = ["PhaseRules", "phase_rules", "covered", "uncovered_witness", "covers_reached",
+           "boxes_meet"]
+
+
+@dataclass(frozen=True)
+class PhaseRules:
+    """The effective rules of one phase (scaled coordinates for cover sets)."""
+
+    max_steps: int | None
+    max_regions: int | None
+    time_limit: float | None
+    until_converged: bool
+    cover_points: np.ndarray | None  # scaled, k x n
+    cover_set: Polytope | None  # scaled box or other phase's target
+    cover_label: str | None
+
+    def to_dict(self):
+        return {"max_steps": self.max_steps, "max_regions": self.max_regions,
+                "time_limit": self.time_limit, "until_converged": self.until_converged,
+                "until_covers": self.cover_label}
+
+
+def phase_rules(problem, phase, scaling, max_steps=None, max_regions=None) -> PhaseRules:
+    """Combine a phase's spec rules with command-line overrides."""
+    st = phase.stop
+    pts = box = label = None
+    cov = st.until_covers
+    if cov is not None:
+        if cov.points is not None:
+            pts = scaling.points(np.asarray(cov.points, dtype=np.float64).reshape(-1, problem.n))
+            label = f"points ({pts.shape[0]})"
+        elif cov.box is not None:
+            box, label = scaling.state_set(cov.box), "box"
+        elif cov.phase is not None:
+            box = scaling.state_set(problem.phase(cov.phase).target)
+            label = f"target of phase {cov.phase}"
+    return PhaseRules(
+        max_steps=max_steps if max_steps is not None else st.max_steps,
+        max_regions=max_regions if max_regions is not None else st.max_regions,
+        time_limit=st.time_limit, until_converged=st.until_converged,
+        cover_points=pts, cover_set=box, cover_label=label)
+
+
+def boxes_meet(lo, hi, los, his):
+    """Mask over boxes ``(los[k], his[k])`` that meet the box ``(lo, hi)`` (within MIN_RADIUS)."""
+    if len(los) == 0:
+        return np.zeros(0, dtype=bool)
+    return np.all(los <= hi + MIN_RADIUS, axis=1) & np.all(his >= lo - MIN_RADIUS, axis=1)
+
+
+def _candidates(P, pieces):
+    from pwactl.geometry.operations import bounding_box
+
+    lo, hi = bounding_box(P)
+    los = np.array([p.lo for p in pieces]).reshape(-1, P.dim)
+    his = np.array([p.hi for p in pieces]).reshape(-1, P.dim)
+    mask = boxes_meet(lo, hi, los, his)
+    return [pieces[k].polytope for k in np.flatnonzero(mask)]
+
+
+def covered(P, pieces) -> bool:
+    """``P ⊆ ∪ pieces`` (pieces carry ``polytope``, ``lo``, ``hi``)."""
+    from pwactl.geometry.operations import chebyshev_ball
+    from pwactl.geometry.setdiff import covers
+
+    from .sampling import has_uncovered_sample
+
+    cands = _candidates(P, pieces)
+    centre, r = chebyshev_ball(P)
+    if np.isfinite(r) and r > MIN_RADIUS and has_uncovered_sample(P.A, P.b, centre, cands):
+        return False
+    return covers(P, cands)
+
+
+def uncovered_witness(P, pieces):
+    """A point of ``P`` outside ``∪ pieces``, or None."""
+    from pwactl.geometry.setdiff import uncovered_point
+
+    return uncovered_point(P, _candidates(P, pieces))
+
+
+def covers_reached(rules: PhaseRules, pieces) -> bool:
+    """Has ``K_j`` (the union of ``pieces``) reached the phase's ``until_covers`` set?"""
+    if rules.cover_points is not None:
+        inside = np.zeros(rules.cover_points.shape[0], dtype=bool)
+        for p in pieces:
+            inside |= p.polytope.contains_points(rules.cover_points)
+            if inside.all():
+                return True
+        return bool(inside.all())
+    if rules.cover_set is not None:
+        return covered(rules.cover_set, pieces)
+    return False

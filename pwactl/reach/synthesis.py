@@ -1,0 +1,453 @@
+"""The synthesis driver: minimum-time layers of every phase, checkpointed and resumable.
+
+One step j of a phase (see ``docs/reach.md``):
+
+1. pre-set tasks for every (piece of L_{j-1}, mode of the phase) — only the
+   newest layer: pre-sets of older pieces already lie in K_{j-1};
+2. the full-dimensional results (*candidates*) are ordered by decreasing
+   Chebyshev radius (ties: task index) — an order that depends only on the
+   results, never on completion order or worker count;
+3. cover tasks drop a candidate covered by K_{j-1} (*pruned*) or by K_{j-1}
+   together with the candidates before it (*absorbed*, counted as
+   ``merged``); by induction the union of the kept pieces still equals the
+   union of all candidates, so K_j is exact (up to lower-dimensional sets).
+
+Phases are computed so that a phase others hand over to comes first; the
+hand-over checks run when all phases are done.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import signal
+import threading
+import time
+from itertools import product
+
+import numpy as np
+
+from pwactl.errors import Interrupted
+from pwactl.geometry.operations import bounding_box, chebyshev_ball, intersect, minimal
+from pwactl.geometry.polytope import Polytope
+
+from .checkpoint import RunDirectory
+from .executor import StopRequested, batches, make_executor
+from .layers import Piece, PhaseLayers, StepRow, SynthesisResult
+from .progress import Progress, VolumeEstimator
+from .scaling import Scaling
+from .simplify import default_max_rows
+from .state import (PhaseState, ZPiece, layer_from_arrays, layer_to_arrays, partial_from_arrays,
+                    partial_to_arrays, row_from_dict, row_to_dict)
+from .stop_rules import boxes_meet, covered, covers_reached, phase_rules, uncovered_witness
+from .tasks import (COVER_ABSORBED, COVER_KEPT, COVER_PRUNED, PRESET_OK, ModeData, StepGeometry,
+                    run_cover_batch, run_preset_batch)
+
+__all__ = ["synthesize", "resume", "phase_order"]
+
+
+def phase_order(problem):
+    """Computation order: a phase that others hand over to is computed before them."""
+    names = [ph.name for ph in problem.phases]
+    order, seen = [], set()
+
+    def visit(name, stack=()):
+        if name in seen or name in stack:
+            return
+        nxt = problem.phase(name).hands_over_to
+        if nxt is not None and nxt in names:
+            visit(nxt, stack + (name,))
+        seen.add(name)
+        order.append(name)
+
+    for nm in names:
+        visit(nm)
+    return order
+
+
+def _step_geometry(problem, phase, sc):
+    n = problem.n
+    Xz = sc.state_set(phase.X)
+    Cz = sc.joint_set(phase.constraints)
+    Uz = Polytope(phase.U.A * sc.su, phase.U.b - phase.U.A @ sc.cu)
+    ulo, uhi = bounding_box(Uz)
+    modes = []
+    for name in phase.modes:
+        i = next(k for k, md in enumerate(problem.modes) if md.name == name)
+        md = problem.modes[i]
+        Az, Bz, fz = sc.dynamics(md.A, md.B, md.f)
+        dom = minimal(intersect(sc.state_set(md.domain), Xz))
+        if chebyshev_ball(dom)[1] <= 0:
+            continue  # the mode cannot act inside X
+        lo, hi = bounding_box(dom)
+        # interval image of box(dom) x box(U) under z+ = Az z + Bz w + fz
+        c_z, r_z = 0.5 * (lo + hi), 0.5 * (hi - lo)
+        c_u, r_u = 0.5 * (ulo + uhi), 0.5 * (uhi - ulo)
+        mid = Az @ c_z + Bz @ c_u + fz
+        rad = np.abs(Az) @ r_z + np.abs(Bz) @ r_u
+        modes.append(ModeData(i, Az, Bz, fz, dom, mid - rad, mid + rad))
+    return StepGeometry(n, tuple(modes), Cz, default_max_rows(n))
+
+
+def _zpiece(P, mode, succ, radius=None):
+    r = chebyshev_ball(P)[1] if radius is None else radius
+    lo, hi = bounding_box(P)
+    return ZPiece(P, mode, succ, lo, hi, float(r))
+
+
+class _Synthesis:
+    """One session of a run (a fresh start or a resume)."""
+
+    def __init__(self, problem, settings, rundir, executor, progress, scaling, states, elapsed,
+                 partial):
+        self.problem = problem
+        self.settings = settings
+        self.rundir = rundir
+        self.executor = executor
+        self.progress = progress
+        self.sc = scaling
+        self.states = states
+        self.elapsed0 = elapsed
+        self.t0 = time.monotonic()
+        self.partial = partial  # None or (phase, step, r1, r2, seconds)
+        self.signalled = None
+        self.last_ckpt = time.monotonic()
+
+    # -- time and stop --------------------------------------------------------------------
+    def elapsed(self):
+        return self.elapsed0 + time.monotonic() - self.t0
+
+    def _time_up(self, st, rules, phase_t0, phase_e0):
+        tl = self.settings.get("time_limit")
+        if tl is not None and self.elapsed() >= tl:
+            return True
+        return rules.time_limit is not None and phase_e0 + time.monotonic() - phase_t0 \
+            >= rules.time_limit
+
+    # -- checkpoints ------------------------------------------------------------------------
+    def _manifest_phases(self):
+        return {st.name: {"steps": len(st.layers) - 1 if st.layers else -1, "done": st.done,
+                          "stop_reason": st.stop_reason, "elapsed": st.elapsed,
+                          "diagnostics": [row_to_dict(r) for r in st.rows]}
+                for st in self.states.values()}
+
+    def _write_manifest(self, partial_info=None):
+        if self.rundir is None:
+            return
+        m = self.rundir.manifest
+        m["phases"] = self._manifest_phases()
+        m["elapsed"] = self.elapsed()
+        m["partial"] = partial_info
+        if partial_info is None:
+            self.rundir.forget("partial.npz")
+        self.rundir.write_manifest()
+        self.rundir.remove_unreferenced()
+        self.last_ckpt = time.monotonic()
+
+    def _save_layer(self, k, st, j):
+        if self.rundir is None:
+            return
+        self.rundir.write_arrays(f"p{k}_layer{j:05d}.npz", layer_to_arrays(st.layers[j], self.problem.n))
+        self._write_manifest(None)
+
+    def _save_partial(self, name, j, r1, r2, seconds):
+        if self.rundir is None:
+            return
+        self.rundir.write_arrays("partial.npz", partial_to_arrays(r1, r2, self.problem.n))
+        self._write_manifest({"phase": name, "step": j, "seconds": seconds, "file": "partial.npz"})
+
+    # -- one step ---------------------------------------------------------------------------
+    def _run_round(self, fn, payloads, results, unpack, should_stop, save):
+        for _, out in self.executor.map_unordered(fn, payloads, should_stop):
+            for item in out:
+                results[item[0]] = unpack(item)
+            ck = self.settings.get("checkpoint_every")
+            if ck is not None and time.monotonic() - self.last_ckpt >= ck:
+                save()
+
+    def _step(self, k, st, geom, j, should_stop, r1, r2, seconds0):
+        n = self.problem.n
+        t0 = time.monotonic()
+        seconds = lambda: seconds0 + time.monotonic() - t0  # noqa: E731
+        save = lambda: self._save_partial(st.name, j, r1, r2, seconds())  # noqa: E731
+        prev = st.layers[j - 1]
+        slots = range(len(geom.modes))
+        tasks = [(t, s, slot) for t, (s, slot) in enumerate(product(range(len(prev)), slots))]
+        todo = [(t, slot, np.array(prev[s].polytope.A), np.array(prev[s].polytope.b), prev[s].lo,
+                 prev[s].hi) for t, s, slot in tasks if t not in r1]
+        try:
+            payloads = [(geom, b) for b in batches(todo, self.executor.workers)]
+            self._run_round(run_preset_batch, payloads, r1, lambda it: (it[1], it[2]),
+                            should_stop, save)
+            cands = [t for t, _, _ in tasks if r1[t][0][0] == PRESET_OK]
+            order = sorted(cands, key=lambda t: (-r1[t][0][3], t))
+            old = st.all_pieces()
+            old_lo = np.array([p.lo for p in old]).reshape(-1, n)
+            old_hi = np.array([p.hi for p in old]).reshape(-1, n)
+            c_lo = np.array([r1[t][0][4] for t in order]).reshape(-1, n)
+            c_hi = np.array([r1[t][0][5] for t in order]).reshape(-1, n)
+            ctasks = []
+            for pos, t in enumerate(order):
+                if t in r2:
+                    continue
+                res = r1[t][0]
+                mo = np.flatnonzero(boxes_meet(res[4], res[5], old_lo, old_hi))
+                me = np.flatnonzero(boxes_meet(res[4], res[5], c_lo[:pos], c_hi[:pos]))
+                ctasks.append((t, res[1], res[2],
+                               [(old[i].polytope.A, old[i].polytope.b) for i in mo],
+                               [(r1[order[i]][0][1], r1[order[i]][0][2]) for i in me]))
+            self._run_round(run_cover_batch, batches(ctasks, self.executor.workers), r2,
+                            lambda it: (it[1], it[2]), should_stop, save)
+        except StopRequested:
+            if self.signalled is not None:
+                save()
+            raise
+        layer = []
+        for t in order:
+            if r2[t][0] == COVER_KEPT:
+                res = r1[t][0]
+                md = geom.modes[tasks[t][2]]
+                layer.append(ZPiece(Polytope(res[1], res[2], normalise=False), md.index,
+                                    tasks[t][1], res[4], res[5], res[3]))
+        st.layers.append(layer)
+        self.volumes[st.name].add([p.polytope for p in layer])
+        lps = sum(v[1] for v in r1.values()) + sum(v[1] for v in r2.values())
+        row = StepRow(step=j, generated=len(cands),
+                      pruned=sum(1 for t in order if r2[t][0] == COVER_PRUNED),
+                      merged=sum(1 for t in order if r2[t][0] == COVER_ABSORBED),
+                      pieces=len(layer), total_regions=st.n_regions,
+                      volume_fraction=self.volumes[st.name].fraction,
+                      volume_method=self.volumes[st.name].method, lps=int(lps),
+                      seconds=float(seconds()))
+        st.rows.append(row)
+        return row
+
+    # -- a phase ----------------------------------------------------------------------------
+    def _phase(self, k, phase):
+        st = self.states[phase.name]
+        if st.done:
+            return
+        rules = phase_rules(self.problem, phase, self.sc, self.settings.get("max_steps"),
+                            self.settings.get("max_regions"))
+        geom = _step_geometry(self.problem, phase, self.sc)
+        if not st.layers:
+            T = minimal(self.sc.state_set(phase.target))
+            st.layers.append([_zpiece(T, -1, -1)])
+            self._save_layer(k, st, 0)
+        self.progress.phase_start(phase.name, len(st.layers) - 1, rules.max_steps)
+        phase_t0, phase_e0 = time.monotonic(), st.elapsed
+
+        def should_stop():
+            return self.signalled is not None or self._time_up(st, rules, phase_t0, phase_e0)
+
+        reason = self._check_rules(st, rules, None)
+        while reason is None:
+            j = len(st.layers)
+            r1, r2, sec0 = {}, {}, 0.0
+            if self.partial is not None and self.partial[:2] == (phase.name, j):
+                _, _, r1, r2, sec0 = self.partial
+            self.partial = None
+            try:
+                row = self._step(k, st, geom, j, should_stop, r1, r2, sec0)
+            except StopRequested:
+                st.elapsed = phase_e0 + time.monotonic() - phase_t0
+                if self.signalled is not None:
+                    raise
+                reason = "time_limit"
+                break
+            st.elapsed = phase_e0 + time.monotonic() - phase_t0
+            self._save_layer(k, st, j)
+            self.progress.step_done(phase.name, row)
+            reason = self._check_rules(st, rules, row)
+        st.done, st.stop_reason = True, reason
+        self._write_manifest(None)
+        self.progress.phase_end(phase.name, reason)
+
+    def _check_rules(self, st, rules, row):
+        if row is not None and row.pieces == 0:
+            return "converged"
+        if (rules.cover_points is not None or rules.cover_set is not None) \
+                and covers_reached(rules, st.all_pieces()):
+            return "covers"
+        if rules.max_regions is not None and st.n_regions >= rules.max_regions:
+            return "max_regions"
+        if rules.max_steps is not None and len(st.layers) - 1 >= rules.max_steps:
+            return "max_steps"
+        tl = self.settings.get("time_limit")
+        if (tl is not None and self.elapsed() >= tl) or \
+                (rules.time_limit is not None and st.elapsed >= rules.time_limit):
+            return "time_limit"
+        return None
+
+    # -- the run ----------------------------------------------------------------------------
+    def run(self):
+        self.volumes = {}
+        for ph in self.problem.phases:
+            Xz = self.sc.state_set(ph.X)
+            lo, hi = bounding_box(Xz)
+            self.volumes[ph.name] = VolumeEstimator(Xz, lo, hi)
+            self.volumes[ph.name].add([p.polytope for p in self.states[ph.name].all_pieces()[1:]])
+        index = {ph.name: k for k, ph in enumerate(self.problem.phases)}
+        with _signals(self):
+            try:
+                for name in phase_order(self.problem):
+                    self._phase(index[name], self.problem.phase(name))
+            except StopRequested:
+                where = self.rundir.path if self.rundir is not None else None
+                msg = f"interrupted by {self.signalled}"
+                if where is not None:
+                    msg += f"; checkpoint in {where}; resume with: pwactl resume {where}"
+                exc = Interrupted(msg)
+                exc.run_dir = where
+                raise exc from None
+        return self._result()
+
+    def _result(self):
+        problem, sc = self.problem, self.sc
+        phases = []
+        for ph in problem.phases:
+            st = self.states[ph.name]
+            handover = None
+            nxt = ph.hands_over_to
+            if nxt is not None and nxt in self.states:
+                T = sc.state_set(ph.target)
+                pieces = self.states[nxt].all_pieces()
+                holds = covered(T, pieces)
+                wit = None
+                if not holds:
+                    w = uncovered_witness(T, pieces)
+                    wit = None if w is None else sc.unscale_points(w)[0].tolist()
+                handover = {"next": nxt, "holds": bool(holds), "witness": wit}
+            layers = tuple(tuple(Piece(sc.unscale_set(p.polytope), j, p.mode, p.successor)
+                                 for p in L) for j, L in enumerate(st.layers))
+            phases.append(PhaseLayers(ph.name, layers, tuple(st.rows), st.stop_reason, handover))
+        if self.rundir is not None:
+            self.rundir.manifest["finished"] = True
+            self.rundir.manifest["handover"] = {p.phase: p.handover for p in phases}
+            self._write_manifest(None)
+        return SynthesisResult(problem, tuple(phases))
+
+
+class _signals:
+    """SIGTERM/SIGINT set a flag (the run stops at the next poll, within seconds)."""
+
+    def __init__(self, run):
+        self.run = run
+        self.old = {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                self.old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def _handler(self, signum, frame):
+        self.run.signalled = signal.Signals(signum).name
+
+    def __exit__(self, *exc):
+        for sig, h in self.old.items():
+            signal.signal(sig, h)
+        return False
+
+
+def _settings(max_steps, max_regions, time_limit, checkpoint_every, out):
+    return {"max_steps": max_steps, "max_regions": max_regions, "time_limit": time_limit,
+            "checkpoint_every": checkpoint_every, "out": None if out is None else str(out)}
+
+
+def synthesize(problem, *, max_steps=None, max_regions=None, time_limit=None, workers=None,
+               scheduler=None, run_dir=None, checkpoint_every=300.0, progress=False, out=None):
+    """Minimum-time layers of every phase of ``problem``.
+
+    Parameters
+    ----------
+    problem : pwactl.model.Problem
+    max_steps, max_regions : int, optional
+        Override the spec's stop rules of every phase.
+    time_limit : float, optional
+        Wall-time budget of the whole run [s] (counted across resumes).
+    workers : int, optional
+        Local worker processes (default ``os.cpu_count()``; 1 = in-process).
+    scheduler : str or distributed.Client, optional
+        A dask.distributed scheduler address; overrides ``workers``.
+    run_dir : path, optional
+        Checkpoint into this run directory (resumable with :func:`resume`).
+    checkpoint_every : float
+        Seconds between checkpoints inside a long step (default 300).
+    progress : bool or Progress
+        Report progress on stderr (tqdm bar on a terminal, lines otherwise).
+    out : path, optional
+        The result file the run is for (recorded in the manifest for resume).
+
+    Returns
+    -------
+    SynthesisResult
+
+    Raises
+    ------
+    pwactl.errors.Interrupted
+        On SIGTERM/SIGINT, after a valid checkpoint was written.
+    pwactl.errors.CheckpointError
+        When ``run_dir`` holds an unfinished run.
+    """
+    from pwactl import __version__
+
+    settings = _settings(max_steps, max_regions, time_limit, checkpoint_every, out)
+    sc = Scaling.from_problem(problem)
+    rundir = None
+    if run_dir is not None:
+        rundir = RunDirectory.create(run_dir, problem, {
+            "pwactl_version": __version__, "source": str(problem.source), "settings": settings,
+            "scaling": sc.to_dict(), "phases": {}, "elapsed": 0.0, "partial": None,
+            "phase_order": phase_order(problem), "finished": False})
+    states = {ph.name: PhaseState(ph.name) for ph in problem.phases}
+    return _run(problem, settings, rundir, sc, states, 0.0, None, workers, scheduler, progress)
+
+
+def _run(problem, settings, rundir, sc, states, elapsed, partial, workers, scheduler, progress):
+    prog = progress if isinstance(progress, Progress) else Progress(bool(progress))
+    executor = make_executor(workers, scheduler)
+    killed = False
+    try:
+        prog.note(f"synthesis of {problem.name}: executor {executor.description}")
+        return _Synthesis(problem, settings, rundir, executor, prog, sc, states, elapsed,
+                          partial).run()
+    except BaseException:
+        killed = True
+        raise
+    finally:
+        executor.close(kill=killed)
+
+
+def resume(run_dir, *, workers=None, scheduler=None, progress=False):
+    """Continue the run in ``run_dir``; returns ``(SynthesisResult, manifest)``.
+
+    Refuses (:class:`~pwactl.errors.CheckpointError`) a run directory whose
+    spec copy or original spec changed, that another pwactl major version
+    wrote, or whose files are damaged.
+    """
+    from pwactl import __version__, load_spec
+
+    rd = RunDirectory.open(run_dir, __version__)
+    m = rd.manifest
+    problem = load_spec(rd.spec_path)
+    if m.get("source"):  # report the original spec path, not the run directory's copy
+        problem = dataclasses.replace(problem, source=m["source"])
+    sc = Scaling.from_dict(m["scaling"])
+    states = {}
+    for k, ph in enumerate(problem.phases):
+        info = m["phases"].get(ph.name)
+        st = PhaseState(ph.name)
+        if info is not None:
+            st.layers = [layer_from_arrays(rd.read_arrays(f"p{k}_layer{j:05d}.npz"))
+                         for j in range(info["steps"] + 1)]
+            st.rows = [row_from_dict(r) for r in info["diagnostics"]]
+            st.done, st.stop_reason, st.elapsed = info["done"], info["stop_reason"], info["elapsed"]
+        states[ph.name] = st
+    partial = None
+    if m.get("partial"):
+        p = m["partial"]
+        r1, r2 = partial_from_arrays(rd.read_arrays(p["file"]))
+        partial = (p["phase"], int(p["step"]), r1, r2, float(p["seconds"]))
+    result = _run(problem, m["settings"], rd, sc, states, float(m.get("elapsed", 0.0)), partial,
+                  workers, scheduler, progress)
+    return result, rd.manifest

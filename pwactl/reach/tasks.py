@@ -1,0 +1,169 @@
+"""The independent work units of a synthesis step, run by any executor.
+
+A step has two rounds of tasks:
+
+1. **pre-set tasks**, one per (target piece, mode): a box test (interval
+   image of the mode's domain box and the input box against the piece's
+   box; disjoint means an empty pre-set, no LP), a lifted-emptiness LP, then
+   the projection (:func:`pwactl.reach.layers.lifted_pre_set` +
+   :func:`pwactl.geometry.projection.project`), the Chebyshev radius and the
+   bounding box of the result;
+2. **cover tasks**, one per new full-dimensional candidate: is it wholly
+   covered by ``K_{j-1}`` (then *pruned*), or by ``K_{j-1}`` together with
+   the layer's candidates ordered before it (then *absorbed*)?
+
+Everything here is a pure function of its arguments, so results do not
+depend on which process or in which order they run.  Functions take and
+return plain picklable data (numpy arrays, tuples) and count their own LPs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pwactl.geometry.lp import lp_counts
+from pwactl.geometry.operations import bounding_box, chebyshev_ball
+from pwactl.geometry.polytope import Polytope
+from pwactl.geometry.projection import project
+from pwactl.geometry.tolerances import EMPTY_TOL, MIN_RADIUS
+
+from .layers import lifted_pre_set
+from .sampling import has_uncovered_sample
+from .simplify import inner_simplify
+
+__all__ = ["ModeData", "StepGeometry", "run_preset_batch", "run_cover_batch",
+           "PRESET_OK", "PRESET_EMPTY", "PRESET_THIN", "COVER_KEPT", "COVER_PRUNED",
+           "COVER_ABSORBED"]
+
+PRESET_OK, PRESET_EMPTY, PRESET_THIN = 0, 1, 2
+COVER_KEPT, COVER_PRUNED, COVER_ABSORBED = 0, 1, 2
+
+
+@dataclass(frozen=True, eq=False)
+class ModeData:
+    """One mode of a phase in scaled coordinates.
+
+    ``domain`` is ``D_i ∩ X`` (scaled); ``img_lo``/``img_hi`` bound
+    ``Az z + Bz w + fz`` over the domain's box times the input box.
+    """
+
+    index: int
+    A: np.ndarray
+    B: np.ndarray
+    f: np.ndarray
+    domain: Polytope
+    img_lo: np.ndarray
+    img_hi: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class StepGeometry:
+    """What a worker needs for pre-set tasks of one phase (scaled coordinates).
+
+    ``max_rows``: pieces with more rows are replaced by an inner approximation
+    (:mod:`pwactl.reach.simplify`); None: always exact.
+    """
+
+    n: int
+    modes: tuple
+    constraints: Polytope
+    max_rows: int | None = None
+
+
+def _lps():
+    return sum(lp_counts().values())
+
+
+def _box_disjoint(lo1, hi1, lo2, hi2):
+    return bool(np.any(hi1 < lo2 - MIN_RADIUS) or np.any(hi2 < lo1 - MIN_RADIUS))
+
+
+def preset_task(geom: StepGeometry, slot: int, A, b, lo, hi):
+    """Pre-set of the piece ``{z : A z <= b}`` (box ``lo..hi``) under ``geom.modes[slot]``.
+
+    Returns
+    -------
+    tuple
+        ``(status, A, b, radius, lo, hi)`` with status ``PRESET_OK``,
+        ``PRESET_EMPTY`` or ``PRESET_THIN`` (Chebyshev radius <= MIN_RADIUS);
+        arrays are empty unless OK.
+    """
+    n = geom.n
+    none = (np.zeros((0, n)), np.zeros(0), -np.inf, np.zeros(n), np.zeros(n))
+    md = geom.modes[slot]
+    if _box_disjoint(md.img_lo, md.img_hi, lo, hi):
+        return (PRESET_EMPTY,) + none
+    target = Polytope(A, b, normalise=False)
+    lifted = lifted_pre_set(md.A, md.B, md.f, md.domain, geom.constraints, target)
+    if chebyshev_ball(lifted)[1] < -EMPTY_TOL:
+        return (PRESET_EMPTY,) + none
+    Q = project(lifted, list(range(n)))
+    centre, r = chebyshev_ball(Q)
+    if not r > MIN_RADIUS:
+        return (PRESET_THIN if r > -EMPTY_TOL else PRESET_EMPTY,) + none
+    if geom.max_rows is not None and Q.n_rows > geom.max_rows:
+        Q, tightening = inner_simplify(Q, geom.max_rows, centre)
+        if tightening > 0.0:
+            r = chebyshev_ball(Q)[1]
+            if not r > MIN_RADIUS:
+                return (PRESET_THIN,) + none
+    qlo, qhi = bounding_box(Q)
+    return (PRESET_OK, np.array(Q.A), np.array(Q.b), float(r), qlo, qhi)
+
+
+def run_preset_batch(payload):
+    """Run a batch of pre-set tasks.
+
+    Parameters
+    ----------
+    payload : tuple
+        ``(geom, tasks)`` with tasks ``(task_id, slot, A, b, lo, hi)``.
+
+    Returns
+    -------
+    list of tuple
+        ``(task_id, result, lps)`` per task, ``result`` as :func:`preset_task`.
+    """
+    geom, tasks = payload
+    out = []
+    for task_id, slot, A, b, lo, hi in tasks:
+        before = _lps()
+        res = preset_task(geom, slot, A, b, lo, hi)
+        out.append((task_id, res, _lps() - before))
+    return out
+
+
+def cover_task(A, b, old, earlier, seed=0):
+    """Classify a candidate ``{z : A z <= b}``.
+
+    ``old`` are the (A, b) of the ``K_{j-1}`` pieces whose boxes meet the
+    candidate's, ``earlier`` those of the layer's earlier candidates.
+    Returns ``COVER_PRUNED`` (covered by ``old``), ``COVER_ABSORBED`` (covered
+    by ``old`` and ``earlier`` together) or ``COVER_KEPT``.  A sampled witness
+    (:mod:`pwactl.reach.sampling`, seeded with ``seed``) short-cuts the
+    exact covering test when the candidate is clearly not covered.
+    """
+    from pwactl.geometry.setdiff import covers
+
+    Q = Polytope(A, b, normalise=False)
+    centre = chebyshev_ball(Q)[0]
+    olds = [Polytope(a, c, normalise=False) for a, c in old]
+    if olds and not has_uncovered_sample(Q.A, Q.b, centre, olds, seed=seed) and covers(Q, olds):
+        return COVER_PRUNED
+    if earlier:
+        both = olds + [Polytope(a, c, normalise=False) for a, c in earlier]
+        if not has_uncovered_sample(Q.A, Q.b, centre, both, seed=seed) and covers(Q, both):
+            return COVER_ABSORBED
+    return COVER_KEPT
+
+
+def run_cover_batch(tasks):
+    """Run a batch of cover tasks ``(cand_id, A, b, old, earlier)``; returns ``(cand_id, status, lps)``."""
+    out = []
+    for cand_id, A, b, old, earlier in tasks:
+        before = _lps()
+        status = cover_task(A, b, old, earlier, seed=cand_id)
+        out.append((cand_id, status, _lps() - before))
+    return out

@@ -1,0 +1,111 @@
+"""Run a policy against the hybrid plant and record the trace.
+
+At each sample ``t_k = k Ts`` the policy sees the sampled state ``x(t_k)`` and returns
+``u_k``; the plant integrates one sample with the input held (``input_delay`` samples
+late when asked).  The trace keeps the dense plant trajectory (several points per sample
+plus every mode-switch instant) with the applied input, the active controller and the phase.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["Trace", "run_closed_loop"]
+
+
+@dataclass(frozen=True, eq=False)
+class Trace:
+    """A closed-loop run.
+
+    Attributes
+    ----------
+    t, x, mode : numpy.ndarray
+        Dense plant trajectory: times (P,), states (P, n), mode index (P,).
+    u : numpy.ndarray, shape (P, m)
+        Input applied to the plant at each dense point (held over the sample).
+    u_cmd : numpy.ndarray, shape (P, m)
+        Input the controller commanded in that sample (differs from ``u`` under input delay).
+    controller : numpy.ndarray of str, shape (P,)
+        Label of the active controller (``backup:<phase>``, ``law:<phase>``, ``lq``, ``hold``).
+    phase : numpy.ndarray of int, shape (P,)
+        Index of the current phase (``len(phases)`` after the last target).
+    sample_t, sample_x, sample_u : numpy.ndarray
+        The same at the sample instants only (K+1 states, K inputs).
+    mode_switches : list of (t, from_mode, to_mode, facet_rate)
+    controller_switches : list of (t, from_label, to_label)
+    targets_reached : dict
+        phase name -> time its target was reached (sample instant at which it was seen).
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    mode: np.ndarray
+    u: np.ndarray
+    u_cmd: np.ndarray
+    controller: np.ndarray
+    phase: np.ndarray
+    sample_t: np.ndarray
+    sample_x: np.ndarray
+    sample_u: np.ndarray
+    mode_switches: list = field(default_factory=list)
+    controller_switches: list = field(default_factory=list)
+    targets_reached: dict = field(default_factory=dict)
+
+
+def run_closed_loop(plant, policy, x0, t_end, Ts, u_before, input_delay=0):
+    """Simulate ``policy`` on ``plant`` from ``x0`` over ``[0, t_end]``.
+
+    Parameters
+    ----------
+    plant : pwactl.sim.plant.HybridPlant
+    policy : callable
+        ``policy(t, x) -> u``; may expose ``label``, ``phase_index``, ``switches`` and ``tracker``.
+    x0 : array_like
+    t_end, Ts : float
+    u_before : array_like
+        Input applied before t = 0 (fills the delay line).
+    input_delay : int
+        Samples of input delay.
+
+    Returns
+    -------
+    Trace
+    """
+    K = int(round(t_end / Ts))
+    x = np.asarray(x0, float).copy()
+    delay_line = [np.asarray(u_before, float).reshape(-1).copy() for _ in range(int(input_delay))]
+    ts, xs, ms, us, ucs, labels, phases = [], [], [], [], [], [], []
+    sample_x, sample_u, mode_sw = [x.copy()], [], []
+    mode = None
+    for k in range(K):
+        tk = k * Ts
+        u_cmd = np.asarray(policy(tk, x), float).reshape(-1)
+        delay_line.append(u_cmd)
+        u = delay_line.pop(0)
+        label = getattr(policy, "label", "") or ""
+        ph = int(getattr(policy, "phase_index", 0))
+        x, st = plant.step(x, u, tk, Ts, mode_hint=mode)
+        mode = int(st.mode[-1])
+        sl = slice(0, None) if k == 0 else slice(1, None)  # first point repeats the last one
+        n_pts = st.t[sl].size
+        ts.append(st.t[sl])
+        xs.append(st.x[sl])
+        ms.append(st.mode[sl])
+        us.append(np.repeat(u[None, :], n_pts, axis=0))
+        ucs.append(np.repeat(u_cmd[None, :], n_pts, axis=0))
+        labels.extend([label] * n_pts)
+        phases.extend([ph] * n_pts)
+        mode_sw.extend(st.switches)
+        sample_x.append(x.copy())
+        sample_u.append(u)
+    tracker = getattr(policy, "tracker", None)
+    if tracker is not None:  # the state after the last sample may still complete a target
+        tracker.update(K * Ts, x)
+    return Trace(t=np.concatenate(ts), x=np.vstack(xs), mode=np.concatenate(ms),
+                 u=np.vstack(us), u_cmd=np.vstack(ucs), controller=np.array(labels, dtype=object),
+                 phase=np.array(phases, dtype=np.int64), sample_t=np.arange(K + 1) * Ts,
+                 sample_x=np.array(sample_x), sample_u=np.array(sample_u),
+                 mode_switches=mode_sw, controller_switches=list(getattr(policy, "switches", [])),
+                 targets_reached=dict(tracker.reached) if tracker is not None else {})

@@ -1,0 +1,178 @@
+"""``pwactl.simulate``: one closed-loop run of a stored controller on the continuous plant."""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pwactl.errors import SimulationError
+
+from .closed_loop import Trace, run_closed_loop
+from .metrics import closed_loop_metrics, vehicle_acceleration
+from .openloop import OpenLoopOptimum, minimum_time_open_loop
+from .plant import HybridPlant
+from .scenario import InputSaturation, Scenario
+from .supervisor import ExistingStrategy, LQOnly, PhaseSupervisor
+
+__all__ = ["simulate", "simulate_problem", "SimulationResult", "STRATEGIES"]
+
+#: Closed-loop strategies: the paper's supervisor and the two baselines.
+STRATEGIES = ("supervisor", "lq", "existing")
+
+
+@dataclass(frozen=True, eq=False)
+class SimulationResult:
+    """One closed-loop run.
+
+    Attributes
+    ----------
+    problem : pwactl.model.Problem
+        The controller's problem (the plant may have been perturbed, see ``plant_parameters``).
+    scenario : pwactl.sim.scenario.Scenario
+    strategy : str
+        ``"supervisor"``, ``"lq"`` or ``"existing"``.
+    trace : pwactl.sim.closed_loop.Trace
+    acceleration : numpy.ndarray
+        Vehicle acceleration ``wheel_radius * d(x_acc)/dt`` at every trace point.
+    events : list of dict
+        ``{"t", "kind": "controller"|"mode"|"target", ...}`` in time order.
+    metrics : dict
+        See :mod:`pwactl.sim.metrics`.
+    open_loop : OpenLoopOptimum or None
+        The minimum-time open-loop optimum from the same initial state.
+    """
+
+    problem: object
+    scenario: Scenario
+    strategy: str
+    trace: Trace
+    acceleration: np.ndarray
+    events: list
+    metrics: dict
+    open_loop: OpenLoopOptimum | None = None
+    plant_parameters: dict = field(default_factory=dict)
+
+    def summary(self):
+        """A JSON-ready dict: scenario, events, metrics and the open-loop lower limit."""
+        ol = None
+        if self.open_loop is not None:
+            ol = {"target_times": self.open_loop.times,
+                  "steps": {p.phase: p.steps for p in self.open_loop.phases},
+                  "verified": {p.phase: p.verified for p in self.open_loop.phases},
+                  "u": self.open_loop.u[:, 0].tolist() if self.problem.m == 1
+                  else self.open_loop.u.tolist()}
+        return {"strategy": self.strategy, "x0": self.scenario.x0.tolist(),
+                "t_end": self.scenario.t_end, "Ts": self.scenario.Ts,
+                "acceleration_request": self.scenario.a_ref,
+                "input_delay": self.scenario.input_delay,
+                "plant_parameters": self.plant_parameters,
+                "events": self.events, "metrics": self.metrics, "open_loop": ol}
+
+    def write_csv(self, path):
+        """The dense trace as CSV (tmp name + ``os.replace``)."""
+        pb, tr = self.problem, self.trace
+        modes = [md.name for md in pb.modes]
+        phases = list(self.scenario.phase_names) + ["done"]
+        head = ["t", *pb.states, *pb.inputs, "acceleration", "controller", "phase", "mode"]
+        d = os.path.dirname(os.path.abspath(path))
+        fd, tmp = tempfile.mkstemp(dir=d, prefix=".simulate-", suffix=".csv")
+        try:
+            with os.fdopen(fd, "w", newline="") as fh:
+                w = csv.writer(fh)
+                w.writerow(head)
+                for k in range(tr.t.size):
+                    w.writerow([f"{tr.t[k]:.9g}", *(f"{v:.10g}" for v in tr.x[k]),
+                                *(f"{v:.10g}" for v in tr.u[k]), f"{self.acceleration[k]:.8g}",
+                                tr.controller[k], phases[tr.phase[k]], modes[tr.mode[k]]])
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+
+
+def _events(problem, trace):
+    names = [md.name for md in problem.modes]
+    ev = [{"t": float(t), "kind": "controller", "from": a, "to": b}
+          for t, a, b in trace.controller_switches]
+    ev += [{"t": float(t), "kind": "mode", "from": names[a], "to": names[b], "facet_rate": float(r)}
+           for t, a, b, r in trace.mode_switches]
+    ev += [{"t": float(t), "kind": "target", "phase": p} for p, t in trace.targets_reached.items()]
+    return sorted(ev, key=lambda e: (e["t"], e["kind"]))
+
+
+def simulate_problem(problem, controller=None, *, strategy="supervisor", x0=None, t_end=None,
+                     input_delay=None, plant_problem=None, open_loop=True):
+    """Closed loop of ``problem`` (and its explicit ``controller`` for the supervisor).
+
+    Parameters
+    ----------
+    problem : pwactl.model.Problem
+        The controller's problem (LQ design, phases, targets, saturation).
+    controller : object, optional
+        ``evaluate(X, phase=name)`` with ``.u``/``.region``; required for ``"supervisor"``.
+    strategy : {"supervisor", "lq", "existing"}
+    x0, t_end, input_delay : optional overrides of the ``[simulation]`` section.
+    plant_problem : pwactl.model.Problem, optional
+        Problem whose continuous modes form the plant (a perturbed model); default ``problem``.
+    open_loop : bool
+        Also compute the open-loop minimum-time optimum on the discrete model.
+
+    Returns
+    -------
+    SimulationResult
+    """
+    if strategy not in STRATEGIES:
+        raise SimulationError(f"strategy: expected one of {', '.join(STRATEGIES)}, got {strategy!r}")
+    sc = Scenario.from_problem(problem, x0=x0, t_end=t_end, input_delay=input_delay)
+    if not (sc.t_end > 0 and math.isfinite(sc.t_end)):
+        raise SimulationError(f"t_end: expected a positive duration, got {sc.t_end}")
+    plant = HybridPlant(problem if plant_problem is None else plant_problem)
+    lq = sc.make_lq(problem)
+    sat = InputSaturation(problem.phases[-1].U)
+    if strategy == "supervisor":
+        if controller is None:
+            raise SimulationError("the supervisor needs the explicit controller (a result file)")
+        policy = PhaseSupervisor(problem, sc, controller, lq, sat,
+                                 {ph.name: InputSaturation(ph.U) for ph in problem.phases})
+    elif strategy == "lq":
+        policy = LQOnly(problem, sc, lq, sat)
+    else:
+        policy = ExistingStrategy(problem, sc, lq, sat)
+    trace = run_closed_loop(plant, policy, sc.x0, sc.t_end, sc.Ts, sc.u_before, sc.input_delay)
+    metrics = closed_loop_metrics(problem, plant, trace, sc)
+    ol = minimum_time_open_loop(problem, sc.x0, sc.phase_names, sc.u_before) if open_loop else None
+    params = {} if plant_problem is None else {
+        k: v for k, v in plant_problem.parameters.items() if problem.parameters.get(k) != v}
+    return SimulationResult(problem, sc, strategy, trace, vehicle_acceleration(plant, trace, sc),
+                            _events(problem, trace), metrics, ol, params)
+
+
+def simulate(path_or_controller, **kw):
+    """Simulate a stored controller in closed loop on the continuous-time plant.
+
+    Parameters
+    ----------
+    path_or_controller : str, os.PathLike or Controller
+        A result file (opened with :func:`pwactl.load`) or a loaded controller
+        (anything with ``.problem`` and ``.evaluate``).
+    **kw
+        Passed to :func:`simulate_problem` (``strategy``, ``x0``, ``t_end``,
+        ``input_delay``, ``plant_problem``, ``open_loop``).
+
+    Returns
+    -------
+    SimulationResult
+    """
+    ctrl = path_or_controller
+    if isinstance(ctrl, (str, os.PathLike)):
+        import pwactl
+        if not hasattr(pwactl, "load"):
+            raise SimulationError("pwactl.load (the result-file reader) is not available")
+        ctrl = pwactl.load(ctrl)
+    return simulate_problem(ctrl.problem, ctrl, **kw)

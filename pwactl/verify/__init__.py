@@ -1,0 +1,71 @@
+"""``pwactl verify``: check what a result file claims, from the file alone.
+
+Exact checks (LPs over whole regions, per phase): ``model`` (stored model =
+model compiled from the stored spec text), ``regions`` (non-empty,
+full-dimensional), ``containment`` (in the mode's domain and X), ``inputs``
+(input bounds and mixed constraints under the law), ``decrease`` (one-step
+image in the target or in lower layers), ``coverage`` (no holes in the
+claimed K_N), ``overlaps`` (layer order keeps minimum time), ``handover``
+(X_set,this ⊆ K_N,next), ``volume`` (reported volume re-estimated).
+Sampled cross-checks (``samples > 0``): ``closed_loop`` and ``qp``.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from .report import CheckResult, Failure, VerifyReport
+from .runner import EXACT_CHECKS, SAMPLED_CHECKS, Progress, verify_objects
+
+__all__ = ["verify", "verify_objects", "VerifyReport", "CheckResult", "Failure", "Progress",
+           "EXACT_CHECKS", "SAMPLED_CHECKS"]
+
+
+def verify(path, samples=0, workers=1, seed=0, progress=None, checks=None) -> VerifyReport:
+    """Verify the result file at ``path``.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        A pwactl result file (HDF5).  Only this file is read: model,
+        constraints, targets, layers and law all come from it.
+    samples : int
+        States per phase for the sampled cross-checks (0: exact checks only).
+    workers : int
+        Worker processes for the per-region checks.
+    seed : int
+        Seed of the sampled cross-checks.
+    progress : Progress or None
+        Progress display (default: none).
+    checks : iterable of str, optional
+        Names of the checks to run (default: all).
+
+    Returns
+    -------
+    VerifyReport
+        ``.passed``, ``.checks`` (name, phase, checked, failures, worst_margin,
+        seconds), ``.to_json()``, ``.table()``.
+
+    Raises
+    ------
+    pwactl.errors.ResultFileError
+        When the file is not a complete, readable pwactl result.
+    """
+    from pwactl.store.reader import read_result
+
+    stored = read_result(path)
+    return verify_objects(stored.problem, stored.laws, stored.layers, samples=samples, seed=seed,
+                          workers=workers, progress=progress, checks=checks, source=str(path))
+
+
+class _CallableModule(type(sys.modules[__name__])):
+    """``pwactl.verify`` names both this package and the library function
+    :func:`pwactl.verify`; importing the package replaces the function attribute
+    of ``pwactl`` with the module, so the module itself is made callable
+    (``pwactl.verify(path)`` works whichever of the two the name holds)."""
+
+    def __call__(self, path, **kw):
+        return verify(path, **kw)
+
+
+sys.modules[__name__].__class__ = _CallableModule

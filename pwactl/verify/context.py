@@ -1,0 +1,204 @@
+"""What the checks look at: the problem, the laws and the layers, with per-region
+quantities derived once (polytopes, closed-loop maps, bounding boxes).
+
+Everything here is computed from the objects handed in (in practice: read
+from the result file), never from a spec file on disk.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pwactl.geometry.lp import OPTIMAL, UNBOUNDED, solve_lp
+from pwactl.geometry.polytope import Polytope
+
+__all__ = ["PhaseData", "VerifyContext", "support", "max_over", "bbox", "union_tools"]
+
+
+def union_tools():
+    """The geometry engineer's ``(covers, uncovered_point)`` (imported lazily)."""
+    from pwactl.geometry.setdiff import covers, uncovered_point
+
+    return covers, uncovered_point
+
+
+def support(P: Polytope, a):
+    """``max a'x`` over ``P``: (value, maximiser).  ``+inf`` (maximiser None) when
+    unbounded, ``-inf`` when ``P`` is empty."""
+    res = solve_lp(-np.asarray(a, dtype=np.float64), P.A, P.b)
+    if res.status == OPTIMAL:
+        return -res.fun, res.x
+    if res.status == UNBOUNDED:
+        return np.inf, None
+    return -np.inf, None
+
+
+def max_over(P: Polytope, C, d):
+    """Worst slack of ``C x <= d`` over ``P``.
+
+    Returns
+    -------
+    margin : float
+        ``min_k (d_k - max_{x in P} C_k x)`` (``+inf`` without rows; ``-inf`` if unbounded).
+    row : int
+        The row attaining it (-1 without rows).
+    point : numpy.ndarray or None
+        A maximiser for that row (a witness when the margin is negative).
+    """
+    best, row, point = np.inf, -1, None
+    for k in range(C.shape[0]):
+        if not np.any(C[k]):
+            val, x = 0.0, None
+        else:
+            val, x = support(P, C[k])
+        slack = d[k] - val
+        if slack < best:
+            best, row, point = slack, k, x
+    return best, row, point
+
+
+def bbox(P: Polytope):
+    """Axis box ``(lo, hi)`` of ``P`` by 2n LPs (±inf where unbounded)."""
+    n = P.dim
+    lo, hi = np.empty(n), np.empty(n)
+    for j in range(n):
+        e = np.zeros(n)
+        e[j] = 1.0
+        hi[j] = support(P, e)[0]
+        lo[j] = -support(P, -e)[0]
+    return lo, hi
+
+
+@dataclass
+class PhaseData:
+    """One phase of the result as the checks see it.
+
+    Attributes
+    ----------
+    name : str
+    phase : pwactl.model.Phase
+    law : pwactl.law.table.PiecewiseAffineLaw
+    layers : pwactl.reach.layers.PhaseLayers or None
+    polys : list of Polytope
+        The law's regions.
+    M, t : numpy.ndarray
+        Closed loop of region r: ``x+ = M[r] x + t[r]`` with
+        ``M = A + B F``, ``t = B G + f`` of the region's mode.
+    lo, hi : numpy.ndarray, shape (R, n)
+        Bounding boxes of the regions (computed here, not read).
+    """
+
+    name: str
+    phase: object
+    law: object
+    layers: object
+    polys: list
+    M: np.ndarray
+    t: np.ndarray
+    lo: np.ndarray = None
+    hi: np.ndarray = None
+    samples: np.ndarray = None
+    sample_region: np.ndarray = None
+
+    def pieces(self, layer):
+        """The stored layer pieces of ``layer`` (empty when unknown)."""
+        if self.layers is None or layer < 0 or layer >= len(self.layers.layers):
+            return ()
+        return self.layers.layers[layer]
+
+    def successor_set(self, r):
+        """The stored piece region ``r`` claims to map into, or None when the
+        stored indices do not name one."""
+        j = int(self.law.layer[r]) - 1
+        s = int(self.law.successor[r])
+        pcs = self.pieces(j)
+        if 0 <= s < len(pcs):
+            return pcs[s].polytope
+        return None
+
+    def lower(self, layer):
+        """Indices of law regions with layer strictly below ``layer``."""
+        return np.flatnonzero(np.asarray(self.law.layer) < layer)
+
+    def boxes_overlapping(self, lo, hi, candidates=None):
+        """Indices (among ``candidates``) of regions whose box meets ``[lo, hi]``."""
+        idx = np.arange(len(self.polys)) if candidates is None else np.asarray(candidates)
+        if idx.size == 0:
+            return idx
+        ok = np.all((self.lo[idx] <= hi) & (self.hi[idx] >= lo), axis=1)
+        return idx[ok]
+
+
+@dataclass
+class VerifyContext:
+    """Problem, laws and layers of a result, with derived per-region data.
+
+    Build it with :meth:`build`, which scales the coordinates.
+
+    Parameters
+    ----------
+    problem : pwactl.model.Problem
+    laws : dict
+        phase name -> PiecewiseAffineLaw.
+    layers : dict
+        phase name -> PhaseLayers (may lack phases; coverage then has nothing to check).
+    source : str
+        Where the result came from (for the report).
+    """
+
+    problem: object
+    laws: dict
+    layers: dict
+    source: str = "<memory>"
+    phases: dict = field(default_factory=dict)
+    raw_problem: object = None
+    raw_laws: dict = None
+    raw_layers: dict = None
+    scaling: object = None
+
+    @classmethod
+    def build(cls, problem, laws, layers, source="<memory>"):
+        """Derive everything the checks need; the checks see ``problem``, ``laws``
+        and ``layers`` in scaled coordinates (:mod:`pwactl.verify.scaled`), the
+        originals stay in ``raw_problem``, ``raw_laws``, ``raw_layers``."""
+        from .scaled import scaled_objects
+
+        sc, pz, lz, yz = scaled_objects(problem, laws, layers)
+        ctx = cls(pz, lz, yz, source, raw_problem=problem, raw_laws=dict(laws),
+                  raw_layers=dict(layers or {}), scaling=sc)
+        problem = pz
+        for ph in problem.phases:
+            if ph.name not in ctx.laws:
+                continue
+            law = ctx.laws[ph.name]
+            polys = list(law.regions)
+            R, n = len(polys), problem.n
+            M = np.empty((R, n, n))
+            t = np.empty((R, n))
+            for r in range(R):
+                i = int(law.mode[r])
+                if 0 <= i < len(problem.modes):
+                    md = problem.modes[i]
+                    M[r] = md.A + md.B @ law.F[r]
+                    t[r] = md.B @ law.G[r] + md.f
+                else:  # reported by the containment check; keep the arrays defined
+                    M[r] = np.nan
+                    t[r] = np.nan
+            ctx.phases[ph.name] = PhaseData(ph.name, ph, law, ctx.layers.get(ph.name), polys, M, t)
+        return ctx
+
+    @property
+    def phase_names(self):
+        return [p.name for p in self.problem.phases if p.name in self.phases]
+
+    def compute_boxes(self, progress=None):
+        """Bounding boxes of every region (2n LPs each)."""
+        for pd in self.phases.values():
+            R, n = len(pd.polys), self.problem.n
+            pd.lo, pd.hi = np.empty((R, n)), np.empty((R, n))
+            for r, P in enumerate(pd.polys):
+                pd.lo[r], pd.hi[r] = bbox(P)
+                if progress is not None:
+                    progress(1)

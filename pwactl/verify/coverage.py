@@ -1,0 +1,135 @@
+"""Set-level checks: coverage of the claimed controllable set, overlaps and the
+layer order, and the hand-over between phases.
+
+- coverage: every stored layer piece of layer j >= 1 lies in the union of the
+  law's regions of layers <= j and the target (no holes, minimum time kept);
+  every layer-0 piece lies in the target.
+- overlaps: region pairs whose intersection has interior.  Same layer:
+  reported (allowed).  A region placed before a region of a lower layer that
+  it overlaps: failure — a first-hit search in the stored order would apply
+  the higher layer's law there and lose minimum time.
+- hand-over: X_set,this ⊆ K_N,next = target_next ∪ regions_next.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pwactl.geometry.operations import chebyshev_ball, contains, intersect
+from pwactl.geometry.tolerances import CONTAIN_TOL, MIN_RADIUS
+
+from .context import max_over, union_tools
+from .report import Failure
+
+__all__ = ["coverage_items", "coverage_evaluate", "overlaps_items", "overlaps_evaluate",
+           "handover_items", "handover_evaluate"]
+
+
+def coverage_items(ctx, phase):
+    """One item per stored layer piece: ``(layer, index)``."""
+    pd = ctx.phases[phase]
+    if pd.layers is None:
+        return []
+    return [(j, k) for j, layer in enumerate(pd.layers.layers) for k in range(len(layer))]
+
+
+def _covered(P, cands):
+    covers, uncovered_point = union_tools()
+    if covers(P, cands):
+        return None
+    w = uncovered_point(P, cands)
+    return w if w is not None else np.full(P.dim, np.nan)
+
+
+def coverage_evaluate(ctx, phase, item):
+    """Piece ``item = (j, k)`` is covered by the law (layers <= j) and the target."""
+    pd = ctx.phases[phase]
+    j, k = item
+    piece = pd.layers.layers[j][k].polytope
+    target = pd.phase.target
+    if j == 0:
+        margin, _row, x = max_over(piece, target.A, target.b)
+        if margin < -CONTAIN_TOL:
+            return margin, Failure(k, f"target piece leaves the target by {-margin:.3e}",
+                                   _wit(x), what="piece")
+        return margin, None
+    lo, hi = _box(piece)
+    near = pd.boxes_overlapping(lo, hi, np.flatnonzero(np.asarray(pd.law.layer) <= j))
+    cands = [target] + [pd.polys[i] for i in near]
+    w = _covered(piece, cands)
+    if w is None:
+        return 0.0, None
+    return -np.inf, Failure(k, f"layer-{j} piece not covered by the law's regions of layers <= {j}"
+                            " and the target (hole)", _wit(w), what="piece", other=j)
+
+
+def _box(P):
+    from .context import bbox
+    return bbox(P)
+
+
+def overlaps_items(ctx, phase):
+    """One item per law region (its pairs with later regions)."""
+    return list(range(len(ctx.phases[phase].polys)))
+
+
+def overlaps_evaluate(ctx, phase, r):
+    """Overlaps of region ``r`` with later regions.
+
+    Returns the margin ``MIN_RADIUS - radius`` of the deepest order-violating
+    overlap (``inf`` when none), a failure for it, and the number of
+    same-layer overlaps (reported, allowed) as a note.
+    """
+    pd = ctx.phases[phase]
+    layer = np.asarray(pd.law.layer)
+    later = np.arange(r + 1, len(pd.polys))
+    near = pd.boxes_overlapping(pd.lo[r], pd.hi[r], later)
+    # only pairs that matter: same layer (reported) or a lower layer after r (order violation)
+    near = near[layer[near] <= layer[r]]
+    worst, fail, same = np.inf, None, 0
+    for q in near:
+        c, rad = chebyshev_ball(intersect(pd.polys[r], pd.polys[q]))
+        if rad <= MIN_RADIUS:
+            continue
+        margin = MIN_RADIUS - rad
+        if layer[q] == layer[r]:
+            same += 1
+            continue
+        if margin < worst:
+            worst = margin
+            fail = Failure(r, f"region (layer {layer[r]}) precedes region {q} (layer {layer[q]}) "
+                           f"it overlaps (radius {rad:.3e}): first hit loses minimum time",
+                           _wit(c), what="pair", other=int(q))
+    return (worst if fail is not None else np.inf), fail, {"same_layer_overlaps": same}
+
+
+def handover_items(ctx, phase):
+    """One item when the phase names a next phase."""
+    pd = ctx.phases[phase]
+    return [pd.phase.hands_over_to] if pd.phase.hands_over_to else []
+
+
+def handover_evaluate(ctx, phase, nxt):
+    """X_set,this ⊆ target_next ∪ regions_next, with a witness when it fails."""
+    pd = ctx.phases[phase]
+    if nxt not in ctx.phases:
+        return -np.inf, Failure(-1, f"hands over to {nxt!r}, which has no law in the file",
+                                what="set")
+    nd = ctx.phases[nxt]
+    T = pd.phase.target
+    if contains(nd.phase.target, T):
+        return 0.0, None
+    lo, hi = _box(T)
+    cands = [nd.phase.target] + [nd.polys[i] for i in nd.boxes_overlapping(lo, hi)]
+    w = _covered(T, cands)
+    if w is None:
+        return 0.0, None
+    return -np.inf, Failure(-1, f"target of {phase!r} not inside K_N of {nxt!r}", _wit(w),
+                            what="set")
+
+
+def _wit(x):
+    if x is None:
+        return None
+    x = np.asarray(x, dtype=float).reshape(-1)
+    return None if not np.all(np.isfinite(x)) else [float(v) for v in x]

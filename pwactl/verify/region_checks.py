@@ -1,0 +1,96 @@
+"""Per-region LP checks: regions are full-dimensional, lie in their mode's domain
+and the phase's state constraints, and the affine law respects the input and
+mixed constraints everywhere on the region.
+
+Each check is a pair ``items(ctx, phase) -> list`` and
+``evaluate(ctx, phase, item) -> (margin, Failure | None)``; margins are
+slacks in the normalised rows' distance units (positive: holds).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pwactl.geometry.operations import chebyshev_ball
+from pwactl.geometry.tolerances import CONTAIN_TOL, MIN_RADIUS
+
+from .context import max_over
+from .report import Failure
+
+__all__ = ["regions_items", "regions_evaluate", "containment_evaluate", "inputs_evaluate"]
+
+
+def regions_items(ctx, phase):
+    """One item per law region."""
+    return list(range(len(ctx.phases[phase].polys)))
+
+
+def regions_evaluate(ctx, phase, r):
+    """Region ``r`` is non-empty and full-dimensional (Chebyshev radius > MIN_RADIUS);
+    its law is finite and of the right shape."""
+    pd = ctx.phases[phase]
+    n, m = ctx.problem.n, ctx.problem.m
+    F, G = np.asarray(pd.law.F[r]), np.asarray(pd.law.G[r])
+    if F.shape != (m, n) or G.shape != (m,) or not (np.all(np.isfinite(F)) and np.all(np.isfinite(G))):
+        return -np.inf, Failure(r, f"law not finite or of wrong shape (F {F.shape}, G {G.shape})")
+    centre, radius = chebyshev_ball(pd.polys[r])
+    margin = radius - MIN_RADIUS
+    if radius <= MIN_RADIUS:
+        what = "empty" if radius < 0 else "not full-dimensional"
+        w = centre if np.all(np.isfinite(centre)) else None
+        return margin, Failure(r, f"region is {what} (Chebyshev radius {radius:.3e})", w)
+    if not np.isfinite(radius):
+        return -np.inf, Failure(r, "region is unbounded", centre)
+    return margin, None
+
+
+def containment_evaluate(ctx, phase, r):
+    """Region ``r`` lies in its mode's domain and in the phase's state constraints X,
+    and its mode is one the phase may use."""
+    pd = ctx.phases[phase]
+    i = int(pd.law.mode[r])
+    modes = ctx.problem.modes
+    if not 0 <= i < len(modes):
+        return -np.inf, Failure(r, f"mode index {i} is not a mode of the problem")
+    md = modes[i]
+    if md.name not in pd.phase.modes:
+        return -np.inf, Failure(r, f"mode {md.name!r} is not one of the phase's modes {pd.phase.modes}")
+    P = pd.polys[r]
+    worst, wit, msg = np.inf, None, ""
+    for label, S in ((f"domain of mode {md.name}", md.domain), ("state constraints X", pd.phase.X)):
+        margin, row, x = max_over(P, S.A, S.b)
+        if margin < worst:
+            worst, wit, msg = margin, x, f"leaves the {label} (row {row}) by {-margin:.3e}"
+    if worst < -CONTAIN_TOL:
+        return worst, Failure(r, msg, wit)
+    return worst, None
+
+
+def _input_rows(ctx, phase, r):
+    """Rows of the (x, u) constraints that involve u, with u = F x + G substituted."""
+    pd = ctx.phases[phase]
+    n = ctx.problem.n
+    C = pd.phase.constraints
+    mixed = np.any(C.A[:, n:] != 0, axis=1)
+    Ax, Au, b = C.A[mixed, :n], C.A[mixed, n:], C.b[mixed]
+    U = pd.phase.U
+    Ax = np.vstack([Ax, np.zeros((U.n_rows, n))])
+    Au = np.vstack([Au, U.A])
+    b = np.concatenate([b, U.b])
+    F, G = pd.law.F[r], pd.law.G[r]
+    return Ax + Au @ F, b - Au @ G
+
+
+def inputs_evaluate(ctx, phase, r):
+    """``u = F x + G`` satisfies the input bounds and every mixed (x, u) constraint
+    on the whole region: ``max over the region of (Cx + Cu F) x <= d - Cu G``."""
+    pd = ctx.phases[phase]
+    C, d = _input_rows(ctx, phase, r)
+    margin, row, x = max_over(pd.polys[r], C, d)
+    if C.shape[0] == 0:
+        return np.inf, None
+    if margin < -CONTAIN_TOL:
+        u = pd.law.F[r] @ x + pd.law.G[r] if x is not None else None
+        extra = "" if u is None else f" (u = {np.array2string(u, precision=6)})"
+        return margin, Failure(r, f"input/mixed constraint row {row} violated by {-margin:.3e}{extra}", x)
+    return margin, None

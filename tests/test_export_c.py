@@ -1,0 +1,209 @@
+"""Exported C code: compiles warning-free, and equals the Python controller on 10^4 states.
+
+The C library is built with the system compiler (gcc, else cc) as a shared
+library and called through ctypes.  References: ``ctrl.evaluate`` (the
+store/law engineer's point location) and a sequential first-hit search
+written here.  States within 1e-6 of any region boundary (|margin| < 1e-6 for
+some region) or within 2 MIN_RADIUS of a splitting hyperplane on their tree
+path are left out of the identity check: there the answer legitimately
+depends on rounding (see the generated header).
+"""
+
+import subprocess
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+import pwactl
+from pwactl.cli import main
+from pwactl.export import export_c
+from pwactl.export.c_build import CController, build_shared_library, find_c_compiler
+from pwactl.export.c_code import prepare_phase
+from pwactl.export.float32 import float32_row_bound, float32_u_bound
+from pwactl.export.synthetic import grid_law, triangulated_law
+from pwactl.geometry.tolerances import CONTAIN_TOL, MIN_RADIUS
+from pwactl.law.region_law import explicit_law
+from pwactl.store import write_result
+
+from test_store import double_integrator_result
+
+COMPILER = find_c_compiler()
+needs_cc = pytest.mark.skipif(COMPILER is None, reason="no C compiler (gcc or cc) on PATH")
+N_STATES = 10_000
+
+
+def margins(law, X):
+    """max_k (A_r x - b_r)_k for every state and region, from the law's own rows."""
+    out = np.empty((X.shape[0], len(law)))
+    for r in range(len(law)):
+        P = law.regions[r]
+        out[:, r] = (X @ P.A.T - P.b).max(axis=1)
+    return out
+
+
+def first_hit_u(law, X, M):
+    inside = M <= CONTAIN_TOL
+    region = np.where(inside.any(axis=1), inside.argmax(axis=1), -1)
+    u = np.full((X.shape[0], law.G.shape[1]), np.nan)
+    ok = region >= 0
+    u[ok] = np.einsum("kij,kj->ki", law.F[region[ok]], X[ok]) + law.G[region[ok]]
+    return region, u
+
+
+def build(tmp_path, laws, **kw):
+    out = export_c(laws, tmp_path / "c", **kw)
+    stderr = build_shared_library([out.source], tmp_path / "libctl.so",
+                                  extra_flags=("-Werror", "-I", str(out.header.parent)))
+    assert stderr.strip() == ""
+    return out
+
+
+@pytest.fixture(scope="module")
+def di_file(tmp_path_factory):
+    res = double_integrator_result(steps=6)
+    law = explicit_law(res.problem, res.phases[0])
+    path = tmp_path_factory.mktemp("export") / "di.h5"
+    write_result(path, res, {"regulate": law})
+    return path
+
+
+def compare(law, lib, X, tree, u_tol, row_slack=0.0):
+    M = margins(law, X)
+    ref_region, ref_u = first_hit_u(law, X, M)
+    clear = np.abs(M - CONTAIN_TOL).min(axis=1) > 1e-6 + row_slack
+    clear &= tree.path_clearance(X) > 2 * MIN_RADIUS + row_slack
+    assert clear.mean() > 0.98
+    for kind in ("tree", "sequential"):
+        U, region = lib.evaluate(X, kind)
+        assert np.array_equal(region[clear], ref_region[clear]), kind
+        hit = clear & (region >= 0)
+        err = np.abs(U[hit] - ref_u[hit])
+        assert np.all(err <= u_tol(X[hit], region[hit])), kind
+        assert np.all(np.isnan(U[region < 0]))  # u untouched on -1
+    return ref_region
+
+
+@needs_cc
+def test_double_equals_python_and_ctrl_evaluate(di_file, tmp_path):
+    ctrl = pwactl.load(di_file)
+    law = ctrl.laws["regulate"]
+    out = build(tmp_path, ctrl.laws, spec_hash=ctrl.attrs["spec_hash"])
+    text = out.source.read_text()
+    assert ctrl.attrs["spec_hash"] in text and "static const double" in text
+    lib = CController(tmp_path / "libctl.so", 2, 1)
+    rng = np.random.default_rng(0)
+    X = rng.uniform(-6, 6, (N_STATES, 2))
+    tree = prepare_phase("regulate", law).tree
+    ref = compare(law, lib, X, tree, lambda X, r: 1e-9)
+    assert 0.1 < (ref >= 0).mean() < 0.95
+    # and against ctrl.evaluate, the library's own evaluation
+    ev = ctrl.evaluate(X, phase="regulate")
+    U, region = lib.evaluate(X, "tree")
+    clear = np.abs(margins(law, X) - CONTAIN_TOL).min(axis=1) > 1e-6
+    clear &= tree.path_clearance(X) > 2 * MIN_RADIUS
+    assert np.array_equal(region[clear], ev.region[clear])
+    hit = clear & (region >= 0)
+    assert np.max(np.abs(U[hit] - ev.u[hit])) <= 1e-9
+    assert [lib.layer(int(r)) for r in region[hit][:50]] == list(law.layer[region[hit][:50]])
+    assert lib.layer(-1) == -1
+    # and the Python tree agrees with the C tree everywhere (same tables, same tests)
+    assert np.array_equal(tree.locate(X)[clear], region[clear])
+
+
+@needs_cc
+def test_float32_within_documented_bound(tmp_path):
+    rng = np.random.default_rng(3)
+    law = triangulated_law(n=3, cells=2, m=2, rng=rng, lo=[-200, -5, 0], hi=[400, 5, 30])
+    out = build(tmp_path, {"p": law}, float32=True)
+    assert "static const float" in out.source.read_text()
+    lib = CController(tmp_path / "libctl.so", 3, 2)
+    X = rng.uniform([-220, -6, -2], [420, 6, 32], (N_STATES, 3))
+    tree = prepare_phase("p", law, float32=True).tree
+    slack = float(float32_row_bound(X, np.abs(law.regions.b).max()).max())
+    assert slack < 1e-4  # the bound is meaningful at this scale
+    compare(law, lib, X, tree, lambda Xh, r: float32_u_bound(law, Xh, r), row_slack=slack)
+    # u really is single-precision: the error is above double round-off somewhere
+    U, region = lib.evaluate(X)
+    ref_region, ref_u = first_hit_u(law, X, margins(law, X))
+    same = (region == ref_region) & (region >= 0)
+    assert np.max(np.abs(U[same] - ref_u[same])) > 1e-9
+
+
+@needs_cc
+def test_nan_and_outside(tmp_path):
+    law = grid_law([0, 0], [1, 1], 3, rng=np.random.default_rng(0))
+    build(tmp_path, {"g": law})
+    lib = CController(tmp_path / "libctl.so", 2, 1)
+    X = np.array([[np.nan, 0.5], [0.5, np.nan], [2.0, 0.5], [0.5, 0.5]])
+    for kind in ("tree", "sequential"):
+        U, region = lib.evaluate(X, kind, fill=7.0)
+        assert list(region[:3]) == [-1, -1, -1] and region[3] >= 0
+        assert np.all(U[:3] == 7.0)
+
+
+@needs_cc
+def test_several_phases_get_suffixed_functions(tmp_path):
+    rng = np.random.default_rng(1)
+    laws = {"approach": grid_law([0, 0], [1, 1], 3, rng=rng, phase="approach"),
+            "contact-2": grid_law([0, 0], [2, 2], 2, rng=rng, phase="contact-2")}
+    out = build(tmp_path, laws)
+    header = out.header.read_text()
+    assert "pwactl_eval_approach(" in header and "pwactl_eval_contact_2_sequential(" in header
+    assert "pwactl_eval(" not in header
+    X = rng.uniform(0, 2, (200, 2))
+    for name, suffix in (("approach", "_approach"), ("contact-2", "_contact_2")):
+        lib = CController(tmp_path / "libctl.so", 2, 1, suffix=suffix)
+        _, region = lib.evaluate(X)
+        law = laws[name]
+        ref, _ = first_hit_u(law, X, margins(law, X))
+        clear = np.abs(margins(law, X) - CONTAIN_TOL).min(axis=1) > 1e-6
+        assert np.array_equal(region[clear], ref[clear])
+
+
+@needs_cc
+def test_header_compiles_alone_and_from_cplusplus_style_driver(tmp_path):
+    law = grid_law([0, 0], [1, 1], 2, rng=np.random.default_rng(0))
+    out = export_c({"g": law}, tmp_path / "c")
+    driver = tmp_path / "main.c"
+    driver.write_text('#include <stdio.h>\n#include "pwactl_controller.h"\n'
+                      'int main(void) { double x[PWACTL_N] = {0.3, 0.6}; double u[PWACTL_M];\n'
+                      '  int r = pwactl_eval(x, u); int s = pwactl_eval_sequential(x, u);\n'
+                      '  printf("%d %d\\n", r, s); return r == s ? 0 : 1; }\n')
+    exe = tmp_path / "drv"
+    proc = subprocess.run([COMPILER, "-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-Werror",
+                           "-I", str(out.header.parent), str(driver), str(out.source), "-o",
+                           str(exe)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    run = subprocess.run([str(exe)], capture_output=True, text=True)
+    assert run.returncode == 0 and int(run.stdout.split()[0]) >= 0
+
+
+def test_cli_export(di_file, tmp_path):
+    runner = CliRunner()
+    res = runner.invoke(main, ["export", str(di_file), "--c", str(tmp_path / "out")])
+    assert res.exit_code == 0, res.output
+    assert "regulate: pwactl_eval:" in res.output
+    header = (tmp_path / "out" / "pwactl_controller.h").read_text()
+    assert "spec hash: " in header and "#define PWACTL_N 2" in header
+    res = runner.invoke(main, ["export", str(di_file), "--c", str(tmp_path / "o2"), "--phase",
+                               "regulate", "--float32"])
+    assert res.exit_code == 0, res.output
+    assert "static const float" in (tmp_path / "o2" / "pwactl_controller.c").read_text()
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--phase", "nope"], "unknown phase 'nope'"),
+])
+def test_cli_export_bad_phase(di_file, tmp_path, args, message):
+    res = CliRunner().invoke(main, ["export", str(di_file), "--c", str(tmp_path / "o"), *args])
+    assert res.exit_code == 2
+    assert message in res.output
+
+
+def test_cli_export_bad_file(tmp_path):
+    bad = tmp_path / "bad.h5"
+    bad.write_text("not hdf5")
+    res = CliRunner().invoke(main, ["export", str(bad), "--c", str(tmp_path / "o")])
+    assert res.exit_code == 2
+    assert "bad.h5" in res.output

@@ -1,0 +1,56 @@
+"""``pwactl inspect``: summary text, plots, bad input."""
+
+import pytest
+from click.testing import CliRunner
+
+from pwactl.law.region_law import explicit_law
+from pwactl.store import write_result
+
+from test_store import double_integrator_result
+
+
+@pytest.fixture(scope="module")
+def di_path(tmp_path_factory):
+    res = double_integrator_result(steps=3)
+    path = tmp_path_factory.mktemp("inspect") / "di.h5"
+    write_result(path, res, {"regulate": explicit_law(res.problem, res.phases[0])})
+    return path
+
+
+def run(args):
+    from pwactl.cli import main
+
+    return CliRunner().invoke(main, args)
+
+
+def test_summary(di_path):
+    out = run(["inspect", str(di_path)])
+    assert out.exit_code == 0, out.output
+    text = out.output
+    assert "phase regulate: 3 steps, stop reason: max_steps" in text
+    assert "pieces per layer: 0:1 1:1 2:1 3:1" in text
+    assert "regions per layer: 1:" in text and "hand-over: none" in text
+    assert text.count("mc:1000:seed=0") == 3
+
+
+def test_plots(di_path, tmp_path):
+    pytest.importorskip("matplotlib")
+    out = run(["inspect", str(di_path), "--plot", str(tmp_path / "figs")])
+    assert out.exit_code == 0, out.output
+    names = sorted(p.name for p in (tmp_path / "figs").iterdir())
+    assert names == ["growth_regulate.png", "slice_regulate.png"]
+    assert all((tmp_path / "figs" / n).read_bytes()[:4] == b"\x89PNG" for n in names)
+
+
+@pytest.mark.parametrize("slice_,message", [("p=1", "fix 0 of the states"), ("q=1", "NAME=VALUE"),
+                                            ("p=x", "not a number")])
+def test_bad_slice(di_path, tmp_path, slice_, message):
+    out = run(["inspect", str(di_path), "--plot", str(tmp_path), "--slice", slice_])
+    assert out.exit_code == 2 and message in out.output
+
+
+def test_not_a_result(tmp_path):
+    bad = tmp_path / "x.h5"
+    bad.write_bytes(b"garbage")
+    out = run(["inspect", str(bad)])
+    assert out.exit_code == 2 and "not an HDF5 file" in out.output

@@ -1,0 +1,225 @@
+"""Minimum-time layers against an independent oracle (mode-sequence enumeration + HiGHS LPs).
+
+Toy problems are built by hand from the model dataclasses (no spec parser
+needed); other reach tests import the builders from here.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import linprog
+
+from pwactl.geometry.polytope import Polytope
+from pwactl.model import Cost, CoverSet, Mode, Phase, Problem, StopRules
+from pwactl.reach import pre_set, synthesize
+
+MARGIN = 1e-3  # sampled points lie this far inside their piece and outside lower layers
+
+
+# -- toy problems --------------------------------------------------------------------------
+def make_problem(name, modes, xlim, ulim, target_lo, target_hi, stop=None, extra_phase=None):
+    """One-phase Problem: box state/input constraints, box target."""
+    n = modes[0].A.shape[0]
+    m = modes[0].B.shape[1]
+    X = Polytope.from_box(-np.asarray(xlim, float), np.asarray(xlim, float))
+    U = Polytope.from_box(-np.asarray(ulim, float), np.asarray(ulim, float))
+    C = Polytope(np.vstack([np.hstack([X.A, np.zeros((X.n_rows, m))]),
+                            np.hstack([np.zeros((U.n_rows, n)), U.A])]),
+                 np.concatenate([X.b, U.b]))
+    cost = Cost(np.eye(n), np.eye(m), np.eye(n), np.zeros(n), np.zeros(m))
+    T = Polytope.from_box(target_lo, target_hi)
+    phases = [Phase("main", tuple(md.name for md in modes), C, X, U, T, cost,
+                    stop or StopRules(max_steps=4))]
+    if extra_phase is not None:
+        phases.append(extra_phase(C, X, U, cost))
+    return Problem(name, tuple(f"x{i}" for i in range(n)), tuple(f"u{i}" for i in range(m)), {},
+                   1.0, tuple(modes), tuple(phases), {}, None, f"# {name}\n", "0" * 64, name)
+
+
+def double_integrator(stop=None):
+    md = Mode("lin", np.array([[1.0, 1.0], [0.0, 1.0]]), np.array([[0.5], [1.0]]), np.zeros(2),
+              Polytope.universe(2))
+    return make_problem("di", [md], [5.0, 2.0], [1.0], [-0.5, -0.5], [0.5, 0.5], stop)
+
+
+def sincos(stop=None):
+    """The PWA example of Bemporad & Morari: rotation by ±pi/3 depending on the sign of x0."""
+    def rot(a):
+        return 0.8 * np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+    B = np.array([[0.0], [1.0]])
+    m1 = Mode("pos", rot(math.pi / 3), B, np.zeros(2), Polytope(np.array([[-1.0, 0.0]]), [0.0]))
+    m2 = Mode("neg", rot(-math.pi / 3), B, np.zeros(2), Polytope(np.array([[1.0, 0.0]]), [0.0]))
+    return make_problem("sincos", [m1, m2], [10.0, 10.0], [1.0], [-0.3, -0.3], [0.3, 0.3], stop)
+
+
+def pwa_1d(stop=None):
+    """1-D PWA with an affine term: x+ = 1.2 x + u + 0.1 (x >= 0), x+ = 0.6 x + 0.5 u (x <= 0)."""
+    m1 = Mode("right", np.array([[1.2]]), np.array([[1.0]]), np.array([0.1]),
+              Polytope(np.array([[-1.0]]), [0.0]))
+    m2 = Mode("left", np.array([[0.6]]), np.array([[0.5]]), np.zeros(1),
+              Polytope(np.array([[1.0]]), [0.0]))
+    return make_problem("pwa1d", [m1, m2], [8.0], [0.4], [-0.1], [0.1], stop)
+
+
+# -- the oracle -----------------------------------------------------------------------------
+def reachable_in(problem, x0, N):
+    """Is there a mode sequence and inputs steering x0 into the target in exactly N steps?
+    Enumerates mode sequences; each is one HiGHS LP over (u_0..u_{N-1}, x_1..x_N)."""
+    ph = problem.phases[0]
+    n, m = problem.n, problem.m
+    modes = [problem.mode(nm) for nm in ph.modes]
+    if N == 0:
+        return ph.target.contains_point(x0, tol=0.0)
+    nv = N * m + N * n
+    for seq in itertools.product(range(len(modes)), repeat=N):
+        Aub, bub, Aeq, beq = [], [], [], []
+
+        def xcols(k):  # columns of x_k (k >= 1) in the variable vector
+            return slice(N * m + (k - 1) * n, N * m + k * n)
+        for k in range(N):
+            md = modes[seq[k]]
+            D = Polytope(np.vstack([md.domain.A, ph.X.A]), np.concatenate([md.domain.b, ph.X.b]))
+            row = np.zeros((D.n_rows, nv))
+            cons_x = ph.constraints.A[:, :n]
+            cons_u = ph.constraints.A[:, n:]
+            rc = np.zeros((ph.constraints.n_rows, nv))
+            rc[:, k * m:(k + 1) * m] = cons_u
+            if k == 0:
+                if not np.all(D.A @ x0 <= D.b):
+                    break
+                bc = ph.constraints.b - cons_x @ x0
+            else:
+                row[:, xcols(k)] = D.A
+                Aub.append(row)
+                bub.append(D.b)
+                rc[:, xcols(k)] = cons_x
+                bc = ph.constraints.b
+            Aub.append(rc)
+            bub.append(bc)
+            # x_{k+1} = A x_k + B u_k + f
+            re = np.zeros((n, nv))
+            re[:, xcols(k + 1)] = np.eye(n)
+            re[:, k * m:(k + 1) * m] = -md.B
+            if k == 0:
+                rhs = md.A @ x0 + md.f
+            else:
+                re[:, xcols(k)] = -md.A
+                rhs = md.f
+            Aeq.append(re)
+            beq.append(rhs)
+        else:
+            rt = np.zeros((ph.target.n_rows, nv))
+            rt[:, xcols(N)] = ph.target.A
+            Aub.append(rt)
+            bub.append(ph.target.b)
+            res = linprog(np.zeros(nv), A_ub=np.vstack(Aub), b_ub=np.concatenate(bub),
+                          A_eq=np.vstack(Aeq), b_eq=np.concatenate(beq),
+                          bounds=[(None, None)] * nv, method="highs")
+            if res.status == 0:
+                return True
+    return False
+
+
+def oracle_steps(problem, x0, nmax):
+    for N in range(nmax + 1):
+        if reachable_in(problem, x0, N):
+            return N
+    return None
+
+
+def _signed_dist(P, X):
+    """max_i (A_i x - b_i): negative inside (distance to the boundary), positive outside."""
+    return (X @ P.A.T - P.b).max(axis=1)
+
+
+def sample_robust_points(result, problem, rng, count):
+    """Points with a well-defined layer: inside some layer-j piece by MARGIN and at least
+    MARGIN outside every piece of layers < j; plus points well outside K_N."""
+    ph = result.phases[0]
+    X = problem.phases[0].X
+    box = np.abs(X.b).max()
+    pts = rng.uniform(-box, box, size=(20 * count, problem.n))
+    pts = pts[X.contains_points(pts, tol=-MARGIN)]
+    out = []
+    for x in pts:
+        layer = None
+        ok = True
+        for j, L in enumerate(ph.layers):
+            d = np.array([_signed_dist(p.polytope, x[None, :])[0] for p in L])
+            if np.any(d < -MARGIN):
+                layer = j
+                break
+            if np.any(np.abs(d) <= MARGIN):
+                ok = False
+                break
+        if ok:
+            out.append((x, layer))
+        if len(out) >= count:
+            break
+    return out
+
+
+# -- tests ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("build,steps", [(double_integrator, 4), (sincos, 4), (pwa_1d, 5)])
+def test_layer_index_equals_oracle_minimum_steps(build, steps):
+    problem = build(StopRules(max_steps=steps, until_converged=True))
+    result = synthesize(problem, workers=1)
+    ph = result.phases[0]
+    assert len(ph.layers) - 1 <= steps
+    rng = np.random.default_rng(1)
+    pts = sample_robust_points(result, problem, rng, 40)
+    assert len(pts) >= 20
+    inside = sum(1 for _, j in pts if j is not None)
+    assert inside >= 5  # the test must exercise several layers, not only the outside
+    nmax = len(ph.layers) - 1
+    for x, layer in pts:
+        assert oracle_steps(problem, x, nmax) == layer, (x, layer)
+
+
+def test_pieces_record_a_valid_mode_and_successor():
+    problem = sincos(StopRules(max_steps=3))
+    result = synthesize(problem, workers=1)
+    ph = result.phases[0]
+    for j, L in enumerate(ph.layers[1:], start=1):
+        for piece in L:
+            assert piece.layer == j and 0 <= piece.successor < len(ph.layers[j - 1])
+            md = problem.modes[piece.mode]
+            succ = ph.layers[j - 1][piece.successor].polytope
+            # the piece equals the pre-set of its successor under its mode
+            Q = pre_set(problem, problem.phases[0], piece.mode, succ)
+            pts = np.random.default_rng(0).uniform(-10, 10, (4000, 2))
+            np.testing.assert_array_equal(Q.contains_points(pts, tol=-1e-6),
+                                          piece.polytope.contains_points(pts, tol=-1e-6)
+                                          & Q.contains_points(pts, tol=-1e-6))
+            inside = pts[piece.polytope.contains_points(pts, tol=-1e-6)]
+            assert md.domain.contains_points(inside).all()
+
+
+def test_stop_reasons_and_diagnostics():
+    problem = double_integrator(StopRules(max_steps=3))
+    res = synthesize(problem, workers=1)
+    ph = res.phases[0]
+    assert ph.stop_reason == "max_steps" and len(ph.diagnostics) == 3
+    vols = [r.volume_fraction for r in ph.diagnostics]
+    assert all(0 < v <= 1 for v in vols) and vols == sorted(vols)
+    assert all(r.lps > 0 and r.pieces == len(ph.layers[r.step]) for r in ph.diagnostics)
+    # convergence: the 1-D toy's controllable set is bounded; a run without a step cap converges
+    res = synthesize(pwa_1d(StopRules(max_steps=60)), workers=1)
+    assert res.phases[0].stop_reason == "converged"
+    assert res.phases[0].diagnostics[-1].pieces == 0
+    # until_covers points
+    pts = np.array([[3.0, 0.0]])
+    res = synthesize(double_integrator(StopRules(max_steps=30, until_covers=CoverSet(points=pts))),
+                     workers=1)
+    ph = res.phases[0]
+    assert ph.stop_reason == "covers"
+    last = ph.layers[-1]
+    assert any(p.polytope.contains_point(pts[0]) for p in last)
+    assert not any(p.polytope.contains_point(pts[0]) for L in ph.layers[:-1] for p in L)
+    # max_regions
+    res = synthesize(sincos(StopRules(max_steps=30)), workers=1, max_regions=3)
+    assert res.phases[0].stop_reason == "max_regions" and res.phases[0].n_regions >= 3

@@ -1,0 +1,142 @@
+"""The explicit law equals a direct QP solve of each piece's one-step problem."""
+
+import dataclasses
+
+import cvxpy as cp
+import numpy as np
+import pytest
+
+import pwactl
+from pwactl.controller import Controller
+from pwactl.geometry.operations import chebyshev_ball, intersect, minimal
+from pwactl.geometry.polytope import Polytope
+from pwactl.law.region_law import explicit_law
+from pwactl.model import Mode, Phase
+from pwactl.reach.layers import PhaseLayers, Piece, StepRow, pre_set
+
+from test_store import SPECS, hand_layers
+
+
+def multi_mode_layers(problem, phase_name, steps, per_layer=6):
+    """Layers from pre-sets under every mode of every piece below (capped per layer)."""
+    phase = problem.phase(phase_name)
+    modes = [i for i, md in enumerate(problem.modes) if md.name in phase.modes]
+    layers = [(Piece(minimal(intersect(phase.target, phase.X)), 0, -1, -1),)]
+    rows = []
+    for j in range(1, steps + 1):
+        new = []
+        for k, below in enumerate(layers[-1]):
+            for i in modes:
+                P = pre_set(problem, phase, i, below)
+                if chebyshev_ball(P)[1] > 1e-3 and len(new) < per_layer:
+                    new.append(Piece(P, j, i, k))
+        layers.append(tuple(new))
+        rows.append(StepRow(j, len(new), 0, 0, len(new), sum(map(len, layers[1:])), 0.0, "none",
+                            0, 0.0))
+    return PhaseLayers(phase_name, tuple(layers), tuple(rows), "max_steps", None)
+
+
+def two_input_problem():
+    """The double integrator with a second input acting on the velocity (m = 2)."""
+    base = pwactl.load_spec(SPECS / "double_integrator.toml")
+    A = np.array([[1.0, 1.0], [0.0, 1.0]])
+    B = np.array([[0.5, 0.0], [1.0, 0.4]])
+    mode = Mode("linear", A, B, np.array([0.02, -0.01]), Polytope.universe(2))
+    X = Polytope.from_box([-5, -5], [5, 5])
+    U = Polytope.from_box([-1, -0.5], [1, 0.5])
+    mixed = Polytope(np.array([[0.0, 0.0, 1.0, 1.0]]), np.array([1.2]))  # u1 + u2 <= 1.2
+    cons = intersect(Polytope(np.hstack([X.A, np.zeros((4, 2))]), X.b),
+                     Polytope(np.hstack([np.zeros((4, 2)), U.A]), U.b), mixed)
+    old = base.phases[0]
+    cost = dataclasses.replace(old.cost, R=np.diag([0.1, 0.3]), u_ref=np.array([0.05, 0.0]),
+                               x_ref=np.array([0.1, 0.0]), P=np.array([[2.0, 0.3], [0.3, 1.0]]))
+    phase = Phase(old.name, old.modes, cons, X, U, old.target, cost, old.stop, None)
+    return dataclasses.replace(base, inputs=("u1", "u2"), modes=(mode,), phases=(phase,))
+
+
+def qp_reference(problem, phase, mode, successor, x):
+    """The one-step QP at one state, solved by cvxpy + Clarabel (independent of the mp-QP)."""
+    n, m = problem.n, problem.m
+    md = problem.modes[mode]
+    u = cp.Variable(m)
+    xp = md.A @ x + md.B.reshape(n, m) @ u + md.f
+    C = phase.constraints
+    cons = [successor.A @ xp <= successor.b, C.A[:, :n] @ x + C.A[:, n:] @ u <= C.b]
+    c = phase.cost
+    obj = cp.quad_form(xp - c.x_ref, c.P) + cp.quad_form(u - c.u_ref, c.R)
+    prob = cp.Problem(cp.Minimize(obj), cons)
+    prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12)
+    assert prob.status == cp.OPTIMAL
+    return np.asarray(u.value)
+
+
+def check_against_qp(problem, pl, law, samples, seed):
+    phase = problem.phase(pl.phase)
+    ctrl = Controller(problem, {pl.phase: law})
+    rng = np.random.default_rng(seed)
+    lo = np.array([-5.0] * problem.n)
+    X = rng.uniform(lo, -lo, (samples * 20, problem.n))
+    res = ctrl.evaluate(X)
+    inside = np.flatnonzero(res.region >= 0)[:samples]
+    assert inside.size >= samples // 2
+    worst = 0.0
+    for i in inside:
+        r = res.region[i]
+        succ = pl.layers[law.layer[r] - 1][law.successor[r]].polytope
+        piece = pl.layers[law.layer[r]][law.piece[r]]
+        assert piece.polytope.contains_point(X[i])
+        u_ref = qp_reference(problem, phase, law.mode[r], succ, X[i])
+        worst = max(worst, np.abs(res.u[i] - u_ref).max())
+    assert worst <= 1e-6, worst
+
+
+def test_double_integrator_law_equals_qp():
+    problem = pwactl.load_spec(SPECS / "double_integrator.toml")
+    pl = hand_layers(problem, "regulate", 5)
+    law = explicit_law(problem, pl)
+    assert np.all(np.diff(law.layer) >= 0) and law.layer.min() == 1
+    assert law.F.shape == (len(law), 1, 2) and law.G.shape == (len(law), 1)
+    check_against_qp(problem, pl, law, 60, seed=1)
+
+
+def test_pwa_law_equals_qp():
+    problem = pwactl.load_spec(SPECS / "pwa_sincos.toml")
+    pl = multi_mode_layers(problem, "steer", 3)
+    law = explicit_law(problem, pl)
+    assert set(law.mode.tolist()) == {0, 1}
+    check_against_qp(problem, pl, law, 60, seed=2)
+
+
+def test_two_input_law_equals_qp():
+    problem = two_input_problem()
+    pl = hand_layers(problem, "regulate", 3)
+    law = explicit_law(problem, pl)
+    assert law.F.shape[1:] == (2, 2)
+    check_against_qp(problem, pl, law, 60, seed=3)
+
+
+def test_regions_cover_each_piece_without_overlap():
+    problem = pwactl.load_spec(SPECS / "pwa_sincos.toml")
+    pl = multi_mode_layers(problem, "steer", 2)
+    law = explicit_law(problem, pl)
+    rng = np.random.default_rng(4)
+    for j in range(1, len(pl.layers)):
+        for k, piece in enumerate(pl.layers[j]):
+            mine = np.flatnonzero((law.layer == j) & (law.piece == k))
+            X = rng.uniform(-10, 10, (20000, 2))
+            X = X[piece.polytope.contains_points(X, tol=-1e-6)]  # strictly inside the piece
+            hits = np.array([law.regions[r].contains_points(X, tol=-1e-9) for r in mine])
+            assert np.all(hits.sum(axis=0) <= 1)  # interiors pairwise disjoint
+            loose = np.array([law.regions[r].contains_points(X) for r in mine])
+            assert np.all(loose.any(axis=0))  # the piece is covered
+
+
+def test_piece_with_no_full_dimensional_region_is_skipped():
+    problem = pwactl.load_spec(SPECS / "double_integrator.toml")
+    pl = hand_layers(problem, "regulate", 1)
+    flat = Polytope(np.array([[1.0, 0], [-1.0, 0], [0, 1.0], [0, -1.0]]), np.array([0, 0, 1, 1]))
+    layers = (pl.layers[0], pl.layers[1] + (Piece(flat, 1, 0, 0),))
+    law = explicit_law(problem, PhaseLayers(pl.phase, layers, pl.diagnostics, "max_steps"))
+    assert 1 not in law.piece.tolist()
+    with pytest.raises(KeyError):
+        explicit_law(problem, PhaseLayers("nope", layers, (), "max_steps"))

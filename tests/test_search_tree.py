@@ -1,0 +1,170 @@
+"""Search tree for point location: same answers as first-hit search, layers, outside, stats."""
+
+import numpy as np
+import pytest
+
+from pwactl.export import build_search_tree
+from pwactl.export.hyperplanes import pool_hyperplanes
+from pwactl.export.synthetic import grid_law, law_from_regions, triangulated_law
+from pwactl.geometry.polytope import Polytope
+from pwactl.geometry.tolerances import CONTAIN_TOL, MIN_RADIUS
+
+
+def first_hit(law, X):
+    """Independent reference: regions in order, Polytope.contains_points."""
+    out = np.full(X.shape[0], -1)
+    for r in range(len(law) - 1, -1, -1):  # reverse: the lowest index written last wins
+        out[law.regions[r].contains_points(X, CONTAIN_TOL)] = r
+    return out
+
+
+def check_against_reference(law, tree, X):
+    got = tree.locate(X)
+    ref = first_hit(law, X)
+    clear = tree.path_clearance(X)
+    far = clear > 2 * MIN_RADIUS
+    # documented guarantee: identical for states farther than 2 MIN_RADIUS from path planes
+    assert np.array_equal(got[far], ref[far])
+    assert far.mean() > 0.99
+    # everywhere: a returned region contains the state
+    hit = got >= 0
+    for r in np.unique(got[hit]):
+        assert law.regions[r].contains_points(X[got == r], CONTAIN_TOL).all()
+    return got, ref
+
+
+@pytest.mark.parametrize("n,cells", [(2, 5), (3, 4)])
+def test_grid_with_holes_and_overlap(n, cells):
+    rng = np.random.default_rng(n)
+    law = grid_law(np.zeros(n), np.arange(1, n + 1), cells, m=2, rng=rng, hole_fraction=0.2,
+                   overlap_cells=2)
+    tree = build_search_tree(law)
+    X = rng.uniform(-0.3, n + 0.3, (20000, n))
+    got, ref = check_against_reference(law, tree, X)
+    assert (ref == -1).any() and (ref >= 0).any()
+    # lowest layer wins: inside a fine (layer 1) cell the coarse layer-2 region is never returned
+    fine = np.flatnonzero(law.layer == 1)
+    in_fine = np.zeros(X.shape[0], bool)
+    for r in fine:
+        in_fine |= law.regions[r].contains_points(X, -1e-6)
+    assert in_fine.any()
+    assert np.all(law.layer[got[in_fine]] == 1)
+    # holes of the fine grid are answered by the coarse layer
+    in_box = np.all((X > 0) & (X < np.arange(1, n + 1)), axis=1)
+    assert np.all(law.layer[got[in_box & ~in_fine & (got >= 0)]] >= 1)
+    assert np.any(law.layer[got[in_box & (got >= 0)]] == 2)
+
+
+def test_holes_without_cover_are_outside():
+    rng = np.random.default_rng(5)
+    law = grid_law([0, 0], [1, 1], 6, rng=rng, hole_fraction=0.3)
+    tree = build_search_tree(law)
+    X = rng.uniform(-0.5, 1.5, (20000, 2))
+    got, ref = check_against_reference(law, tree, X)
+    inside_box = np.all((X > 0) & (X < 1), axis=1)
+    assert np.any(inside_box & (got == -1))  # states in holes
+    assert np.all(got[~np.all((X >= -CONTAIN_TOL) & (X <= 1 + CONTAIN_TOL), axis=1)] == -1)
+    # a hole is answered by failing region checks in its leaf, or by an empty leaf
+    leaf = tree.leaf_of(X[inside_box & (got == -1)])
+    assert np.all(leaf >= 0)
+
+
+def test_nested_layers_lowest_wins():
+    """Three nested boxes (layers 1, 2, 3) and a box overlapping all of them."""
+    rng = np.random.default_rng(0)
+    polys = [Polytope.from_box([-s, -s], [s, s]) for s in (1.0, 2.0, 3.0)]
+    polys.append(Polytope.from_box([0.5, -4], [4, 0.5]))
+    law = law_from_regions(polys, [1, 2, 3, 2], 1, rng)
+    tree = build_search_tree(law)
+    X = rng.uniform(-5, 5, (20000, 2))
+    got, ref = check_against_reference(law, tree, X)
+    lay = np.where(got >= 0, law.layer[got], 0)
+    r_inf = np.abs(X).max(axis=1)
+    assert np.all(lay[r_inf < 1 - 1e-6] == 1)
+    assert np.all(lay[(r_inf > 1 + 1e-6) & (r_inf < 2 - 1e-6)] == 2)
+
+
+def test_triangulation_3d_and_statistics():
+    rng = np.random.default_rng(1)
+    law = triangulated_law(n=3, cells=3, m=1, rng=rng)
+    tree = build_search_tree(law)
+    X = rng.uniform(-1.2, 1.2, (20000, 3))
+    got, ref = check_against_reference(law, tree, X)
+    st = tree.stats()
+    assert st.regions == len(law)
+    assert st.leaves == st.nodes + 1  # a full binary tree
+    assert st.entries == tree.entry_region.size
+    # leaves hold candidates in ascending (layer) order
+    for l in range(st.leaves):
+        e = tree.entry_region[tree.leaf_offsets[l]:tree.leaf_offsets[l + 1]]
+        assert np.all(np.diff(e) > 0)
+    counts = tree.evaluation_counts(X[:3000])
+    assert counts.max() <= st.worst_evaluations
+    assert st.depth <= st.worst_evaluations
+    # far fewer hyperplane evaluations than a sequential search would need
+    assert st.mean_evaluations < 0.2 * tree.pool.refs.size
+
+
+def test_explicit_mpc_partition():
+    """A real mp-QP partition (double integrator explicit MPC): neighbours share facets."""
+    from pwactl.law.linear_mpc import condensed_mpqp
+    from pwactl.law.mpqp import solve_mpqp
+
+    A = np.array([[1.0, 1.0], [0.0, 1.0]])
+    B = np.array([[0.5], [1.0]])
+    data = condensed_mpqp(A, B, np.eye(2), np.array([[0.1]]), np.eye(2), 5,
+                          [-5, -5], [5, 5], [-1], [1])
+    sol = solve_mpqp(*data)
+    polys = [cr.polytope for cr in sol.regions]
+    rng = np.random.default_rng(2)
+    law = law_from_regions(polys, [1] * len(polys), 1, rng)
+    F = np.array([cr.K[:1] for cr in sol.regions])
+    G = np.array([cr.k[:1] for cr in sol.regions])
+    law = type(law)(phase="mpc", regions=law.regions, F=F, G=G, layer=law.layer, mode=law.mode,
+                    piece=law.piece, successor=law.successor)
+    tree = build_search_tree(law)
+    pool = pool_hyperplanes(law.regions)
+    assert pool.count < law.regions.rows.shape[0]  # shared facets were pooled
+    X = rng.uniform(-6, 6, (20000, 2))
+    got, ref = check_against_reference(law, tree, X)
+    assert (ref >= 0).mean() > 0.2
+
+
+def test_unbounded_region_is_rejected():
+    from pwactl.geometry.errors import GeometryError
+
+    rng = np.random.default_rng(0)
+    law = law_from_regions([Polytope(np.array([[1.0, 0.0]]), np.array([1.0]))], [1], 1, rng)
+    with pytest.raises(GeometryError, match="unbounded"):
+        build_search_tree(law)
+
+
+def test_hyperplane_pool_reproduces_rows():
+    rng = np.random.default_rng(4)
+    law = triangulated_law(n=3, cells=2, rng=rng)
+    pool = pool_hyperplanes(law.regions)
+    assert pool.count < law.regions.rows.shape[0]
+    assert pool.max_normal_change <= 1e-10 and pool.max_offset_change <= 1e-10
+    X = rng.uniform(-1, 1, (500, 3))
+    direct = np.stack([(X @ P.A.T - P.b).max(axis=1) for P in law.regions], axis=1)
+    np.testing.assert_allclose(pool.region_margins(X), direct, atol=1e-12)
+    for r in (0, 7, len(law) - 1):
+        A, b = pool.region_rows(r)
+        np.testing.assert_allclose(A, law.regions[r].A, atol=1e-10)
+        np.testing.assert_allclose(b, law.regions[r].b, atol=1e-10)
+
+
+@pytest.mark.slow
+def test_four_dimensional_law_scales():
+    """752 regions in 4-D (perturbed triangulation + an overlapping coarser layer)."""
+    import time
+
+    rng = np.random.default_rng(0)
+    law = triangulated_law(n=4, cells=2, rng=rng)
+    t0 = time.process_time()
+    tree = build_search_tree(law)
+    assert time.process_time() - t0 < 120
+    X = rng.uniform(-1.1, 1.1, (5000, 4))
+    check_against_reference(law, tree, X)
+    st = tree.stats()
+    assert st.worst_evaluations < 0.05 * tree.pool.refs.size

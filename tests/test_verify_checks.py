@@ -1,0 +1,195 @@
+"""pwactl verify on in-memory results: a hand-built deadbeat law for the double
+integrator (valid by construction), then damaged copies; each damage must be
+caught by the check that owns it, and the untouched result must pass."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from pwactl import load_spec
+from pwactl.geometry.operations import intersect, minimal, preimage
+from pwactl.geometry.polytope import Polytope, PolytopeStack
+from pwactl.law.table import PiecewiseAffineLaw
+from pwactl.reach.layers import PhaseLayers, Piece, StepRow
+from pwactl.verify import verify_objects
+
+SPEC = "specs/double_integrator.toml"
+K = np.array([[-1.0, -1.5]])  # deadbeat: (A + B K)^2 = 0
+EXACT = ["model", "regions", "containment", "inputs", "decrease", "coverage", "overlaps",
+         "handover", "volume"]
+
+
+def _mc_fraction(X, sets, rng, count=40000):
+    """Independent reference: fraction of X covered by the union of ``sets``."""
+    lo, hi = np.array([-5.0, -5.0]), np.array([5.0, 5.0])  # the spec's state box
+    Z = rng.uniform(lo, hi, size=(count, 2))
+    Z = Z[X.contains_points(Z, 0.0)]
+    inside = np.zeros(len(Z), dtype=bool)
+    for S in sets:
+        inside |= S.contains_points(Z, 0.0)
+    return float(inside.mean())
+
+
+def _law(name, regs, lay, F=None, G=None, mode=None, piece=None, succ=None):
+    R = len(regs)
+    return PiecewiseAffineLaw(
+        name, PolytopeStack.from_list(regs, dim=2),
+        np.repeat(K[None], R, 0) if F is None else F, np.zeros((R, 1)) if G is None else G,
+        np.asarray(lay, dtype=np.int64), np.zeros(R, np.int64) if mode is None else mode,
+        np.zeros(R, np.int64) if piece is None else piece,
+        np.zeros(R, np.int64) if succ is None else succ)
+
+
+@pytest.fixture(scope="module")
+def deadbeat():
+    """Layers R_j = {x in X : |Kx| <= 1, (A+BK) x in R_{j-1}}, R_0 = target; each
+    layer's law is split into two regions (x1 <= 0, x1 >= 0)."""
+    prob = load_spec(SPEC)
+    ph, md = prob.phases[0], prob.modes[0]
+    M = md.A + md.B @ K
+    lim = Polytope(np.vstack([K, -K]), np.ones(2))
+    prev, layers, regs, lay = ph.target, [(Piece(ph.target, 0, -1, -1),)], [], []
+    for j in range(1, 4):
+        Rj = minimal(intersect(ph.X, lim, preimage(prev, M, np.zeros(2))))
+        layers.append((Piece(Rj, j, 0, 0),))
+        for half in (Polytope([[1.0, 0]], [0.0]), Polytope([[-1.0, 0]], [0.0])):
+            regs.append(minimal(intersect(Rj, half)))
+            lay.append(j)
+        prev = Rj
+    frac = _mc_fraction(ph.X, [ph.target] + regs, np.random.default_rng(7))
+    rows = tuple(StepRow(j, 1, 0, 0, 1, j, frac if j == 3 else 0.0, "mc:20000:seed=0", 0, 0.0)
+                 for j in range(1, 4))
+    pl = PhaseLayers(ph.name, tuple(layers), rows, "max_steps", None)
+    return prob, {ph.name: _law(ph.name, regs, lay)}, {ph.name: pl}
+
+
+def _failed(rep):
+    return {c.name for c in rep.failed}
+
+
+def test_untouched_passes(deadbeat):
+    prob, laws, layers = deadbeat
+    rep = verify_objects(prob, laws, layers, samples=30, checks=EXACT + ["closed_loop"])
+    assert rep.passed, rep.table()
+    assert rep.check("decrease").checked == 6 and rep.check("coverage").checked == 4
+    assert rep.check("closed_loop").checked == 30
+
+
+def test_qp_crosscheck_detects_non_optimal_law(deadbeat):
+    # deadbeat is a valid law but not the one-step QP optimum: the QP check must say so
+    prob, laws, layers = deadbeat
+    rep = verify_objects(prob, laws, layers, samples=10, checks=["qp"])
+    assert _failed(rep) == {"qp"}
+    assert all(f.witness is not None for f in rep.check("qp").failures)
+
+
+def test_shifted_G_fails_decrease(deadbeat):
+    prob, laws, layers = deadbeat
+    law = laws["regulate"]
+    G = law.G.copy()
+    G[0] += 0.5
+    rep = verify_objects(prob, {"regulate": replace(law, G=G)}, layers, checks=EXACT)
+    assert "decrease" in _failed(rep)
+    fails = rep.check("decrease").failures
+    assert [f.region for f in fails] == [0]
+    # the witness really maps outside the target
+    x = np.array(fails[0].witness)
+    md = prob.modes[0]
+    xp = md.A @ x + md.B @ (K @ x + G[0])
+    assert not prob.phases[0].target.contains_point(xp)
+
+
+def test_deleted_region_fails_coverage_only(deadbeat):
+    prob, laws, layers = deadbeat
+    law = laws["regulate"]
+    keep = [r for r in range(len(law)) if r != 1]
+    regs = [law.regions[r] for r in keep]
+    damaged = _law("regulate", regs, law.layer[keep])
+    rep = verify_objects(prob, {"regulate": damaged}, layers, checks=EXACT)
+    assert _failed(rep) == {"coverage"}, rep.table()
+    f = rep.check("coverage").failures[0]
+    assert f.what == "piece" and f.other == 1  # the layer-1 piece has a hole
+    # the witness lies in the piece, outside the target and the remaining layer-1 regions
+    w = np.array(f.witness)
+    assert layers["regulate"].layers[1][0].polytope.contains_point(w)
+    assert not prob.phases[0].target.contains_point(w, 0.0)
+    assert not any(P.contains_point(w, 0.0) for P, j in zip(regs, damaged.layer) if j <= 1)
+
+
+def test_shrunk_target_fails(deadbeat):
+    prob, laws, layers = deadbeat
+    ph = prob.phases[0]
+    small = Polytope.from_box([-0.5, -0.5], [0.5, 0.5])
+    damaged = replace(prob, phases=(replace(ph, target=small),))
+    rep = verify_objects(damaged, laws, layers, checks=EXACT)
+    assert {"decrease", "coverage", "model"} <= _failed(rep)
+    assert any(f.what == "piece" and f.other == -1 for f in rep.check("coverage").failures)
+
+
+def test_flipped_layer_order_fails_overlaps(deadbeat):
+    prob, laws, layers = deadbeat
+    law = laws["regulate"]
+    order = np.arange(len(law))[::-1]
+    flipped = _law("regulate", [law.regions[r] for r in order], law.layer[order])
+    rep = verify_objects(prob, {"regulate": flipped}, layers, checks=EXACT)
+    assert _failed(rep) == {"overlaps"}, rep.table()
+    for f in rep.check("overlaps").failures:
+        assert flipped.layer[f.region] > flipped.layer[f.other]
+        assert flipped.regions[f.region].contains_point(f.witness)
+        assert flipped.regions[f.other].contains_point(f.witness)
+
+
+def test_region_outside_input_bounds(deadbeat):
+    prob, laws, layers = deadbeat
+    law = laws["regulate"]
+    F = law.F.copy()
+    F[5] *= 3.0
+    rep = verify_objects(prob, {"regulate": replace(law, F=F)}, layers, checks=["inputs"])
+    assert [f.region for f in rep.check("inputs").failures] == [5]
+
+
+def test_changed_model_fails_model_check(deadbeat):
+    prob, laws, layers = deadbeat
+    md = prob.modes[0]
+    A = md.A.copy()
+    A[0, 1] = 1.01
+    rep = verify_objects(replace(prob, modes=(replace(md, A=A),)), laws, layers, checks=["model"])
+    assert _failed(rep) == {"model"}
+    assert "modes.linear.A" in rep.check("model").failures[0].message
+
+
+def test_handover(deadbeat):
+    prob, laws, layers = deadbeat
+    ph = prob.phases[0]
+    first = replace(ph, hands_over_to="second")
+    ok = replace(prob, phases=(first, replace(ph, name="second")))
+    both = {"regulate": laws["regulate"], "second": replace(laws["regulate"], phase="second")}
+    rep = verify_objects(ok, both, {}, checks=["handover"])
+    assert rep.passed and rep.check("handover").checked == 1
+    tiny = Polytope.from_box([-0.1, -0.1], [0.1, 0.1])
+    bad = replace(prob, phases=(first, replace(ph, name="second", target=tiny)))
+    empty = _law("second", [], [])
+    rep = verify_objects(bad, {"regulate": laws["regulate"], "second": empty}, {},
+                         checks=["handover"])
+    f = rep.check("handover").failures[0]
+    w = np.array(f.witness)
+    assert ph.target.contains_point(w) and not tiny.contains_point(w)
+
+
+def test_wrong_volume_claim(deadbeat):
+    prob, laws, layers = deadbeat
+    pl = layers["regulate"]
+    rows = pl.diagnostics[:-1] + (replace(pl.diagnostics[-1],
+                                          volume_fraction=pl.diagnostics[-1].volume_fraction + 0.05),)
+    rep = verify_objects(prob, laws, {"regulate": replace(pl, diagnostics=rows)},
+                         checks=["volume"])
+    assert _failed(rep) == {"volume"}
+
+
+def test_report_is_deterministic_across_workers(deadbeat):
+    prob, laws, layers = deadbeat
+    a = verify_objects(prob, laws, layers, checks=EXACT, workers=1).to_dict()
+    b = verify_objects(prob, laws, layers, checks=EXACT, workers=2).to_dict()
+    strip = lambda d: [{k: v for k, v in c.items() if k != "seconds"} for c in d["checks"]]
+    assert strip(a) == strip(b)
