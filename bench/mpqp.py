@@ -46,7 +46,10 @@ def ensure_ppopt():
     r = subprocess.run([sys.executable, "-m", "pip", "install", "ppopt"], capture_output=True,
                        text=True)
     try:
-        import ppopt  # noqa: F401
+        import importlib
+
+        importlib.invalidate_caches()
+        importlib.import_module("ppopt")
         return True, "installed now"
     except ImportError:
         return False, (r.stderr or r.stdout).strip().splitlines()[-1:]
@@ -132,6 +135,10 @@ def run_pwactl(prob, points):
 
 
 def _ppopt_child(prob, points, algorithm, queue):
+    import os
+
+    devnull = os.open(os.devnull, os.O_WRONLY)   # PPOPT prints progress lines
+    os.dup2(devnull, 1)
     from ppopt.mp_solvers.solve_mpqp import mpqp_algorithm, solve_mpqp as pp_solve
     from ppopt.mpqp_program import MPQP_Program
 
@@ -188,6 +195,7 @@ def main(argv=None):
     if not have_ppopt:
         print(f"PPOPT could not be installed: {note}; running pwactl only")
     rows = []
+    timed_out = set()
     hdr = (f"{'problem':34s} {'nθ':>2s} {'nz':>2s} {'m':>3s} {'reg pw':>6s} {'reg pp':>6s} "
            f"{'t pwactl':>9s} {'t PPOPT':>9s} {'algo':>19s} {'ratio':>7s} {'max|Δz|':>8s} {'1-sided':>7s}")
     print(hdr)
@@ -199,9 +207,15 @@ def main(argv=None):
         row = {"problem": name, "ntheta": F.shape[1], "nz": H.shape[0], "m": A.shape[0],
                "regions_pwactl": len(sol.regions), "seconds_pwactl": t_pw,
                "counters_pwactl": sol.counters, "ppopt": {}}
+        family = name.split(" N=")[0] if " N=" in name else None
         if have_ppopt:
             for alg in PPOPT_ALGORITHMS:
+                if (family, alg) in timed_out:
+                    row["ppopt"][alg] = {"status": "skipped: timed out on a smaller instance"}
+                    continue
                 res, status = run_ppopt(prob, points, alg, args.timeout)
+                if status == "timeout" and family is not None:
+                    timed_out.add((family, alg))
                 if res is None:
                     row["ppopt"][alg] = {"status": status}
                     continue

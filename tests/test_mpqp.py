@@ -121,9 +121,13 @@ def test_regions_cover_the_feasible_parameter_set(seed):
     assert setdiff.covers(K, [r.polytope for r in sol.regions])
     # and nothing outside: every region lies in the feasible set
     X = rng.uniform(-1, 1, (400, 2))
+    checked = 0
     for x in X:
-        assert bool(inside(sol, x, 1e-9)) == K.contains_point(x, 1e-7) or \
-            np.min(K.b - K.A @ x) > -1e-6 and np.min(K.b - K.A @ x) < 1e-6
+        depth = np.min(K.b - K.A @ x)      # > 0 inside the feasible set, < 0 outside
+        if abs(depth) > 1e-6:
+            assert bool(inside(sol, x, 1e-9)) == (depth > 0)
+            checked += 1
+    assert checked > 300
 
 
 def test_duplicate_constraints():
@@ -242,3 +246,32 @@ def test_solution_file_round_trip(tmp_path):
         assert h["K"].shape == (R, 2, 3) and h["active"].dtype == np.int64
         assert h["regions/rows"].shape[0] == h["regions/offsets"][-1]
     assert not [p for p in tmp_path.iterdir() if p.name != "sol.h5"]   # no temp file left
+
+
+def test_overlapping_degenerate_regions_are_cut():
+    """With z1 <= 1, z2 <= 1, z1 + z2 <= 2 all active at z = (1, 1), the regions of
+    {0, 2}, {1, 2} and {0, 1} are all valid and {0, 1} is the union of the other two.
+    Adding {0, 2} and then {0, 1} must leave {0, 1} minus {0, 2}: no overlap, same union."""
+    from collections import Counter
+
+    from pwactl.law.mpqp_explore import Explorer
+    from pwactl.law.mpqp_regions import MPQPData, build_region
+
+    H, f, F, A, b, B, Th = _dependent_problem()
+    d = MPQPData(H, f, F, A, b, B, Th.A, Th.b)
+    counters = Counter()
+    ex = Explorer(d, counters, np.random.default_rng(0))
+    R02 = build_region(d, (0, 2), counters)
+    R01 = build_region(d, (0, 1), counters)
+    assert R02.degenerate and R01.degenerate
+    ex._add(R02, R02.centre)
+    rid = ex._add(R01, np.array([0.5, 0.8]))      # a point of {0,1} outside {0,2}
+    assert rid >= 0 and counters["overlaps_cut"] == 1
+    pieces = ex.regions[1:]
+    assert pieces and all(p.piece and p.active == (0, 1) for p in pieces)
+    rng = np.random.default_rng(1)
+    for theta in rng.uniform(-2, 2, (2000, 2)):
+        n_in = sum(bool(np.all(r.rows @ theta < r.rhs - 1e-9)) for r in ex.regions)
+        assert n_in <= 1                                      # interiors disjoint
+        in_01 = theta[0] > 1 / 3 + 1e-9 and theta[1] > 1 / 3 + 1e-9 and theta.max() < 2
+        assert (n_in == 1) == in_01 or min(abs(theta[0] - theta[1]), abs(theta - 1 / 3).min()) < 1e-6

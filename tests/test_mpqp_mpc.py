@@ -3,8 +3,6 @@ brute-force active-set enumeration written here (none of pwactl's geometry or mp
 code: the enumeration's many small LPs are solved by calling DAQP directly, and every
 region it accepts is confirmed by an independent HiGHS LP)."""
 
-from itertools import combinations
-
 import numpy as np
 import pytest
 import scipy.linalg

@@ -18,6 +18,23 @@ give the same KKT point, so the two regions' facets coincide).  Otherwise the
 part of the facet the neighbour covers is cut away by LPs and the rest explored
 again, so the result has no holes even where the facet-to-facet property fails.
 
+Scaling
+-------
+The exploration runs in scaled coordinates: θ = c + D θ̂ maps Θ's bounding box
+to [-1, 1]^n and z = S ẑ gives H a unit diagonal, so the facet steps
+(``MPQP_STEP``, ``MPQP_MIN_STEP``) and ``MIN_RADIUS`` are relative to Θ's extent
+in each coordinate.  Regions and laws are mapped back to the original units.
+
+Why this algorithm
+------------------
+Measured on the double-integrator MPC (N = 2..12) and random problems: the
+cost of the geometric method grows with the number of regions (about one QP
+and a few LPs per facet), while the combinatorial enumeration grows with the
+number of candidate active sets, which for MPC problems with dozens of
+constraints is orders of magnitude larger than the number of regions (the
+brute-force enumeration in ``tests/test_mpqp_mpc.py`` examines ~7000 active
+sets for 13 regions at N = 5).  DAQP makes the point QPs nearly free.
+
 Degeneracy
 ----------
 * weakly active constraints / LICQ violations at the QP solution: when DAQP's
@@ -28,23 +45,25 @@ Degeneracy
 * two full-dimensional regions can only overlap when both are degenerate (an
   inactive constraint active, or a multiplier zero, on the whole region); such
   regions are checked against each other and overlaps are cut away, leaving
-  convex pieces with the same law.
+  convex pieces with the same law;
+* regions thinner than ``MIN_RADIUS`` (scaled units) count as lower-dimensional
+  and are dropped; a facet whose neighbour lies beyond such a sliver is counted
+  in ``sliver_facets``, and one whose neighbour could not be identified at all
+  in ``unresolved_facets`` (a possible hole of that size; 0 on well-scaled
+  problems).
 """
 
 from __future__ import annotations
 
 import time
-from collections import Counter, deque
-from dataclasses import dataclass, field
-from itertools import combinations
+from collections import Counter
+from dataclasses import dataclass
 
 import numpy as np
 
-from pwactl.geometry.lp import INFEASIBLE, OPTIMAL, solve_lp, solve_qp
 from pwactl.geometry.polytope import Polytope
-from pwactl.geometry.tolerances import (ACTIVE_TOL, BIG, CONTAIN_TOL, FEAS_TOL, MIN_RADIUS,
-                                        MPQP_MIN_STEP, MPQP_STEP)
-from pwactl.geometry.errors import GeometryError
+from pwactl.geometry.tolerances import CONTAIN_TOL
+from pwactl.geometry.operations import bounding_box
 
 from .mpqp_explore import Explorer
 from .mpqp_regions import MPQPData
@@ -201,21 +220,69 @@ def solve_mpqp(H, f, F, A, b, B, theta_set: Polytope, *, seed: int = 0) -> MPQPS
     t0 = time.perf_counter()
     H, f, F, A, b, B = validate_mpqp(H, f, F, A, b, B, theta_set)
     counters = Counter()
-    d = MPQPData(H, f, F, A, b, B, theta_set.A, theta_set.b)
+    lo, hi = bounding_box(theta_set)
+    counters["lps"] += 2 * theta_set.dim
+    if np.any(lo > hi):                       # Θ empty
+        return MPQPSolution([], dict(counters, regions=0), time.perf_counter() - t0,
+                            H.shape[0], theta_set.dim)
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise ValueError("theta_set must be bounded")
+    sc = _Scaling(H, F, lo, hi)
+    d = MPQPData(*sc.forward(H, f, F, A, b, B, theta_set))
+    d.theta_box = sc.box
     explorer = Explorer(d, counters, np.random.default_rng(seed))
     regions = explorer.run()
-    out = [_critical_region(d, r) for r in regions]
+    out = [r for r in (_critical_region(H, f, F, sc, r) for r in regions) if r is not None]
     counters["regions"] = len(out)
-    return MPQPSolution(out, dict(counters), time.perf_counter() - t0, d.nz, d.nth)
+    return MPQPSolution(out, dict(counters), time.perf_counter() - t0, H.shape[0], theta_set.dim)
 
 
-def _critical_region(d: MPQPData, r) -> CriticalRegion:
-    K, k = r.K, r.k
-    HK = d.H @ K
-    FK = d.F.T @ K
+class _Scaling:
+    """θ = c + D θ̂ maps Θ's bounding box to [-1, 1]^n; z = S ẑ gives H a unit diagonal.
+
+    The exploration runs in (θ̂, ẑ), where steps and tolerances are relative to
+    the size of Θ in each coordinate; regions and laws are mapped back."""
+
+    def __init__(self, H, F, lo, hi):
+        self.c = 0.5 * (lo + hi)
+        half = 0.5 * (hi - lo)
+        self.D = np.where(half > 0, half, 1.0)
+        self.S = 1.0 / np.sqrt(np.diag(H))
+        n = lo.size
+        self.box = (np.where(half > 0, -1.0, 0.0), np.where(half > 0, 1.0, 0.0)) if n else None
+
+    def forward(self, H, f, F, A, b, B, theta_set):
+        S, D, c = self.S, self.D, self.c
+        Hs = S[:, None] * H * S[None, :]
+        Hs = 0.5 * (Hs + Hs.T)
+        fs = S * (f + F @ c)
+        Fs = S[:, None] * F * D[None, :]
+        As = A * S[None, :]
+        bs = b + B @ c
+        Bs = B * D[None, :]
+        nr = np.linalg.norm(As, axis=1)
+        nr = np.where(nr > 0, nr, 1.0)
+        As, bs, Bs = As / nr[:, None], bs / nr, Bs / nr[:, None]
+        th = Polytope(theta_set.A * D[None, :], theta_set.b - theta_set.A @ c)
+        return Hs, fs, Fs, As, bs, Bs, th.A, th.b
+
+    def back(self, rows, rhs, K, k):
+        """Region rows and law in the original coordinates."""
+        Dinv = 1.0 / self.D
+        R = rows * Dinv[None, :]
+        r = rhs + R @ self.c
+        Ko = self.S[:, None] * K * Dinv[None, :]
+        ko = self.S * k - Ko @ self.c
+        return R, r, Ko, ko
+
+
+def _critical_region(H, f, F, sc: _Scaling, r):
+    rows, rhs, K, k = sc.back(r.rows, r.rhs, r.K, r.k)
+    HK = H @ K
+    FK = F.T @ K
     Vq = 0.5 * (K.T @ HK) + 0.5 * (FK + FK.T)
     Vq = 0.5 * (Vq + Vq.T)
-    Vl = HK.T @ k + K.T @ d.f + d.F.T @ k
-    Vc = float(0.5 * k @ d.H @ k + d.f @ k)
-    poly = Polytope(r.rows, r.rhs, normalise=False)
-    return CriticalRegion(poly, K.copy(), k.copy(), r.active, Vq, Vl, Vc)
+    Vl = HK.T @ k + K.T @ f + F.T @ k
+    Vc = float(0.5 * k @ H @ k + f @ k)
+    poly = Polytope(rows, rhs)
+    return CriticalRegion(poly, K, k, r.active, Vq, Vl, Vc)

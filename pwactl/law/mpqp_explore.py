@@ -13,7 +13,7 @@ from itertools import combinations
 
 import numpy as np
 
-from pwactl.geometry.lp import INFEASIBLE, OPTIMAL, solve_lp, solve_lp_ineq, solve_qp
+from pwactl.geometry.lp import INFEASIBLE, OPTIMAL, solve_qp
 from pwactl.geometry.tolerances import (ACTIVE_TOL, BIG, CONTAIN_TOL, FEAS_TOL, LP_ITER_LIMIT,
                                         MIN_RADIUS, MPQP_MIN_STEP, MPQP_STEP, REL_TOL)
 
@@ -368,9 +368,12 @@ class Explorer:
         a = R.rows[r]
         fr = self._frame(R, r, piece)
         violated = []
+        # a row of N implied by a row of R (same normal, R's no looser) holds on the facet
+        implied = np.any((N.rows @ R.rows.T >= 1.0 - REL_TOL)
+                         & (R.rhs[None, :] <= N.rhs[:, None] + CONTAIN_TOL), axis=1)
         for j in range(N.rows.shape[0]):
             nj = N.rows[j]
-            if nj @ a <= -1.0 + REL_TOL:
+            if nj @ a <= -1.0 + REL_TOL or implied[j]:
                 continue
             top = fr.max_of(nj, self.c)
             if top is not None and top > N.rhs[j] + gap * abs(nj @ a) + CONTAIN_TOL:

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 
-from pwactl.geometry.lp import OPTIMAL, solve_lp, solve_lp_ineq
+from pwactl.geometry.lp import OPTIMAL, solve_lp_ineq
 from pwactl.geometry.tolerances import BIG, LICQ_TOL, MIN_RADIUS, REDUNDANT_TOL, REL_TOL
 
 __all__ = ["MPQPData", "Region", "active_set_law", "build_region", "reduce_rows",
@@ -68,6 +68,7 @@ class MPQPData:
         self.B_norm = np.linalg.norm(B, axis=1)
         self.theta_A = np.ascontiguousarray(theta_A)
         self.theta_b = np.ascontiguousarray(theta_b)
+        self.theta_box = None   # (lo, hi) of Θ when known: rows strictly outside it are dropped
 
 
 @dataclass(eq=False)
@@ -302,6 +303,12 @@ def build_region(d: MPQPData, act, counters):
         rows, rhs, kind, index, norms = rows[nz], rhs[nz], kind[nz], index[nz], norms[nz]
     rows = rows / norms[:, None]
     rhs = rhs / norms
+    if d.theta_box is not None:               # rows no point of Θ's box reaches: redundant
+        lo, hi = d.theta_box
+        boxmax = np.maximum(rows * hi, rows * lo).sum(axis=1)
+        far = (boxmax < rhs - REDUNDANT_TOL) & (kind != KIND_THETA)
+        if np.any(far):
+            rows, rhs, kind, index = rows[~far], rhs[~far], kind[~far], index[~far]
     red = reduce_rows(rows, rhs, kind, index, counters)
     if red is None:
         counters["lower_dim"] += 1

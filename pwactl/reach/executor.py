@@ -45,21 +45,45 @@ class SerialExecutor:
 
     workers = 1
     description = "serial"
+    #: True while a batch runs: a signal handler may then raise StopRequested at once.
+    running = False
 
     def map_unordered(self, fn, payloads, should_stop):
         for i, p in enumerate(payloads):
             if should_stop():
                 raise StopRequested
-            yield i, fn(p)
+            self.running = True
+            try:
+                out = fn(p)
+            finally:
+                self.running = False
+            yield i, out
 
     def close(self, kill=False):
         pass
 
 
-def _worker_init():
-    # The parent handles SIGINT/SIGTERM and shuts the workers down itself.
+def _watch_parent(pid):
+    import time
+
+    while True:
+        time.sleep(1.0)
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            os._exit(0)  # the synthesis process died (kill -9): do not linger
+        except PermissionError:  # pragma: no cover - pid reused by another user
+            os._exit(0)
+
+
+def _worker_init(parent_pid):
+    # The parent handles SIGINT/SIGTERM and shuts the workers down itself; a worker whose
+    # parent was killed outright exits within a second (watchdog thread).
+    import threading
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True).start()
 
 
 class ProcessExecutor:
@@ -74,7 +98,7 @@ class ProcessExecutor:
         ctx = mp.get_context("forkserver")
         ctx.set_forkserver_preload(["pwactl.reach.tasks"])
         self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx,
-                                         initializer=_worker_init)
+                                         initializer=_worker_init, initargs=(os.getpid(),))
 
     def map_unordered(self, fn, payloads, should_stop):
         from concurrent.futures import FIRST_COMPLETED, wait

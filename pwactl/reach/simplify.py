@@ -12,9 +12,10 @@ therefore replaced by a polytope *inside* it with fewer rows:
 2. tighten the kept rows just enough to put ``O`` inside ``P``, using the
    duals of the support LPs of the dropped rows (:func:`_tighten`, one LP
    per dropped row plus one LP for the tightening);
-3. accept when no kept row moved by more than ``MAX_TIGHTEN`` of its
-   distance to the Chebyshev centre, otherwise retry with 1.5 times as many
-   rows (up to all of them: no approximation).
+3. accept when at least ``MIN_KEPT`` of ``KEEP_SAMPLES`` seeded sample points
+   of ``P`` (half near its boundary, so the estimate is pessimistic) lie in
+   the result, otherwise retry with 1.5 times as many rows (up to all of
+   them: no approximation).
 
 Soundness: the approximation lies inside the exact pre-set, so every state
 of a piece can still be steered into its successor (the law stays
@@ -26,15 +27,18 @@ can be assigned a layer above its true minimum time.  Small problems
 from __future__ import annotations
 
 import numpy as np
+from scipy.optimize import nnls
 
 from pwactl.geometry.lp import OPTIMAL, solve_lp
 from pwactl.geometry.operations import chebyshev_ball
 from pwactl.geometry.polytope import Polytope
 
-__all__ = ["inner_simplify", "spread_rows", "MAX_TIGHTEN", "default_max_rows"]
+__all__ = ["inner_simplify", "spread_rows", "MIN_KEPT", "default_max_rows"]
 
-#: Largest accepted tightening of a kept row, relative to its distance from the centre.
-MAX_TIGHTEN = 0.02
+#: Smallest accepted fraction of sample points of P kept by the approximation.
+MIN_KEPT = 0.95
+#: Sample points used to estimate that fraction (boundary-biased: pessimistic).
+KEEP_SAMPLES = 400
 
 
 def default_max_rows(n: int) -> int:
@@ -56,6 +60,22 @@ def spread_rows(A, k):
     return np.sort(np.array(chosen))
 
 
+def _exact_dual(AS, a, y):
+    """Refine a backend's dual ``y`` (accurate to ~1e-6) to ``A_S' y = a`` to round-off, by
+    least squares on its active rows; None when that fails (then no approximation)."""
+    act = np.flatnonzero(y > 1e-6 * max(float(y.max(initial=0.0)), 1e-300))
+    if act.size == 0:
+        return None
+    z, *_ = np.linalg.lstsq(AS[act].T, a, rcond=None)
+    if np.any(z < 0):
+        z, _ = nnls(AS[act].T, a)
+    if np.abs(AS[act].T @ z - a).max() > 1e-12:
+        return None
+    out = np.zeros_like(y)
+    out[act] = z
+    return out
+
+
 def _tighten(P, S, centre):
     """Inner polytope ``{A_S x <= b_S - t}`` inside ``P`` with small ``t >= 0``.
 
@@ -71,39 +91,41 @@ def _tighten(P, S, centre):
     keep[S] = True
     AS, bS = A[keep], b[keep]
     depth = bS - AS @ centre
-    Y, need = [], []
-    for a, bi in zip(A[~keep], b[~keep]):
+    Y, need, extra = [], [], []
+    for i in np.flatnonzero(~keep):
+        a, bi = A[i], b[i]
         res = solve_lp(-a, AS, bS)
         if res.status != OPTIMAL or res.dual is None:
             return None, np.inf
-        y = np.asarray(res.dual[:AS.shape[0]])
-        if np.abs(AS.T @ y - a).max() > 1e-7:
-            return None, np.inf
+        y = _exact_dual(AS, a, np.asarray(res.dual[:AS.shape[0]]))
+        if y is None:  # no exact certificate: keep the row itself (still sound)
+            extra.append(i)
+            continue
         gap = float(y @ bS - bi)
         if gap > 0:
             Y.append(y)
             need.append(gap)
-    if not Y:
-        return Polytope(AS, bS, normalise=False), 0.0
-    k = AS.shape[0]
-    res = solve_lp(1.0 / depth, -np.array(Y), -np.array(need), lb=np.zeros(k), ub=depth)
-    if res.status != OPTIMAL:
-        return None, np.inf
-    t = np.maximum(res.x, 0.0)
-    return Polytope(AS, bS - t, normalise=False), float(np.max(t / depth))
+    t = np.zeros(AS.shape[0])
+    if Y:
+        res = solve_lp(1.0 / depth, -np.array(Y), -np.array(need), lb=np.zeros(t.size), ub=depth)
+        if res.status != OPTIMAL:
+            return None, np.inf
+        t = np.maximum(res.x, 0.0)
+    Q = Polytope(np.vstack([AS, A[extra]]), np.concatenate([bS - t, b[extra]]), normalise=False)
+    return Q, float(np.max(t / depth, initial=0.0))
 
 
 def inner_simplify(P: Polytope, max_rows: int, centre=None):
     """A polytope inside ``P`` with at most about ``max_rows`` rows, or ``P`` itself.
 
     Tries ``max_rows`` spread rows, then 1.5 times as many, ..., and accepts
-    the first whose relative tightening is at most ``MAX_TIGHTEN``.
+    the first that keeps at least ``MIN_KEPT`` of the sample points.
 
     Returns
     -------
     Q : Polytope
-    tightening : float
-        The largest relative tightening of a kept row (0.0: exact).
+    loss : float
+        Estimated fraction of P lost (0.0: exact).
     """
     m = P.n_rows
     if m <= max_rows:
@@ -112,10 +134,15 @@ def inner_simplify(P: Polytope, max_rows: int, centre=None):
         centre, r = chebyshev_ball(P)
         if not (np.isfinite(r) and r > 0):
             return P, 0.0
+    from .sampling import sample_points
+
+    pts = sample_points(P.A, P.b, centre, count=KEEP_SAMPLES, seed=0)
     k = max_rows
     while k < m:
         Q, worst = _tighten(P, spread_rows(P.A, k), centre)
-        if Q is not None and worst <= MAX_TIGHTEN:
-            return Q, worst
+        if Q is not None:
+            kept = float(Q.contains_points(pts, tol=0.0).mean())
+            if kept >= MIN_KEPT:
+                return Q, 1.0 - kept
         k = int(np.ceil(1.5 * k))
     return P, 0.0

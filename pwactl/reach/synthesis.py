@@ -342,6 +342,9 @@ class _signals:
 
     def _handler(self, signum, frame):
         self.run.signalled = signal.Signals(signum).name
+        if getattr(self.run.executor, "running", False):
+            # an in-process batch may run long: abandon it (its results were not stored yet)
+            raise StopRequested
 
     def __exit__(self, *exc):
         for sig, h in self.old.items():

@@ -1,0 +1,77 @@
+"""Benchmark of the synthesis (``python bench/synth.py [--quick]``).
+
+- ``specs/pwa_sincos.toml``: to convergence (or 20 steps), 1 worker.
+- ``specs/powertrain.toml``: both phases with the spec's stop rules (approach until x0 of
+  the scenario is in K_N, contact until it covers approach's target), under
+  ``--time-limit`` seconds; per phase steps, pieces per layer, LPs, seconds, regions,
+  the stop reason and the hand-over check.
+- 1 vs 2 workers on the first ``--ratio-steps`` steps of the powertrain.
+
+Prints a plain report; a cProfile of the powertrain run goes to ``--profile FILE``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import pstats
+import time
+from pathlib import Path
+
+import pwactl
+from pwactl.reach import format_table, synthesize
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _report(label, res, seconds):
+    print(f"== {label}: {seconds:.1f} s wall")
+    for ph in res.phases:
+        lps = sum(r.lps for r in ph.diagnostics)
+        print(f"  phase {ph.phase}: steps {len(ph.layers) - 1}, regions {ph.n_regions}, "
+              f"LPs {lps}, seconds {sum(r.seconds for r in ph.diagnostics):.1f}, "
+              f"stop {ph.stop_reason}, pieces/layer {[len(L) for L in ph.layers[1:]]}")
+        if ph.handover is not None:
+            print(f"    hand-over to {ph.handover['next']}: holds={ph.handover['holds']}")
+    print(format_table(res))
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--time-limit", type=float, default=600.0)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--ratio-steps", type=int, default=8)
+    ap.add_argument("--profile", default=None)
+    ap.add_argument("--skip-full", action="store_true")
+    args = ap.parse_args()
+
+    sincos = pwactl.load_spec(ROOT / "specs" / "pwa_sincos.toml")
+    t = time.perf_counter()
+    res = synthesize(sincos, max_steps=20, workers=1)
+    _report("pwa_sincos (1 worker)", res, time.perf_counter() - t)
+
+    pt = pwactl.load_spec(ROOT / "specs" / "powertrain.toml")
+    times = {}
+    for w in (1, 2):
+        t = time.perf_counter()
+        synthesize(pt, max_steps=args.ratio_steps, workers=w)
+        times[w] = time.perf_counter() - t
+    print(f"== powertrain {args.ratio_steps} steps: 1 worker {times[1]:.1f} s, 2 workers "
+          f"{times[2]:.1f} s, speed-up {times[1] / times[2]:.2f}x")
+
+    if not args.skip_full:
+        prof = cProfile.Profile() if args.profile else None
+        t = time.perf_counter()
+        if prof:
+            prof.enable()
+        res = synthesize(pt, workers=args.workers, time_limit=args.time_limit, progress=True)
+        if prof:
+            prof.disable()
+            prof.dump_stats(args.profile)
+            pstats.Stats(args.profile).sort_stats("cumulative").print_stats(15)
+        _report(f"powertrain ({args.workers} workers, time limit {args.time_limit:.0f} s)", res,
+                time.perf_counter() - t)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,187 @@
+"""Checkpoints: SIGKILL + resume gives the same arrays, SIGTERM exits 75, bad resumes refused."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from pwactl.errors import CheckpointError
+
+ROOT = Path(__file__).resolve().parent.parent
+SPEC = ROOT / "specs" / "pwa_sincos.toml"
+# timing-dependent entries: never equal between runs
+VOLATILE = ("created", "seconds", "updated")
+
+
+def _pwactl(*args):
+    return [sys.executable, "-c", "from pwactl.cli import main; main()", *map(str, args)]
+
+
+def _arrays(path):
+    out = {}
+
+    def visit(name, obj):
+        if isinstance(obj, h5py.Dataset):
+            data = obj[()]
+            if data.dtype.names:  # compound table: drop the timing column
+                data = {k: data[k] for k in data.dtype.names if k not in VOLATILE}
+            out[name] = data
+        for k, v in obj.attrs.items():
+            if k not in VOLATILE:
+                out[f"{name}@{k}"] = v
+    with h5py.File(path, "r") as h:
+        h.visititems(visit)
+    return out
+
+
+def _assert_same(a, b):
+    assert a.keys() == b.keys()
+    for k in a:
+        if "source" in k:
+            continue
+        va, vb = a[k], b[k]
+        if isinstance(va, dict):
+            for c in va:
+                np.testing.assert_array_equal(va[c], vb[c], err_msg=f"{k}.{c}")
+        else:
+            np.testing.assert_array_equal(va, vb, err_msg=k)
+
+
+def _wait_for_step(run_dir, proc, step, timeout=120):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        m = run_dir / "manifest.json"
+        if m.exists():
+            try:
+                man = json.loads(m.read_text())
+            except ValueError:
+                man = {}
+            if any(p.get("steps", -1) >= step for p in man.get("phases", {}).values()):
+                return man
+        if proc.poll() is not None:
+            _, err = proc.communicate()
+            pytest.fail(f"synth ended before step {step}: {err}")
+        time.sleep(0.02)
+    pytest.fail("no checkpoint in time")
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    d = tmp_path_factory.mktemp("ref")
+    out = d / "ref.h5"
+    r = subprocess.run(_pwactl("synth", SPEC, "-o", out, "--workers", 1), capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return _arrays(out)
+
+
+@pytest.mark.slow
+def test_sigkill_then_resume_gives_identical_arrays(tmp_path, reference):
+    spec = tmp_path / "spec.toml"
+    shutil.copy(SPEC, spec)
+    out = tmp_path / "out.h5"
+    run_dir = tmp_path / "run"
+    proc = subprocess.Popen(_pwactl("synth", spec, "-o", out, "--run-dir", run_dir,
+                                    "--workers", 1, "--checkpoint-every", 0),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _wait_for_step(run_dir, proc, 4)
+    proc.send_signal(signal.SIGKILL)
+    proc.communicate(timeout=30)
+    assert not out.exists()
+    r = subprocess.run(_pwactl("resume", run_dir, "--workers", 2), capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    _assert_same(_arrays(out), reference)
+
+
+@pytest.mark.slow
+def test_sigterm_exits_75_with_valid_checkpoint(tmp_path, reference):
+    out = tmp_path / "out.h5"
+    run_dir = tmp_path / "run"
+    proc = subprocess.Popen(_pwactl("synth", SPEC, "-o", out, "--run-dir", run_dir,
+                                    "--workers", 1, "--checkpoint-every", 0),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _wait_for_step(run_dir, proc, 3)
+    t0 = time.time()
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=30)
+    assert time.time() - t0 < 10
+    assert proc.returncode == 75, err
+    assert f"pwactl resume {run_dir}" in err
+    from pwactl import __version__
+    from pwactl.reach.checkpoint import RunDirectory
+    RunDirectory.open(run_dir, __version__)  # valid: does not raise
+    r = subprocess.run(_pwactl("resume", run_dir, "--workers", 1), capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    _assert_same(_arrays(out), reference)
+
+
+def _small_run(tmp_path):
+    from pwactl import load_spec
+    from pwactl.reach import synthesize
+
+    spec = tmp_path / "spec.toml"
+    shutil.copy(SPEC, spec)
+    run_dir = tmp_path / "run"
+    synthesize(load_spec(spec), max_steps=2, workers=1, run_dir=run_dir, out=tmp_path / "o.h5")
+    man = json.loads((run_dir / "manifest.json").read_text())
+    man["finished"] = False  # pretend it was interrupted
+    (run_dir / "manifest.json").write_text(json.dumps(man))
+    return spec, run_dir
+
+
+def test_resume_refuses_changed_spec_damage_and_other_major(tmp_path):
+    from pwactl import __version__
+    from pwactl.reach import resume
+    from pwactl.reach.checkpoint import RunDirectory
+
+    spec, run_dir = _small_run(tmp_path)
+    RunDirectory.open(run_dir, __version__)
+    # another major version
+    with pytest.raises(CheckpointError, match="major"):
+        RunDirectory.open(run_dir, "99.0.0")
+    # the original spec changed
+    text = spec.read_text()
+    spec.write_text(text + "\n# edited\n")
+    with pytest.raises(CheckpointError, match="spec changed"):
+        resume(run_dir, workers=1)
+    spec.write_text(text)
+    # the run directory's copy changed
+    copy = run_dir / "spec.toml"
+    copy.write_text(text + "\n")
+    with pytest.raises(CheckpointError, match="spec changed"):
+        resume(run_dir, workers=1)
+    copy.write_text(text)
+    # a damaged layer file
+    layer = sorted(run_dir.glob("p0_layer*.npz"))[-1]
+    data = bytearray(layer.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    layer.write_bytes(bytes(data))
+    with pytest.raises(CheckpointError, match="damaged"):
+        resume(run_dir, workers=1)
+    # a truncated manifest, through the CLI: exit 2, one line
+    (run_dir / "manifest.json").write_text('{"format": 1, "pwac')
+    r = subprocess.run(_pwactl("resume", run_dir), capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "damaged checkpoint manifest" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_synth_refuses_unfinished_run_dir(tmp_path):
+    from pwactl import load_spec
+    from pwactl.reach import synthesize
+
+    spec, run_dir = _small_run(tmp_path)
+    with pytest.raises(CheckpointError, match="unfinished run"):
+        synthesize(load_spec(spec), max_steps=2, workers=1, run_dir=run_dir)
+    assert os.path.isdir(run_dir)
