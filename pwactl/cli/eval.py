@@ -107,4 +107,6 @@ def command(result, phase, points):
             raise _BadInput(f"--points: {points} is not a UTF-8 text file") from None
     X = read_points(text, source, ctrl.problem.states)
     res = ctrl.evaluate(X, phase=phase)
-    write_evaluation(click.get_text_stream("stdout"), ctrl, X, res)
+    buf = io.StringIO()
+    write_evaluation(buf, ctrl, X, res)
+    click.echo(buf.getvalue(), nl=False)
