@@ -275,3 +275,24 @@ def test_overlapping_degenerate_regions_are_cut():
         assert n_in <= 1                                      # interiors disjoint
         in_01 = theta[0] > 1 / 3 + 1e-9 and theta[1] > 1 / 3 + 1e-9 and theta.max() < 2
         assert (n_in == 1) == in_01 or min(abs(theta[0] - theta[1]), abs(theta - 1 / 3).min()) < 1e-6
+
+
+def test_nearly_parallel_rows_are_not_merged_unless_implied_on_the_box():
+    """Two rows ~2e-5 rad apart: the looser one at the centre cuts near the box edge, so the
+    reduction must keep it (merging 'parallel' rows by keeping the tightest lost it)."""
+    from collections import Counter
+
+    from pwactl.law.mpqp_regions import KIND_PRIMAL, reduce_rows
+
+    a2 = np.array([1.0, 2e-5]) / np.linalg.norm([1.0, 2e-5])
+    rows = np.vstack([[1.0, 0.0], a2, -np.eye(2), [[0.0, 1.0]]])
+    rhs = np.array([0.5, 0.5 + 1e-6, 1.0, 1.0, 1.0])
+    kind = np.full(5, KIND_PRIMAL)
+    box = (-np.ones(2), np.ones(2))
+    out = reduce_rows(rows, rhs, kind, np.arange(5), Counter(), box)
+    R, r = out[0], out[1]
+    p = np.array([0.5, 0.99])           # satisfies row 0, violates row 1 by ~1.9e-5
+    assert a2 @ p > rhs[1] + 1e-5
+    assert np.any(R @ p > r + 1e-6)     # the reduced description still excludes it
+    q = np.array([0.5 - 3e-5, 0.99])    # inside both rows
+    assert np.all(R @ q <= r + 1e-12)

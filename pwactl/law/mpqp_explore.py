@@ -19,7 +19,7 @@ from pwactl.geometry.tolerances import (ACTIVE_TOL, BIG, CONTAIN_TOL, FEAS_TOL, 
 
 from .mpqp_regions import (KIND_CUT, KIND_LAMBDA, KIND_PRIMAL, MPQPData, Region,
                            FacetFrame, active_set_law, build_region, chebyshev, facet_point, frame_chebyshev,
-                           licq_holds, reduce_rows)
+                           licq_holds, reduce_rows, region_box)
 
 __all__ = ["Explorer"]
 
@@ -27,6 +27,7 @@ _STEPS = (MPQP_STEP, MPQP_MIN_STEP)
 _MAX_PIECES_PER_FACET = 64       # guard against cycling on a pathological facet
 _MAX_SUBSETS = 512               # degenerate active-set enumeration cap per point
 _MAX_START_TRIES = 64
+_FACET_RETRIES = 8               # other facet points tried when no neighbour is found at the first
 _INFEASIBLE = -2
 _NOT_FOUND = -1
 
@@ -177,7 +178,7 @@ class Explorer:
             pieces = nxt
         found = _NOT_FOUND
         for rows, rhs, kind, index in pieces:
-            red = reduce_rows(rows, rhs, kind, index, self.c)
+            red = reduce_rows(rows, rhs, kind, index, self.c, region_box(self.d))
             if red is None:
                 continue
             r, b, k, i, co, centre, radius = red
@@ -265,6 +266,8 @@ class Explorer:
             if p is None or not rad > MIN_RADIUS:
                 continue
             nid, boundary, gap = self._neighbour(rid, p, a, beta)
+            if nid < 0 and not boundary:
+                nid, boundary, gap = self._retry(rid, p, rad, a, beta)
             if boundary:
                 continue
             if nid < 0:
@@ -317,6 +320,31 @@ class Explorer:
             self.c["sliver_facets"] += 1
             return fallback[0], False, fallback[1]
         return _NOT_FOUND, infeasible == len(_STEPS), 0.0
+
+    def _retry(self, rid, p, rad, a, beta):
+        """The neighbour search from other points of the facet near ``p``.
+
+        ``p`` may sit where several thin regions meet (a corner of a sliver
+        dropped as lower-dimensional), so that no region found by stepping
+        across shares the facet there; points ``p + s v`` (``v`` in the facet's
+        hyperplane, ``s < rad`` so they stay in the facet) usually see the
+        neighbour.  The part it covers is cut away by the caller and the rest
+        explored again, so nothing is skipped.
+        """
+        out = (_NOT_FOUND, False, 0.0)
+        reach = min(rad, 1e3 * MPQP_STEP) if np.isfinite(rad) else 1e3 * MPQP_STEP
+        for _ in range(_FACET_RETRIES):
+            v = self.rng.standard_normal(self.d.nth)
+            v -= (v @ a) * a
+            nv = np.linalg.norm(v)
+            if not nv > 0:
+                continue
+            q = p + reach * self.rng.uniform(0.1, 0.9) * v / nv
+            self.c["facet_retries"] += 1
+            out = self._neighbour(rid, q, a, beta)
+            if out[0] >= 0 or out[1]:
+                return out
+        return out
 
     @staticmethod
     def _gap(N, p, a):

@@ -25,7 +25,7 @@ from scipy.linalg import cho_factor, cho_solve
 from pwactl.geometry.lp import OPTIMAL, solve_lp_ineq
 from pwactl.geometry.tolerances import BIG, LICQ_TOL, MIN_RADIUS, REDUNDANT_TOL, REL_TOL
 
-__all__ = ["MPQPData", "Region", "active_set_law", "build_region", "reduce_rows",
+__all__ = ["MPQPData", "Region", "active_set_law", "build_region", "reduce_rows", "region_box",
            "KIND_LAMBDA", "KIND_PRIMAL", "KIND_THETA", "KIND_CUT"]
 
 KIND_LAMBDA = 0  #: row says λ_j(θ) >= 0 for constraint j of the active set
@@ -151,25 +151,45 @@ def active_set_law(d: MPQPData, act):
     return K, k, L, l, P, p
 
 
-def _coincidence(rows, rhs):
-    """For each row the number of rows on the same hyperplane (itself included),
-    and a mask that keeps one (the first) of each group of parallel rows with the
-    smallest right-hand side."""
+def region_box(d: MPQPData):
+    """A box ``(lo, hi)`` containing Θ (and so every region): ``d.theta_box``, or ±BIG."""
+    if d.theta_box is not None:
+        return d.theta_box
+    return np.full(d.nth, -BIG), np.full(d.nth, BIG)
+
+
+def _box_max(rows, box):
+    """``max rows θ`` over the box ``(lo, hi)`` (one value per row)."""
+    lo, hi = box
+    return np.maximum(rows * hi, rows * lo).sum(axis=1)
+
+
+def _coincidence(rows, rhs, box):
+    """For each row the number of rows on (numerically) the same hyperplane (itself
+    included), and a mask that drops a row only when another kept row implies it
+    on the whole box ``(lo, hi)`` containing the polytope.
+
+    Nearly parallel rows are common (the rows of a critical region all carry the
+    same small input gain), and keeping only the tightest of a group whose normals
+    differ by ~1e-5 loses a constraint that cuts elsewhere in the box; so a row
+    ``j`` goes only when ``b_i + max_box (a_j - a_i) θ <= b_j + REDUNDANT_TOL``
+    for a kept row ``i`` (then ``a_i θ <= b_i`` implies ``a_j θ <= b_j`` on the box).
+    """
     m = rows.shape[0]
     M = rows @ rows.T
     par = M >= 1.0 - REL_TOL
     same_b = np.abs(rhs[:, None] - rhs[None, :]) <= REL_TOL * (1.0 + np.abs(rhs[:, None]))
     coinc = (par & same_b).sum(axis=1)
     keep = np.ones(m, dtype=bool)
-    if m and par.sum() > m:  # some parallel pairs: keep the tightest of each group
-        for i in range(m):
-            if not keep[i]:
+    if m and par.sum() > m:  # some parallel pairs: drop the ones a tighter row implies
+        for j in np.argsort(rhs, kind="stable"):
+            grp = np.flatnonzero(par[j] & keep)
+            grp = grp[(grp != j) & (rhs[grp] <= rhs[j])]
+            if grp.size == 0:
                 continue
-            grp = np.flatnonzero(par[i] & keep)
-            if grp.size > 1:
-                best = grp[np.argmin(rhs[grp])]
-                keep[grp] = False
-                keep[best] = True
+            worst = rhs[grp] + _box_max(rows[j][None, :] - rows[grp], box)
+            if np.any(worst <= rhs[j] + REDUNDANT_TOL):
+                keep[j] = False
     return coinc, keep
 
 
@@ -192,8 +212,11 @@ def chebyshev(rows, rhs):
     return res.x[:n], float(res.x[n])
 
 
-def reduce_rows(rows, rhs, kind, index, counters):
+def reduce_rows(rows, rhs, kind, index, counters, box):
     """Minimal form of a polytope given by unit rows, keeping the rows' origins.
+
+    ``box = (lo, hi)`` must contain the polytope (Θ's bounding box); it only
+    serves to decide safely which of several nearly parallel rows may go.
 
     Returns ``(rows, rhs, kind, index, coincident, centre, radius)`` or ``None``
     when the set is not full-dimensional (Chebyshev radius <= ``MIN_RADIUS``).
@@ -202,7 +225,7 @@ def reduce_rows(rows, rhs, kind, index, counters):
     the Chebyshev centre along each normal (a hit point that lies on that row's
     hyperplane alone proves the row is a facet); only the rest get an LP.
     """
-    coinc, keep = _coincidence(rows, rhs)
+    coinc, keep = _coincidence(rows, rhs, box)
     rows, rhs, kind, index, coinc = rows[keep], rhs[keep], kind[keep], index[keep], coinc[keep]
     centre, radius = chebyshev(rows, rhs)
     counters["lps"] += 1
@@ -289,10 +312,12 @@ def build_region(d: MPQPData, act, counters):
                             np.arange(d.theta_b.size)]).astype(np.int64)
     scale = np.concatenate([scale_l, scale_p, np.ones(d.theta_b.size)])
     rscale = np.concatenate([rscale_l, rscale_p, np.ones(d.theta_b.size)])
+    box = region_box(d)
     norms = np.linalg.norm(rows, axis=1)
     zero = norms <= REL_TOL * (1.0 + scale)
     degenerate = False
     if np.any(zero):
+        # numerically constant rows (their variation over Θ's box is round-off)
         zb, zs = rhs[zero], REL_TOL * (1.0 + rscale[zero])
         if np.any(zb < -zs):
             counters["empty"] += 1
@@ -304,12 +329,11 @@ def build_region(d: MPQPData, act, counters):
     rows = rows / norms[:, None]
     rhs = rhs / norms
     if d.theta_box is not None:               # rows no point of Θ's box reaches: redundant
-        lo, hi = d.theta_box
-        boxmax = np.maximum(rows * hi, rows * lo).sum(axis=1)
+        boxmax = _box_max(rows, box)
         far = (boxmax < rhs - REDUNDANT_TOL) & (kind != KIND_THETA)
         if np.any(far):
             rows, rhs, kind, index = rows[~far], rhs[~far], kind[~far], index[~far]
-    red = reduce_rows(rows, rhs, kind, index, counters)
+    red = reduce_rows(rows, rhs, kind, index, counters, box)
     if red is None:
         counters["lower_dim"] += 1
         return None

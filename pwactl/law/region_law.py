@@ -16,25 +16,37 @@ solver's form ``min_z ½ z'Hz + (f + Fθ)'z  s.t.  A z <= b + Bθ`` with
 
 where ``H_P x <= k_P`` is the successor piece and ``C_x x + C_u u <= c`` the
 phase constraints.  Constraint rows with no ``u`` part restrict θ only; they
-are moved into the parameter set.  Every critical region is intersected with
-the piece; full-dimensional results become regions of the law, ordered by
-layer (ascending), then by piece, then in the solver's order.
+are moved into the parameter set.  The critical regions partition the piece
+(they lie in the parameter set); full-dimensional ones become regions of the
+law, ordered by layer (ascending), then by piece, then in the solver's order.
+
+Scaling
+-------
+The mp-QP is built and solved in the scaled coordinates of
+:class:`pwactl.scaling.Scaling` (``x = cx + sx z``, ``u = cu + su w``: every
+phase's X and U box becomes ``[-1, 1]``, the coordinates the synthesis and
+``pwactl verify`` work in), so the solver's tolerances mean the same thing on
+every axis; regions and laws are mapped back to the user's units at the end.
+The critical regions already lie in the parameter set (the piece), so they
+are used as the solver returns them (minimal, with every defining row kept),
+never intersected or re-reduced in badly scaled physical units.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from pwactl.geometry.operations import chebyshev_ball, intersect, minimal
+from pwactl.geometry.operations import chebyshev_ball, intersect
 from pwactl.geometry.polytope import Polytope, PolytopeStack
 from pwactl.geometry.tolerances import MIN_RADIUS, ZERO_ROW_TOL
 from pwactl.law.table import PiecewiseAffineLaw
+from pwactl.scaling import Scaling
 
-__all__ = ["explicit_law", "one_step_mpqp"]
+__all__ = ["explicit_law", "one_step_mpqp", "scaled_one_step_mpqp"]
 
 
 def one_step_mpqp(problem, phase, mode_index: int, successor: Polytope, piece: Polytope):
-    """The one-step mp-QP of a piece in the solver's form.
+    """The one-step mp-QP of a piece in the solver's form, in the user's units.
 
     Parameters
     ----------
@@ -56,14 +68,38 @@ def one_step_mpqp(problem, phase, mode_index: int, successor: Polytope, piece: P
     """
     n, m = problem.n, problem.m
     md = problem.modes[mode_index]
-    Am, Bm, fm = md.A, md.B.reshape(n, m), md.f.reshape(n)
     cost = phase.cost
-    Pw, R = cost.P, cost.R
+    return _one_step(md.A, md.B.reshape(n, m), md.f.reshape(n), cost.P, cost.R, cost.x_ref,
+                     cost.u_ref, phase.constraints, successor, piece, n)
+
+
+def scaled_one_step_mpqp(problem, phase, mode_index: int, successor: Polytope, piece: Polytope,
+                         scaling: Scaling):
+    """The one-step mp-QP of a piece in scaled coordinates ``x = cx + sx θ``, ``u = cu + su z``.
+
+    Same problem as :func:`one_step_mpqp` (same optimiser, mapped), with the
+    dynamics, cost, constraints, successor and piece expressed in the
+    coordinates of ``scaling``.  Returns ``(H, f, F, A, b, B, theta_set)`` with
+    ``z = w`` (scaled input) and ``θ = z`` (scaled state).
+    """
+    n, m = problem.n, problem.m
+    md = problem.modes[mode_index]
+    sc = scaling
+    Az, Bz, fz = sc.dynamics(md.A, md.B.reshape(n, m), md.f.reshape(n))
+    cost = phase.cost
+    Pz = sc.sx[:, None] * cost.P * sc.sx[None, :]
+    Rz = sc.su[:, None] * cost.R * sc.su[None, :]
+    xr = (np.asarray(cost.x_ref, dtype=np.float64) - sc.cx) / sc.sx
+    ur = (np.asarray(cost.u_ref, dtype=np.float64) - sc.cu) / sc.su
+    return _one_step(Az, Bz, fz, Pz, Rz, xr, ur, sc.joint_set(phase.constraints),
+                     sc.state_set(successor), sc.state_set(piece), n)
+
+
+def _one_step(Am, Bm, fm, Pw, R, x_ref, u_ref, C, successor, piece, n):
     H = 2.0 * (Bm.T @ Pw @ Bm + R)
     H = 0.5 * (H + H.T)
-    f = 2.0 * (Bm.T @ Pw @ (fm - cost.x_ref) - R @ cost.u_ref)
+    f = 2.0 * (Bm.T @ Pw @ (fm - x_ref) - R @ u_ref)
     F = 2.0 * Bm.T @ Pw @ Am
-    C = phase.constraints
     Cx, Cu, c = C.A[:, :n], C.A[:, n:], C.b
     A = np.vstack([successor.A @ Bm, Cu])
     b = np.concatenate([successor.b - successor.A @ fm, c])
@@ -78,6 +114,13 @@ def one_step_mpqp(problem, phase, mode_index: int, successor: Polytope, piece: P
     return (H, f, F, A[keep] / s[:, None], b[keep] / s, Bth[keep] / s[:, None], theta_set)
 
 
+def _law_to_units(sc: Scaling, K, k):
+    """``w = K z + k`` to ``u = F x + G``."""
+    F = sc.su[:, None] * K / sc.sx[None, :]
+    G = sc.cu + sc.su * (k - K @ (sc.cx / sc.sx))
+    return F, G
+
+
 def explicit_law(problem, phase_layers, solve=None) -> PiecewiseAffineLaw:
     """The explicit law of one phase from its synthesized layers.
 
@@ -87,7 +130,8 @@ def explicit_law(problem, phase_layers, solve=None) -> PiecewiseAffineLaw:
     phase_layers : pwactl.reach.layers.PhaseLayers
     solve : callable, optional
         The mp-QP solver, ``solve(H, f, F, A, b, B, theta_set) -> MPQPSolution``;
-        default :func:`pwactl.law.mpqp.solve_mpqp`.
+        default :func:`pwactl.law.mpqp.solve_mpqp`.  It is handed the problem
+        in scaled coordinates (:func:`scaled_one_step_mpqp`).
 
     Returns
     -------
@@ -100,21 +144,24 @@ def explicit_law(problem, phase_layers, solve=None) -> PiecewiseAffineLaw:
         from pwactl.law.mpqp import solve_mpqp as solve
     phase = problem.phase(phase_layers.phase)
     n, m = problem.n, problem.m
+    sc = Scaling.from_problem(problem)
     polys, Fs, Gs, meta = [], [], [], []
     for j in range(1, len(phase_layers.layers)):
         below = phase_layers.layers[j - 1]
         for p_idx, piece in enumerate(phase_layers.layers[j]):
             succ = below[piece.successor].polytope
-            H, f, F, A, b, B, theta = one_step_mpqp(problem, phase, piece.mode, succ,
-                                                    piece.polytope)
+            H, f, F, A, b, B, theta = scaled_one_step_mpqp(problem, phase, piece.mode, succ,
+                                                           piece.polytope, sc)
             sol = solve(H, f, F, A, b, B, theta)
             for cr in sol.regions:
-                region = intersect(cr.polytope, piece.polytope)
-                if chebyshev_ball(region)[1] <= MIN_RADIUS:
-                    continue  # lower-dimensional or empty: not a region of the law
-                polys.append(minimal(region))
-                Fs.append(np.asarray(cr.K, dtype=np.float64).reshape(m, n))
-                Gs.append(np.asarray(cr.k, dtype=np.float64).reshape(m))
+                # cr.polytope ⊆ theta ⊆ the scaled piece, minimal: used as is
+                if chebyshev_ball(cr.polytope)[1] <= MIN_RADIUS:
+                    continue  # lower-dimensional or empty (scaled units): not a region of the law
+                polys.append(sc.unscale_set(cr.polytope))
+                Fr, Gr = _law_to_units(sc, np.asarray(cr.K, dtype=np.float64).reshape(m, n),
+                                       np.asarray(cr.k, dtype=np.float64).reshape(m))
+                Fs.append(Fr)
+                Gs.append(Gr)
                 meta.append((piece.layer, piece.mode, p_idx, piece.successor))
     meta = np.array(meta, dtype=np.int64).reshape(-1, 4)
     order = np.argsort(meta[:, 0], kind="stable")  # pieces are already by layer; keep it so
