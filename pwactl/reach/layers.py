@@ -77,6 +77,11 @@ class StepRow:
         LPs/QPs solved in this step, summed over all workers.
     seconds : float
         Wall time of the step (summed over resumed sessions).
+    approx_loss : float
+        Largest estimated fraction of a kept piece's exact pre-set given up by
+        the inner approximation of pieces with many facets (0.0: every piece
+        exact; :mod:`pwactl.reach.simplify`).  Not part of the result file's
+        diagnostics table (kept in the run manifest and the printed table).
     """
 
     step: int
@@ -89,6 +94,7 @@ class StepRow:
     volume_method: str
     lps: int
     seconds: float
+    approx_loss: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)

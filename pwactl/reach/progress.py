@@ -60,7 +60,8 @@ def _stamp():
 def _row_text(row):
     return (f"step {row.step}: generated {row.generated}, pruned {row.pruned}, "
             f"merged {row.merged}, pieces {row.pieces}, regions {row.total_regions}, "
-            f"volume {row.volume_fraction:.4f}, LPs {row.lps}, {row.seconds:.2f} s")
+            f"volume {row.volume_fraction:.4f}, approx. loss {row.approx_loss:.3f}, "
+            f"LPs {row.lps}, {row.seconds:.2f} s")
 
 
 class Progress:
@@ -124,7 +125,7 @@ class Progress:
 
 def format_table(result) -> str:
     """The per-step diagnostics of every phase as a plain-text table."""
-    head = ("step", "generated", "pruned", "merged", "pieces", "regions", "volume", "LPs",
+    head = ("step", "generated", "pruned", "merged", "pieces", "regions", "volume", "loss", "LPs",
             "seconds")
     lines = []
     for ph in result.phases:
@@ -139,6 +140,6 @@ def format_table(result) -> str:
         lines.append("  " + " ".join(f"{h:>9}" for h in head))
         for r in ph.diagnostics:
             vals = (r.step, r.generated, r.pruned, r.merged, r.pieces, r.total_regions,
-                    f"{r.volume_fraction:.4f}", r.lps, f"{r.seconds:.2f}")
+                    f"{r.volume_fraction:.4f}", f"{r.approx_loss:.3f}", r.lps, f"{r.seconds:.2f}")
             lines.append("  " + " ".join(f"{v:>9}" for v in vals))
     return "\n".join(lines)

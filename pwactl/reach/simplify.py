@@ -33,12 +33,15 @@ from pwactl.geometry.lp import OPTIMAL, solve_lp
 from pwactl.geometry.operations import chebyshev_ball
 from pwactl.geometry.polytope import Polytope
 
-__all__ = ["inner_simplify", "spread_rows", "MIN_KEPT", "default_max_rows"]
+__all__ = ["inner_simplify", "spread_rows", "protrusion_rows", "MIN_KEPT", "MAX_GROWTH",
+           "default_max_rows"]
 
 #: Smallest accepted fraction of sample points of P kept by the approximation.
 MIN_KEPT = 0.95
 #: Sample points used to estimate that fraction (boundary-biased: pessimistic).
 KEEP_SAMPLES = 400
+#: Largest row count of an approximation, in units of the budget ``max_rows``.
+MAX_GROWTH = 3
 
 
 def default_max_rows(n: int) -> int:
@@ -115,17 +118,53 @@ def _tighten(P, S, centre):
     return Q, float(np.max(t / depth, initial=0.0))
 
 
-def inner_simplify(P: Polytope, max_rows: int, centre=None):
-    """A polytope inside ``P`` with at most about ``max_rows`` rows, or ``P`` itself.
+def protrusion_rows(P: Polytope, k: int, centre):
+    """``k`` rows of ``P`` chosen so that ``{A_S x <= b_S}`` protrudes little beyond ``P``.
 
-    Tries ``max_rows`` spread rows, then 1.5 times as many, ..., and accepts
-    the first that keeps at least ``MIN_KEPT`` of the sample points.
+    Start from ``k // 2`` spread rows; then, a few times, solve for every
+    dropped row ``i`` how far the current outer polytope reaches beyond it,
+    ``h_S(a_i) - b_i``, relative to P's depth ``b_i - a_i c`` at the centre,
+    and add the worst rows (with the spread rule among them).  Deterministic.
+    """
+    A, b = P.A, P.b
+    m = A.shape[0]
+    if k >= m:
+        return np.arange(m)
+    S = list(spread_rows(A, max(P.dim + 1, k // 2)))
+    depth = np.maximum(b - A @ centre, 1e-300)
+    while len(S) < k:
+        keep = np.zeros(m, dtype=bool)
+        keep[S] = True
+        AS, bS = A[keep], b[keep]
+        rest = np.flatnonzero(~keep)
+        gap = np.empty(rest.size)
+        for q, i in enumerate(rest):
+            res = solve_lp(-A[i], AS, bS)
+            gap[q] = np.inf if res.status != OPTIMAL else (-res.fun - b[i]) / depth[i]
+        if not np.any(gap > 0):
+            break  # the kept rows already define P
+        add = max(1, (k - len(S) + 1) // 2)
+        order = rest[np.argsort(-gap, kind="stable")]
+        S.extend(int(i) for i in order[:add] if gap[np.searchsorted(rest, i)] > 0)
+    return np.sort(np.array(S[:k]))
+
+
+def inner_simplify(P: Polytope, max_rows: int, centre=None):
+    """A polytope inside ``P`` with at most ``MAX_GROWTH * max_rows`` rows, or ``P`` itself.
+
+    Tries ``max_rows`` rows chosen by :func:`protrusion_rows`, then 1.5 times
+    as many, ... up to ``MAX_GROWTH * max_rows``, and accepts the first that
+    keeps at least ``MIN_KEPT`` of the sample points; when none does, the one
+    that keeps most (so the row count stays bounded — the loss is returned
+    and reported in the step diagnostics).  ``P`` itself only when it has at
+    most ``max_rows`` rows or no approximation could be built.
 
     Returns
     -------
     Q : Polytope
     loss : float
-        Estimated fraction of P lost (0.0: exact).
+        Estimated fraction of P lost (0.0: exact): seeded sample points of
+        P (half near the boundary) outside Q.
     """
     m = P.n_rows
     if m <= max_rows:
@@ -138,11 +177,16 @@ def inner_simplify(P: Polytope, max_rows: int, centre=None):
 
     pts = sample_points(P.A, P.b, centre, count=KEEP_SAMPLES, seed=0)
     k = max_rows
-    while k < m:
-        Q, worst = _tighten(P, spread_rows(P.A, k), centre)
+    best = (P, 0.0, -1.0)
+    while k < m and k <= MAX_GROWTH * max_rows:
+        Q, worst = _tighten(P, protrusion_rows(P, k, centre), centre)
         if Q is not None:
             kept = float(Q.contains_points(pts, tol=0.0).mean())
             if kept >= MIN_KEPT:
                 return Q, 1.0 - kept
+            if kept > best[2]:
+                best = (Q, 1.0 - kept, kept)
         k = int(np.ceil(1.5 * k))
+    if best[2] > 0.0:
+        return best[0], best[1]
     return P, 0.0

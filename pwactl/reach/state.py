@@ -102,6 +102,7 @@ def partial_to_arrays(r1: dict, r2: dict, n) -> dict:
             "r1_lo": np.array([r[4] for r in res]).reshape(-1, n),
             "r1_hi": np.array([r[5] for r in res]).reshape(-1, n),
             "r1_lps": np.array([r1[t][1] for t in ids], dtype=np.int64),
+            "r1_loss": np.array([r[6] if len(r) > 6 else 0.0 for r in res], dtype=np.float64),
             "r2_ids": np.array(ids2, dtype=np.int64),
             "r2_status": np.array([r2[c][0] for c in ids2], dtype=np.int64),
             "r2_lps": np.array([r2[c][1] for c in ids2], dtype=np.int64)}
@@ -110,10 +111,12 @@ def partial_to_arrays(r1: dict, r2: dict, n) -> dict:
 def partial_from_arrays(d):
     r1 = {}
     polys = _unstack(d["r1_rows"], d["r1_b"], d["r1_offsets"])
+    loss = d["r1_loss"] if "r1_loss" in d else np.zeros(len(d["r1_ids"]))
     for k, t in enumerate(d["r1_ids"]):
         P = polys[k]
         r1[int(t)] = ((int(d["r1_status"][k]), np.array(P.A), np.array(P.b),
-                       float(d["r1_radius"][k]), d["r1_lo"][k].copy(), d["r1_hi"][k].copy()),
+                       float(d["r1_radius"][k]), d["r1_lo"][k].copy(), d["r1_hi"][k].copy(),
+                       float(loss[k])),
                       int(d["r1_lps"][k]))
     r2 = {int(c): (int(s), int(lp)) for c, s, lp in zip(d["r2_ids"], d["r2_status"], d["r2_lps"])}
     return r1, r2

@@ -33,6 +33,7 @@ from pwactl.geometry.polytope import Polytope
 from .checkpoint import RunDirectory
 from .executor import StopRequested, batches, make_executor
 from .layers import Piece, PhaseLayers, StepRow, SynthesisResult
+from .preset import decouple
 from .progress import Progress, VolumeEstimator
 from .scaling import Scaling
 from .simplify import default_max_rows
@@ -64,7 +65,7 @@ def phase_order(problem):
     return order
 
 
-def _step_geometry(problem, phase, sc):
+def _step_geometry(problem, phase, sc, fast_preset=True):
     n = problem.n
     Xz = sc.state_set(phase.X)
     Cz = sc.joint_set(phase.constraints)
@@ -84,7 +85,8 @@ def _step_geometry(problem, phase, sc):
         c_u, r_u = 0.5 * (ulo + uhi), 0.5 * (uhi - ulo)
         mid = Az @ c_z + Bz @ c_u + fz
         rad = np.abs(Az) @ r_z + np.abs(Bz) @ r_u
-        modes.append(ModeData(i, Az, Bz, fz, dom, mid - rad, mid + rad))
+        dec = decouple(dom, Cz, n, problem.m) if fast_preset else None
+        modes.append(ModeData(i, Az, Bz, fz, dom, mid - rad, mid + rad, dec))
     return StepGeometry(n, tuple(modes), Cz, default_max_rows(n))
 
 
@@ -217,7 +219,9 @@ class _Synthesis:
                       pieces=len(layer), total_regions=st.n_regions,
                       volume_fraction=self.volumes[st.name].fraction,
                       volume_method=self.volumes[st.name].method, lps=int(lps),
-                      seconds=float(seconds()))
+                      seconds=float(seconds()),
+                      approx_loss=max((float(r1[t][0][6]) for t in order
+                                       if r2[t][0] == COVER_KEPT), default=0.0))
         st.rows.append(row)
         return row
 

@@ -30,6 +30,7 @@ from pwactl.geometry.projection import project
 from pwactl.geometry.tolerances import EMPTY_TOL, MIN_RADIUS
 
 from .layers import lifted_pre_set
+from .preset import segment_pre_set
 from .sampling import has_uncovered_sample
 from .simplify import inner_simplify
 
@@ -56,6 +57,7 @@ class ModeData:
     domain: Polytope
     img_lo: np.ndarray
     img_hi: np.ndarray
+    decoupled: object = None  # a preset.DecoupledInput: fast exact pre-set (m = 1)
 
 
 @dataclass(frozen=True, eq=False)
@@ -86,31 +88,37 @@ def preset_task(geom: StepGeometry, slot: int, A, b, lo, hi):
     Returns
     -------
     tuple
-        ``(status, A, b, radius, lo, hi)`` with status ``PRESET_OK``,
+        ``(status, A, b, radius, lo, hi, loss)`` with status ``PRESET_OK``,
         ``PRESET_EMPTY`` or ``PRESET_THIN`` (Chebyshev radius <= MIN_RADIUS);
-        arrays are empty unless OK.
+        arrays are empty unless OK; ``loss`` is the estimated fraction of the exact
+        pre-set given up by the inner approximation (0.0: exact).
     """
     n = geom.n
-    none = (np.zeros((0, n)), np.zeros(0), -np.inf, np.zeros(n), np.zeros(n))
+    none = (np.zeros((0, n)), np.zeros(0), -np.inf, np.zeros(n), np.zeros(n), 0.0)
     md = geom.modes[slot]
     if _box_disjoint(md.img_lo, md.img_hi, lo, hi):
         return (PRESET_EMPTY,) + none
     target = Polytope(A, b, normalise=False)
-    lifted = lifted_pre_set(md.A, md.B, md.f, md.domain, geom.constraints, target)
-    if chebyshev_ball(lifted)[1] < -EMPTY_TOL:
-        return (PRESET_EMPTY,) + none
-    Q = project(lifted, list(range(n)))
+    if md.decoupled is not None:
+        tc, tr = chebyshev_ball(target)
+        Q = segment_pre_set(md.A, md.B, md.f, md.decoupled, target, tc, tr)
+    else:
+        lifted = lifted_pre_set(md.A, md.B, md.f, md.domain, geom.constraints, target)
+        if chebyshev_ball(lifted)[1] < -EMPTY_TOL:
+            return (PRESET_EMPTY,) + none
+        Q = project(lifted, list(range(n)))
     centre, r = chebyshev_ball(Q)
     if not r > MIN_RADIUS:
         return (PRESET_THIN if r > -EMPTY_TOL else PRESET_EMPTY,) + none
+    loss = 0.0
     if geom.max_rows is not None and Q.n_rows > geom.max_rows:
-        Q, tightening = inner_simplify(Q, geom.max_rows, centre)
-        if tightening > 0.0:
+        Q, loss = inner_simplify(Q, geom.max_rows, centre)
+        if loss > 0.0:
             r = chebyshev_ball(Q)[1]
             if not r > MIN_RADIUS:
                 return (PRESET_THIN,) + none
     qlo, qhi = bounding_box(Q)
-    return (PRESET_OK, np.array(Q.A), np.array(Q.b), float(r), qlo, qhi)
+    return (PRESET_OK, np.array(Q.A), np.array(Q.b), float(r), qlo, qhi, float(loss))
 
 
 def run_preset_batch(payload):
