@@ -193,3 +193,70 @@ def test_report_is_deterministic_across_workers(deadbeat):
     b = verify_objects(prob, laws, layers, checks=EXACT, workers=2).to_dict()
     strip = lambda d: [{k: v for k, v in c.items() if k != "seconds"} for c in d["checks"]]
     assert strip(a) == strip(b)
+
+
+def _slab_law(prob, gains, shift=0.0):
+    """Valid, badly scaled laws: u = F x + G with |F| = g (1e3 .. 3e4 per state unit) on the
+    thin slabs {x in X : -1 <= F x + G <= 1} (width 2/g), so |u| <= 1 holds exactly on every
+    region and is active on both faces; ``shift`` is added to G afterwards (damage)."""
+    from pwactl.geometry.operations import chebyshev_ball
+
+    ph = prob.phases[0]
+    regs, Fs, Gs = [], [], []
+    for g in gains:
+        for ang in np.linspace(0.2, 2.9, 4):
+            F = g * np.array([[np.cos(ang), np.sin(ang)]])
+            for G in (-3.0 * g, 0.4, 2.0 * g):
+                R = minimal(intersect(ph.X, Polytope(np.vstack([F, -F]), [1.0 - G, 1.0 + G])))
+                if chebyshev_ball(R)[1] > 1e-5:
+                    regs.append(R)
+                    Fs.append(F)
+                    Gs.append([G + shift])
+    return _law(ph.name, regs, np.ones(len(regs)), F=np.array(Fs), G=np.array(Gs))
+
+
+def test_badly_scaled_law_has_no_false_failures():
+    # a fast LP's optimum may lie ~1e-6 outside a region; with gains ~1e4 unnormalised rows
+    # would turn that into input violations ~1e-2: verify must confirm before failing
+    prob = load_spec(SPEC)
+    law = _slab_law(prob, (1e3, 1e4, 3e4))
+    assert len(law) >= 20
+    rep = verify_objects(prob, {"regulate": law}, {}, checks=["regions", "containment", "inputs"])
+    assert rep.passed, rep.table()
+    assert abs(rep.check("inputs").worst_margin) < 1e-7  # the bound is active on every region
+
+
+def test_badly_scaled_law_real_violation_is_confirmed():
+    prob = load_spec(SPEC)
+    law = _slab_law(prob, (1e3, 1e4, 3e4), shift=0.05)
+    rep = verify_objects(prob, {"regulate": law}, {}, checks=["inputs"])
+    fails = rep.check("inputs").failures
+    assert len(fails) == len(law), rep.table()
+    for f in fails:  # witness: in the region, and its input really exceeds the bound
+        w = np.array(f.witness)
+        assert law.regions[f.region].contains_point(w, 1e-6)
+        u = law.F[f.region] @ w + law.G[f.region]
+        assert abs(u[0]) > 1.0 + 0.04
+
+
+def test_solver_failure_is_reported_as_the_checks_failure(deadbeat, monkeypatch):
+    from pwactl.errors import SolverError
+    from pwactl.verify import decrease
+
+    real = decrease.image_margin
+    calls = []
+
+    def flaky(P, M, t, Q, box=None):  # the first region's LP fails (regions run in order)
+        calls.append(1)
+        if len(calls) == 1:
+            raise SolverError("HiGHS status 15: Unknown")
+        return real(P, M, t, Q, box)
+
+    prob, laws, layers = deadbeat
+    monkeypatch.setattr(decrease, "image_margin", flaky)
+    rep = verify_objects(prob, laws, layers, checks=["decrease", "inputs"])
+    assert _failed(rep) == {"decrease"}
+    f = rep.check("decrease").failures
+    assert len(f) == 1 and f[0].region == 0
+    assert "solver failure in check 'decrease'" in f[0].message and "region 0" in f[0].message
+    assert rep.check("decrease").notes["solver_errors"] == 1

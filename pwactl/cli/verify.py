@@ -48,6 +48,15 @@ def command(result, samples, seed, json_file, workers, quiet):
     layers / the target; coverage of the stored layers (no holes); overlaps and
     layer order; hand-over to the next phase; the reported volume.  With
     --samples N also a simulated closed loop and a direct QP cross-check.
+
+    \b
+    Tolerances: coordinates are scaled so each state/input axis of X/U is [-1, 1];
+    every tested row is normalised, so margins are distances in these units.  A
+    failure is reported only when an exact HiGHS LP confirms it and its witness,
+    evaluated directly, lies in the region (within VERIFY_TOL = 1e-7) and violates
+    the row by more than VERIFY_TOL (holes: outside every covering set by more
+    than VERIFY_TOL).  A solver failure on one item is reported as a failure of
+    that check, naming the region.
     """
     report = verify(result, samples=samples, workers=workers, seed=seed,
                     progress=Progress(enabled=not quiet, stream=sys.stderr))

@@ -120,3 +120,17 @@ SAMPLE_MARGIN = 1e-5
 #: its end state tested against the target (HiGHS' MIP feasibility tolerance times the big-M
 #: scale of the powertrain rows stays below it).
 MILP_REPLAY_TOL = 1e-6
+
+# --- appended by the geometry engineer, round 2 (pwactl/geometry/operations.py) ---------
+#: qhull vertices of a polytope C = {A x <= b} are trusted by :func:`minimal`'s vertex filter only
+#: when every vertex satisfies ``A v <= b + VERTEX_TOL``; a row ``a x <= beta`` is then declared
+#: redundant without an LP when ``max_v a v <= beta + REDUNDANT_TOL - VERTEX_TOL`` (stricter than the
+#: LP rule, so vertex round-off can never drop a row the LP would keep).
+VERTEX_TOL = 1e-11
+
+# --- appended by the verification engineer, round 2 (pwactl/verify/exact.py) ----------
+#: ``pwactl verify`` exact checks: a claim fails only when a point inside the region (every
+#: unit-norm row satisfied within ``VERIFY_TOL``) violates a *unit-normalised* tested row by more
+#: than ``VERIFY_TOL`` — a distance in verify's scaled coordinates (each state axis of the union
+#: of the phases' X mapped to [-1, 1]) — as confirmed by an exact HiGHS LP and direct evaluation.
+VERIFY_TOL = 1e-7

@@ -8,6 +8,13 @@ image in the target or in lower layers), ``coverage`` (no holes in the
 claimed K_N), ``overlaps`` (layer order keeps minimum time), ``handover``
 (X_set,this ⊆ K_N,next), ``volume`` (reported volume re-estimated).
 Sampled cross-checks (``samples > 0``): ``closed_loop`` and ``qp``.
+
+Exactness: margins are distances (unit-normalised rows, scaled coordinates) and
+a failure is reported only when an exact HiGHS LP confirms it at a witness
+checked by direct evaluation; see :mod:`pwactl.verify.exact` for the
+tolerance semantics (``VERIFY_TOL``).  Candidates the exact re-check rejects
+are counted in each check's ``notes["unconfirmed"]``; a solver failure on an
+item becomes a failure of that check (``notes["solver_errors"]``).
 """
 
 from __future__ import annotations

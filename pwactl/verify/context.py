@@ -13,8 +13,9 @@ import numpy as np
 
 from pwactl.geometry.lp import OPTIMAL, UNBOUNDED, solve_lp
 from pwactl.geometry.polytope import Polytope
+from pwactl.geometry.tolerances import LOCATE_BOX_MARGIN
 
-__all__ = ["PhaseData", "VerifyContext", "support", "max_over", "bbox", "union_tools"]
+__all__ = ["PhaseData", "VerifyContext", "support", "bbox", "union_tools"]
 
 
 def union_tools():
@@ -33,30 +34,6 @@ def support(P: Polytope, a):
     if res.status == UNBOUNDED:
         return np.inf, None
     return -np.inf, None
-
-
-def max_over(P: Polytope, C, d):
-    """Worst slack of ``C x <= d`` over ``P``.
-
-    Returns
-    -------
-    margin : float
-        ``min_k (d_k - max_{x in P} C_k x)`` (``+inf`` without rows; ``-inf`` if unbounded).
-    row : int
-        The row attaining it (-1 without rows).
-    point : numpy.ndarray or None
-        A maximiser for that row (a witness when the margin is negative).
-    """
-    best, row, point = np.inf, -1, None
-    for k in range(C.shape[0]):
-        if not np.any(C[k]):
-            val, x = 0.0, None
-        else:
-            val, x = support(P, C[k])
-        slack = d[k] - val
-        if slack < best:
-            best, row, point = slack, k, x
-    return best, row, point
 
 
 def bbox(P: Polytope):
@@ -118,6 +95,10 @@ class PhaseData:
             return pcs[s].polytope
         return None
 
+    def box(self, r):
+        """Bounding box ``(lo, hi)`` of region ``r`` (None before :meth:`VerifyContext.compute_boxes`)."""
+        return None if self.lo is None else (self.lo[r], self.hi[r])
+
     def lower(self, layer):
         """Indices of law regions with layer strictly below ``layer``."""
         return np.flatnonzero(np.asarray(self.law.layer) < layer)
@@ -127,7 +108,8 @@ class PhaseData:
         idx = np.arange(len(self.polys)) if candidates is None else np.asarray(candidates)
         if idx.size == 0:
             return idx
-        ok = np.all((self.lo[idx] <= hi) & (self.hi[idx] >= lo), axis=1)
+        w = LOCATE_BOX_MARGIN  # boxes come from fast LPs: widen them, never miss a neighbour
+        ok = np.all((self.lo[idx] <= hi + w) & (self.hi[idx] >= lo - w), axis=1)
         return idx[ok]
 
 

@@ -9,6 +9,13 @@ layer order, and the hand-over between phases.
   it overlaps: failure — a first-hit search in the stored order would apply
   the higher layer's law there and lose minimum time.
 - hand-over: X_set,this ⊆ K_N,next = target_next ∪ regions_next.
+
+Holes are reported only at a witness checked by direct evaluation
+(:func:`pwactl.verify.exact.confirmed_hole`): inside the piece (set) within
+``VERIFY_TOL`` and outside every covering region / target by more than
+``VERIFY_TOL`` (unit rows, scaled units).  An order-violating overlap is
+reported only when the Chebyshev centre of the intersection, evaluated
+directly, lies inside both regions by more than ``MIN_RADIUS``.
 """
 
 from __future__ import annotations
@@ -16,9 +23,9 @@ from __future__ import annotations
 import numpy as np
 
 from pwactl.geometry.operations import chebyshev_ball, contains, intersect
-from pwactl.geometry.tolerances import CONTAIN_TOL, MIN_RADIUS
+from pwactl.geometry.tolerances import MIN_RADIUS
 
-from .context import max_over, union_tools
+from .exact import confirmed_hole, exact_chebyshev, inside_depth, max_over, outside_depth
 from .report import Failure
 
 __all__ = ["coverage_items", "coverage_evaluate", "overlaps_items", "overlaps_evaluate",
@@ -33,12 +40,9 @@ def coverage_items(ctx, phase):
     return [(j, k) for j, layer in enumerate(pd.layers.layers) for k in range(len(layer))]
 
 
-def _covered(P, cands):
-    covers, uncovered_point = union_tools()
-    if covers(P, cands):
-        return None
-    w = uncovered_point(P, cands)
-    return w if w is not None else np.full(P.dim, np.nan)
+def _hole(P, cands):
+    """Confirmed hole of ``P`` in ``∪ cands``: (witness or None, depth, unconfirmed)."""
+    return confirmed_hole(P, cands, lambda x: outside_depth(x, cands))
 
 
 def coverage_evaluate(ctx, phase, item):
@@ -48,19 +52,21 @@ def coverage_evaluate(ctx, phase, item):
     piece = pd.layers.layers[j][k].polytope
     target = pd.phase.target
     if j == 0:
-        margin, _row, x = max_over(piece, target.A, target.b)
-        if margin < -CONTAIN_TOL:
-            return margin, Failure(k, f"target piece leaves the target by {-margin:.3e}",
-                                   _wit(x), what="piece")
-        return margin, None
+        mg = max_over(piece, target.A, target.b)
+        notes = {"unconfirmed": mg.unconfirmed}
+        if mg.failed:
+            return mg.value, Failure(k, f"target piece leaves the target by {-mg.value:.3e}",
+                                     _wit(mg.point), what="piece"), notes
+        return mg.value, None, notes
     lo, hi = _box(piece)
     near = pd.boxes_overlapping(lo, hi, np.flatnonzero(np.asarray(pd.law.layer) <= j))
     cands = [target] + [pd.polys[i] for i in near]
-    w = _covered(piece, cands)
+    w, depth, unc = _hole(piece, cands)
     if w is None:
-        return 0.0, None
-    return -np.inf, Failure(k, f"layer-{j} piece not covered by the law's regions of layers <= {j}"
-                            " and the target (hole)", _wit(w), what="piece", other=j)
+        return 0.0, None, {"unconfirmed": unc}
+    return -depth, Failure(k, f"layer-{j} piece not covered by the law's regions of layers <= {j}"
+                           f" and the target (hole; witness outside each by >= {depth:.3e})",
+                           _wit(w), what="piece", other=j), {"unconfirmed": unc}
 
 
 def _box(P):
@@ -88,9 +94,17 @@ def overlaps_evaluate(ctx, phase, r):
     near = near[layer[near] <= layer[r]]
     worst, fail, same = np.inf, None, 0
     for q in near:
-        c, rad = chebyshev_ball(intersect(pd.polys[r], pd.polys[q]))
+        I = intersect(pd.polys[r], pd.polys[q])
+        c, rad = chebyshev_ball(I)
         if rad <= MIN_RADIUS:
             continue
+        if layer[q] != layer[r]:  # a failure: confirm the radius exactly, at the evaluated centre
+            c, rad = exact_chebyshev(I)
+            if not np.all(np.isfinite(c)):
+                continue
+            rad = min(rad, -inside_depth(pd.polys[r], c), -inside_depth(pd.polys[q], c))
+            if rad <= MIN_RADIUS:
+                continue
         margin = MIN_RADIUS - rad
         if layer[q] == layer[r]:
             same += 1
@@ -121,11 +135,12 @@ def handover_evaluate(ctx, phase, nxt):
         return 0.0, None
     lo, hi = _box(T)
     cands = [nd.phase.target] + [nd.polys[i] for i in nd.boxes_overlapping(lo, hi)]
-    w = _covered(T, cands)
+    w, depth, unc = _hole(T, cands)
     if w is None:
-        return 0.0, None
-    return -np.inf, Failure(-1, f"target of {phase!r} not inside K_N of {nxt!r}", _wit(w),
-                            what="set")
+        return 0.0, None, {"unconfirmed": unc}
+    return -depth, Failure(-1, f"target of {phase!r} not inside K_N of {nxt!r} (witness outside "
+                           f"each of its sets by >= {depth:.3e})", _wit(w), what="set"), \
+        {"unconfirmed": unc}
 
 
 def _wit(x):

@@ -5,11 +5,18 @@ reaches the target within its layer index.
 
 For region ``R`` with closed loop ``x+ = M x + t`` (``M = A + B F``, possibly
 singular) nothing is projected: the image lies in a polytope ``Q`` iff
-``max_{x in R} q_k'(M x + t) <= b_k`` for every row of ``Q`` (LPs over ``R``),
-and it lies in a union ``∪ Q_i`` iff ``R ⊆ ∪ {x : M x + t ∈ Q_i}`` — a covering
-test on the preimages, done by :func:`pwactl.geometry.covers`.  The cheap
-single-set test against the stored successor piece is tried first; only when
-it fails is the union tested.
+``max_{x in R} q_k'(M x + t) <= b_k`` for every row of ``Q`` (LPs over ``R``;
+the rows ``q_k' M`` are normalised, so the margin is a distance in scaled
+state units of ``x``), and it lies in a union ``∪ Q_i`` iff
+``R ⊆ ∪ {x : M x + t ∈ Q_i}`` — a covering test on the preimages, done by
+:func:`pwactl.geometry.covers`.  The cheap single-set test against the stored
+successor piece is tried first; only when it fails is the union tested.
+
+A failure is reported only when confirmed (:mod:`pwactl.verify.exact`): for
+a single set, by an exact HiGHS LP and its maximiser evaluated; for the union,
+at a witness ``x`` inside ``R`` (within ``VERIFY_TOL``) whose successor
+``M x + t`` lies outside every candidate set (target, lower-layer regions) by
+more than ``VERIFY_TOL`` in each one's unit rows.
 """
 
 from __future__ import annotations
@@ -17,9 +24,8 @@ from __future__ import annotations
 import numpy as np
 
 from pwactl.geometry.operations import intersect, preimage
-from pwactl.geometry.tolerances import CONTAIN_TOL
 
-from .context import max_over, union_tools
+from .exact import confirmed_hole, max_over, outside_depth
 from .report import Failure
 
 __all__ = ["decrease_items", "decrease_evaluate", "image_margin"]
@@ -30,10 +36,9 @@ def decrease_items(ctx, phase):
     return list(range(len(ctx.phases[phase].polys)))
 
 
-def image_margin(P, M, t, Q):
-    """Worst slack of ``M x + t ∈ Q`` over ``x ∈ P`` and the maximiser."""
-    margin, _row, x = max_over(P, Q.A @ M, Q.b - Q.A @ t)
-    return margin, x
+def image_margin(P, M, t, Q, box=None):
+    """:class:`~pwactl.verify.exact.Margin` of ``M x + t ∈ Q`` over ``x ∈ P``."""
+    return max_over(P, Q.A @ M, Q.b - Q.A @ t, box=box)
 
 
 def decrease_evaluate(ctx, phase, r):
@@ -49,30 +54,30 @@ def decrease_evaluate(ctx, phase, r):
     P = pd.polys[r]
     target = pd.phase.target
     if j == 1:
-        margin, x = image_margin(P, M, t, target)
-        if margin < -CONTAIN_TOL:
-            return margin, Failure(r, f"image leaves the target by {-margin:.3e}", _wit(x))
-        return margin, None
+        mg = image_margin(P, M, t, target, pd.box(r))
+        notes = {"unconfirmed": mg.unconfirmed}
+        if mg.failed:
+            return mg.value, Failure(r, f"image leaves the target by {-mg.value:.3e}",
+                                     _wit(mg.point)), notes
+        return mg.value, None, notes
     succ = pd.successor_set(r)
+    unconfirmed = 0
     if succ is not None:
-        margin, x = image_margin(P, M, t, succ)
-        if margin >= -CONTAIN_TOL:
-            return margin, None
+        mg = image_margin(P, M, t, succ, pd.box(r))
+        unconfirmed += mg.unconfirmed
+        if not mg.failed:
+            return mg.value, None, {"unconfirmed": unconfirmed}
     # the union of lower layers (and the target): cover R by the preimages
-    covers, uncovered_point = union_tools()
     cands = [target] + [pd.polys[k] for k in pd.lower(j)]
     pre = [intersect(P, preimage(Q, M, t)) for Q in cands]
-    if covers(P, pre):
-        return 0.0, None
-    w = uncovered_point(P, pre)
-    msg = (f"image not inside the union of layers < {j} and the target"
-           + ("" if succ is not None else " (stored successor index names no piece)"))
-    f = Failure(r, msg, _wit(w), other=int(pd.law.successor[r]))
+    w, depth, unc = confirmed_hole(P, pre, lambda x: outside_depth(M @ x + t, cands))
+    notes = {"unconfirmed": unconfirmed + unc}
     if w is None:
-        return -np.inf, f
-    xp = M @ np.asarray(w) + t
-    depth = max(float(np.min(Q.b - Q.A @ xp, initial=np.inf)) for Q in cands)
-    return min(depth, -CONTAIN_TOL), f
+        return 0.0, None, notes
+    msg = (f"image not inside the union of layers < {j} and the target (successor outside "
+           f"each by >= {depth:.3e})"
+           + ("" if succ is not None else " (stored successor index names no piece)"))
+    return -depth, Failure(r, msg, _wit(w), other=int(pd.law.successor[r])), notes
 
 
 def _wit(x):

@@ -3,8 +3,11 @@ and the phase's state constraints, and the affine law respects the input and
 mixed constraints everywhere on the region.
 
 Each check is a pair ``items(ctx, phase) -> list`` and
-``evaluate(ctx, phase, item) -> (margin, Failure | None)``; margins are
-slacks in the normalised rows' distance units (positive: holds).
+``evaluate(ctx, phase, item) -> (margin, Failure | None[, notes])``; margins are
+distances in scaled coordinates between the region and the hyperplane of the
+worst *unit-normalised* tested row (positive: holds).  A failure is reported
+only when confirmed by an exact HiGHS LP and a witness checked by direct
+evaluation (:mod:`pwactl.verify.exact`, tolerance ``VERIFY_TOL``).
 """
 
 from __future__ import annotations
@@ -12,9 +15,9 @@ from __future__ import annotations
 import numpy as np
 
 from pwactl.geometry.operations import chebyshev_ball
-from pwactl.geometry.tolerances import CONTAIN_TOL, MIN_RADIUS
+from pwactl.geometry.tolerances import MIN_RADIUS
 
-from .context import max_over
+from .exact import exact_chebyshev, inside_depth, max_over
 from .report import Failure
 
 __all__ = ["regions_items", "regions_evaluate", "containment_evaluate", "inputs_evaluate"]
@@ -34,6 +37,10 @@ def regions_evaluate(ctx, phase, r):
     if F.shape != (m, n) or G.shape != (m,) or not (np.all(np.isfinite(F)) and np.all(np.isfinite(G))):
         return -np.inf, Failure(r, f"law not finite or of wrong shape (F {F.shape}, G {G.shape})")
     centre, radius = chebyshev_ball(pd.polys[r])
+    if radius <= MIN_RADIUS:  # confirm with the exact LP and the ball's centre evaluated
+        centre, radius = exact_chebyshev(pd.polys[r])
+        if np.all(np.isfinite(centre)) and np.isfinite(radius):
+            radius = min(radius, -inside_depth(pd.polys[r], centre))
     margin = radius - MIN_RADIUS
     if radius <= MIN_RADIUS:
         what = "empty" if radius < 0 else "not full-dimensional"
@@ -56,14 +63,15 @@ def containment_evaluate(ctx, phase, r):
     if md.name not in pd.phase.modes:
         return -np.inf, Failure(r, f"mode {md.name!r} is not one of the phase's modes {pd.phase.modes}")
     P = pd.polys[r]
-    worst, wit, msg = np.inf, None, ""
+    worst, fail, unconfirmed = np.inf, None, 0
     for label, S in ((f"domain of mode {md.name}", md.domain), ("state constraints X", pd.phase.X)):
-        margin, row, x = max_over(P, S.A, S.b)
-        if margin < worst:
-            worst, wit, msg = margin, x, f"leaves the {label} (row {row}) by {-margin:.3e}"
-    if worst < -CONTAIN_TOL:
-        return worst, Failure(r, msg, wit)
-    return worst, None
+        mg = max_over(P, S.A, S.b, box=pd.box(r))
+        unconfirmed += mg.unconfirmed
+        if mg.failed and (fail is None or mg.value < worst):
+            fail = Failure(r, f"leaves the {label} (row {mg.row}) by {-mg.value:.3e}",
+                           _wit(mg.point))
+        worst = min(worst, mg.value)
+    return worst, fail, {"unconfirmed": unconfirmed}
 
 
 def _input_rows(ctx, phase, r):
@@ -83,14 +91,29 @@ def _input_rows(ctx, phase, r):
 
 def inputs_evaluate(ctx, phase, r):
     """``u = F x + G`` satisfies the input bounds and every mixed (x, u) constraint
-    on the whole region: ``max over the region of (Cx + Cu F) x <= d - Cu G``."""
+    on the whole region: ``max over the region of (Cx + Cu F) x <= d - Cu G``, each
+    row normalised to unit norm (margin: distance in scaled state units from the region
+    to where the constraint becomes active; a row with ``Cx + Cu F = 0`` keeps the
+    constraint's own units)."""
     pd = ctx.phases[phase]
     C, d = _input_rows(ctx, phase, r)
-    margin, row, x = max_over(pd.polys[r], C, d)
     if C.shape[0] == 0:
         return np.inf, None
-    if margin < -CONTAIN_TOL:
-        u = pd.law.F[r] @ x + pd.law.G[r] if x is not None else None
-        extra = "" if u is None else f" (u = {np.array2string(u, precision=6)})"
-        return margin, Failure(r, f"input/mixed constraint row {row} violated by {-margin:.3e}{extra}", x)
-    return margin, None
+    mg = max_over(pd.polys[r], C, d, box=pd.box(r))
+    notes = {"unconfirmed": mg.unconfirmed}
+    if mg.failed:
+        x = mg.point
+        if x is None:  # a constant law (zero row) outside the bounds: any point of the region
+            x = exact_chebyshev(pd.polys[r])[0]
+        u = pd.law.F[r] @ x + pd.law.G[r] if np.all(np.isfinite(x)) else None
+        extra = "" if u is None else f" (scaled u = {np.array2string(u, precision=6)})"
+        return mg.value, Failure(r, f"input/mixed constraint row {mg.row} violated by "
+                                 f"{-mg.value:.3e} (distance){extra}", _wit(x)), notes
+    return mg.value, None, notes
+
+
+def _wit(x):
+    if x is None:
+        return None
+    x = np.asarray(x, dtype=float).reshape(-1)
+    return [float(v) for v in x] if np.all(np.isfinite(x)) else None

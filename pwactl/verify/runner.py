@@ -16,6 +16,8 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from . import coverage, decrease, model_check, region_checks, sampled
+from pwactl.errors import GeometryError, SolverError
+
 from .context import VerifyContext
 from .report import CheckResult, Failure, VerifyReport
 from .volume_check import volume_evaluate, volume_items
@@ -52,8 +54,25 @@ def _run_chunk(name, phase, chunk):
     return [_evaluate_one(_WORKER_CTX, name, phase, it) for it in chunk]
 
 
+def _item_failure(name, phase, item, exc):
+    """A solver failure on one item, reported as that check's failure (never a traceback)."""
+    if isinstance(item, tuple) and len(item) == 2:
+        idx, what, other, label = int(item[1]), "piece", int(item[0]), \
+            f"piece {item[1]} of layer {item[0]}"
+    elif isinstance(item, (int, np.integer)):
+        idx, what, other, label = int(item), "region", -1, f"region {item}"
+    else:
+        idx, what, other, label = -1, "set", -1, str(item)
+    msg = (f"solver failure in check {name!r} (phase {phase!r}, {label}): "
+           f"{type(exc).__name__}: {exc}")
+    return Failure(idx, msg, None, what=what, other=other)
+
+
 def _evaluate_one(ctx, name, phase, item):
-    out = _ALL[name][1](ctx, phase, item)
+    try:
+        out = _ALL[name][1](ctx, phase, item)
+    except (SolverError, GeometryError) as exc:
+        return float("nan"), _item_failure(name, phase, item, exc), {"solver_errors": 1}
     margin, failure = out[0], out[1]
     notes = out[2] if len(out) > 2 else None
     return float(margin), failure, notes

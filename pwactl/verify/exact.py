@@ -1,0 +1,268 @@
+"""Exact margins: the LP kernel of verify's checks.
+
+Tolerance semantics (every exact check)
+---------------------------------------
+All checks work in verify's scaled coordinates (:mod:`pwactl.verify.scaled`:
+each state axis of the union of the phases' X is ``[-1, 1]``, likewise each
+input axis).  Every *tested* constraint row ``c'x <= d`` is first normalised
+to ``|c| = 1``, so a margin ``d - max_{x in P} c'x`` is a signed *distance*
+(in scaled units) between the region ``P`` and the row's hyperplane; rows of
+the region itself are unit-norm too (:class:`Polytope`).  A row whose normal
+vanishes (e.g. a pure input bound under a constant law) keeps its own units:
+its margin is just ``d``.
+
+A claim **fails** only when
+
+1. the fast LP (DAQP) finds a margin below ``-VERIFY_TOL``, and
+2. an exact re-solve with HiGHS (``backend="highs"``) gives a maximiser, which
+   (pulled into the region if it lies outside it at all) is checked by
+   direct evaluation: inside the region (every row within ``VERIFY_TOL``)
+   and violating the normalised tested row by more than ``VERIFY_TOL``.
+
+The reported margin of a failure is the one evaluated at that witness.
+A DAQP margin above ``-VERIFY_TOL`` is accepted only with a dual bound
+(weak duality with DAQP's multipliers and the region's box, so an inexact or
+slightly infeasible DAQP point can only make the check stricter); without
+one, HiGHS decides.  Candidates HiGHS does not confirm count as
+``unconfirmed`` (a note) and are not failures.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pwactl.geometry.lp import INFEASIBLE, OPTIMAL, UNBOUNDED, solve_lp
+from pwactl.geometry.polytope import Polytope
+from pwactl.geometry.tolerances import BIG, VERIFY_TOL, ZERO_ROW_TOL
+
+__all__ = ["Margin", "unit_rows", "max_over", "exact_chebyshev", "pull_inside",
+           "inside_depth", "outside_depth", "VERIFY_TOL"]
+
+
+@dataclass
+class Margin:
+    """Worst slack of a set of rows over a region.
+
+    Attributes
+    ----------
+    value : float
+        ``min_k (d_k - max_{x in P} c_k'x)`` with unit rows (``+inf`` without
+        rows, ``-inf`` when unbounded).
+    row : int
+        Row attaining it (-1 without rows).
+    point : numpy.ndarray or None
+        A maximiser of that row (the checked witness when ``failed``).
+    failed : bool
+        True only when confirmed exactly (see the module docstring).
+    unconfirmed : int
+        Candidate rows (DAQP margin < -VERIFY_TOL) that HiGHS did not confirm.
+    """
+
+    value: float
+    row: int = -1
+    point: np.ndarray | None = None
+    failed: bool = False
+    unconfirmed: int = 0
+
+
+def unit_rows(C, d):
+    """``(C, d)`` with every row of norm >= ZERO_ROW_TOL scaled to unit norm."""
+    C = np.atleast_2d(np.asarray(C, dtype=np.float64))
+    d = np.asarray(d, dtype=np.float64).reshape(-1)
+    norms = np.linalg.norm(C, axis=1)
+    s = np.where(norms >= ZERO_ROW_TOL, norms, 1.0)
+    zero = norms < ZERO_ROW_TOL
+    Cn = C / s[:, None]
+    Cn[zero] = 0.0
+    return Cn, d / s
+
+
+def exact_chebyshev(P: Polytope):
+    """Chebyshev centre and radius of ``P`` by HiGHS (``-inf`` radius when empty)."""
+    n, m = P.dim, P.n_rows
+    if m == 0:
+        return np.zeros(n), np.inf
+    norms = np.linalg.norm(P.A, axis=1)
+    A = np.hstack([P.A, norms[:, None]])
+    ub = np.full(n + 1, np.inf)
+    ub[n] = BIG
+    c = np.zeros(n + 1)
+    c[n] = -1.0
+    res = solve_lp(c, A, P.b, ub=ub, backend="highs")
+    if res.status == INFEASIBLE:  # only a false zero row makes this LP infeasible
+        return np.full(n, np.nan), -np.inf
+    x = res.x
+    if x[n] >= 0.5 * BIG:
+        return x[:n], np.inf
+    return x[:n], float(x[n])
+
+
+def inside_depth(P: Polytope, x):
+    """``max_k (A_k x - b_k)``: <= 0 inside ``P`` (a distance: unit rows)."""
+    if P.n_rows == 0:
+        return -np.inf
+    return float(np.max(P.A @ x - P.b))
+
+
+def outside_depth(x, sets):
+    """Distance-like depth by which ``x`` is outside *every* set: ``min_Q max_k (A_k x - b_k)``
+    (> 0: outside all of them; ``+inf`` for no sets)."""
+    return min((inside_depth(Q, x) for Q in sets), default=np.inf)
+
+
+def pull_inside(P: Polytope, x, centre=None, radius=None):
+    """``x`` moved towards the Chebyshev centre just far enough to satisfy every row of ``P``
+    (in exact arithmetic): ``c + rho / (rho + v) (x - c)`` where ``v`` is the violation."""
+    v = inside_depth(P, x)
+    if v <= 0:
+        return x
+    if centre is None:
+        centre, radius = exact_chebyshev(P)
+    if not (np.isfinite(radius) and radius > 0 and np.all(np.isfinite(centre))):
+        return x
+    return centre + (radius / (radius + v)) * (x - centre)
+
+
+def _dual_bound(P, c, res, box):
+    """Upper bound of ``max c'x`` over ``P`` from the LP's multipliers (weak duality):
+    ``c'x = lam'Ax - r'x <= lam'b + sum |r_i| B_i`` for any ``lam >= 0``, with
+    ``r = A'lam - c`` and ``|x_i| <= B_i`` on the box.  DAQP's multipliers carry
+    residuals of its own tolerance, so ``lam`` is re-fitted by non-negative least
+    squares on their support (any ``lam >= 0`` gives a valid bound)."""
+    from scipy.optimize import nnls
+
+    lam = res.dual
+    if lam is None or box is None or lam.shape[0] != P.n_rows:
+        return np.inf
+    lo, hi = box
+    B = np.maximum(np.abs(lo), np.abs(hi)) + 1.0
+    if not np.all(np.isfinite(B)):
+        return np.inf
+    best = np.inf
+    J = np.flatnonzero(lam > 0)
+    fits = [np.maximum(lam, 0.0)]
+    if J.size:
+        fit = np.zeros_like(lam)
+        fit[J] = nnls(P.A[J].T, c)[0]
+        fits.append(fit)
+    for lm in fits:
+        r = P.A.T @ lm - c
+        best = min(best, float(lm @ P.b + np.abs(r) @ B))
+    return best
+
+
+def _fast_max(P, c):
+    res = solve_lp(-c, P.A, P.b)
+    return res
+
+
+def max_over(P: Polytope, C, d, box=None, tol=VERIFY_TOL):
+    """Worst slack of ``C x <= d`` (rows normalised here) over ``P``, failures confirmed exactly.
+
+    Parameters
+    ----------
+    P : Polytope
+        The region (unit rows).
+    C, d : array_like
+        Tested rows; normalised to unit norm before anything else.
+    box : (lo, hi) or None
+        A box containing ``P`` (for the dual certificate of a passing row);
+        without it every row whose fast margin is not certified goes to HiGHS.
+    tol : float
+        ``VERIFY_TOL`` (see the module docstring).
+
+    Returns
+    -------
+    Margin
+    """
+    C, d = unit_rows(C, d)
+    out = Margin(np.inf)
+    if C.shape[0] == 0:
+        return out
+    if P.n_rows == 0:
+        if np.any(C):
+            return Margin(-np.inf, int(np.flatnonzero(np.any(C, axis=1))[0]), None, True)
+    cent = None
+    confirmed = []
+    for k in range(C.shape[0]):
+        c = C[k]
+        if not np.any(c):
+            slack, x = d[k], None
+            if slack < -tol:
+                confirmed.append((slack, k, None))
+            elif slack < out.value:
+                out.value, out.row, out.point = slack, k, None
+            continue
+        res = _fast_max(P, c)
+        if res.status == INFEASIBLE:  # empty region: the row holds vacuously (regions check fails)
+            continue
+        if res.status == OPTIMAL:
+            slack = d[k] - float(c @ res.x)
+            if slack >= -tol and d[k] - _dual_bound(P, c, res, box) >= -tol:
+                if slack < out.value:
+                    out.value, out.row, out.point = slack, k, res.x
+                continue
+        # candidate failure, uncertified pass or unbounded: the exact LP decides
+        ex = solve_lp(-c, P.A, P.b, backend="highs")
+        if ex.status == INFEASIBLE:
+            continue
+        if ex.status == UNBOUNDED:
+            confirmed.append((-np.inf, k, None))
+            continue
+        if cent is None:
+            cent = exact_chebyshev(P)
+        x = pull_inside(P, ex.x, *cent)
+        slack = d[k] - float(c @ x)
+        if slack < -tol and inside_depth(P, x) <= tol:
+            confirmed.append((slack, k, x))
+            continue
+        if res.status == OPTIMAL and d[k] - float(c @ res.x) < -tol:
+            out.unconfirmed += 1
+        slack = max(slack, d[k] - float(c @ ex.x))
+        if slack < out.value:
+            out.value, out.row, out.point = slack, k, x
+    if confirmed:
+        slack, k, x = min(confirmed, key=lambda t: t[0])
+        return Margin(slack, k, x, True, out.unconfirmed)
+    return out
+
+
+def confirmed_hole(P: Polytope, Qs, depth, tol=VERIFY_TOL):
+    """A confirmed point of ``P`` not covered by ``∪ Qs``, or None.
+
+    Geometry's covering test (:func:`pwactl.geometry.setdiff.covers`) proposes;
+    a hole is reported only at a point ``x`` checked by direct evaluation:
+    inside ``P`` within ``tol`` and ``depth(x) > tol`` (the caller's distance
+    outside every covering set).  Tried: :func:`uncovered_point`, then the
+    exact Chebyshev centres of the pieces of the set difference.
+
+    Returns
+    -------
+    (point, depth, unconfirmed) : (ndarray or None, float, int)
+        ``unconfirmed`` is 1 when the covering test found a hole that no
+        point confirmed (then ``point`` is None: not a hole within ``tol``).
+    """
+    from pwactl.geometry.setdiff import covers, set_difference, uncovered_point
+
+    if covers(P, Qs):
+        return None, -np.inf, 0
+    trials = [uncovered_point(P, Qs)]
+
+    def check(x):
+        if x is None or not np.all(np.isfinite(x)) or inside_depth(P, x) > tol:
+            return None
+        dx = depth(x)
+        return dx if dx > tol else None
+
+    for x in trials:
+        dx = check(x)
+        if dx is not None:
+            return np.asarray(x, dtype=np.float64), dx, 0
+    for D in set_difference(P, Qs):
+        x = exact_chebyshev(D)[0]
+        dx = check(x)
+        if dx is not None:
+            return x, dx, 0
+    return None, -np.inf, 1
