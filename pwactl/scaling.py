@@ -76,6 +76,10 @@ class Scaling:
         c = np.concatenate([self.cx, self.cu])
         return Polytope(P.A * s, P.b - P.A @ c)
 
+    def input_set(self, P: Polytope) -> Polytope:
+        """``{w : cu + su w ∈ P}`` for a set in u."""
+        return Polytope(P.A * self.su, P.b - P.A @ self.cu)
+
     def unscale_set(self, Pz: Polytope) -> Polytope:
         """``{x : (x - cx) / sx ∈ Pz}``, back in the user's coordinates."""
         A = Pz.A / self.sx
@@ -95,6 +99,14 @@ class Scaling:
     def points(self, X) -> np.ndarray:
         """States x (k x n) to scaled z."""
         return (np.atleast_2d(np.asarray(X, dtype=np.float64)) - self.cx) / self.sx
+
+    def to_z(self, x) -> np.ndarray:
+        """One state (or an array of them, any shape ending in n) to scaled z."""
+        return (np.asarray(x, dtype=np.float64) - self.cx) / self.sx
+
+    def to_x(self, z) -> np.ndarray:
+        """One scaled state (or an array of them) back to x."""
+        return self.cx + self.sx * np.asarray(z, dtype=np.float64)
 
     def unscale_points(self, Z) -> np.ndarray:
         return self.cx + np.atleast_2d(np.asarray(Z, dtype=np.float64)) * self.sx
