@@ -29,6 +29,42 @@ def tiny_lps(rng, count):
     return out
 
 
+def infeasible_unbounded_lps(rng, count):
+    """Half infeasible (two parallel rows cut the set away), half unbounded (-e0 recedes)."""
+    out = []
+    for k in range(count):
+        n = int(rng.integers(2, 7))
+        m = int(rng.integers(10, 41))
+        A = rng.standard_normal((m, n))
+        x0 = rng.standard_normal(n)
+        b = A @ x0 + rng.uniform(0.01, 2.0, m)
+        if k % 2:
+            a = rng.standard_normal(n)
+            A = np.vstack([A, a, -a])
+            b = np.concatenate([b, [a @ x0 - 1.0, -(a @ x0) - 0.5]])
+            c = rng.standard_normal(n)
+        else:
+            A[:, 0] = np.abs(A[:, 0]) + 0.1
+            c = np.eye(n)[0]
+        out.append((c, A, b))
+    return out
+
+
+_BARE: dict = {}
+
+
+def bare_daqp(p):
+    """daqp.solve alone (cached zero H / lower bounds / senses): the floor for the LP core."""
+    import daqp
+
+    c, A, b = p
+    m, n = A.shape
+    ws = _BARE.get((m, n))
+    if ws is None:
+        ws = _BARE[(m, n)] = (np.zeros((n, n)), np.full(m, -1e30), np.zeros(m, dtype=np.int32))
+    return daqp.solve(ws[0], c, A, b, ws[1], ws[2])
+
+
 def random_polytope(rng, n, m):
     """Box [-1,1]^n ∩ (m - 2n) random halfspaces at distance 0.3-1 from the origin."""
     k = max(m - 2 * n, 0)
@@ -47,11 +83,15 @@ def grid(shape):
     return cells
 
 
-def timed(fn, items):
-    t = time.perf_counter()
-    for it in items:
-        fn(it)
-    return (time.perf_counter() - t) / len(items)
+def timed(fn, items, reps=1):
+    """Seconds per item, best of ``reps`` passes (the machine is shared)."""
+    best = np.inf
+    for _ in range(reps):
+        t = time.perf_counter()
+        for it in items:
+            fn(it)
+        best = min(best, (time.perf_counter() - t) / len(items))
+    return best
 
 
 def main():
@@ -61,15 +101,28 @@ def main():
     ok = [p for p in lps[:600] if linprog(p[0], A_ub=p[1], b_ub=p[2], bounds=(None, None),
                                           method="highs").status == 0]
     ok = (ok * 5)[:2000]
-    t_fast = timed(lambda p: solve_lp_ineq(p[0], p[1], p[2]), ok)
-    t_gen = timed(lambda p: solve_lp(p[0], p[1], p[2]), ok)
+    t_fast = timed(lambda p: solve_lp_ineq(p[0], p[1], p[2]), ok, reps=3)
+    t_gen = timed(lambda p: solve_lp(p[0], p[1], p[2]), ok, reps=3)
     t_hi = timed(lambda p: linprog(p[0], A_ub=p[1], b_ub=p[2], bounds=(None, None),
                                    method="highs"), ok[:300])
+    t_bare = timed(bare_daqp, ok, reps=3)
     rows.append(("tiny LP, solve_lp_ineq (dim 2-6, 10-60 rows)", f"{1 / t_fast:,.0f} LP/s",
                  f"{t_hi / t_fast:.0f}x linprog"))
+    rows.append(("  per call: solve_lp_ineq vs bare daqp.solve", f"{t_fast * 1e6:.1f} us",
+                 f"bare {t_bare * 1e6:.1f} us"))
     rows.append(("tiny LP, solve_lp (general wrapper)", f"{1 / t_gen:,.0f} LP/s",
                  f"{t_hi / t_gen:.0f}x linprog"))
     rows.append(("tiny LP, scipy linprog (HiGHS)", f"{1 / t_hi:,.0f} LP/s", "1x"))
+    bad = infeasible_unbounded_lps(rng, 200)
+    reset_lp_counts()
+    t_bad = timed(lambda p: solve_lp_ineq(p[0], p[1], p[2]), bad)
+    n_hi = lp_counts().get("highs", 0)
+    t_bad_hi = timed(lambda p: linprog(p[0], A_ub=p[1], b_ub=p[2], bounds=(None, None),
+                                       method="highs"), bad[:100])
+    rows.append(("infeasible/unbounded LP, solve_lp_ineq", f"{t_bad * 1e6:.0f} us/LP",
+                 f"{n_hi}/{len(bad)} to HiGHS"))
+    rows.append(("infeasible/unbounded LP, scipy linprog", f"{t_bad_hi * 1e6:.0f} us/LP",
+                 f"{t_bad_hi / t_bad:.0f}x slower"))
     for m in (20, 40, 60):
         polys = [random_polytope(rng, 4, m) for _ in range(40)]
         reset_lp_counts()

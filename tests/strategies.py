@@ -232,3 +232,56 @@ def grid_cells(draw, dims=(2, 3)):
     drop = draw(st.lists(st.integers(0, len(cells) - 1), max_size=2, unique=True))
     kept = [c for i, c in enumerate(cells) if i not in drop] or cells[:1]
     return kept, len(drop) == 0
+
+
+@st.composite
+def many_row_polytopes(draw, dims=(2, 5), rows=(20, 90)):
+    """Bounded polytopes with many (mostly redundant) rows — enough for minimal()'s qhull vertex
+    filter to run: a box ∩ random halfspaces, optionally with rows through one boundary point
+    (degenerate vertex), exact/scaled duplicates and rows tangent to the box (weakly redundant)."""
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = np.random.default_rng(seed)
+    n = draw(st.integers(*dims))
+    m = draw(st.integers(*rows))
+    kind = draw(st.sampled_from(["random", "degenerate", "duplicates", "tangent"]))
+    A = rng.standard_normal((m, n))
+    A /= np.linalg.norm(A, axis=1)[:, None]
+    b = rng.uniform(0.2, 1.5, m)
+    eye = np.eye(n)
+    if kind == "degenerate":  # many rows through one point p: normals in a cone around u
+        u = rng.standard_normal(n)
+        u /= np.linalg.norm(u)
+        p = 0.5 * rng.uniform(-1, 1, n)
+        k = m // 3
+        Ak = u + 0.3 * rng.standard_normal((k, n))
+        A[:k] = Ak / np.linalg.norm(Ak, axis=1)[:, None]
+        b[:k] = A[:k] @ p
+        b[k:] = np.maximum(b[k:], A[k:] @ p + 0.05)
+    elif kind == "duplicates":
+        k = m // 3
+        A[:k] = A[k:2 * k] * rng.uniform(0.5, 3.0, (k, 1))
+        b[:k] = b[k:2 * k] * np.linalg.norm(A[:k], axis=1)
+    elif kind == "tangent":  # rows touching the box in a vertex or an edge only
+        k = m // 3
+        s = rng.choice([-1.0, 1.0], size=(k, n))
+        A[:k] = s * rng.uniform(0.1, 1.0, (k, n))
+        b[:k] = np.abs(A[:k]).sum(axis=1)
+    return Polytope(np.vstack([eye, -eye, A]), np.concatenate([np.ones(2 * n), b]))
+
+
+def minimal_reference(P: Polytope) -> Polytope:
+    """Slow reference redundancy removal by HiGHS: drop row i when max a_i x over the remaining rows
+    (capped at b_i + 1) is <= b_i + 1e-9, one row at a time (after exact/scaled duplicates)."""
+    A, b = np.array(P.A), np.array(P.b)
+    keep = np.ones(len(b), dtype=bool)
+    for i in range(len(b)):
+        mask = keep.copy()
+        mask[i] = False
+        if not np.any(mask):
+            continue
+        Ai = np.vstack([A[mask], A[i]])
+        bi = np.append(b[mask], b[i] + 1.0)
+        val, status = highs_max(A[i], Ai, bi)
+        if status == "optimal" and val <= b[i] + 1e-9:
+            keep[i] = False
+    return Polytope(A[keep], b[keep], normalise=False)

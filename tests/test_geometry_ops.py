@@ -10,6 +10,7 @@ from pwactl.geometry.polytope import Polytope
 from pwactl.geometry.tolerances import MIN_RADIUS
 
 from strategies import (any_polytopes, bounded_polytopes, duplicated_polytopes, empty_polytopes,
+                        many_row_polytopes, minimal_reference,
                         geometry_settings, highs_chebyshev, highs_max, margin, qhull_vertices,
                         thin_polytopes, unbounded_polytopes)
 
@@ -134,3 +135,23 @@ def test_minimal_degenerate_inputs_never_crash():
     # halfspace with many scaled copies
     hs = Polytope(np.array([[1.0, 0, 0], [2.0, 0, 0], [0.5, 0, 0]]), np.array([1.0, 2.0, 0.5]))
     assert minimal(hs).n_rows == 1
+
+
+@geometry_settings(80)
+@given(many_row_polytopes(), st.integers(0, 2**31))
+def test_minimal_with_vertex_filter_matches_highs_reference(P, seed):
+    """The qhull vertex filter and vertex-aimed rays (many undecided rows) give the same set and,
+    away from near-ties, the same number of facets as one-row-at-a-time HiGHS redundancy LPs."""
+    M = minimal(P)
+    R = minimal_reference(P)
+    _check_membership(P, M, np.random.default_rng(seed))
+    for i in range(M.n_rows):  # irredundant (HiGHS oracle)
+        others = np.delete(np.arange(M.n_rows), i)
+        val, status = highs_max(M.A[i], M.A[others], M.b[others])
+        assert status == "unbounded" or val > M.b[i] + 1e-9
+    if highs_chebyshev(P.A, P.b)[1] <= 1e-6:
+        return  # lower-dimensional: the minimal representation is not unique
+    # every facet of the reference is present in M (same normal, same offset)
+    G = R.A @ M.A.T
+    match = (G > 1 - 1e-9) & (np.abs(R.b[:, None] - M.b[None, :]) < 1e-7)
+    assert np.all(match.any(axis=1))

@@ -10,6 +10,7 @@ from pwactl.geometry.polytope import Polytope
 from pwactl.geometry.projection import affine_image_general, eliminate, project
 
 from strategies import (any_polytopes, bounded_polytopes, geometry_settings, hull_inequalities,
+                        many_row_polytopes,
                         margin, qhull_vertices)
 
 
@@ -102,3 +103,22 @@ def test_projection_degenerate_cases():
     assert project(Polytope.universe(3), [0, 2]).n_rows == 0
     B = Polytope.from_box(-np.ones(6), np.ones(6))
     assert minimal(eliminate(B, [1, 2, 3, 4, 5])).n_rows == 2
+
+
+@geometry_settings(40)
+@given(many_row_polytopes(dims=(3, 5), rows=(20, 60)), st.integers(0, 2**31))
+def test_one_input_projection_of_many_row_polytopes_matches_vertices(P, seed):
+    """The synthesis case: drop the last coordinate of a polytope with many (degenerate,
+    duplicated, weakly redundant) rows; FM + minimal (qhull vertex filter) == hull of projected
+    vertices, and the result is irredundant."""
+    keep = list(range(P.dim - 1))
+    R = project(P, keep)
+    V = qhull_vertices(P)[:, keep]
+    assert np.all(margin(R, V) > -1e-7)
+    HA, Hb = hull_inequalities(V)
+    assert np.all(qhull_vertices(R) @ HA.T <= Hb + 1e-6)
+    for i in range(R.n_rows):
+        others = np.delete(np.arange(R.n_rows), i)
+        res = linprog(-R.A[i], A_ub=R.A[others], b_ub=R.b[others],
+                      bounds=[(None, None)] * R.dim, method="highs")
+        assert res.status == 3 or -res.fun > R.b[i] + 1e-9

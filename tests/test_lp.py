@@ -95,3 +95,67 @@ def test_qp_matches_closed_form():
     # min (x-1)^2 + 2(y-1)^2 s.t. x + y <= 1  ->  x = 1/3, y = 2/3
     assert res.status == "optimal"
     assert np.allclose(res.x, [1 / 3, 2 / 3], atol=1e-6)
+
+
+@geometry_settings(400)
+@given(tiny_lps())
+def test_certificate_verdicts_agree_with_highs(prob):
+    """certify_infeasible_or_unbounded (DAQP phase one / ray + numpy check) never contradicts
+    HiGHS: on a feasible bounded LP it returns None, otherwise the right status or None."""
+    c, A, b = prob
+    status, _ = _highs(c, A, b)
+    cert = lp.certify_infeasible_or_unbounded(c, A, b)
+    if status == "optimal":
+        assert cert is None
+    elif cert is not None:
+        assert cert.status == status and cert.backend == "daqp-cert"
+
+
+def test_certificates_replace_highs_on_most_infeasible_and_unbounded_lps():
+    """The fast path decides DAQP's infeasible/unbounded verdicts without HiGHS in most cases."""
+    rng = np.random.default_rng(7)
+    certified = {"infeasible": 0, "unbounded": 0}
+    for k in range(200):
+        n = int(rng.integers(1, 7))
+        m = int(rng.integers(n + 1, 41))
+        A = rng.standard_normal((m, n))
+        x0 = rng.standard_normal(n)
+        b = A @ x0 + rng.uniform(0.01, 2.0, m)
+        if k % 2:
+            a = rng.standard_normal(n)
+            A = np.vstack([A, a, -a])
+            b = np.concatenate([b, [a @ x0 - 1.0, -(a @ x0) - 0.5]])
+            c, want = rng.standard_normal(n), "infeasible"
+        else:
+            A[:, 0] = np.abs(A[:, 0]) + 0.1
+            c, want = np.eye(n)[0], "unbounded"
+        res = solve_lp_ineq(c, A, b)
+        assert res.status == want == _highs(c, A, b)[0]
+        certified[want] += res.backend == "daqp-cert"
+    assert certified["infeasible"] >= 90 and certified["unbounded"] >= 90
+
+
+@geometry_settings(200)
+@given(tiny_lps(), st.integers(0, 2**32 - 1))
+def test_general_wrapper_with_bounds_and_equalities_agrees_with_highs(prob, seed):
+    c, A, b = prob
+    rng = np.random.default_rng(seed)
+    n = c.size
+    lb = np.where(rng.uniform(size=n) < 0.5, -rng.uniform(0.5, 3, n), -np.inf)
+    ub = np.where(rng.uniform(size=n) < 0.5, rng.uniform(0.5, 3, n), np.inf)
+    Aeq = rng.standard_normal((1, n)) if rng.uniform() < 0.5 else None
+    beq = None if Aeq is None else rng.standard_normal(1)
+    ref = linprog(c, A_ub=A, b_ub=b, A_eq=Aeq, b_eq=beq, bounds=list(zip(
+        np.where(np.isfinite(lb), lb, None), np.where(np.isfinite(ub), ub, None))), method="highs")
+    status = {0: "optimal", 2: "infeasible", 3: "unbounded"}[ref.status]
+    res = solve_lp(c, A, b, Aeq, beq, lb, ub)
+    if status == "infeasible" and res.status == "unbounded":
+        # HiGHS' presolve may report "infeasible or unbounded" as infeasible: check feasibility
+        feas = linprog(np.zeros(n), A_ub=A, b_ub=b, A_eq=Aeq, b_eq=beq, bounds=list(zip(
+            np.where(np.isfinite(lb), lb, None), np.where(np.isfinite(ub), ub, None))),
+            method="highs")
+        assert feas.status == 0
+        return
+    assert res.status == status
+    if status == "optimal":
+        assert res.fun == pytest.approx(ref.fun, rel=1e-6, abs=1e-6)

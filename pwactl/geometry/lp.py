@@ -8,8 +8,13 @@ Backends
 ``highs``
     HiGHS through :func:`scipy.optimize.linprog` (LPs only): about a
     millisecond per call, used as the cross-check and as the fallback when
-    DAQP reports anything but a clean optimum/infeasibility/unboundedness, or
-    when its returned point fails the feasibility check.
+    DAQP reports anything but a clean optimum, when its returned point fails
+    the feasibility check, or when its "infeasible"/"unbounded" verdict
+    cannot be certified.  Those verdicts are not trusted as such (DAQP
+    returns no usable certificate); :func:`certify_infeasible_or_unbounded`
+    builds one with two more small DAQP LPs (a Farkas vector, or a feasible
+    point plus a recession ray) and checks it in numpy — tens of
+    microseconds instead of a HiGHS call.
 
 Every result's status is checked; callers get an :class:`LPResult` whose
 ``status`` is one of ``"optimal"``, ``"infeasible"``, ``"unbounded"`` and
@@ -28,10 +33,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import SolverError
-from .tolerances import FEAS_TOL, LP_ITER_LIMIT, LP_PRIMAL_TOL
+from .tolerances import BIG, FEAS_TOL, LP_ITER_LIMIT, LP_PRIMAL_TOL
 
 __all__ = ["LPResult", "solve_lp", "solve_lp_ineq", "solve_qp", "lp_counts", "reset_lp_counts",
-           "OPTIMAL", "INFEASIBLE", "UNBOUNDED"]
+           "certify_infeasible_or_unbounded", "OPTIMAL", "INFEASIBLE", "UNBOUNDED"]
 
 OPTIMAL = "optimal"
 INFEASIBLE = "infeasible"
@@ -191,7 +196,9 @@ def solve_lp(c, A_ub=None, b_ub=None, A_eq=None, b_eq=None, lb=None, ub=None,
     backend : {"auto", "daqp", "highs"}
         ``"auto"`` tries DAQP and falls back to HiGHS when DAQP reports
         trouble or returns a point that fails the feasibility check; DAQP's
-        infeasible/unbounded verdicts are confirmed by HiGHS;
+        infeasible/unbounded verdicts are accepted only with a certificate
+        checked in numpy (:func:`certify_infeasible_or_unbounded`), else
+        HiGHS decides;
         ``"daqp"`` raises :class:`SolverError` instead of falling back.
 
     Returns
@@ -201,6 +208,14 @@ def solve_lp(c, A_ub=None, b_ub=None, A_eq=None, b_eq=None, lb=None, ub=None,
         ``1e3 * FEAS_TOL`` (relative).
     """
     c = np.asarray(c, dtype=np.float64).reshape(-1)
+    if backend == "auto" and A_eq is None and b_eq is None and lb is None and ub is None \
+            and A_ub is not None and b_ub is not None:
+        A = np.asarray(A_ub, dtype=np.float64)
+        if A.ndim == 2 and A.shape[0] and A.shape[1] == c.size:
+            b = np.asarray(b_ub, dtype=np.float64).reshape(-1)
+            if b.size != A.shape[0]:
+                raise ValueError("LP constraint matrix and right-hand side differ in length")
+            return solve_lp_ineq(c, A, b)  # the common case: no equalities, no bounds
     A_ub, b_ub, A_eq, b_eq, lb, ub = _prepare(c.size, A_ub, b_ub, A_eq, b_eq, lb, ub)
     if backend == "highs":
         return _highs(c, A_ub, b_ub, A_eq, b_eq, lb, ub)
@@ -211,6 +226,15 @@ def solve_lp(c, A_ub=None, b_ub=None, A_eq=None, b_eq=None, lb=None, ub=None,
         return res
     if backend == "daqp":
         raise SolverError("DAQP could not solve the LP")
+    if res is not None:  # DAQP says infeasible/unbounded: accept it only with a certificate
+        fin_lb, fin_ub = np.isfinite(lb), np.isfinite(ub)
+        eye = np.eye(c.size)
+        A = np.vstack([A_ub, A_eq, -A_eq, eye[fin_ub], -eye[fin_lb]])
+        if A.shape[0]:
+            b = np.concatenate([b_ub, b_eq, -b_eq, ub[fin_ub], -lb[fin_lb]])
+            cert = certify_infeasible_or_unbounded(c, A, b)
+            if cert is not None:
+                return cert
     return _highs(c, A_ub, b_ub, A_eq, b_eq, lb, ub)
 
 
@@ -221,7 +245,7 @@ _SENSE: dict = {}
 
 
 def _workspace(n, m):
-    """Per-shape scratch arrays for the fast path (DAQP needs writable buffers)."""
+    """Per-shape scratch arrays for the fast path (never modified by DAQP)."""
     H = _ZERO_H.get(n)
     if H is None:
         H = _ZERO_H[n] = np.zeros((n, n))
@@ -232,39 +256,165 @@ def _workspace(n, m):
     return H, bl, _SENSE[m]
 
 
+def _daqp_defaults_suffice():
+    """True when DAQP's default settings are the ones we ask for (then no keywords are passed:
+    setting them costs ~2 µs per call).  The iteration limit only has to be at least ours."""
+    try:
+        import daqp
+
+        d = daqp.Model().settings
+        return d["primal_tol"] == LP_PRIMAL_TOL and d["iter_limit"] >= LP_ITER_LIMIT
+    except Exception:  # an older DAQP without Model: keep the keywords
+        return False
+
+
+def _daqp_call(H, c, A, b, bl, sense):
+    """One DAQP solve with our settings; read-only/odd-layout arrays are copied (DAQP needs
+    writable C-contiguous float64 buffers; it does not modify them)."""
+    try:
+        if _PLAIN:
+            return _daqp_solve(H, c, A, b, bl, sense)
+        return _daqp_solve(H, c, A, b, bl, sense, iter_limit=LP_ITER_LIMIT,
+                           primal_tol=LP_PRIMAL_TOL)
+    except ValueError:  # read-only buffer, non-contiguous array or wrong dtype
+        A = np.array(A, dtype=np.float64, order="C")
+        b = np.array(b, dtype=np.float64).reshape(-1)
+        c = np.array(c, dtype=np.float64).reshape(-1)
+        return _daqp_solve(H, c, A, b, bl, sense, iter_limit=LP_ITER_LIMIT,
+                           primal_tol=LP_PRIMAL_TOL)
+
+
 def solve_lp_ineq(c, A, b) -> LPResult:
     """Fast path: minimise ``c'x`` s.t. ``A x <= b`` (no equalities, no bounds).
 
-    Same semantics, status checking, counting and HiGHS fallback as
-    :func:`solve_lp` (``backend="auto"``), with a fraction of its Python
-    overhead: ``A`` must be a float64 (m, n) array with ``m >= 1`` (a
-    read-only array is copied, others are used in place and not modified),
-    ``c`` and ``b`` float64 vectors.  An optimal point is accepted only when
+    Same semantics, status checking and counting as :func:`solve_lp`
+    (``backend="auto"``), with a fraction of its Python overhead: ``A`` should
+    be a float64 (m, n) array with ``m >= 1`` (a read-only or non-contiguous
+    array is copied; inputs are never modified), ``c`` and ``b`` float64
+    vectors.  An optimal point is accepted only when
     ``A x <= b + 1e3 FEAS_TOL (1 + |b|)(1 + max|x|)``; otherwise the LP is
-    re-solved by HiGHS.  DAQP's dual is returned as ``dual`` (absolute
-    values of the row multipliers).
+    re-solved by HiGHS.  DAQP's "infeasible"/"unbounded" verdicts are
+    accepted only with a certificate checked in numpy (see
+    :func:`certify_infeasible_or_unbounded`); without one HiGHS decides.
+    DAQP's dual is returned as ``dual`` (absolute values of the row
+    multipliers).
     """
     m, n = A.shape
     if m == 0:
         return solve_lp(c, A, b)
-    if not A.flags.writeable or not A.flags.c_contiguous:
-        A = np.array(A, dtype=np.float64, order="C")
-    if not b.flags.writeable or not b.flags.c_contiguous:
-        b = np.array(b, dtype=np.float64)
-    if not c.flags.writeable or not c.flags.c_contiguous:
-        c = np.array(c, dtype=np.float64)
     H, bl, sense = _workspace(n, m)
-    x, _, flag, info = _daqp_solve(H, c, A, b, bl, sense, iter_limit=LP_ITER_LIMIT,
-                                   primal_tol=LP_PRIMAL_TOL)
+    x, _, flag, info = _daqp_call(H, c, A, b, bl, sense)
     _COUNTS["daqp"] += 1
     if flag == 1 or flag == 2:
-        viol = (A @ x - b).max()  # NaN in x makes every comparison below false
+        d = A.dot(x)
+        d -= b
+        viol = d.max()  # NaN in x makes every comparison below false
         if viol <= _FAST_FEAS or (np.all(np.isfinite(x)) and np.all(
-                A @ x - b <= 1e3 * FEAS_TOL * (1.0 + np.abs(b)) * (1.0 + np.abs(x).max()))):
-            return LPResult(OPTIMAL, x, float(c @ x), np.abs(info["lam"]), "daqp")
-    # anything else — including DAQP's infeasible/unbounded verdicts, rare in
-    # geometry and not fully trustworthy on degenerate LPs — is decided by HiGHS
+                d <= 1e3 * FEAS_TOL * (1.0 + np.abs(b)) * (1.0 + np.abs(x).max()))):
+            return LPResult(OPTIMAL, x, float(c.dot(x)), np.abs(info["lam"]), "daqp")
+    elif flag == _DAQP_INFEASIBLE or flag == _DAQP_UNBOUNDED:
+        A = np.asarray(A, dtype=np.float64)
+        b = np.asarray(b, dtype=np.float64).reshape(-1)
+        c = np.asarray(c, dtype=np.float64).reshape(-1)
+        res = certify_infeasible_or_unbounded(c, A, b)
+        if res is not None:
+            return res
+    # anything else (iteration limit, bad point, uncertified verdict) is decided by HiGHS
     return _highs(c, A, b, np.zeros((0, n)), np.zeros(0), np.full(n, -np.inf), np.full(n, np.inf))
+
+
+def _clean_null(M, v, J):
+    """Project ``v[J]`` onto the null space of ``M[J].T`` (SVD, relative rank 1e-10);
+    returns the full-length vector (zero outside ``J``) or None when the null space is trivial."""
+    MJ = M[J]
+    _, S, Vt = np.linalg.svd(MJ.T, full_matrices=True)
+    rank = int(np.count_nonzero(S > 1e-10 * max(S.max(initial=0.0), 1e-300)))
+    N = Vt[rank:]
+    if N.shape[0] == 0:
+        return None
+    out = np.zeros(M.shape[0])
+    out[J] = N.T @ (N @ v[J])
+    return out
+
+
+def certify_infeasible_or_unbounded(c, A, b):
+    """Decide an LP ``min c'x, A x <= b`` that DAQP called infeasible or unbounded, cheaply.
+
+    Returns an :class:`LPResult` (backend ``"daqp-cert"``) when a certificate
+    checks out in numpy, else None (then HiGHS decides).  Two small DAQP LPs,
+    no HiGHS call:
+
+    1. Phase one ``min t  s.t.  A x - |a_i| t <= b,  t >= -1`` (always feasible
+       and bounded).  If ``t* > 0``, its row multipliers are cleaned (projected
+       onto the null space of ``A_J'`` for the rows ``J`` with a positive
+       multiplier) into a Farkas vector ``λ >= 0``; INFEASIBLE is returned when
+       ``-b'λ > λ'δ + ‖A'λ‖₁ BIG`` with ``δ = 1e3 FEAS_TOL (1 + |b|)`` — then
+       no ``x`` with ``‖x‖∞ <= BIG`` satisfies ``A x <= b + δ`` (for any such
+       x, ``(A'λ)'x <= b'λ + λ'δ``): infeasible by more than the tolerance at
+       which an optimal point is accepted, so the two verdicts never meet.
+    2. If ``t* <= 0`` the phase-one point ``x_f`` is feasible (checked to
+       ``1e3 FEAS_TOL``); then ``min c'd  s.t.  A d <= 0,  -1 <= d <= 1``, and
+       the optimal ``d`` is cleaned onto the null space of its active rows.
+       UNBOUNDED is returned when ``c'd < -1e-9 ‖c‖₁`` and
+       ``max(A d) BIG <= 1e3 FEAS_TOL``: the ray ``x_f + s d``, ``0 <= s <= BIG``,
+       stays feasible within ``2e3 FEAS_TOL`` while the objective falls
+       without bound on that scale.
+    """
+    m, n = A.shape
+    norms = np.sqrt(np.einsum("ij,ij->i", A, A))
+    Ap = np.zeros((m + 1, n + 1))
+    Ap[:m, :n] = A
+    Ap[:m, n] = -norms
+    Ap[m, n] = -1.0
+    bp = np.empty(m + 1)
+    bp[:m] = b
+    bp[m] = 1.0
+    cp = np.zeros(n + 1)
+    cp[n] = 1.0
+    H, bl, sense = _workspace(n + 1, m + 1)
+    x, _, flag, info = _daqp_call(H, cp, Ap, bp, bl, sense)
+    _COUNTS["daqp"] += 1
+    if flag not in _DAQP_OPTIMAL or not np.all(np.isfinite(x)):
+        return None
+    t = x[n]
+    if t > 0:
+        lam0 = np.abs(np.asarray(info["lam"], dtype=np.float64)[:m])
+        top = max(lam0.max(initial=0.0), 1e-300)
+        for rel in (1e-12, 1e-6, 1e-3):  # support of the multipliers, ignoring proximal noise
+            J = np.flatnonzero(lam0 > rel * top)
+            lam = _clean_null(A, lam0, J) if J.size else None
+            if lam is None or np.any(lam < 0):
+                continue
+            beta = float(b @ lam)
+            resid = float(np.abs(A.T @ lam).sum())
+            slack = float(lam @ (_FAST_FEAS * (1.0 + np.abs(b))))
+            if -beta > slack + resid * BIG:
+                return LPResult(INFEASIBLE, None, np.inf, None, "daqp-cert")
+        return None
+    xf = x[:n]
+    if not np.all(A @ xf <= b + _FAST_FEAS * (1.0 + np.abs(b))):
+        return None
+    # recession direction: min c'd, A d <= 0, -1 <= d <= 1
+    eye = np.eye(n)
+    Ad = np.vstack([A, eye, -eye])
+    bd = np.concatenate([np.zeros(m), np.ones(2 * n)])
+    H, bl, sense = _workspace(n, m + 2 * n)
+    d, _, flag, _ = _daqp_call(H, np.array(c, dtype=np.float64), Ad, bd, bl, sense)
+    _COUNTS["daqp"] += 1
+    if flag not in _DAQP_OPTIMAL or not np.all(np.isfinite(d)):
+        return None
+    J = np.flatnonzero(A @ d >= -1e-6 * norms)  # rows (nearly) active at d
+    if J.size:
+        _, S, Vt = np.linalg.svd(A[J], full_matrices=False)
+        rank = int(np.count_nonzero(S > 1e-10 * max(S.max(initial=0.0), 1e-300)))
+        R = Vt[:rank]
+        d = d - R.T @ (R @ d)  # onto {A_J d = 0}
+    cn = float(np.abs(c).sum())
+    dn = float(np.abs(d).max(initial=0.0))
+    if cn > 0 and dn > 0 and float(c @ d) < -1e-9 * cn * dn \
+            and float((A @ d).max()) * BIG <= _FAST_FEAS * dn:
+        return LPResult(UNBOUNDED, None, -np.inf, None, "daqp-cert")
+    return None
 
 
 def _daqp_solve(*args, **kwargs):
@@ -273,6 +423,9 @@ def _daqp_solve(*args, **kwargs):
 
     _daqp_solve = daqp.solve
     return daqp.solve(*args, **kwargs)
+
+
+_PLAIN = _daqp_defaults_suffice()
 
 
 def solve_qp(H, f, A_ub=None, b_ub=None, A_eq=None, b_eq=None, lb=None, ub=None,

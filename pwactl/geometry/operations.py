@@ -13,7 +13,15 @@ import numpy as np
 from .errors import GeometryError
 from .lp import INFEASIBLE, OPTIMAL, UNBOUNDED, solve_lp, solve_lp_ineq
 from .polytope import Polytope
-from .tolerances import BIG, CONTAIN_TOL, DUPLICATE_TOL, EMPTY_TOL, MIN_RADIUS, REDUNDANT_TOL
+from .tolerances import (BIG, CONTAIN_TOL, DUPLICATE_TOL, EMPTY_TOL, MIN_RADIUS, REDUNDANT_TOL,
+                         VERTEX_TOL)
+
+# minimal(): qhull vertex filter for the rows the rays left undecided (when that many, this low-D)
+_VERTEX_FILTER_MIN = 24
+_VERTEX_FILTER_MAX_DIM = 5
+_VERTEX_ROUNDS = 2
+_RAY_NORMALS = 48  # rays along at most this many row normals (sampled) ...
+_RAY_RANDOM = 64  # ... plus min(2m, this) random directions (half that above _RAY_NORMALS rows)
 
 __all__ = ["chebyshev_ball", "is_empty", "is_full_dim", "minimal", "intersect", "contains",
            "bounding_box", "affine_image", "preimage", "overlaps", "empty_polytope",
@@ -121,17 +129,52 @@ def _ray_exits(A, s, D, alive):
     sense of :func:`minimal`.  No LP is solved.
     """
     AD = A @ D
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        T = np.where((AD > 1e-12) & alive[:, None], s[:, None] / AD, np.inf)
+    good = AD > 1e-12
+    good &= alive[:, None]
+    # s / AD where the ray approaches the row, inf elsewhere (no division by small numbers)
+    T = np.full(AD.shape, np.inf)
+    np.divide(s[:, None], AD, out=T, where=good)
     hit = np.argmin(T, axis=0)
     cols = np.arange(D.shape[1])
     tmin = T[hit, cols]
-    ok = np.isfinite(tmin)
-    slack = s[:, None] - np.where(ok, tmin, 0.0)[None, :] * AD
+    ok = tmin < np.inf
+    tmin[~ok] = 0.0
+    slack = s[:, None] - tmin[None, :] * AD
     slack[hit, cols] = np.inf
     slack[~alive] = np.inf
-    ok &= slack.min(axis=0, initial=np.inf) > 10.0 * REDUNDANT_TOL
+    ok &= slack.min(axis=0) > 10.0 * REDUNDANT_TOL
     return np.where(ok, hit, -1)
+
+
+def _vertex_redundant(AC, bC, x0, Au, bu):
+    """Rows ``Au x <= bu`` implied by ``C = {AC x <= bC}``, decided from C's qhull vertices.
+
+    Returns ``(mask, V, viol)``: a boolean mask over the rows of ``Au``
+    (True = redundant for C, hence for any subset of C), the vertices and
+    ``V Au' - bu``; or None when the filter does not apply: C
+    unbounded, qhull failing, or a vertex outside C by more than
+    ``VERTEX_TOL``.  A row is redundant when ``max_v a v <= beta +
+    REDUNDANT_TOL - VERTEX_TOL`` over the vertices (stricter than the LP rule).
+    ``x0`` must be strictly inside C.
+    """
+    from scipy.spatial import HalfspaceIntersection
+    from scipy.spatial import QhullError
+
+    if AC.shape[0] <= AC.shape[1] or np.min(bC - AC @ x0) <= 0.0:
+        return None
+    try:
+        with np.errstate(all="ignore"):
+            hs = HalfspaceIntersection(np.hstack([AC, -bC[:, None]]), x0)
+        V = hs.intersections
+        dual_off = hs.dual_equations[:, -1]
+    except (QhullError, ValueError):
+        return None
+    if V.size == 0 or not np.all(np.isfinite(V)) or not np.all(dual_off < -1e-9):
+        return None  # C unbounded (the origin is not inside the dual hull) or broken output
+    if np.max(V @ AC.T - bC) > VERTEX_TOL:
+        return None
+    viol = V @ Au.T - bu  # (vertices, rows)
+    return viol.max(axis=0) <= REDUNDANT_TOL - VERTEX_TOL, V, viol
 
 
 def minimal(P: Polytope) -> Polytope:
@@ -157,6 +200,16 @@ def minimal(P: Polytope) -> Polytope:
     new row.  Where a ray exit is not certified (ties at lower-dimensional
     faces) and for thin or unbounded-ball sets, the plain LP over all
     remaining rows decides.
+
+    When many rows are left undecided by the rays (at least
+    ``_VERTEX_FILTER_MIN``, dimension 2..``_VERTEX_FILTER_MAX_DIM``), up to
+    ``_VERTEX_ROUNDS`` qhull rounds run first: the vertices of the polytope
+    ``C`` of the certified rows (bounded, containing ``P``) decide every row
+    they all satisfy with margin (``max_v a v <= b_i + REDUNDANT_TOL -
+    VERTEX_TOL``: redundant for ``C``, hence for ``P``, no LP), and a ray from
+    the centre through the vertex violating each remaining row most
+    certifies further facets.  The filter is skipped when ``C`` is unbounded
+    or qhull's vertices fail the check ``A_C v <= b_C + VERTEX_TOL``.
     """
     n = P.dim
     if P.n_rows == 0:
@@ -179,11 +232,32 @@ def minimal(P: Polytope) -> Polytope:
         return Polytope(A[keep], b[keep], normalise=False)
     s = b - A @ x0
     rng = np.random.default_rng(0)
-    normals = A.T if m <= 128 else A[rng.choice(m, 128, replace=False)].T
-    D = np.hstack([normals, rng.standard_normal((n, min(2 * m, 128)))])
+    normals = A.T if m <= _RAY_NORMALS else A[rng.choice(m, _RAY_NORMALS, replace=False)].T
+    D = np.hstack([normals, rng.standard_normal(
+        (n, min(2 * m, _RAY_RANDOM if m <= _RAY_NORMALS else _RAY_RANDOM // 2)))])
     certified = np.zeros(m, dtype=bool)
     hits = _ray_exits(A, s, D, keep)
     certified[hits[hits >= 0]] = True
+    for _ in range(_VERTEX_ROUNDS):  # qhull vertex rounds: drop implied rows, aim rays at violating vertices
+        und = np.flatnonzero(~certified & keep)
+        if und.size < _VERTEX_FILTER_MIN or not 2 <= n <= _VERTEX_FILTER_MAX_DIM:
+            break
+        out = _vertex_redundant(A[certified], b[certified], x0, A[und], b[und])
+        if out is None:
+            break
+        red, V, viol = out
+        keep[und[red]] = False
+        live = ~red
+        if not np.any(live):
+            break
+        # ray from x0 through the vertex violating each undecided row most: its exit is a facet
+        Dv = (V[np.argmax(viol[:, live], axis=0)] - x0).T
+        hits = _ray_exits(A, s, Dv, keep)
+        new = hits[(hits >= 0)]
+        new = new[~certified[new]]
+        if new.size == 0:
+            break
+        certified[new] = True
     # certified rows live in the head of a buffer; the row under test goes right after them
     Abuf = np.empty((m + 1, n))
     bbuf = np.empty(m + 1)
@@ -191,7 +265,7 @@ def minimal(P: Polytope) -> Polytope:
     c = idx.size
     Abuf[:c] = A[idx]
     bbuf[:c] = b[idx]
-    for i in np.flatnonzero(~certified):
+    for i in np.flatnonzero(~certified & keep):
         while not certified[i]:
             Abuf[c] = A[i]
             bbuf[c] = b[i] + 1.0
@@ -215,13 +289,16 @@ def minimal(P: Polytope) -> Polytope:
 
 def _ray_exit(A, s, d, alive):
     """:func:`_ray_exits` for one direction ``d`` (same certification rule)."""
-    ad = A @ d
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        t = np.where((ad > 1e-12) & alive, s / ad, np.inf)
+    ad = A.dot(d)
+    good = ad > 1e-12
+    good &= alive
+    t = np.full(ad.shape, np.inf)
+    np.divide(s, ad, out=t, where=good)
     k = int(np.argmin(t))
-    if not np.isfinite(t[k]):
+    tk = t[k]
+    if not tk < np.inf:
         return -1
-    slack = s - t[k] * ad
+    slack = s - tk * ad
     slack[k] = np.inf
     slack[~alive] = np.inf
     return k if slack.min() > 10.0 * REDUNDANT_TOL else -1
@@ -276,12 +353,54 @@ def contains(P: Polytope, Q: Polytope, tol: float = CONTAIN_TOL) -> bool:
     return True
 
 
+_BOX_CACHE: dict = {}  # id(P) -> (P, lo, hi); holds P so that its id cannot be reused
+_BOX_CACHE_SIZE = 1024
+
+
+def _axis_box(P: Polytope):
+    """``(lo, hi)`` read off the rows when every row of ``P`` is ``±e_j`` (else None)."""
+    A = P.A
+    absA = np.abs(A)
+    if not (np.all((absA == 0.0) | (absA == 1.0)) and np.all(np.count_nonzero(A, axis=1) == 1)):
+        return None
+    n = P.dim
+    j = np.argmax(absA, axis=1)
+    sign = A[np.arange(A.shape[0]), j]
+    hi = np.full(n, np.inf)
+    lo = np.full(n, -np.inf)
+    up = sign > 0
+    np.minimum.at(hi, j[up], P.b[up])
+    np.maximum.at(lo, j[~up], -P.b[~up])
+    return lo, hi
+
+
 def bounding_box(P: Polytope):
     """Tightest axis-aligned box ``(lo, hi)`` around ``P`` (entries ±inf where unbounded).
 
-    An empty ``P`` gives ``lo = +inf, hi = -inf``.
+    An empty ``P`` (Chebyshev radius below ``-EMPTY_TOL``) gives
+    ``lo = +inf, hi = -inf``.  A box (every row ``±e_j``) with ``lo <= hi``
+    is read off its rows (exact, no LP); otherwise ``2n`` LPs.  Results are
+    cached per polytope object (polytopes are immutable), so repeated calls
+    on the same pieces — e.g. the covering tests of synthesis — are free;
+    fresh arrays are returned each time.
     """
+    key = id(P)
+    hit = _BOX_CACHE.get(key)
+    if hit is not None and hit[0] is P:
+        return hit[1].copy(), hit[2].copy()
+    lo, hi = _bounding_box(P)
+    if len(_BOX_CACHE) >= _BOX_CACHE_SIZE:
+        _BOX_CACHE.clear()
+    _BOX_CACHE[key] = (P, lo.copy(), hi.copy())
+    return lo, hi
+
+
+def _bounding_box(P: Polytope):
     n = P.dim
+    if P.n_rows:
+        box = _axis_box(P)
+        if box is not None and np.all(box[0] <= box[1]):
+            return box
     if is_empty(P):
         return np.full(n, np.inf), np.full(n, -np.inf)
     lo = np.empty(n)
@@ -290,13 +409,15 @@ def bounding_box(P: Polytope):
         return np.full(n, -np.inf), np.full(n, np.inf)
     A = np.array(P.A)
     b = np.array(P.b)
+    e = np.zeros(n)
     for j in range(n):
-        e = np.zeros(n)
         e[j] = 1.0
         r = solve_lp_ineq(e, A, b)
         lo[j] = r.fun if r.status == OPTIMAL else -np.inf
-        r = solve_lp_ineq(-e, A, b)
+        e[j] = -1.0
+        r = solve_lp_ineq(e, A, b)
         hi[j] = -r.fun if r.status == OPTIMAL else np.inf
+        e[j] = 0.0
     return lo, hi
 
 

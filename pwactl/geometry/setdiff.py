@@ -70,18 +70,47 @@ def _box_inside(lo_in, hi_in, lo_out, hi_out):
     return bool(np.all(lo_out <= lo_in + CONTAIN_TOL) and np.all(hi_in <= hi_out + CONTAIN_TOL))
 
 
-def _split_outside(R: Polytope, Q: Polytope, min_radius):
-    """Pieces (radius ``> min_radius``) of ``R \\ Q``: pairwise interior-disjoint polytopes."""
+def _box_range(A, lo, hi):
+    """``(min, max)`` of each row ``a x`` over the box ``[lo, hi]`` (±inf where unbounded)."""
+    lo = np.maximum(lo, -1e300)  # ±inf -> ±1e300: 0 * bound stays 0, a * bound stays huge
+    hi = np.minimum(hi, 1e300)
+    Ap = np.maximum(A, 0.0)
+    An = np.minimum(A, 0.0)
+    return Ap @ lo + An @ hi, Ap @ hi + An @ lo
+
+
+def _thin_against(A, b, lo, hi, width):
+    """True when some unit row ``a x <= beta`` has ``a x >= beta - width`` on all of the box:
+    then the box's set ∩ {A x <= b} lies in a slab of that width (radius ``<= width / 2``)."""
+    if A.shape[0] == 0:
+        return False
+    low, _ = _box_range(A, lo, hi)
+    return bool(np.any(low >= b - width))
+
+
+def _split_outside(R: Polytope, Q: Polytope, min_radius, lo=None, hi=None):
+    """Pieces (radius ``> min_radius``) of ``R \\ Q``: pairwise interior-disjoint polytopes.
+
+    ``lo, hi`` (optional) is an outer box of ``R``: a row whose range over it
+    shows that a candidate lies in a slab of width ``min_radius`` (radius at
+    most ``min_radius / 2``) needs no Chebyshev LP.
+    """
     pieces = []
     A, b = R.A, R.b
-    for a, beta in zip(Q.A, Q.b):
-        cand = Polytope(np.vstack([A, -a[None, :]]), np.append(b, -beta), normalise=False)
-        if chebyshev_ball(cand)[1] > min_radius:
-            if cand.n_rows > _MINIMAL_ABOVE:
-                cand = minimal(cand)
-            pieces.append(cand)
+    if lo is not None:
+        low, high = _box_range(Q.A, lo, hi)
+    for i, (a, beta) in enumerate(zip(Q.A, Q.b)):
+        # cand = R ∩ {a x >= beta}: thin when max a x over R's box is <= beta + min_radius
+        if lo is None or high[i] > beta + min_radius:
+            cand = Polytope(np.vstack([A, -a[None, :]]), np.append(b, -beta), normalise=False)
+            if chebyshev_ball(cand)[1] > min_radius:
+                if cand.n_rows > _MINIMAL_ABOVE:
+                    cand = minimal(cand)
+                pieces.append(cand)
         A = np.vstack([A, a[None, :]])
         b = np.append(b, beta)
+        if lo is not None and low[i] >= beta - min_radius:
+            break  # the rest lies in the slab beta - min_radius <= a x <= beta: thin
         if chebyshev_ball(Polytope(A, b, normalise=False))[1] <= min_radius:
             break  # what is left of R lies inside Q (or is thin)
     return pieces
@@ -140,26 +169,45 @@ def set_difference(P: Polytope, Qs, min_radius: float = MIN_RADIUS) -> list[Poly
 
 
 def _first_uncovered(piece: _Piece, cands, min_radius):
-    """An uncovered sub-piece of ``piece`` (radius > min_radius) or None; ``cands`` = [(Q, lo, hi)]."""
-    r = chebyshev_ball(piece.poly)[1]
+    """An uncovered sub-piece of ``piece`` (radius > min_radius) or None; ``cands`` = [(Q, lo, hi)].
+
+    Overlap pre-tests without LPs: a row of ``Q`` (of the piece) whose range
+    over the piece's (``Q``'s) box is within ``min_radius`` of its bound
+    proves ``radius(piece ∩ Q) <= min_radius / 2`` (no overlap); a Chebyshev
+    centre of the piece with margin ``> min_radius`` in ``Q`` proves overlap
+    (radius at least the smaller of the two).  Otherwise the overlap LP.
+    """
+    x0, r = chebyshev_ball(piece.poly)
     if r <= min_radius:
         return None
     live = []
+    P = piece.poly
+    if cands:  # vectorised bounding-box prefilter
+        LO = np.array([c[1] for c in cands])
+        HI = np.array([c[2] for c in cands])
+        meet = np.all(LO <= piece.hi + CONTAIN_TOL, axis=1) & np.all(piece.lo <= HI + CONTAIN_TOL,
+                                                                      axis=1)
+        cands = [cands[k] for k in np.flatnonzero(meet)]
     for Q, lo, hi in cands:
-        if not _boxes_meet(piece.lo, piece.hi, lo, hi):
+        if _thin_against(Q.A, Q.b, piece.lo, piece.hi, min_radius) or \
+                _thin_against(P.A, P.b, lo, hi, min_radius):
             continue
-        rq = overlap_radius(piece.poly, Q)
+        mq = float(np.min(Q.b - Q.A @ x0)) if Q.n_rows and np.isfinite(r) else -np.inf
+        if min(r, mq) > min_radius:
+            live.append((min(r, mq), Q, lo, hi))  # a lower bound of the overlap radius
+            continue
+        rq = overlap_radius(P, Q)
         if rq > min_radius:
             live.append((rq, Q, lo, hi))
     if not live:
         return piece
     for _, Q, lo, hi in live:
-        if _box_inside(piece.lo, piece.hi, lo, hi) and contains(Q, piece.poly):
+        if _box_inside(piece.lo, piece.hi, lo, hi) and contains(Q, P):
             return None
     live.sort(key=lambda t: -t[0])  # split by the Q that overlaps the piece most
     _, Q, _, _ = live[0]
     rest = [(Q2, lo, hi) for _, Q2, lo, hi in live[1:]]
-    for R in _split_outside(piece.poly, Q, min_radius):
+    for R in _split_outside(P, Q, min_radius, piece.lo, piece.hi):
         w = _first_uncovered(_Piece(R), rest, min_radius)
         if w is not None:
             return w
