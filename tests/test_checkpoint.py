@@ -185,3 +185,64 @@ def test_synth_refuses_unfinished_run_dir(tmp_path):
     with pytest.raises(CheckpointError, match="unfinished run"):
         synthesize(load_spec(spec), max_steps=2, workers=1, run_dir=run_dir)
     assert os.path.isdir(run_dir)
+
+
+def _process_tree(pid):
+    psutil = pytest.importorskip("psutil")
+    return psutil.Process(pid).children(recursive=True)
+
+
+def _gone(procs, timeout=3.0):
+    psutil = pytest.importorskip("psutil")
+    _, alive = psutil.wait_procs(procs, timeout=timeout)
+    return [p for p in alive if p.status() != psutil.STATUS_ZOMBIE]
+
+
+def test_sigterm_with_two_workers_mid_step(tmp_path, reference):
+    """SIGTERM while worker processes run a step: exit 75 within seconds, a valid checkpoint,
+    no worker left behind, and the resumed run equals an uninterrupted one."""
+    out = tmp_path / "out.h5"
+    run_dir = tmp_path / "run"
+    proc = subprocess.Popen(_pwactl("synth", SPEC, "-o", out, "--run-dir", run_dir,
+                                    "--workers", 2, "--checkpoint-every", 0),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _wait_for_step(run_dir, proc, 0)  # the workers are started before the synthesis
+    children = _process_tree(proc.pid)
+    _wait_for_step(run_dir, proc, 3)  # steps 4-7 are the longest of this spec
+    assert len(children) >= 2  # the workers (and the forkserver)
+    t0 = time.time()
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=30)
+    latency = time.time() - t0
+    assert proc.returncode == 75, err
+    assert latency < 5.0, latency
+    assert f"pwactl resume {run_dir}" in err
+    assert _gone(children) == []
+    from pwactl import __version__
+    from pwactl.reach.checkpoint import RunDirectory
+    RunDirectory.open(run_dir, __version__)
+    r = subprocess.run(_pwactl("resume", run_dir, "--workers", 2), capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    _assert_same(_arrays(out), reference)
+
+
+def test_time_limit_mid_step_stops_promptly_and_writes_the_result(tmp_path):
+    import pwactl
+
+    out = tmp_path / "out.h5"
+    run_dir = tmp_path / "run"
+    limit = 0.3  # the run needs 1-3 s of synthesis (8 steps): expires inside a step
+    proc = subprocess.Popen(_pwactl("synth", SPEC, "-o", out, "--run-dir", run_dir,
+                                    "--workers", 2, "--time-limit", limit),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _wait_for_step(run_dir, proc, 0)
+    children = _process_tree(proc.pid)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    man = json.loads((run_dir / "manifest.json").read_text())
+    assert man["finished"] and man["partial"] is None
+    assert man["elapsed"] < limit + 1.0, man["elapsed"]  # includes the hand-over checks
+    ctrl = pwactl.load(out)
+    assert [pl.stop_reason for pl in ctrl.layers.values()] == ["time_limit"]
+    assert _gone(children) == []

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import signal
+import time
+
 import numpy as np
 import pytest
 
@@ -43,3 +47,60 @@ def test_dask_local_cluster_equals_serial(serial):
     # LP counts are per process; two dask workers in one process share the counter
     assert _flat(res, with_lps=False) == _flat(serial, with_lps=False)
     assert sum(r.lps for r in res.phases[0].diagnostics) > 0
+
+
+# -- stopping: a long running batch never delays a stop, no worker is left behind ----------
+
+def _alive(pids):
+    psutil = pytest.importorskip("psutil")
+    return [p for p in pids if psutil.pid_exists(p)
+            and psutil.Process(p).status() != psutil.STATUS_ZOMBIE]
+
+
+def _deadline(seconds):
+    t_end = time.monotonic() + seconds
+    return lambda: time.monotonic() >= t_end
+
+
+def test_process_executor_stop_kills_running_batches_at_once():
+    from pwactl.reach.executor import ProcessExecutor, StopRequested
+
+    ex = ProcessExecutor(2)
+    try:
+        first = ex.pids()
+        t0 = time.monotonic()
+        with pytest.raises(StopRequested):
+            for _ in ex.map_unordered(time.sleep, [30.0] * 5, _deadline(0.5)):
+                pass
+        assert time.monotonic() - t0 < 2.0  # not the 30 s of a running batch
+        assert _alive(first) == []  # the busy workers were killed and reaped
+        # the executor replaces them and keeps working
+        got = sorted(i for i, _ in ex.map_unordered(abs, [-1, -2, -3], lambda: False))
+        assert got == [0, 1, 2]
+        second = ex.pids()
+    finally:
+        ex.close()
+    assert _alive(second) == []
+
+
+def test_process_executor_reraises_task_errors_and_ignores_sigterm():
+    from pwactl.reach.executor import ProcessExecutor
+
+    ex = ProcessExecutor(2)
+    try:
+        for pid in ex.pids():  # the parent decides about stopping, not the workers
+            os.kill(pid, signal.SIGTERM)
+        with pytest.raises(TypeError):
+            list(ex.map_unordered(abs, ["x"], lambda: False))
+        assert sorted(v for _, v in ex.map_unordered(abs, [-4, 5], lambda: False)) == [4, 5]
+    finally:
+        ex.close()
+
+
+def test_serial_executor_interrupts_a_long_batch():
+    from pwactl.reach.executor import SerialExecutor, StopRequested
+
+    t0 = time.monotonic()
+    with pytest.raises(StopRequested):
+        list(SerialExecutor().map_unordered(time.sleep, [30.0], _deadline(0.5)))
+    assert time.monotonic() - t0 < 2.0

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from .synth import finish, run_or_exit
+from .synth import finish_interruptible, run_or_exit
 
 
 @click.command("resume")
@@ -23,4 +23,4 @@ def command(ctx, run_dir, workers, scheduler):
     out = manifest.get("settings", {}).get("out")
     if not out:
         raise CheckpointError(f"{run_dir}: the manifest names no result file")
-    finish(result, out)
+    run_or_exit(ctx, lambda: finish_interruptible(result, out, run_dir))

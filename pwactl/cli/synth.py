@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 
 import click
 
@@ -25,6 +27,35 @@ def finish(result, out, echo_table=True):
     if echo_table:
         click.echo(format_table(result))
     click.echo(f"wrote {out}")
+
+
+class interrupt_to_resume:
+    """While the law is computed and written: SIGTERM/SIGINT raise
+    :class:`~pwactl.errors.Interrupted` naming the resume command (the run directory
+    already holds every layer; ``pwactl resume`` recomputes the law and writes the file)."""
+
+    def __init__(self, run_dir):
+        self.run_dir = run_dir
+        self.old = {}
+
+    def _handler(self, signum, frame):
+        from pwactl.errors import Interrupted
+
+        for sig, h in self.old.items():  # a second signal is not turned into a second raise
+            signal.signal(sig, h if sig != signum else signal.SIG_IGN)
+        raise Interrupted(f"interrupted by {signal.Signals(signum).name} while computing the law; "
+                          f"checkpoint in {self.run_dir}; resume with: pwactl resume {self.run_dir}")
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                self.old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        for sig, h in self.old.items():
+            signal.signal(sig, h)
+        return False
 
 
 def run_or_exit(ctx, fn):
@@ -68,4 +99,9 @@ def command(ctx, spec, out, run_dir, max_steps, max_regions, time_limit, checkpo
         problem, max_steps=max_steps, max_regions=max_regions, time_limit=time_limit,
         workers=workers, scheduler=scheduler, run_dir=run_dir,
         checkpoint_every=checkpoint_every, progress=True, out=out))
-    finish(result, out)
+    run_or_exit(ctx, lambda: finish_interruptible(result, out, run_dir))
+
+
+def finish_interruptible(result, out, run_dir):
+    with interrupt_to_resume(run_dir):
+        finish(result, out)

@@ -112,6 +112,9 @@ class _Synthesis:
         self.t0 = time.monotonic()
         self.partial = partial  # None or (phase, step, r1, r2, seconds)
         self.signalled = None
+        #: > 0 while main-process work may be abandoned at once by a signal (no checkpoint
+        #: write in progress, nothing half-updated that a later checkpoint would record)
+        self.interruptible = 0
         self.last_ckpt = time.monotonic()
 
     # -- time and stop --------------------------------------------------------------------
@@ -180,6 +183,7 @@ class _Synthesis:
             payloads = [(geom, b) for b in batches(todo, self.executor.workers)]
             self._run_round(run_preset_batch, payloads, r1, lambda it: (it[1], it[2]),
                             should_stop, save)
+            self.interruptible += 1  # main-process work between the rounds
             cands = [t for t, _, _ in tasks if r1[t][0][0] == PRESET_OK]
             order = sorted(cands, key=lambda t: (-r1[t][0][3], t))
             old = st.all_pieces()
@@ -197,11 +201,13 @@ class _Synthesis:
                 ctasks.append((t, res[1], res[2],
                                [(old[i].polytope.A, old[i].polytope.b) for i in mo],
                                [(r1[order[i]][0][1], r1[order[i]][0][2]) for i in me]))
+            self.interruptible -= 1
             self._run_round(run_cover_batch, batches(ctasks, self.executor.workers), r2,
                             lambda it: (it[1], it[2]), should_stop, save)
         except StopRequested:
+            self.interruptible = 0
             if self.signalled is not None:
-                save()
+                save()  # the finished tasks of this step
             raise
         layer = []
         for t in order:
@@ -267,6 +273,15 @@ class _Synthesis:
         self.progress.phase_end(phase.name, reason)
 
     def _check_rules(self, st, rules, row):
+        # the covering test runs in this process and may take a while: a signal stops it at
+        # once (the step's layer is already checkpointed; a resume repeats the check)
+        self.interruptible += 1
+        try:
+            return self._first_rule(st, rules, row)
+        finally:
+            self.interruptible -= 1
+
+    def _first_rule(self, st, rules, row):
         if row is not None and row.pieces == 0:
             return "converged"
         if (rules.cover_points is not None or rules.cover_set is not None) \
@@ -295,6 +310,9 @@ class _Synthesis:
             try:
                 for name in phase_order(self.problem):
                     self._phase(index[name], self.problem.phase(name))
+                if self.signalled is not None:
+                    raise StopRequested
+                return self._result()
             except StopRequested:
                 where = self.rundir.path if self.rundir is not None else None
                 msg = f"interrupted by {self.signalled}"
@@ -303,7 +321,6 @@ class _Synthesis:
                 exc = Interrupted(msg)
                 exc.run_dir = where
                 raise exc from None
-        return self._result()
 
     def _result(self):
         problem, sc = self.problem, self.sc
@@ -313,6 +330,7 @@ class _Synthesis:
             handover = None
             nxt = ph.hands_over_to
             if nxt is not None and nxt in self.states:
+                self.interruptible += 1
                 T = sc.state_set(ph.target)
                 pieces = self.states[nxt].all_pieces()
                 holds = covered(T, pieces)
@@ -321,6 +339,7 @@ class _Synthesis:
                     w = uncovered_witness(T, pieces)
                     wit = None if w is None else sc.unscale_points(w)[0].tolist()
                 handover = {"next": nxt, "holds": bool(holds), "witness": wit}
+                self.interruptible -= 1
             layers = tuple(tuple(Piece(sc.unscale_set(p.polytope), j, p.mode, p.successor)
                                  for p in L) for j, L in enumerate(st.layers))
             phases.append(PhaseLayers(ph.name, layers, tuple(st.rows), st.stop_reason, handover))
@@ -345,9 +364,11 @@ class _signals:
         return self
 
     def _handler(self, signum, frame):
+        first = self.run.signalled is None
         self.run.signalled = signal.Signals(signum).name
-        if getattr(self.run.executor, "running", False):
-            # an in-process batch may run long: abandon it (its results were not stored yet)
+        if first and (getattr(self.run.executor, "running", False) or self.run.interruptible > 0):
+            # an in-process batch or a main-process check may run long: abandon it (its
+            # results are not stored yet); otherwise the next poll (<= POLL_SECONDS) stops
             raise StopRequested
 
     def __exit__(self, *exc):
