@@ -7,7 +7,8 @@ Layout::
                            progress and diagnostics, elapsed time, file hashes
       spec.toml            a copy of the spec (its SHA-256 is in the manifest)
       p{k}_layer{j}.npz    completed layer j of the k-th phase (scaled coordinates)
-      partial.npz          finished tasks of the step in progress (optional)
+      partial-HASH.npz     finished tasks of the step in progress (optional; named by
+                           its content, so a rewrite never changes a file the manifest names)
 
 Every file is written complete under a temporary name, flushed, fsynced and
 ``os.replace``'d into place; the manifest is replaced last, so at any
@@ -164,13 +165,23 @@ class RunDirectory:
         data = json.dumps(self.manifest, indent=1, sort_keys=True).encode()
         atomic_write(self.path / MANIFEST, data)
 
-    def write_arrays(self, name: str, arrays: dict) -> None:
-        """Write an ``.npz`` file and record its hash (call :meth:`write_manifest` after)."""
+    def write_arrays(self, name: str, arrays: dict) -> str:
+        """Write an ``.npz`` file and record its hash (call :meth:`write_manifest` after).
+
+        ``name`` may contain ``{digest}``, replaced by the first 16 hex digits of the
+        content's SHA-256: a file that is rewritten during a run (the partial step) must
+        get a new name each time, or a ``kill -9`` between its replacement and the
+        manifest's would leave the manifest naming a file whose content changed.
+        Returns the name written.
+        """
         buf = io.BytesIO()
         np.savez(buf, **arrays)
         data = buf.getvalue()
+        digest = _sha256(data)
+        name = name.format(digest=digest[:16])
         atomic_write(self.path / name, data)
-        self.manifest["files"][name] = _sha256(data)
+        self.manifest["files"][name] = digest
+        return name
 
     def forget(self, name: str) -> None:
         """Stop referencing a file (it is deleted after the next manifest write)."""

@@ -141,9 +141,10 @@ class _Synthesis:
         m = self.rundir.manifest
         m["phases"] = self._manifest_phases()
         m["elapsed"] = self.elapsed()
+        previous = (m.get("partial") or {}).get("file")
         m["partial"] = partial_info
-        if partial_info is None:
-            self.rundir.forget("partial.npz")
+        if previous is not None and previous != (partial_info or {}).get("file"):
+            self.rundir.forget(previous)
         self.rundir.write_manifest()
         self.rundir.remove_unreferenced()
         self.last_ckpt = time.monotonic()
@@ -157,8 +158,9 @@ class _Synthesis:
     def _save_partial(self, name, j, r1, r2, seconds):
         if self.rundir is None:
             return
-        self.rundir.write_arrays("partial.npz", partial_to_arrays(r1, r2, self.problem.n))
-        self._write_manifest({"phase": name, "step": j, "seconds": seconds, "file": "partial.npz"})
+        fname = self.rundir.write_arrays("partial-{digest}.npz",
+                                         partial_to_arrays(r1, r2, self.problem.n))
+        self._write_manifest({"phase": name, "step": j, "seconds": seconds, "file": fname})
 
     # -- one step ---------------------------------------------------------------------------
     def _run_round(self, fn, payloads, results, unpack, should_stop, save):
