@@ -61,9 +61,13 @@ def main():
     if len(sys.argv) > 1:
         import pwactl
         ctrl = pwactl.load(sys.argv[1])
-        name = ctrl.phase_names[0]
+        name = max(ctrl.phase_names, key=lambda p: len(ctrl.laws[p]))  # the largest law
+        if len(ctrl.laws[name]) == 0:
+            sys.exit(f"{sys.argv[1]}: no phase has a law to evaluate")
         geo = ctrl.law_geometry[name]
-        lo, hi = geo["bbox_lo"].min(axis=0), geo["bbox_hi"].max(axis=0)
+        finite = np.all(np.isfinite(geo["bbox_lo"]) & np.isfinite(geo["bbox_hi"]), axis=1)
+        lo = geo["bbox_lo"][finite].min(axis=0)
+        hi = geo["bbox_hi"][finite].max(axis=0)
         label = f"{sys.argv[1]} phase {name}"
     else:
         t = time.perf_counter()
