@@ -105,27 +105,12 @@ class SearchTree:
         return refs[(k >= 64) | (bits == 1)]
 
     # -- queries ------------------------------------------------------------------
-    def leaf_of(self, X):
-        """Leaf index per point (``-1`` for points outside the root box): (N,) int64."""
-        X = np.atleast_2d(np.asarray(X, dtype=np.float64))
-        inbox = np.all((X >= self.box_lo) & (X <= self.box_hi), axis=1)
-        code = np.full(X.shape[0], self.root, dtype=np.int64)
-        active = inbox & (code >= 0)
-        while np.any(active):
-            idx = np.flatnonzero(active)
-            node = code[idx]
-            h = self.node_plane[node]
-            s = np.einsum("ij,ij->i", X[idx], self.pool.a[h]) - self.pool.b[h]
-            code[idx] = self.node_child[node, (s > 0).astype(np.int64)]
-            active[idx] = code[idx] >= 0
-        leaf = -code - 1
-        leaf[~inbox] = -1
-        return leaf
+    def _descend(self, X):
+        """Walk every point of ``X`` down the tree.
 
-    def path_clearance(self, X):
-        """Distance of each point to the nearest splitting hyperplane on its path
-        (``inf`` outside the root box or for a single-leaf tree): (N,)."""
-        X = np.atleast_2d(np.asarray(X, dtype=np.float64))
+        Returns ``(code, inbox, clear)``: the final node code per point (a leaf is
+        ``-(leaf + 1)``), whether the point lies in the root box, and the smallest
+        distance to a splitting hyperplane on its path (``inf`` if none)."""
         inbox = np.all((X >= self.box_lo) & (X <= self.box_hi), axis=1)
         code = np.full(X.shape[0], self.root, dtype=np.int64)
         clear = np.full(X.shape[0], np.inf)
@@ -138,7 +123,21 @@ class SearchTree:
             clear[idx] = np.minimum(clear[idx], np.abs(s))
             code[idx] = self.node_child[node, (s > 0).astype(np.int64)]
             active[idx] = code[idx] >= 0
-        return clear
+        return code, inbox, clear
+
+    def leaf_of(self, X):
+        """Leaf index per point (``-1`` for points outside the root box): (N,) int64."""
+        X = np.atleast_2d(np.asarray(X, dtype=np.float64))
+        code, inbox, _ = self._descend(X)
+        leaf = -code - 1
+        leaf[~inbox] = -1
+        return leaf
+
+    def path_clearance(self, X):
+        """Distance of each point to the nearest splitting hyperplane on its path
+        (``inf`` outside the root box or for a single-leaf tree): (N,)."""
+        X = np.atleast_2d(np.asarray(X, dtype=np.float64))
+        return self._descend(X)[2]
 
     def locate(self, X):
         """Region per point by tree descent and leaf checks; ``-1`` outside. (N,) int64."""
