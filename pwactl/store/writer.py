@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+from contextlib import contextmanager
 import shutil
 from datetime import datetime, timezone
 from pathlib import Path
@@ -247,10 +248,19 @@ def _tmp_name(path: Path) -> Path:
     return path.with_name(f".{path.name}.{os.getpid()}.tmp")
 
 
-def _commit(tmp: Path, path: Path):
-    with open(tmp, "rb") as fh:
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+@contextmanager
+def _atomic(path: Path):
+    """Yield a temporary name next to ``path``; on success fsync it and ``os.replace`` it
+    into place; on any failure remove it, leaving ``path`` as it was."""
+    tmp = _tmp_name(path)
+    try:
+        yield tmp
+        with open(tmp, "rb") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 def write_result(path, synthesis_result, laws, checks=None):
@@ -276,29 +286,23 @@ def write_result(path, synthesis_result, laws, checks=None):
 
     path = Path(path)
     problem = synthesis_result.problem
-    tmp = _tmp_name(path)
-    try:
-        with h5py.File(tmp, "w", libver="earliest") as h:
-            h.attrs["format"] = encode_str(FORMAT_MARKER)
-            h.attrs["schema_version"] = encode_str(SCHEMA_VERSION)
-            h.attrs["pwactl_version"] = encode_str(__version__)
-            h.attrs["spec_hash"] = encode_str(problem.spec_hash)
-            h.attrs["created"] = encode_str(datetime.now(timezone.utc).isoformat(timespec="seconds"))
-            spec = h.create_group("spec")
-            spec.create_dataset("text", data=encode_str(problem.spec_text))
-            spec.attrs["source"] = encode_str(problem.source)
-            spec.attrs["spec_hash"] = encode_str(problem.spec_hash)
-            _write_model(h.create_group("model"), problem)
-            phases = h.create_group("phases")
-            phases.attrs["count"] = np.int64(len(synthesis_result.phases))
-            for i, pl in enumerate(synthesis_result.phases):
-                _write_phase_result(phases.create_group(group_name(i)), pl, laws.get(pl.phase),
-                                    problem.n, problem.m)
-            _write_checks_group(h, checks)
-        _commit(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with _atomic(path) as tmp, h5py.File(tmp, "w", libver="earliest") as h:
+        h.attrs["format"] = encode_str(FORMAT_MARKER)
+        h.attrs["schema_version"] = encode_str(SCHEMA_VERSION)
+        h.attrs["pwactl_version"] = encode_str(__version__)
+        h.attrs["spec_hash"] = encode_str(problem.spec_hash)
+        h.attrs["created"] = encode_str(datetime.now(timezone.utc).isoformat(timespec="seconds"))
+        spec = h.create_group("spec")
+        spec.create_dataset("text", data=encode_str(problem.spec_text))
+        spec.attrs["source"] = encode_str(problem.source)
+        spec.attrs["spec_hash"] = encode_str(problem.spec_hash)
+        _write_model(h.create_group("model"), problem)
+        phases = h.create_group("phases")
+        phases.attrs["count"] = np.int64(len(synthesis_result.phases))
+        for i, pl in enumerate(synthesis_result.phases):
+            _write_phase_result(phases.create_group(group_name(i)), pl, laws.get(pl.phase),
+                                problem.n, problem.m)
+        _write_checks_group(h, checks)
     return path
 
 
@@ -318,13 +322,8 @@ def write_checks(path, checks):
 
     path = Path(path)
     open_result(path).close()  # refuses foreign / damaged files with ResultFileError
-    tmp = _tmp_name(path)
-    try:
+    with _atomic(path) as tmp:
         shutil.copyfile(path, tmp)
         with h5py.File(tmp, "r+") as h:
             _write_checks_group(h, checks)
-        _commit(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return path
