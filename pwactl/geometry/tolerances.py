@@ -42,6 +42,9 @@ DUPLICATE_TOL : float
 BIG : float
     Bound used to box LPs that must stay bounded (e.g. the Chebyshev LP of
     an unbounded set); a value hitting it is reported as unbounded.
+RAY_PARALLEL_TOL : float
+    A direction is parallel to a row (the ray never meets its hyperplane) when
+    ``|a d|`` is at most this (:func:`pwactl.geometry.chords.chord_limits`).
 LP_ITER_LIMIT : int
     Iteration limit handed to the active-set LP backend before it falls
     back to HiGHS.
@@ -134,3 +137,7 @@ VERTEX_TOL = 1e-11
 #: than ``VERIFY_TOL`` — a distance in verify's scaled coordinates (each state axis of the union
 #: of the phases' X mapped to [-1, 1]) — as confirmed by an exact HiGHS LP and direct evaluation.
 VERIFY_TOL = 1e-7
+
+#: A direction ``d`` counts as parallel to a row ``a`` (the ray never meets that
+#: row's hyperplane) when ``|a d| <= RAY_PARALLEL_TOL``; used by :func:`chord_limits`.
+RAY_PARALLEL_TOL = 1e-14

@@ -15,22 +15,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from pwactl.geometry.chords import chord_limits
 from pwactl.geometry.tolerances import SAMPLE_MARGIN
 
 __all__ = ["sample_points", "has_uncovered_sample", "SAMPLES"]
 
 #: Points tried per pre-check.
 SAMPLES = 96
-
-
-def _ray_limits(A, b, x, d):
-    ad = A @ d
-    slack = b - A @ x
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = slack / ad
-    tmax = np.min(t[ad > 1e-14], initial=np.inf)
-    tmin = np.max(t[ad < -1e-14], initial=-np.inf)
-    return tmin, tmax
 
 
 def sample_points(A, b, centre, count=SAMPLES, seed=0):
@@ -44,11 +35,11 @@ def sample_points(A, b, centre, count=SAMPLES, seed=0):
         d = rng.standard_normal(n)
         d /= np.linalg.norm(d)
         if k % 2 == 0:
-            _, tmax = _ray_limits(A, b, centre, d)
+            _, tmax = chord_limits(A, b, centre, d)
             if np.isfinite(tmax):
                 pts.append(centre + rng.uniform(0.9, 1.0) * tmax * d)
         else:
-            tmin, tmax = _ray_limits(A, b, x, d)
+            tmin, tmax = chord_limits(A, b, x, d)
             if np.isfinite(tmin) and np.isfinite(tmax):
                 x = x + rng.uniform(tmin, tmax) * d
                 pts.append(x.copy())

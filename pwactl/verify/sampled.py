@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from pwactl.geometry.chords import chord_limits
 from pwactl.geometry.operations import chebyshev_ball
 from pwactl.geometry.tolerances import CROSSCHECK_TOL, SIM_CONTAIN_TOL
 
@@ -34,12 +35,7 @@ def _hit_and_run(P, x, rng, steps):
     for _ in range(steps):
         d = rng.standard_normal(P.dim)
         d /= np.linalg.norm(d)
-        ad = A @ d
-        s = b - A @ x
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = s / ad
-        hi = np.min(ratio[ad > 1e-14], initial=np.inf)
-        lo = np.max(ratio[ad < -1e-14], initial=-np.inf)
+        lo, hi = chord_limits(A, b, x, d)
         if not (np.isfinite(hi) and np.isfinite(lo)) or hi <= lo:
             continue
         x = x + rng.uniform(lo, hi) * d
