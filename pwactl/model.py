@@ -99,6 +99,26 @@ class StopRules:
     until_covers: CoverSet | None = None
 
 
+@dataclass(frozen=True)
+class SynthesisOptions:
+    """How a phase's layers are computed (``[phases.NAME.synthesis]``).
+
+    ``sliver_ratio``
+        Drop a new candidate piece whose Chebyshev radius is below this
+        fraction of the step's largest candidate's radius, unless it meets the
+        phase's ``until_covers`` set.  ``0`` keeps every piece (the layers are
+        then exact up to the row budget); a positive value trades completeness
+        of ``K_j`` (it stays sound: every kept state still reaches the target
+        within its layer index) for far fewer pieces and regions.
+    ``max_rows``
+        Row budget of a piece; pieces with more rows are replaced by an inner
+        approximation (``pwactl/reach/simplify.py``).  None: ``12 n``.
+    """
+
+    sliver_ratio: float = 0.0
+    max_rows: int | None = None
+
+
 @dataclass(frozen=True, eq=False)
 class Phase:
     """One synthesis phase.
@@ -124,6 +144,7 @@ class Phase:
     cost: Cost
     stop: StopRules
     hands_over_to: str | None = None
+    synthesis: SynthesisOptions = SynthesisOptions()
 
 
 @dataclass(frozen=True, eq=False)

@@ -38,6 +38,7 @@ CASES = {
     "equality_constraint": ("modes.right.domain[0]", "x1 == 0", "equalities"),
     "unknown_key": ("phases.steer.stop.max_step", "max_step", "allowed keys are"),
     "toml_syntax_error": ("", "domain", "TOML syntax error"),
+    "bad_sliver_ratio": ("phases.steer.synthesis.sliver_ratio", "1.5", "expected a fraction"),
 }
 
 

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
+from pwactl.geometry.operations import chebyshev_ball
 from pwactl.geometry.polytope import Polytope
 from pwactl.model import Cost, CoverSet, Mode, Phase, Problem, StopRules
 from pwactl.reach import pre_set, synthesize
@@ -223,3 +224,36 @@ def test_stop_reasons_and_diagnostics():
     # max_regions
     res = synthesize(sincos(StopRules(max_steps=30)), workers=1, max_regions=3)
     assert res.phases[0].stop_reason == "max_regions" and res.phases[0].n_regions >= 3
+
+
+def test_sliver_ratio_keeps_layers_sound_and_finds_the_cover_points():
+    """With thin candidates dropped, K_N shrinks but stays sound: every sampled state of a
+    layer-j piece needs at least j steps and reaches the target in at most j (oracle);
+    the cover point (near a sliver, far from the target) is still found."""
+    import dataclasses
+
+    from pwactl.model import SynthesisOptions
+
+    goal = np.array([[2.6, -1.2]])
+    exact = sincos(StopRules(max_steps=12, until_covers=CoverSet(points=goal)))
+    thin = dataclasses.replace(exact, phases=(dataclasses.replace(
+        exact.phases[0], synthesis=SynthesisOptions(sliver_ratio=0.6)),))
+    r_exact = synthesize(exact, workers=1).phases[0]
+    r_thin = synthesize(thin, workers=1).phases[0]
+    n_exact = sum(len(L) for L in r_exact.layers)
+    n_thin = sum(len(L) for L in r_thin.layers)
+    assert n_thin < n_exact
+    assert sum(row.pruned for row in r_thin.diagnostics) > sum(row.pruned
+                                                             for row in r_exact.diagnostics)
+    assert any(p.polytope.contains_points(goal)[0] for L in r_thin.layers for p in L)
+    rng = np.random.default_rng(3)
+    nmax = len(r_thin.layers) - 1
+    checked = 0
+    for j, L in enumerate(r_thin.layers[1:], start=1):
+        for piece in L:
+            c, r = chebyshev_ball(piece.polytope)
+            for x in c + 0.5 * r * rng.uniform(-1, 1, size=(2, 2)):
+                steps = oracle_steps(thin, x, nmax)
+                assert steps is not None and steps <= j, (x, j, steps)
+                checked += 1
+    assert checked >= 10

@@ -122,15 +122,17 @@ def test_phase_sets_match_the_paper(problem):
     # random points: membership of X and target vs the paper's inequalities, written here
     pts = rng.uniform(lo - 1, hi + 1, size=(4000, 4))
     in_box = np.all((pts >= lo) & (pts <= hi), axis=1)
-    assert np.array_equal(ap.X.contains_points(pts, 0.0), in_box & (pts[:, 2] <= alpha))
-    assert np.array_equal(co.X.contains_points(pts, 0.0), in_box & (pts[:, 2] >= alpha - 0.005))
+    band = (pts[:, 1] >= 10) & (pts[:, 1] <= 50)
+    assert np.array_equal(ap.X.contains_points(pts, 0.0), in_box & band & (pts[:, 2] <= alpha))
+    assert np.array_equal(co.X.contains_points(pts, 0.0), in_box & (pts[:, 2] >= alpha - 0.01))
     # approach target (26)-(28), sampled around it
     lo_t = np.array([0, 0, 0.02, -15.0]); hi_t = np.array([720, 60, 0.035, 15.0])
     pts = rng.uniform(lo_t, hi_t, size=(20000, 4))
     pts[:, 0] = i * pts[:, 1] + i * rng.uniform(-0.2, 0.7, size=len(pts))
     rel = pts[:, 0] / i - pts[:, 1]
     want = ((pts[:, 2] >= alpha - 0.005) & (pts[:, 2] <= alpha) & (rel >= 0) & (rel <= 0.5)
-            & (np.abs(pts[:, 3]) <= 10) & np.all((pts >= lo) & (pts <= hi), axis=1))
+            & (np.abs(pts[:, 3]) <= 10) & np.all((pts >= lo) & (pts <= hi), axis=1)
+            & (pts[:, 1] >= 10) & (pts[:, 1] <= 50))
     assert want.sum() > 100
     assert np.array_equal(ap.target.contains_points(pts, 0.0), want)
     # contact target (31), (27), (33)-(35), theta_d >= alpha

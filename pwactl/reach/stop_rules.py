@@ -32,7 +32,7 @@ from pwactl.geometry.polytope import Polytope
 from pwactl.geometry.tolerances import MIN_RADIUS
 
 __all__ = ["PhaseRules", "phase_rules", "covered", "uncovered_witness", "covers_reached",
-           "boxes_meet"]
+           "boxes_meet", "drop_slivers", "meets_cover"]
 
 
 @dataclass(frozen=True)
@@ -124,3 +124,36 @@ def covers_reached(rules: PhaseRules, pieces) -> bool:
     if rules.cover_set is not None:
         return covered(rules.cover_set, pieces)
     return False
+
+
+def meets_cover(P, rules: PhaseRules) -> bool:
+    """Does the piece ``P`` contain a cover point, or meet the cover set with interior?"""
+    from pwactl.geometry.operations import chebyshev_ball, intersect
+
+    if rules.cover_points is not None:
+        return bool(P.contains_points(rules.cover_points).any())
+    if rules.cover_set is not None:
+        return chebyshev_ball(intersect(P, rules.cover_set))[1] > MIN_RADIUS
+    return False
+
+
+def drop_slivers(order, results, rules: PhaseRules, ratio: float):
+    """Drop the step's thin candidates: ``(kept order, number dropped)``.
+
+    ``order`` lists candidate ids by decreasing Chebyshev radius;
+    ``results[t][0]`` is the pre-set task's result ``(status, A, b, radius, ...)``.
+    A candidate whose radius is below ``ratio`` times the step's largest is
+    dropped unless it meets the phase's ``until_covers`` set (those are what
+    the stop rule needs).  Dropping only shrinks ``K_j``, so every kept piece
+    is still steerable into its successor: the layers stay sound, and states
+    of dropped slivers are found in a later layer or not at all.
+    """
+    if ratio <= 0.0 or not order:
+        return list(order), 0
+    rmax = results[order[0]][0][3]
+    kept = []
+    for t in order:
+        res = results[t][0]
+        if res[3] >= ratio * rmax or meets_cover(Polytope(res[1], res[2], normalise=False), rules):
+            kept.append(t)
+    return kept, len(order) - len(kept)

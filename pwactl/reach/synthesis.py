@@ -39,7 +39,8 @@ from .scaling import Scaling
 from .simplify import default_max_rows
 from .state import (PhaseState, ZPiece, layer_from_arrays, layer_to_arrays, partial_from_arrays,
                     partial_to_arrays, row_from_dict, row_to_dict)
-from .stop_rules import boxes_meet, covered, covers_reached, phase_rules, uncovered_witness
+from .stop_rules import (boxes_meet, covered, covers_reached, drop_slivers, phase_rules,
+                         uncovered_witness)
 from .tasks import (COVER_ABSORBED, COVER_KEPT, COVER_PRUNED, PRESET_OK, ModeData, StepGeometry,
                     run_cover_batch, run_preset_batch)
 
@@ -87,7 +88,9 @@ def _step_geometry(problem, phase, sc, fast_preset=True):
         rad = np.abs(Az) @ r_z + np.abs(Bz) @ r_u
         dec = decouple(dom, Cz, n, problem.m) if fast_preset else None
         modes.append(ModeData(i, Az, Bz, fz, dom, mid - rad, mid + rad, dec))
-    return StepGeometry(n, tuple(modes), Cz, default_max_rows(n))
+    rows = phase.synthesis.max_rows
+    return StepGeometry(n, tuple(modes), Cz, default_max_rows(n) if rows is None else rows,
+                        phase.synthesis.sliver_ratio)
 
 
 def _zpiece(P, mode, succ, radius=None):
@@ -171,7 +174,7 @@ class _Synthesis:
             if ck is not None and time.monotonic() - self.last_ckpt >= ck:
                 save()
 
-    def _step(self, k, st, geom, j, should_stop, r1, r2, seconds0):
+    def _step(self, k, st, geom, j, should_stop, r1, r2, seconds0, rules):
         n = self.problem.n
         t0 = time.monotonic()
         seconds = lambda: seconds0 + time.monotonic() - t0  # noqa: E731
@@ -188,6 +191,7 @@ class _Synthesis:
             self.interruptible += 1  # main-process work between the rounds
             cands = [t for t, _, _ in tasks if r1[t][0][0] == PRESET_OK]
             order = sorted(cands, key=lambda t: (-r1[t][0][3], t))
+            order, slivers = drop_slivers(order, r1, rules, geom.sliver_ratio)
             old = st.all_pieces()
             old_lo = np.array([p.lo for p in old]).reshape(-1, n)
             old_hi = np.array([p.hi for p in old]).reshape(-1, n)
@@ -222,7 +226,7 @@ class _Synthesis:
         self.volumes[st.name].add([p.polytope for p in layer])
         lps = sum(v[1] for v in r1.values()) + sum(v[1] for v in r2.values())
         row = StepRow(step=j, generated=len(cands),
-                      pruned=sum(1 for t in order if r2[t][0] == COVER_PRUNED),
+                      pruned=slivers + sum(1 for t in order if r2[t][0] == COVER_PRUNED),
                       merged=sum(1 for t in order if r2[t][0] == COVER_ABSORBED),
                       pieces=len(layer), total_regions=st.n_regions,
                       volume_fraction=self.volumes[st.name].fraction,
@@ -259,7 +263,7 @@ class _Synthesis:
                 _, _, r1, r2, sec0 = self.partial
             self.partial = None
             try:
-                row = self._step(k, st, geom, j, should_stop, r1, r2, sec0)
+                row = self._step(k, st, geom, j, should_stop, r1, r2, sec0, rules)
             except StopRequested:
                 st.elapsed = phase_e0 + time.monotonic() - phase_t0
                 if self.signalled is not None:

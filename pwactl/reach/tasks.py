@@ -65,13 +65,15 @@ class StepGeometry:
     """What a worker needs for pre-set tasks of one phase (scaled coordinates).
 
     ``max_rows``: pieces with more rows are replaced by an inner approximation
-    (:mod:`pwactl.reach.simplify`); None: always exact.
+    (:mod:`pwactl.reach.simplify`); None: always exact.  ``sliver_ratio``: see
+    :func:`pwactl.reach.stop_rules.drop_slivers` (0: keep every candidate).
     """
 
     n: int
     modes: tuple
     constraints: Polytope
     max_rows: int | None = None
+    sliver_ratio: float = 0.0
 
 
 def _lps():

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from pwactl.geometry import Polytope
-from pwactl.model import CoverSet, StopRules
+from pwactl.model import CoverSet, StopRules, SynthesisOptions
 
 from .set_checks import chebyshev
 from .system import rows_of
@@ -17,7 +17,8 @@ from . import values as V
 
 __all__ = ["PhaseDraft", "read_phases", "split_rows", "read_cost"]
 
-_PHASE_KEYS = ("modes", "constraints", "target", "cost", "stop", "hands_over_to")
+_PHASE_KEYS = ("modes", "constraints", "target", "cost", "stop", "hands_over_to", "synthesis")
+_SYNTH_KEYS = ("sliver_ratio", "max_rows")
 _COST_KEYS = ("Q", "R", "P", "x_ref", "u_ref")
 _STOP_KEYS = ("max_steps", "max_regions", "time_limit", "until_converged", "until_covers")
 
@@ -25,7 +26,9 @@ _STOP_KEYS = ("max_steps", "max_regions", "time_limit", "until_converged", "unti
 class PhaseDraft:
     """A phase read from the spec, before validation turns it into a Phase."""
 
-    def __init__(self, name, modes, G, h, target_rows, cost_tbl, stop, hands_over_to):
+    def __init__(self, name, modes, G, h, target_rows, cost_tbl, stop, hands_over_to,
+                 synthesis=SynthesisOptions()):
+        self.synthesis = synthesis
         self.name = name
         self.modes = modes
         self.G, self.h = G, h
@@ -118,6 +121,20 @@ def _stop(src, key, tbl, states, params, phase_names):
     return StopRules(ms, mr, tl, uc, cover), symbolic
 
 
+def _synthesis(src, key, tbl, n, params):
+    tbl = V.table(src, key, tbl, optional=True)
+    V.check_keys(src, key, tbl, _SYNTH_KEYS)
+    ratio = 0.0
+    if "sliver_ratio" in tbl:
+        ratio = V.number(src, f"{key}.sliver_ratio", tbl["sliver_ratio"], params)
+        if not 0.0 <= ratio < 1.0:
+            raise src.error(f"{key}.sliver_ratio", f"expected a fraction in [0, 1), got {ratio:g}")
+    rows = None
+    if "max_rows" in tbl:
+        rows = V.integer(src, f"{key}.max_rows", tbl["max_rows"], 2 * n + 2)
+    return SynthesisOptions(float(ratio), rows)
+
+
 def read_phases(src, data, states, inputs, mode_names, G0, h0, params):
     """Read every ``[phases.NAME]`` in file order into :class:`PhaseDraft` objects.
 
@@ -157,7 +174,8 @@ def read_phases(src, data, states, inputs, mode_names, G0, h0, params):
                 raise src.error(f"{key}.hands_over_to", "a phase cannot hand over to itself")
         drafts.append(PhaseDraft(name, md, np.vstack([G0, Ge]), np.concatenate([h0, he]),
                                  (Gt[:, :n], ht), V.table(src, f"{key}.cost", ph["cost"]),
-                                 stop, nxt))
+                                 stop, nxt, _synthesis(src, f"{key}.synthesis",
+                                                       ph.get("synthesis"), n, params)))
     _check_chain(src, drafts)
     return drafts, symbolic
 

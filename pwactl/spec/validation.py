@@ -109,7 +109,7 @@ def build_phase(src, draft, modes, states, inputs, params):
     Q, R, P, x_ref, u_ref = read_cost(src, f"{key}.cost", draft.cost_tbl, states, inputs,
                                       target, params)
     return Phase(name=draft.name, modes=draft.modes, constraints=joint, X=X, U=U, target=target,
-                 cost=Cost(Q, R, P, x_ref, u_ref), stop=draft.stop,
+                 cost=Cost(Q, R, P, x_ref, u_ref), stop=draft.stop, synthesis=draft.synthesis,
                  hands_over_to=draft.hands_over_to)
 
 
