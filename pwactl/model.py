@@ -113,10 +113,27 @@ class SynthesisOptions:
     ``max_rows``
         Row budget of a piece; pieces with more rows are replaced by an inner
         approximation (``pwactl/reach/simplify.py``).  None: ``12 n``.
+    ``margin``
+        Every state of a layer-j piece can be steered at least this far inside
+        its successor piece (Euclidean distance in the scaled coordinates of
+        :class:`pwactl.scaling.Scaling`, where the constraint box is
+        ``[-1, 1]`` per axis); the law steers that deep too.  A closed loop
+        whose one-step model error stays below it never leaves ``K_N`` (the
+        discrete model vs. the continuous plant when a mode switches inside a
+        sample).  ``0``: pieces are the exact pre-sets.
     """
 
     sliver_ratio: float = 0.0
     max_rows: int | None = None
+    margin: float = 0.0
+
+    def shrink(self, A, b):
+        """``b`` of ``{z : A z <= b}`` (scaled coordinates) moved in by ``margin``."""
+        if self.margin <= 0.0:
+            return b
+        import numpy as np
+
+        return b - self.margin * np.linalg.norm(A, axis=1)
 
 
 @dataclass(frozen=True, eq=False)

@@ -111,3 +111,56 @@ def test_lq_tracks_the_acceleration_request():
     k = tr.sample_t > 2.5
     acc = P["r"] * np.gradient(tr.sample_x[:, 1], pb.Ts)[k]
     assert np.all(np.abs(acc - 1.5) < 0.1)
+
+
+class LawController:
+    """A one-region PiecewiseAffineLaw per phase, located exactly (no tolerance)."""
+
+    def __init__(self, laws):
+        self.laws = laws
+
+    def evaluate(self, X, phase=None):
+        X = np.atleast_2d(X)
+        law = self.laws[phase]
+        R = law.regions.to_list()[0]
+        inside = R.contains_points(X, 0.0)
+        u = np.full((X.shape[0], 1), np.nan)
+        u[inside] = X[inside] @ law.F[0].T + law.G[0]
+        return _Eval(u, np.where(inside, 0, -1))
+
+
+def _one_region_law(phase, R, g):
+    from pwactl.geometry.polytope import PolytopeStack
+    from pwactl.law.table import PiecewiseAffineLaw
+
+    one = np.zeros(1, dtype=np.int64)
+    return PiecewiseAffineLaw(phase, PolytopeStack.from_list([R], dim=4), np.zeros((1, 1, 4)),
+                              np.full((1, 1), g), one + 1, one, one * 0, one * 0)
+
+
+def test_an_active_law_is_held_just_outside_K_N_and_only_there():
+    from pwactl.scaling import Scaling
+    from pwactl.sim.supervisor import HOLD_DISTANCE
+
+    pb, sc, lq, sat = _setup()
+    a = P["alpha"]
+    laws = {"approach": _one_region_law("approach", _box_theta(-0.04, 0.0), 5.0),
+            "contact": _one_region_law("contact", _box_theta(a - 0.001, 0.14), 7.0)}
+    sup = PhaseSupervisor(pb, sc, LawController(laws), lq, sat)
+    s_theta = Scaling.from_problem(pb).sx[2]
+    just_out = 0.5 * HOLD_DISTANCE * s_theta      # theta_d beyond the region's edge, scaled
+    far_out = 2.0 * HOLD_DISTANCE * s_theta
+    x = np.array([360.0, 30.0, -0.02, 0.0])
+    assert sup(0.0, x)[0] == 5.0 and sup.label == "law:approach"
+    assert sup(0.01, x + [0, 0, 0.02 + just_out, 0])[0] == 5.0      # held
+    assert sup.label == "law:approach" and sup.held == 1
+    sup(0.02, x + [0, 0, 0.02 + far_out, 0])                         # too far: back-up
+    assert sup.label == "backup:approach" and sup.held == 1
+    # a state just outside K_N before the law was ever active is not taken over
+    sup2 = PhaseSupervisor(pb, sc, LawController(laws), lq, sat)
+    sup2(0.0, x + [0, 0, 0.02 + just_out, 0])
+    assert sup2.label == "backup:approach" and sup2.held == 0
+    off = PhaseSupervisor(pb, sc, LawController(laws), lq, sat, hold_distance=0.0)
+    off(0.0, x)
+    off(0.01, x + [0, 0, 0.02 + just_out, 0])
+    assert off.label == "backup:approach"

@@ -55,7 +55,8 @@ def one_step_mpqp(problem, phase, mode_index: int, successor: Polytope, piece: P
     mode_index : int
         Index into ``problem.modes``.
     successor : Polytope
-        The piece ``x+`` must land in (dimension n).
+        The piece ``x+`` must land in (dimension n); moved in by the phase's
+        ``synthesis.margin`` (scaled coordinates), as the synthesis did.
     piece : Polytope
         The parameter set (states the law is computed for).
 
@@ -69,6 +70,10 @@ def one_step_mpqp(problem, phase, mode_index: int, successor: Polytope, piece: P
     n, m = problem.n, problem.m
     md = problem.modes[mode_index]
     cost = phase.cost
+    if phase.synthesis.margin > 0.0:  # the margin is a distance in scaled coordinates
+        sx = Scaling.from_problem(problem).sx
+        successor = Polytope(successor.A, successor.b - phase.synthesis.margin
+                             * np.linalg.norm(successor.A * sx[None, :], axis=1), normalise=False)
     return _one_step(md.A, md.B.reshape(n, m), md.f.reshape(n), cost.P, cost.R, cost.x_ref,
                      cost.u_ref, phase.constraints, successor, piece, n)
 
@@ -91,8 +96,10 @@ def scaled_one_step_mpqp(problem, phase, mode_index: int, successor: Polytope, p
     Rz = sc.su[:, None] * cost.R * sc.su[None, :]
     xr = (np.asarray(cost.x_ref, dtype=np.float64) - sc.cx) / sc.sx
     ur = (np.asarray(cost.u_ref, dtype=np.float64) - sc.cu) / sc.su
+    Sz = sc.state_set(successor)
+    Sz = Polytope(Sz.A, phase.synthesis.shrink(Sz.A, Sz.b), normalise=False)
     return _one_step(Az, Bz, fz, Pz, Rz, xr, ur, sc.joint_set(phase.constraints),
-                     sc.state_set(successor), sc.state_set(piece), n)
+                     Sz, sc.state_set(piece), n)
 
 
 def _one_step(Am, Bm, fm, Pw, R, x_ref, u_ref, C, successor, piece, n):

@@ -90,7 +90,7 @@ def _step_geometry(problem, phase, sc, fast_preset=True):
         modes.append(ModeData(i, Az, Bz, fz, dom, mid - rad, mid + rad, dec))
     rows = phase.synthesis.max_rows
     return StepGeometry(n, tuple(modes), Cz, default_max_rows(n) if rows is None else rows,
-                        phase.synthesis.sliver_ratio)
+                        phase.synthesis.sliver_ratio, phase.synthesis.margin)
 
 
 def _zpiece(P, mode, succ, radius=None):

@@ -74,6 +74,7 @@ class StepGeometry:
     constraints: Polytope
     max_rows: int | None = None
     sliver_ratio: float = 0.0
+    margin: float = 0.0
 
 
 def _lps():
@@ -100,6 +101,8 @@ def preset_task(geom: StepGeometry, slot: int, A, b, lo, hi):
     md = geom.modes[slot]
     if _box_disjoint(md.img_lo, md.img_hi, lo, hi):
         return (PRESET_EMPTY,) + none
+    if geom.margin > 0.0:  # steer that deep into the piece (SynthesisOptions.margin)
+        b = b - geom.margin * np.linalg.norm(A, axis=1)
     target = Polytope(A, b, normalise=False)
     if md.decoupled is not None:
         tc, tr = chebyshev_ball(target)

@@ -146,6 +146,8 @@ def simulate_problem(problem, controller=None, *, strategy="supervisor", x0=None
         policy = ExistingStrategy(problem, sc, lq, sat)
     trace = run_closed_loop(plant, policy, sc.x0, sc.t_end, sc.Ts, sc.u_before, sc.input_delay)
     metrics = closed_loop_metrics(problem, plant, trace, sc)
+    if strategy == "supervisor":  # samples a law ran just outside K_N (HOLD_DISTANCE)
+        metrics["law_held_samples"] = int(policy.held)
     ol = minimum_time_open_loop(problem, sc.x0, sc.phase_names, sc.u_before) if open_loop else None
     params = {} if plant_problem is None else {
         k: v for k, v in plant_problem.parameters.items() if problem.parameters.get(k) != v}

@@ -18,10 +18,20 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["TargetTracker", "PhaseSupervisor", "LQOnly", "ExistingStrategy", "LQ_LABEL"]
+__all__ = ["TargetTracker", "PhaseSupervisor", "LQOnly", "ExistingStrategy", "LQ_LABEL",
+           "NearestRegion", "HOLD_DISTANCE"]
 
 #: Controller label of the acceleration (LQ) controller after the last target.
 LQ_LABEL = "lq"
+
+#: How far outside ``K_N`` (largest row violation, scaled coordinates: the constraint box
+#: is [-1, 1] per axis) the supervisor keeps a phase's law running once it is active.  The
+#: law steers the *discrete* model into ``K_{j-1}``, often onto its boundary; the continuous
+#: plant differs when a mode switches inside a sample (powertrain: up to ~2e-4 at the
+#: backlash edge), so the next state can land just outside.  Within this distance the law of
+#: the least-violated region (lowest layer on ties) is applied instead of falling back to
+#: the LQ, which would throw the traverse away.
+HOLD_DISTANCE = 1e-3
 
 
 def backup_label(phase):
@@ -98,6 +108,40 @@ class _Policy:
         return self.tracker.stage
 
 
+class NearestRegion:
+    """Least-violated region of a law (scaled row violations), for states just outside it.
+
+    Parameters
+    ----------
+    law : pwactl.law.table.PiecewiseAffineLaw
+    sx : numpy.ndarray
+        State scale of :class:`pwactl.scaling.Scaling` (``x = cx + sx z``).
+    """
+
+    def __init__(self, law, sx):
+        st = law.regions
+        A, b = np.asarray(st.rows, float), np.asarray(st.b, float)
+        norm = np.linalg.norm(A * np.asarray(sx, float)[None, :], axis=1)
+        norm[norm == 0.0] = 1.0
+        self.A, self.b = A / norm[:, None], b / norm
+        self.owner = np.repeat(np.arange(len(st.offsets) - 1), np.diff(st.offsets))
+        self.count = len(st.offsets) - 1
+        self.law = law
+
+    def __call__(self, x):
+        """``(region, violation)``: the region whose largest scaled row violation is least."""
+        if self.count == 0:
+            return -1, np.inf
+        v = self.A @ np.asarray(x, float) - self.b
+        worst = np.full(self.count, -np.inf)
+        np.maximum.at(worst, self.owner, v)
+        r = int(np.argmin(worst))  # first minimum: regions are in ascending layer order
+        return r, float(worst[r])
+
+    def u(self, r, x):
+        return self.law.F[r] @ np.asarray(x, float) + self.law.G[r]
+
+
 class PhaseSupervisor(_Policy):
     """Back-up LQ / explicit law per phase / final LQ (paper Sections 4-6).
 
@@ -110,12 +154,36 @@ class PhaseSupervisor(_Policy):
     lq : pwactl.sim.lq.AccelerationLQ
     saturate : callable
         Input saturation of the LQ; ``phase_saturations`` (name -> callable) for the laws.
+    hold_distance : float
+        Keep an active law within this distance outside ``K_N`` (:data:`HOLD_DISTANCE`;
+        needs ``controller.laws``; 0 disables).
     """
 
-    def __init__(self, problem, scenario, controller, lq, saturate, phase_saturations=None):
+    def __init__(self, problem, scenario, controller, lq, saturate, phase_saturations=None,
+                 hold_distance=HOLD_DISTANCE):
         super().__init__(problem, scenario, lq, saturate)
         self.controller = controller
         self.phase_saturations = phase_saturations or {}
+        self.hold_distance = float(hold_distance)
+        self._nearest = {}
+        self.held = 0  # samples where a law was held just outside K_N
+        self.problem = problem
+
+    def _hold(self, phase, x):
+        """The law's input at a state just outside K_N, or None."""
+        laws = getattr(self.controller, "laws", None)
+        if self.hold_distance <= 0 or laws is None or not hasattr(laws.get(phase), "regions"):
+            return None
+        if phase not in self._nearest:
+            from pwactl.scaling import Scaling
+
+            self._nearest[phase] = NearestRegion(laws[phase], Scaling.from_problem(self.problem).sx)
+        near = self._nearest[phase]
+        r, dist = near(x)
+        if r < 0 or dist > self.hold_distance:
+            return None
+        self.held += 1
+        return near.u(r, x)
 
     def __call__(self, t, x):
         self.tracker.update(t, x)
@@ -126,7 +194,9 @@ class PhaseSupervisor(_Policy):
         region = int(np.asarray(res.region).reshape(-1)[0])
         u = np.asarray(res.u, float).reshape(1, -1)[0]
         if region < 0 or not np.all(np.isfinite(u)):
-            return self._run_lq(t, x, backup_label(phase))
+            u = self._hold(phase, x) if self.label == law_label(phase) else None
+            if u is None:
+                return self._run_lq(t, x, backup_label(phase))
         sat = self.phase_saturations.get(phase, self.saturate)
         return self._commit(t, law_label(phase), sat(u))
 

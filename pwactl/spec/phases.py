@@ -18,7 +18,7 @@ from . import values as V
 __all__ = ["PhaseDraft", "read_phases", "split_rows", "read_cost"]
 
 _PHASE_KEYS = ("modes", "constraints", "target", "cost", "stop", "hands_over_to", "synthesis")
-_SYNTH_KEYS = ("sliver_ratio", "max_rows")
+_SYNTH_KEYS = ("sliver_ratio", "max_rows", "margin")
 _COST_KEYS = ("Q", "R", "P", "x_ref", "u_ref")
 _STOP_KEYS = ("max_steps", "max_regions", "time_limit", "until_converged", "until_covers")
 
@@ -132,7 +132,13 @@ def _synthesis(src, key, tbl, n, params):
     rows = None
     if "max_rows" in tbl:
         rows = V.integer(src, f"{key}.max_rows", tbl["max_rows"], 2 * n + 2)
-    return SynthesisOptions(float(ratio), rows)
+    margin = 0.0
+    if "margin" in tbl:
+        margin = V.number(src, f"{key}.margin", tbl["margin"], params)
+        if not 0.0 <= margin < 0.1:
+            raise src.error(f"{key}.margin", f"expected a distance in [0, 0.1) (scaled units: "
+                            f"the constraint box is [-1, 1] per axis), got {margin:g}")
+    return SynthesisOptions(float(ratio), rows, float(margin))
 
 
 def read_phases(src, data, states, inputs, mode_names, G0, h0, params):
