@@ -257,3 +257,44 @@ def test_sliver_ratio_keeps_layers_sound_and_finds_the_cover_points():
                 assert steps is not None and steps <= j, (x, j, steps)
                 checked += 1
     assert checked >= 10
+
+
+def test_margin_steers_every_piece_that_deep_into_its_successor():
+    """SynthesisOptions.margin: from sampled states of every piece some admissible input puts
+    x+ at least `margin` (scaled distance) inside the successor — checked with HiGHS here —
+    and the explicit law itself does so."""
+    import dataclasses
+
+    from pwactl.law.region_law import explicit_law
+    from pwactl.model import SynthesisOptions
+    from pwactl.scaling import Scaling
+
+    base = sincos(StopRules(max_steps=4))
+    margin = 0.02
+    pb = dataclasses.replace(base, phases=(dataclasses.replace(
+        base.phases[0], synthesis=SynthesisOptions(margin=margin)),))
+    ph = synthesize(pb, workers=1).phases[0]
+    sx = Scaling.from_problem(pb).sx
+    rng = np.random.default_rng(5)
+    law = explicit_law(pb, ph)
+    regions = law.regions.to_list()
+    checked = 0
+    for j, L in enumerate(ph.layers[1:], start=1):
+        for piece in L:
+            md = pb.modes[piece.mode]
+            S = ph.layers[j - 1][piece.successor].polytope
+            depth = S.b - margin * np.linalg.norm(S.A * sx[None, :], axis=1)
+            c, r = chebyshev_ball(piece.polytope)
+            for x in c + 0.7 * r * rng.uniform(-1, 1, size=(6, 2)):
+                # exists u in [-1, 1]: S.A (A x + B u) <= depth
+                res = linprog([0.0], A_ub=S.A @ md.B, b_ub=depth - S.A @ (md.A @ x + md.f),
+                              bounds=[(-1.0, 1.0)], method="highs")
+                assert res.status == 0, (x, j)
+                k = next(i for i, R in enumerate(regions) if R.contains_points(x[None])[0])
+                u = law.F[k] @ x + law.G[k]
+                xp = md.A @ x + md.B @ u + md.f
+                S_k = ph.layers[law.layer[k] - 1][law.successor[k]].polytope
+                depth_k = S_k.b - margin * np.linalg.norm(S_k.A * sx[None, :], axis=1)
+                assert np.all(S_k.A @ xp <= depth_k + 1e-7), (x, j)
+                checked += 1
+    assert checked >= 10
