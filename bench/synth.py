@@ -6,6 +6,9 @@
   ``--time-limit`` seconds; per phase steps, pieces per layer, LPs, seconds, regions,
   the stop reason and the hand-over check.
 - 1 vs 2 workers on the first ``--ratio-steps`` steps of the powertrain.
+- the baseline of the same run: the powertrain with *exact* pieces (``sliver_ratio = 0``,
+  the default row budget), synthesis + law; printed as ratios (regions, seconds) against the
+  spec's settings (``--skip-exact`` to leave it out; it takes a few minutes).
 
 Prints a plain report; a cProfile of the powertrain run goes to ``--profile FILE``.
 """
@@ -14,11 +17,13 @@ from __future__ import annotations
 
 import argparse
 import cProfile
+import dataclasses
 import pstats
 import time
 from pathlib import Path
 
 import pwactl
+from pwactl.model import SynthesisOptions
 from pwactl.reach import format_table, synthesize
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -43,6 +48,7 @@ def main():
     ap.add_argument("--ratio-steps", type=int, default=8)
     ap.add_argument("--profile", default=None)
     ap.add_argument("--skip-full", action="store_true")
+    ap.add_argument("--skip-exact", action="store_true")
     args = ap.parse_args()
 
     sincos = pwactl.load_spec(ROOT / "specs" / "pwa_sincos.toml")
@@ -69,8 +75,31 @@ def main():
             prof.disable()
             prof.dump_stats(args.profile)
             pstats.Stats(args.profile).sort_stats("cumulative").print_stats(15)
+        secs = time.perf_counter() - t
         _report(f"powertrain ({args.workers} workers, time limit {args.time_limit:.0f} s)", res,
-                time.perf_counter() - t)
+                secs)
+        t = time.perf_counter()
+        regions = _law_regions(pt, res)
+        secs_law = time.perf_counter() - t
+        print(f"  law: {regions} regions in {secs_law:.1f} s; total {secs + secs_law:.1f} s")
+        if not args.skip_exact:
+            exact = dataclasses.replace(pt, phases=tuple(
+                dataclasses.replace(ph, synthesis=SynthesisOptions()) for ph in pt.phases))
+            t = time.perf_counter()
+            res_x = synthesize(exact, workers=args.workers, time_limit=args.time_limit)
+            regions_x = _law_regions(exact, res_x)
+            secs_x = time.perf_counter() - t
+            _report("baseline: exact pieces (sliver_ratio = 0, default rows)", res_x, secs_x)
+            print(f"  law: {regions_x} regions; total {secs_x:.1f} s")
+            print(f"== spec settings vs exact pieces: regions {regions} vs {regions_x} "
+                  f"({regions_x / max(regions, 1):.1f}x fewer), wall {secs + secs_law:.1f} s vs "
+                  f"{secs_x:.1f} s ({secs_x / (secs + secs_law):.1f}x faster)")
+
+
+def _law_regions(problem, res):
+    from pwactl.law.region_law import explicit_law
+
+    return sum(len(explicit_law(problem, ph).F) for ph in res.phases)
 
 
 if __name__ == "__main__":

@@ -374,6 +374,12 @@ def _axis_box(P: Polytope):
     return lo, hi
 
 
+def clear_box_cache():
+    """Forget the cached bounding boxes (call at the start of a unit of work whose LP count
+    must not depend on what ran before in the same process)."""
+    _BOX_CACHE.clear()
+
+
 def bounding_box(P: Polytope):
     """Tightest axis-aligned box ``(lo, hi)`` around ``P`` (entries ±inf where unbounded).
 

@@ -15,35 +15,42 @@ from __future__ import annotations
 
 import numpy as np
 
-from pwactl.geometry.chords import chord_limits
+from pwactl.geometry.chords import chord_limits_many
 from pwactl.geometry.tolerances import SAMPLE_MARGIN
 
 __all__ = ["sample_points", "has_uncovered_sample", "SAMPLES"]
 
 #: Points tried per pre-check.
 SAMPLES = 96
+#: Independent hit-and-run chains of :func:`sample_points`.
+CHAINS = 4
 
 
 def sample_points(A, b, centre, count=SAMPLES, seed=0):
-    """Points of ``{x : A x <= b}`` (bounded, ``centre`` interior): half near the boundary
-    on random rays from the centre, half from a hit-and-run walk."""
+    """Points of ``{x : A x <= b}`` (bounded, ``centre`` interior): the centre, about half
+    near the boundary on random rays from the centre, the rest from ``CHAINS`` independent
+    hit-and-run walks started at the centre (all vectorised over rays and chains)."""
     rng = np.random.default_rng(seed)
     n = A.shape[1]
-    pts = [centre]
-    x = centre.copy()
-    for k in range(count):
-        d = rng.standard_normal(n)
-        d /= np.linalg.norm(d)
-        if k % 2 == 0:
-            _, tmax = chord_limits(A, b, centre, d)
-            if np.isfinite(tmax):
-                pts.append(centre + rng.uniform(0.9, 1.0) * tmax * d)
-        else:
-            tmin, tmax = chord_limits(A, b, x, d)
-            if np.isfinite(tmin) and np.isfinite(tmax):
-                x = x + rng.uniform(tmin, tmax) * d
-                pts.append(x.copy())
-    return np.array(pts)
+    n_rays = (count + 1) // 2
+    D = rng.standard_normal((n_rays, n))
+    D /= np.linalg.norm(D, axis=1)[:, None]
+    _, tmax = chord_limits_many(A, b, np.broadcast_to(centre, D.shape), D)
+    ok = np.isfinite(tmax)
+    frac = rng.uniform(0.9, 1.0, n_rays)
+    pts = [centre[None, :], centre + (frac[ok] * tmax[ok])[:, None] * D[ok]]
+    walk = count - n_rays
+    chains = min(CHAINS, max(walk, 1))
+    X = np.repeat(centre[None, :], chains, axis=0)
+    for _ in range(-(-walk // chains)):
+        D = rng.standard_normal((chains, n))
+        D /= np.linalg.norm(D, axis=1)[:, None]
+        tmin, tmax = chord_limits_many(A, b, X, D)
+        ok = np.isfinite(tmin) & np.isfinite(tmax)
+        step = rng.uniform(np.where(ok, tmin, 0.0), np.where(ok, tmax, 0.0))
+        X = np.where(ok[:, None], X + step[:, None] * D, X)
+        pts.append(X[ok])
+    return np.vstack(pts)
 
 
 def has_uncovered_sample(A, b, centre, polys, seed=0, count=SAMPLES) -> bool:

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pwactl.geometry.lp import lp_counts
-from pwactl.geometry.operations import bounding_box, chebyshev_ball
+from pwactl.geometry.operations import bounding_box, chebyshev_ball, clear_box_cache
 from pwactl.geometry.polytope import Polytope
 from pwactl.geometry.projection import project
 from pwactl.geometry.tolerances import EMPTY_TOL, MIN_RADIUS
@@ -142,6 +142,7 @@ def run_preset_batch(payload):
     geom, tasks = payload
     out = []
     for task_id, slot, A, b, lo, hi in tasks:
+        clear_box_cache()  # LP counts of a task must not depend on the tasks before it
         before = _lps()
         res = preset_task(geom, slot, A, b, lo, hi)
         out.append((task_id, res, _lps() - before))
@@ -176,6 +177,7 @@ def run_cover_batch(tasks):
     """Run a batch of cover tasks ``(cand_id, A, b, old, earlier)``; returns ``(cand_id, status, lps)``."""
     out = []
     for cand_id, A, b, old, earlier in tasks:
+        clear_box_cache()  # LP counts of a task must not depend on the tasks before it
         before = _lps()
         status = cover_task(A, b, old, earlier, seed=cand_id)
         out.append((cand_id, status, _lps() - before))

@@ -1,0 +1,83 @@
+"""The bundled powertrain end to end, as a user runs it: synth -> verify -> simulate.
+
+Reference numbers are computed here independently of the synthesis: the minimum number of
+steps of chosen states comes from a mixed-integer program on the discrete PWA model
+(`pwactl.sim.openloop`, scipy's HiGHS MILP), and no state may sit in a layer below it.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+import pwactl
+from pwactl.cli import main
+from pwactl.sim.openloop import minimum_time_open_loop
+
+SPEC = Path(__file__).resolve().parent.parent / "specs" / "powertrain.toml"
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def result(tmp_path_factory):
+    out = tmp_path_factory.mktemp("pt") / "powertrain.h5"
+    res = CliRunner().invoke(main, ["synth", str(SPEC), "-o", str(out), "--workers", "2",
+                                    "--time-limit", "600"])
+    assert res.exit_code == 0, res.output
+    assert "hand-over to contact: holds" in res.output
+    return out
+
+
+def _first_layer(layers, x):
+    for j, L in enumerate(layers):
+        if any(p.polytope.contains_points(x[None, :])[0] for p in L):
+            return j
+    return None
+
+
+def test_stop_rules_reached_and_layers_respect_milp_minimum_time(result):
+    ctrl = pwactl.load(result)
+    pb = ctrl.problem
+    ap, co = ctrl.layers["approach"], ctrl.layers["contact"]
+    assert ap.stop_reason == "covers" and co.stop_reason == "covers"
+    assert ap.handover["holds"] is True
+    total = sum(len(law.F) for law in ctrl.laws.values())
+    assert total < 10_000  # the paper's tool: about 10 000 regions
+    # x0 lies in K_N(approach), in a layer no lower than its MILP minimum time
+    x0 = np.asarray(pb.simulation.x0, float)
+    j0 = _first_layer(ap.layers, x0)
+    assert j0 is not None
+    ol = minimum_time_open_loop(pb, x0, ["approach"], max_steps=j0)
+    assert ol.phases and ol.phases[0].steps <= j0
+    # corners of the approach target (omega_l = 30): in K_N(contact), never below the MILP
+    i = pb.parameters["i"]
+    alpha = pb.parameters["alpha"]
+    for th, wd, tm in [(alpha - 0.005, 0.0, -10.0), (alpha, 0.5, 10.0), (alpha - 0.005, 0.5, 10.0)]:
+        x = np.array([i * (30.0 + wd), 30.0, th, tm])
+        j = _first_layer(co.layers, x)
+        assert j is not None, x
+        ol = minimum_time_open_loop(pb, x, ["contact"], max_steps=j)
+        assert ol.phases and 1 <= ol.phases[0].steps <= j, (x, j)
+
+
+def test_verify_passes_and_simulate_reproduces_the_tip_in(result, tmp_path):
+    runner = CliRunner()
+    report = tmp_path / "verify.json"
+    res = runner.invoke(main, ["verify", str(result), "--workers", "2", "--quiet",
+                               "--json", str(report)])
+    assert res.exit_code == 0, res.output
+    checks = json.loads(report.read_text())
+    assert checks  # the report lists the checks
+    res = runner.invoke(main, ["simulate", str(result), "--json"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.output)
+    reached = out["metrics"]["target_times"]
+    # the paper: 0.17 s and 0.32 s; the open-loop optimum is the lower limit
+    assert 0.0 < reached["approach"] < reached["contact"] <= 0.45
+    labels = [e["to"] for e in out["events"] if e["kind"] == "controller"]
+    assert labels[-3:] == ["law:approach", "law:contact", "lq"]
