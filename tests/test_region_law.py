@@ -140,3 +140,21 @@ def test_piece_with_no_full_dimensional_region_is_skipped():
     assert 1 not in law.piece.tolist()
     with pytest.raises(KeyError):
         explicit_law(problem, PhaseLayers("nope", layers, (), "max_steps"))
+
+
+def test_law_on_two_worker_processes_equals_the_serial_law():
+    from pwactl.reach.executor import make_executor
+
+    problem = pwactl.load_spec(SPECS / "pwa_sincos.toml")
+    pl = multi_mode_layers(problem, "steer", 3)
+    serial = explicit_law(problem, pl)
+    ex = make_executor(2)
+    try:
+        par = explicit_law(problem, pl, executor=ex)
+    finally:
+        ex.close()
+    assert len(par) == len(serial) > 0
+    for name in ("F", "G", "layer", "mode", "piece", "successor"):
+        np.testing.assert_array_equal(getattr(par, name), getattr(serial, name), err_msg=name)
+    for attr in ("rows", "b", "offsets"):
+        np.testing.assert_array_equal(getattr(par.regions, attr), getattr(serial.regions, attr))

@@ -23,4 +23,4 @@ def command(ctx, run_dir, workers, scheduler):
     out = manifest.get("settings", {}).get("out")
     if not out:
         raise CheckpointError(f"{run_dir}: the manifest names no result file")
-    run_or_exit(ctx, lambda: finish_interruptible(result, out, run_dir))
+    run_or_exit(ctx, lambda: finish_interruptible(result, out, run_dir, workers, scheduler))

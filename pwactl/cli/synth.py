@@ -12,17 +12,31 @@ import click
 EXIT_INTERRUPTED = 75
 
 
-def finish(result, out, echo_table=True):
-    """Compute the explicit law of every phase, write ``out`` and print the diagnostics table."""
+def finish(result, out, echo_table=True, workers=None, scheduler=None):
+    """Compute the explicit law of every phase (on the run's workers), write ``out`` and
+    print the diagnostics table."""
+    import time
+
     from pwactl.law.region_law import explicit_law
     from pwactl.reach import format_table
+    from pwactl.reach.executor import make_executor
     from pwactl.store.writer import write_result
 
     laws = {}
-    for ph in result.phases:
-        click.echo(f"law of phase {ph.phase}: {ph.n_regions} pieces ...", err=True)
-        laws[ph.phase] = explicit_law(result.problem, ph)
-        click.echo(f"law of phase {ph.phase}: {len(laws[ph.phase])} regions", err=True)
+    executor = make_executor(workers, scheduler)
+    killed = False
+    try:
+        for ph in result.phases:
+            click.echo(f"law of phase {ph.phase}: {ph.n_regions} pieces ...", err=True)
+            t0 = time.monotonic()
+            laws[ph.phase] = explicit_law(result.problem, ph, executor=executor)
+            click.echo(f"law of phase {ph.phase}: {len(laws[ph.phase])} regions "
+                       f"({time.monotonic() - t0:.1f} s)", err=True)
+    except BaseException:
+        killed = True
+        raise
+    finally:
+        executor.close(kill=killed)
     write_result(out, result, laws)
     if echo_table:
         click.echo(format_table(result))
@@ -99,9 +113,9 @@ def command(ctx, spec, out, run_dir, max_steps, max_regions, time_limit, checkpo
         problem, max_steps=max_steps, max_regions=max_regions, time_limit=time_limit,
         workers=workers, scheduler=scheduler, run_dir=run_dir,
         checkpoint_every=checkpoint_every, progress=True, out=out))
-    run_or_exit(ctx, lambda: finish_interruptible(result, out, run_dir))
+    run_or_exit(ctx, lambda: finish_interruptible(result, out, run_dir, workers, scheduler))
 
 
-def finish_interruptible(result, out, run_dir):
+def finish_interruptible(result, out, run_dir, workers=None, scheduler=None):
     with interrupt_to_resume(run_dir):
-        finish(result, out)
+        finish(result, out, workers=workers, scheduler=scheduler)

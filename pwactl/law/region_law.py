@@ -128,7 +128,36 @@ def _law_to_units(sc: Scaling, K, k):
     return F, G
 
 
-def explicit_law(problem, phase_layers, solve=None) -> PiecewiseAffineLaw:
+def _piece_regions(problem, phase, sc, piece, succ, solve):
+    """The law regions of one piece: list of ``(Polytope in x, F, G)``."""
+    n, m = problem.n, problem.m
+    H, f, F, A, b, B, theta = scaled_one_step_mpqp(problem, phase, piece.mode, succ,
+                                                   piece.polytope, sc)
+    sol = solve(H, f, F, A, b, B, theta)
+    out = []
+    for cr in sol.regions:
+        # cr.polytope ⊆ theta ⊆ the scaled piece, minimal: used as is
+        if chebyshev_ball(cr.polytope)[1] <= MIN_RADIUS:
+            continue  # lower-dimensional or empty (scaled units): not a region of the law
+        Fr, Gr = _law_to_units(sc, np.asarray(cr.K, dtype=np.float64).reshape(m, n),
+                               np.asarray(cr.k, dtype=np.float64).reshape(m))
+        out.append((sc.unscale_set(cr.polytope), Fr, Gr))
+    return out
+
+
+def run_piece_batch(payload):
+    """Worker entry point: ``(problem, phase name, [(key, piece, successor polytope)])`` ->
+    ``[(key, regions)]`` with the default mp-QP solver (pure: same input, same output)."""
+    from pwactl.law.mpqp import solve_mpqp
+
+    problem, name, items = payload
+    phase = problem.phase(name)
+    sc = Scaling.from_problem(problem)
+    return [(key, _piece_regions(problem, phase, sc, piece, succ, solve_mpqp))
+            for key, piece, succ in items]
+
+
+def explicit_law(problem, phase_layers, solve=None, executor=None) -> PiecewiseAffineLaw:
     """The explicit law of one phase from its synthesized layers.
 
     Parameters
@@ -139,6 +168,10 @@ def explicit_law(problem, phase_layers, solve=None) -> PiecewiseAffineLaw:
         The mp-QP solver, ``solve(H, f, F, A, b, B, theta_set) -> MPQPSolution``;
         default :func:`pwactl.law.mpqp.solve_mpqp`.  It is handed the problem
         in scaled coordinates (:func:`scaled_one_step_mpqp`).
+    executor : optional
+        An executor of :mod:`pwactl.reach.executor` (local processes or dask): the
+        pieces' mp-QPs are solved there, in batches (default solver only).  The law
+        is the same array for array, whatever runs it.
 
     Returns
     -------
@@ -147,29 +180,33 @@ def explicit_law(problem, phase_layers, solve=None) -> PiecewiseAffineLaw:
         region's piece within its layer, ``successor`` the index of the
         target piece within the layer below.
     """
-    if solve is None:
-        from pwactl.law.mpqp import solve_mpqp as solve
     phase = problem.phase(phase_layers.phase)
     n, m = problem.n, problem.m
     sc = Scaling.from_problem(problem)
-    polys, Fs, Gs, meta = [], [], [], []
+    items = []
     for j in range(1, len(phase_layers.layers)):
         below = phase_layers.layers[j - 1]
         for p_idx, piece in enumerate(phase_layers.layers[j]):
-            succ = below[piece.successor].polytope
-            H, f, F, A, b, B, theta = scaled_one_step_mpqp(problem, phase, piece.mode, succ,
-                                                           piece.polytope, sc)
-            sol = solve(H, f, F, A, b, B, theta)
-            for cr in sol.regions:
-                # cr.polytope ⊆ theta ⊆ the scaled piece, minimal: used as is
-                if chebyshev_ball(cr.polytope)[1] <= MIN_RADIUS:
-                    continue  # lower-dimensional or empty (scaled units): not a region of the law
-                polys.append(sc.unscale_set(cr.polytope))
-                Fr, Gr = _law_to_units(sc, np.asarray(cr.K, dtype=np.float64).reshape(m, n),
-                                       np.asarray(cr.k, dtype=np.float64).reshape(m))
-                Fs.append(Fr)
-                Gs.append(Gr)
-                meta.append((piece.layer, piece.mode, p_idx, piece.successor))
+            items.append(((j, p_idx), piece, below[piece.successor].polytope))
+    per_piece = {}
+    if executor is not None and solve is None and getattr(executor, "workers", 1) > 1:
+        from pwactl.reach.executor import batches
+
+        payloads = [(problem, phase.name, b) for b in batches(items, executor.workers)]
+        for _, out in executor.map_unordered(run_piece_batch, payloads, lambda: False):
+            per_piece.update(dict(out))
+    else:
+        if solve is None:
+            from pwactl.law.mpqp import solve_mpqp as solve
+        for key, piece, succ in items:
+            per_piece[key] = _piece_regions(problem, phase, sc, piece, succ, solve)
+    polys, Fs, Gs, meta = [], [], [], []
+    for (j, p_idx), piece, _ in items:  # task order, not completion order
+        for P, Fr, Gr in per_piece[(j, p_idx)]:
+            polys.append(P)
+            Fs.append(Fr)
+            Gs.append(Gr)
+            meta.append((piece.layer, piece.mode, p_idx, piece.successor))
     meta = np.array(meta, dtype=np.int64).reshape(-1, 4)
     order = np.argsort(meta[:, 0], kind="stable")  # pieces are already by layer; keep it so
     return PiecewiseAffineLaw(
