@@ -5,7 +5,7 @@
   the scenario is in K_N, contact until it covers approach's target), under
   ``--time-limit`` seconds; per phase steps, pieces per layer, LPs, seconds, regions,
   the stop reason and the hand-over check.
-- 1 vs 2 workers on the first ``--ratio-steps`` steps of the powertrain.
+- 1 vs 2 workers on the whole powertrain run (synthesis + law).
 - the baseline of the same run: the powertrain with *exact* pieces (``sliver_ratio = 0``,
   the default row budget), synthesis + law; printed as ratios (regions, seconds) against the
   spec's settings (``--skip-exact`` to leave it out; it takes a few minutes).
@@ -45,7 +45,6 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--time-limit", type=float, default=600.0)
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--ratio-steps", type=int, default=8)
     ap.add_argument("--profile", default=None)
     ap.add_argument("--skip-full", action="store_true")
     ap.add_argument("--skip-exact", action="store_true")
@@ -60,9 +59,10 @@ def main():
     times = {}
     for w in (1, 2):
         t = time.perf_counter()
-        synthesize(pt, max_steps=args.ratio_steps, workers=w)
+        res_w = synthesize(pt, workers=w, time_limit=args.time_limit)
+        _law_regions(pt, res_w, workers=w)
         times[w] = time.perf_counter() - t
-    print(f"== powertrain {args.ratio_steps} steps: 1 worker {times[1]:.1f} s, 2 workers "
+    print(f"== powertrain synthesis + law: 1 worker {times[1]:.1f} s, 2 workers "
           f"{times[2]:.1f} s, speed-up {times[1] / times[2]:.2f}x")
 
     if not args.skip_full:
@@ -79,7 +79,7 @@ def main():
         _report(f"powertrain ({args.workers} workers, time limit {args.time_limit:.0f} s)", res,
                 secs)
         t = time.perf_counter()
-        regions = _law_regions(pt, res)
+        regions = _law_regions(pt, res, workers=args.workers)
         secs_law = time.perf_counter() - t
         print(f"  law: {regions} regions in {secs_law:.1f} s; total {secs + secs_law:.1f} s")
         if not args.skip_exact:
@@ -87,7 +87,7 @@ def main():
                 dataclasses.replace(ph, synthesis=SynthesisOptions()) for ph in pt.phases))
             t = time.perf_counter()
             res_x = synthesize(exact, workers=args.workers, time_limit=args.time_limit)
-            regions_x = _law_regions(exact, res_x)
+            regions_x = _law_regions(exact, res_x, workers=args.workers)
             secs_x = time.perf_counter() - t
             _report("baseline: exact pieces (sliver_ratio = 0, default rows)", res_x, secs_x)
             print(f"  law: {regions_x} regions; total {secs_x:.1f} s")
@@ -96,10 +96,15 @@ def main():
                   f"{secs_x:.1f} s ({secs_x / (secs + secs_law):.1f}x faster)")
 
 
-def _law_regions(problem, res):
+def _law_regions(problem, res, workers=1):
     from pwactl.law.region_law import explicit_law
+    from pwactl.reach.executor import make_executor
 
-    return sum(len(explicit_law(problem, ph).F) for ph in res.phases)
+    ex = make_executor(workers)
+    try:
+        return sum(len(explicit_law(problem, ph, executor=ex).F) for ph in res.phases)
+    finally:
+        ex.close()
 
 
 if __name__ == "__main__":
