@@ -246,11 +246,11 @@ def test_solver_failure_is_reported_as_the_checks_failure(deadbeat, monkeypatch)
     real = decrease.image_margin
     calls = []
 
-    def flaky(P, M, t, Q, box=None):  # the first region's LP fails (regions run in order)
+    def flaky(P, M, t, Q, *box):  # the first region's LP fails (regions run in order)
         calls.append(1)
         if len(calls) == 1:
             raise SolverError("HiGHS status 15: Unknown")
-        return real(P, M, t, Q, box)
+        return real(P, M, t, Q, *box)
 
     prob, laws, layers = deadbeat
     monkeypatch.setattr(decrease, "image_margin", flaky)
@@ -260,3 +260,70 @@ def test_solver_failure_is_reported_as_the_checks_failure(deadbeat, monkeypatch)
     assert len(f) == 1 and f[0].region == 0
     assert "solver failure in check 'decrease'" in f[0].message and "region 0" in f[0].message
     assert rep.check("decrease").notes["solver_errors"] == 1
+
+
+def test_coverage_fast_path_on_own_regions(deadbeat):
+    # each layer piece is split into its own two regions: the facet test proves every piece
+    prob, laws, layers = deadbeat
+    rep = verify_objects(prob, laws, layers, checks=["coverage"])
+    cov = rep.check("coverage")
+    assert rep.passed and cov.notes.get("facet_test") == 3 and "full_test" not in cov.notes
+
+
+def test_coverage_full_test_when_own_regions_do_not_partition(deadbeat):
+    # relabel one region as belonging to another piece of its layer: the piece's own regions
+    # no longer cover it (no facet shortcut); layer 2 then passes through the covered layer-1
+    # piece (transitive stage), layer 1 (no lower pieces) needs the full test over all regions
+    prob, laws, layers = deadbeat
+    law = laws["regulate"]
+    for r, stage in ((2, "via_lower_pieces"), (0, "full_test")):
+        piece = law.piece.copy()
+        piece[r] = 1
+        rep = verify_objects(prob, {"regulate": replace(law, piece=piece)}, layers,
+                             checks=["coverage"])
+        cov = rep.check("coverage")
+        assert rep.passed, rep.table()
+        assert cov.notes.get("facet_test") == 2 and cov.notes.get(stage) == 1, cov.notes
+
+
+def test_coverage_damaged_piece_fails_through_full_test(deadbeat):
+    # delete a layer-1 region: the shortcut does not apply there, the full test finds the hole
+    prob, laws, layers = deadbeat
+    law = laws["regulate"]
+    keep = [r for r in range(len(law)) if r != 1]
+    damaged = _law("regulate", [law.regions[r] for r in keep], law.layer[keep])
+    rep = verify_objects(prob, {"regulate": damaged}, layers, checks=["coverage"])
+    cov = rep.check("coverage")
+    assert _failed(rep) == {"coverage"} and cov.notes.get("facet_test") == 2
+    f = cov.failures[0]
+    assert f.what == "piece" and f.other == 1
+    w = np.array(f.witness)  # independent: the witness is in the piece and outside every set
+    assert layers["regulate"].layers[1][0].polytope.contains_point(w)
+    assert not prob.phases[0].target.contains_point(w, 0.0)
+    assert not any(damaged.regions[r].contains_point(w, 0.0) for r in range(len(damaged))
+                   if damaged.layer[r] <= 1)
+
+
+def test_decrease_union_test_when_successor_names_no_piece(deadbeat):
+    # a successor index naming no piece: no shortcut, the (box-filtered) union test decides
+    prob, laws, layers = deadbeat
+    law = laws["regulate"]
+    succ = law.successor.copy()
+    succ[law.layer >= 2] = 7
+    rep = verify_objects(prob, {"regulate": replace(law, successor=succ)}, layers,
+                         checks=["decrease"])
+    assert rep.passed, rep.table()
+    notes = rep.check("decrease").notes
+    assert "via_successor" not in notes and notes.get("via_lower_pieces") == 4  # layers 2, 3
+    G = law.G.copy()
+    G[4] += 0.5  # a layer-3 region pushed out of every lower region: confirmed failure
+    rep = verify_objects(prob, {"regulate": replace(law, successor=succ, G=G)}, layers,
+                         checks=["decrease"])
+    fails = rep.check("decrease").failures
+    assert [f.region for f in fails] == [4]
+    x = np.array(fails[0].witness)  # independent: the successor state is outside every set
+    md = prob.modes[0]
+    xp = md.A @ x + md.B @ (K @ x + G[4])
+    assert law.regions[4].contains_point(x, 1e-6)
+    assert not prob.phases[0].target.contains_point(xp, 0.0)
+    assert not any(law.regions[q].contains_point(xp, 0.0) for q in range(4))

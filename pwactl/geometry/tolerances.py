@@ -142,10 +142,9 @@ VERIFY_TOL = 1e-7
 #: row's hyperplane) when ``|a d| <= RAY_PARALLEL_TOL``; used by :func:`chord_limits`.
 RAY_PARALLEL_TOL = 1e-14
 
-# --- appended by the on-line controller engineer (pwactl/law/point_location.py) ----------
-#: Relative rounding guard of the LP-free cell classification in point location: a row is
-#: taken to hold on (or to exclude) a tree cell only with the slack
-#: ``LOCATE_ROUNDING * (1 + |b| + |a|'|x|max)`` to spare, and cells are widened by
-#: ``LOCATE_ROUNDING`` (unit-cube units), so floating-point rounding of a state's cell or of a
-#: row test can never change the first-hit answer.
-LOCATE_ROUNDING = 1e-10
+# --- appended by the verification engineer, round 3 (pwactl/verify/facet_cover.py) ------
+#: ``pwactl verify`` facet covering test: a constraint row ``c`` counts as parallel to a
+#: facet's hyperplane ``H`` when the part of ``c`` along ``H`` has norm below this (unit rows);
+#: its ``y`` part is then round-off and is not normalised — the row is bounded over the facet's
+#: extent instead (:func:`pwactl.verify.facet_cover.hyperplane_section`).
+SECTION_PARALLEL_TOL = 1e-6

@@ -18,7 +18,8 @@ import numpy as np
 from pwactl.errors import ResultFileError
 from pwactl.geometry.polytope import Polytope, PolytopeStack
 from pwactl.law.table import PiecewiseAffineLaw
-from pwactl.model import Cost, CoverSet, Mode, Phase, Problem, Simulation, StopRules
+from pwactl.model import (Cost, CoverSet, Mode, Phase, Problem, Simulation, StopRules,
+                          SynthesisOptions)
 from pwactl.store.schema import (FORMAT_MARKER, SCHEMA_VERSION, STEP_FIELDS,
                                  decode_str, decode_str_array, major_of)
 
@@ -146,9 +147,15 @@ def _read_phase_def(pg):
     cg = pg["cost"]
     cost = Cost(*(_arr(cg, k) for k in ("Q", "R", "P", "x_ref", "u_ref")))
     hands = _opt_attr(pg, "hands_over_to", str)
+    synthesis = SynthesisOptions()  # files without the group: the defaults
+    if "synthesis" in pg:
+        yg = pg["synthesis"]
+        synthesis = SynthesisOptions(float(yg.attrs["sliver_ratio"]),
+                                     _opt_attr(yg, "max_rows", int), float(yg.attrs["margin"]))
     return Phase(name=decode_str(pg.attrs["name"]), modes=decode_str_array(pg["modes"][()]),
                  constraints=_poly(pg, "constraints"), X=_poly(pg, "X"), U=_poly(pg, "U"),
-                 target=_poly(pg, "target"), cost=cost, stop=stop, hands_over_to=hands)
+                 target=_poly(pg, "target"), cost=cost, stop=stop, hands_over_to=hands,
+                 synthesis=synthesis)
 
 
 def _read_simulation(sg):

@@ -122,6 +122,10 @@ def _write_phase_def(pg, ph):
     cg = pg.create_group("cost")
     for key in ("Q", "R", "P", "x_ref", "u_ref"):
         _put(cg, key, getattr(ph.cost, key), "<f8")
+    yg = pg.create_group("synthesis")  # how the layers were computed (the law depends on it)
+    yg.attrs["sliver_ratio"] = np.float64(ph.synthesis.sliver_ratio)
+    _set_opt_attr(yg, "max_rows", ph.synthesis.max_rows, "int")
+    yg.attrs["margin"] = np.float64(ph.synthesis.margin)
     sg = pg.create_group("stop")
     st = ph.stop
     _set_opt_attr(sg, "max_steps", st.max_steps, "int")

@@ -9,6 +9,14 @@ claimed K_N), ``overlaps`` (layer order keeps minimum time), ``handover``
 (X_set,this ⊆ K_N,next), ``volume`` (reported volume re-estimated).
 Sampled cross-checks (``samples > 0``): ``closed_loop`` and ``qp``.
 
+Speed without samples: per-row LPs are taken in the order of a certified
+outer box's slack and stop once the rest provably hold
+(:func:`pwactl.verify.exact.max_over`); decrease goes through the stored
+successor piece, whose cover by lower layers is the coverage check's claim
+(:mod:`pwactl.verify.decrease`); coverage first tries the facet test on the
+piece's own regions (:mod:`pwactl.verify.facet_cover`) and runs the full
+covering test only where that does not pass.
+
 Exactness: margins are distances (unit-normalised rows, scaled coordinates) and
 a failure is reported only when an exact HiGHS LP confirms it at a witness
 checked by direct evaluation; see :mod:`pwactl.verify.exact` for the

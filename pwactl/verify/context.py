@@ -15,7 +15,7 @@ from pwactl.geometry.lp import OPTIMAL, UNBOUNDED, solve_lp
 from pwactl.geometry.polytope import Polytope
 from pwactl.geometry.tolerances import LOCATE_BOX_MARGIN
 
-__all__ = ["PhaseData", "VerifyContext", "support", "bbox", "union_tools"]
+__all__ = ["PhaseData", "VerifyContext", "support", "bbox", "certified_bbox", "union_tools"]
 
 
 def union_tools():
@@ -48,6 +48,51 @@ def bbox(P: Polytope):
     return lo, hi
 
 
+def certified_bbox(P: Polytope):
+    """Axis box of ``P`` by 2n fast LPs, plus an outer box certified by weak duality.
+
+    Returns
+    -------
+    lo, hi : numpy.ndarray
+        The fast LPs' optima (±inf where unbounded).
+    olo, ohi : numpy.ndarray
+        ``olo <= lo``, ``ohi >= hi``: each bound is the dual bound of its LP
+        (:func:`pwactl.verify.exact._dual_bound`, the certificate verify's exact
+        checks accept for a passing row), so ``P ⊆ [olo, ohi]`` whatever the
+        fast LP's round-off; ±inf where no certificate is available.
+    """
+    from .exact import _dual_bound
+
+    n = P.dim
+    lo, hi = np.empty(n), np.empty(n)
+    olo, ohi = np.full(n, -np.inf), np.full(n, np.inf)
+    results = []
+    for j in range(n):
+        for sign in (1.0, -1.0):
+            e = np.zeros(n)
+            e[j] = sign
+            res = solve_lp(-e, P.A, P.b)
+            results.append((j, sign, e, res))
+            if res.status == OPTIMAL:
+                v = -res.fun
+            else:
+                v = np.inf if res.status == UNBOUNDED else -np.inf
+            if sign > 0:
+                hi[j] = v
+            else:
+                lo[j] = -v
+    if np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)):
+        for j, sign, e, res in results:
+            if res.status != OPTIMAL:
+                continue
+            ub = _dual_bound(P, e, res, (lo, hi))
+            if sign > 0:
+                ohi[j] = max(ub, hi[j])
+            else:
+                olo[j] = min(-ub, lo[j])
+    return lo, hi, olo, ohi
+
+
 @dataclass
 class PhaseData:
     """One phase of the result as the checks see it.
@@ -78,6 +123,10 @@ class PhaseData:
     hi: np.ndarray = None
     samples: np.ndarray = None
     sample_region: np.ndarray = None
+    olo: np.ndarray = None
+    ohi: np.ndarray = None
+    _own: dict = field(default=None, repr=False)
+    _piece_boxes: dict = field(default=None, repr=False)
 
     def pieces(self, layer):
         """The stored layer pieces of ``layer`` (empty when unknown)."""
@@ -95,9 +144,41 @@ class PhaseData:
             return pcs[s].polytope
         return None
 
+    def outer(self, r):
+        """Certified outer box ``(olo, ohi)`` of region ``r`` (see :func:`certified_bbox`)."""
+        return None if self.olo is None else (self.olo[r], self.ohi[r])
+
     def box(self, r):
         """Bounding box ``(lo, hi)`` of region ``r`` (None before :meth:`VerifyContext.compute_boxes`)."""
         return None if self.lo is None else (self.lo[r], self.hi[r])
+
+    def own_regions(self, layer, piece):
+        """Indices of the law regions computed for stored piece ``piece`` of ``layer``."""
+        if self._own is None:
+            own = {}
+            for r, key in enumerate(zip(np.asarray(self.law.layer).tolist(),
+                                        np.asarray(self.law.piece).tolist())):
+                own.setdefault(key, []).append(r)
+            self._own = {key: np.asarray(v, dtype=np.int64) for key, v in own.items()}
+        return self._own.get((int(layer), int(piece)), np.zeros(0, dtype=np.int64))
+
+    def lower_pieces(self, layer, lo, hi):
+        """``(j, k)`` of the stored pieces of layers ``1 .. layer-1`` whose box meets
+        ``[lo, hi]`` (piece boxes by fast LPs, computed once per process, widened by
+        ``LOCATE_BOX_MARGIN``: they only pick candidates)."""
+        if self._piece_boxes is None:
+            self._piece_boxes = {}
+        out = []
+        w = LOCATE_BOX_MARGIN
+        for j in range(1, min(layer, len(self.layers.layers) if self.layers else 0)):
+            if j not in self._piece_boxes:
+                bx = [bbox(pc.polytope) for pc in self.layers.layers[j]]
+                self._piece_boxes[j] = (np.array([b[0] for b in bx]).reshape(len(bx), -1),
+                                        np.array([b[1] for b in bx]).reshape(len(bx), -1))
+            plo, phi = self._piece_boxes[j]
+            ok = np.all((plo <= hi + w) & (phi >= lo - w), axis=1)
+            out.extend((j, int(k)) for k in np.flatnonzero(ok))
+        return out
 
     def lower(self, layer):
         """Indices of law regions with layer strictly below ``layer``."""
@@ -176,11 +257,12 @@ class VerifyContext:
         return [p.name for p in self.problem.phases if p.name in self.phases]
 
     def compute_boxes(self, progress=None):
-        """Bounding boxes of every region (2n LPs each)."""
+        """Bounding boxes of every region (2n LPs each) and their certified outer boxes."""
         for pd in self.phases.values():
             R, n = len(pd.polys), self.problem.n
             pd.lo, pd.hi = np.empty((R, n)), np.empty((R, n))
+            pd.olo, pd.ohi = np.empty((R, n)), np.empty((R, n))
             for r, P in enumerate(pd.polys):
-                pd.lo[r], pd.hi[r] = bbox(P)
+                pd.lo[r], pd.hi[r], pd.olo[r], pd.ohi[r] = certified_bbox(P)
                 if progress is not None:
                     progress(1)

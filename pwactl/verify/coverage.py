@@ -3,7 +3,23 @@ layer order, and the hand-over between phases.
 
 - coverage: every stored layer piece of layer j >= 1 lies in the union of the
   law's regions of layers <= j and the target (no holes, minimum time kept);
-  every layer-0 piece lies in the target.
+  every layer-0 piece lies in the target.  Fast path: the law's own regions of
+  the piece (``layer == j``, ``piece == k``: the critical regions of its
+  mp-QP, which partition it) are tried first with the facet test of
+  :mod:`pwactl.verify.facet_cover` (a sound sufficient condition, one
+  containment test per facet instead of a covering recursion); when it does
+  not pass (the piece is not partitioned by its own regions alone, e.g. where
+  lower layers cover parts of it), the piece is tested against its own
+  regions, the target and the stored pieces of layers 1 .. j-1 that overlap
+  it (few, large sets instead of hundreds of regions).  That pass is
+  transitive, like decrease's successor shortcut: each of those lower pieces
+  is itself covered by regions of its layer or below — this very check, by
+  induction on the layer (layer-0 pieces: inside the target) — so a pass of
+  every piece proves the claim, and a hole in a lower piece is reported at
+  that piece.  Only when that does not pass either does the full covering
+  test against every region of layers <= j whose box meets the piece and the
+  target decide, and only it reports (confirmed) holes.  Notes count
+  ``facet_test``, ``via_lower_pieces`` and ``full_test`` passes.
 - overlaps: region pairs whose intersection has interior.  Same layer:
   reported (allowed).  A region placed before a region of a lower layer that
   it overlaps: failure — a first-hit search in the stored order would apply
@@ -23,9 +39,11 @@ from __future__ import annotations
 import numpy as np
 
 from pwactl.geometry.operations import chebyshev_ball, contains, intersect
-from pwactl.geometry.tolerances import MIN_RADIUS
+from pwactl.geometry.setdiff import covers, overlap_radius
+from pwactl.geometry.tolerances import LOCATE_BOX_MARGIN, MIN_RADIUS
 
 from .exact import confirmed_hole, exact_chebyshev, inside_depth, max_over, outside_depth
+from .facet_cover import facets_cover
 from .report import Failure
 
 __all__ = ["coverage_items", "coverage_evaluate", "overlaps_items", "overlaps_evaluate",
@@ -58,12 +76,22 @@ def coverage_evaluate(ctx, phase, item):
             return mg.value, Failure(k, f"target piece leaves the target by {-mg.value:.3e}",
                                      _wit(mg.point), what="piece"), notes
         return mg.value, None, notes
+    own = pd.own_regions(j, k)
+    if own.size:
+        w = LOCATE_BOX_MARGIN  # boxes from fast LPs: widened (they only pick facet neighbours)
+        if facets_cover(piece, [pd.polys[i] for i in own], (pd.lo[own] - w, pd.hi[own] + w)):
+            return 0.0, None, {"unconfirmed": 0, "facet_test": 1}
     lo, hi = _box(piece)
+    if j > 1:
+        low = [pd.layers.layers[jj][kk].polytope for jj, kk in pd.lower_pieces(j, lo, hi)]
+        low = [Q for Q in low if overlap_radius(piece, Q) > MIN_RADIUS]
+        if low and covers(piece, low + [pd.polys[i] for i in own] + [target]):
+            return 0.0, None, {"unconfirmed": 0, "via_lower_pieces": 1}
     near = pd.boxes_overlapping(lo, hi, np.flatnonzero(np.asarray(pd.law.layer) <= j))
     cands = [target] + [pd.polys[i] for i in near]
     w, depth, unc = _hole(piece, cands)
     if w is None:
-        return 0.0, None, {"unconfirmed": unc}
+        return 0.0, None, {"unconfirmed": unc, "full_test": 1}
     return -depth, Failure(k, f"layer-{j} piece not covered by the law's regions of layers <= {j}"
                            f" and the target (hole; witness outside each by >= {depth:.3e})",
                            _wit(w), what="piece", other=j), {"unconfirmed": unc}

@@ -12,6 +12,22 @@ state units of ``x``), and it lies in a union ``∪ Q_i`` iff
 :func:`pwactl.geometry.covers`.  The cheap single-set test against the stored
 successor piece is tried first; only when it fails is the union tested.
 
+Why the successor shortcut is enough (transitivity).  The law of region ``R``
+(layer ``j``, ``successor = s``) steers into the stored layer piece
+``S = pieces[j-1][s]``.  If ``M R + t ⊆ S`` (checked exactly, one LP per row
+of ``S``) and ``S ⊆ target ∪ {regions of layers <= j-1}`` — which is exactly
+what the ``coverage`` check establishes once per piece (and reports, with a
+confirmed hole, when it fails) — then ``M R + t`` lies in the union of the
+strictly lower layers and the target.  So a ``decrease`` pass through the
+shortcut is conditional on ``coverage`` passing for that piece: the two
+checks together prove the one-step decrease; a damaged piece cover is
+reported by ``coverage`` (not twice).  The count of regions decided this way
+is the note ``via_successor``.  When the image leaves ``S`` (or no successor
+is stored), the same argument is tried with the union of all stored pieces of
+layers ``1 .. j-1`` and the target (note ``via_lower_pieces``); only then does
+the full union test over the lower-layer regions whose box meets the image's
+box decide, and only it reports decrease failures.
+
 A failure is reported only when confirmed (:mod:`pwactl.verify.exact`): for
 a single set, by an exact HiGHS LP and its maximiser evaluated; for the union,
 at a witness ``x`` inside ``R`` (within ``VERIFY_TOL``) whose successor
@@ -24,6 +40,7 @@ from __future__ import annotations
 import numpy as np
 
 from pwactl.geometry.operations import intersect, preimage
+from pwactl.geometry.setdiff import covers
 
 from .exact import confirmed_hole, max_over, outside_depth
 from .report import Failure
@@ -36,9 +53,10 @@ def decrease_items(ctx, phase):
     return list(range(len(ctx.phases[phase].polys)))
 
 
-def image_margin(P, M, t, Q, box=None):
-    """:class:`~pwactl.verify.exact.Margin` of ``M x + t ∈ Q`` over ``x ∈ P``."""
-    return max_over(P, Q.A @ M, Q.b - Q.A @ t, box=box)
+def image_margin(P, M, t, Q, box=None, outer=None):
+    """:class:`~pwactl.verify.exact.Margin` of ``M x + t ∈ Q`` over ``x ∈ P``
+    (``outer``: a certified box of ``P``, see :func:`~pwactl.verify.exact.max_over`)."""
+    return max_over(P, Q.A @ M, Q.b - Q.A @ t, box=box, outer=outer)
 
 
 def decrease_evaluate(ctx, phase, r):
@@ -54,7 +72,7 @@ def decrease_evaluate(ctx, phase, r):
     P = pd.polys[r]
     target = pd.phase.target
     if j == 1:
-        mg = image_margin(P, M, t, target, pd.box(r))
+        mg = image_margin(P, M, t, target, pd.box(r), pd.outer(r))
         notes = {"unconfirmed": mg.unconfirmed}
         if mg.failed:
             return mg.value, Failure(r, f"image leaves the target by {-mg.value:.3e}",
@@ -63,12 +81,24 @@ def decrease_evaluate(ctx, phase, r):
     succ = pd.successor_set(r)
     unconfirmed = 0
     if succ is not None:
-        mg = image_margin(P, M, t, succ, pd.box(r))
+        mg = image_margin(P, M, t, succ, pd.box(r), pd.outer(r))
         unconfirmed += mg.unconfirmed
         if not mg.failed:
-            return mg.value, None, {"unconfirmed": unconfirmed}
-    # the union of lower layers (and the target): cover R by the preimages
-    cands = [target] + [pd.polys[k] for k in pd.lower(j)]
+            return mg.value, None, {"unconfirmed": unconfirmed, "via_successor": 1}
+    # transitive stage: the image in the union of the stored pieces of layers 1 .. j-1 and the
+    # target (few, large sets; each piece is covered by regions of its layer or below: the
+    # coverage check) -- only a pass is taken from here
+    ilo, ihi = _image_box(pd, r)
+    if ilo is not None:
+        low = [pd.layers.layers[jj][kk].polytope for jj, kk in pd.lower_pieces(j, ilo, ihi)]
+        if low:
+            pre = [intersect(P, preimage(Q, M, t)) for Q in [target] + low]
+            if covers(P, pre):
+                return 0.0, None, {"unconfirmed": unconfirmed, "via_lower_pieces": 1}
+    # the union of lower layers (and the target): cover R by the preimages of the regions
+    # whose box meets the image's box (interval image of R's certified box); the others
+    # cannot meet the image, so leaving them out changes neither the answer nor a witness
+    cands = [target] + [pd.polys[k] for k in _near_image(pd, r, j)]
     pre = [intersect(P, preimage(Q, M, t)) for Q in cands]
     w, depth, unc = confirmed_hole(P, pre, lambda x: outside_depth(M @ x + t, cands))
     notes = {"unconfirmed": unconfirmed + unc}
@@ -78,6 +108,25 @@ def decrease_evaluate(ctx, phase, r):
            f"each by >= {depth:.3e})"
            + ("" if succ is not None else " (stored successor index names no piece)"))
     return -depth, Failure(r, msg, _wit(w), other=int(pd.law.successor[r])), notes
+
+
+def _image_box(pd, r):
+    """Box of ``M R + t`` (interval image of R's certified box), or (None, None)."""
+    box = pd.outer(r)
+    if box is None or not (np.all(np.isfinite(box[0])) and np.all(np.isfinite(box[1]))):
+        return None, None
+    c, h = 0.5 * (box[0] + box[1]), 0.5 * (box[1] - box[0])
+    centre = pd.M[r] @ c + pd.t[r]
+    half = np.abs(pd.M[r]) @ h
+    return centre - half, centre + half
+
+
+def _near_image(pd, r, j):
+    """Regions of layers < ``j`` whose (widened) box meets the box of ``M R + t``."""
+    lo, hi = _image_box(pd, r)
+    if lo is None:
+        return pd.lower(j)
+    return pd.boxes_overlapping(lo, hi, pd.lower(j))
 
 
 def _wit(x):

@@ -37,7 +37,7 @@ from pwactl.geometry.lp import INFEASIBLE, OPTIMAL, UNBOUNDED, solve_lp
 from pwactl.geometry.polytope import Polytope
 from pwactl.geometry.tolerances import BIG, VERIFY_TOL, ZERO_ROW_TOL
 
-__all__ = ["Margin", "unit_rows", "max_over", "exact_chebyshev", "pull_inside",
+__all__ = ["Margin", "unit_rows", "max_over", "box_slack", "exact_chebyshev", "pull_inside",
            "inside_depth", "outside_depth", "VERIFY_TOL"]
 
 
@@ -158,7 +158,19 @@ def _fast_max(P, c):
     return res
 
 
-def max_over(P: Polytope, C, d, box=None, tol=VERIFY_TOL):
+def box_slack(C, d, outer):
+    """``d - max_{x in box} C x`` per row: lower bounds of the slacks over any set
+    inside the box ``outer = (lo, hi)`` (``-inf`` where the box is unbounded)."""
+    lo, hi = outer
+    Cp, Cm = np.maximum(C, 0.0), np.minimum(C, 0.0)
+    with np.errstate(invalid="ignore"):
+        up = Cp @ np.where(np.isfinite(hi), hi, 0.0) + Cm @ np.where(np.isfinite(lo), lo, 0.0)
+    unb = ((Cp > 0) & ~np.isfinite(hi)[None, :]).any(axis=1) | \
+        ((Cm < 0) & ~np.isfinite(lo)[None, :]).any(axis=1)
+    return np.where(unb, -np.inf, d - up)
+
+
+def max_over(P: Polytope, C, d, box=None, tol=VERIFY_TOL, outer=None):
     """Worst slack of ``C x <= d`` (rows normalised here) over ``P``, failures confirmed exactly.
 
     Parameters
@@ -172,6 +184,13 @@ def max_over(P: Polytope, C, d, box=None, tol=VERIFY_TOL):
         without it every row whose fast margin is not certified goes to HiGHS.
     tol : float
         ``VERIFY_TOL`` (see the module docstring).
+    outer : (lo, hi) or None
+        A box *certified* to contain ``P`` (:func:`pwactl.verify.context.certified_bbox`).
+        Rows are then taken in the order of their box slack (:func:`box_slack`, a
+        lower bound of the true slack) and the loop stops at the first row whose
+        box slack is ``>= -tol`` and ``>=`` the worst margin found so far: every
+        remaining row provably holds and cannot lower the margin, so the result
+        is the one of the full loop, with far fewer LPs.
 
     Returns
     -------
@@ -186,7 +205,13 @@ def max_over(P: Polytope, C, d, box=None, tol=VERIFY_TOL):
             return Margin(-np.inf, int(np.flatnonzero(np.any(C, axis=1))[0]), None, True)
     cent = None
     confirmed = []
-    for k in range(C.shape[0]):
+    order, sbox = range(C.shape[0]), None
+    if outer is not None:
+        sbox = box_slack(C, d, outer)
+        order = np.argsort(sbox, kind="stable")
+    for k in order:
+        if sbox is not None and sbox[k] >= -tol and sbox[k] >= out.value:
+            break  # this row and all later ones hold and cannot lower the margin
         c = C[k]
         if not np.any(c):
             slack, x = d[k], None

@@ -65,7 +65,7 @@ def containment_evaluate(ctx, phase, r):
     P = pd.polys[r]
     worst, fail, unconfirmed = np.inf, None, 0
     for label, S in ((f"domain of mode {md.name}", md.domain), ("state constraints X", pd.phase.X)):
-        mg = max_over(P, S.A, S.b, box=pd.box(r))
+        mg = max_over(P, S.A, S.b, box=pd.box(r), outer=pd.outer(r))
         unconfirmed += mg.unconfirmed
         if mg.failed and (fail is None or mg.value < worst):
             fail = Failure(r, f"leaves the {label} (row {mg.row}) by {-mg.value:.3e}",
@@ -99,7 +99,7 @@ def inputs_evaluate(ctx, phase, r):
     C, d = _input_rows(ctx, phase, r)
     if C.shape[0] == 0:
         return np.inf, None
-    mg = max_over(pd.polys[r], C, d, box=pd.box(r))
+    mg = max_over(pd.polys[r], C, d, box=pd.box(r), outer=pd.outer(r))
     notes = {"unconfirmed": mg.unconfirmed}
     if mg.failed:
         x = mg.point

@@ -151,7 +151,9 @@ def _run_check(ctx, name, phase, pool, workers, progress):
                 outs.append(_evaluate_one(ctx, name, phase, it))
                 progress.update(1)
         else:
-            size = max(1, min(64, len(items) // (4 * workers)))
+            # small chunks: item costs vary a lot (a piece needing the full covering test
+            # costs 100x a facet-tested one), so keep the workers balanced to the end
+            size = max(1, min(64, len(items) // (16 * workers)))
             futs = [pool.submit(_run_chunk, name, phase, ch) for ch in _chunks(items, size)]
             outs = []
             for f, ch in zip(futs, _chunks(items, size)):

@@ -153,10 +153,16 @@ def _qp_solve(ctx, phase, r, x):
     cost = ph.cost
     n = prob.n
     S = _raw_successor(ctx, phase, r)
+    Sb = S.b
+    if ph.synthesis.margin > 0.0:  # the law steers this deep (scaled distance), so does the QP
+        from pwactl.scaling import Scaling
+
+        sx = Scaling.from_problem(prob).sx
+        Sb = S.b - ph.synthesis.margin * np.linalg.norm(S.A * sx[None, :], axis=1)
     u = cp.Variable(prob.m)
     xp = md.A @ x + md.B @ u + md.f
     C = ph.constraints
-    cons = [S.A @ xp <= S.b, C.A[:, n:] @ u <= C.b - C.A[:, :n] @ x]
+    cons = [S.A @ xp <= Sb, C.A[:, n:] @ u <= C.b - C.A[:, :n] @ x]
     if ph.U.n_rows:
         cons.append(ph.U.A @ u <= ph.U.b)
     P = 0.5 * (cost.P + cost.P.T)
