@@ -127,14 +127,6 @@ class SynthesisOptions:
     max_rows: int | None = None
     margin: float = 0.0
 
-    def shrink(self, A, b):
-        """``b`` of ``{z : A z <= b}`` (scaled coordinates) moved in by ``margin``."""
-        if self.margin <= 0.0:
-            return b
-        import numpy as np
-
-        return b - self.margin * np.linalg.norm(A, axis=1)
-
 
 @dataclass(frozen=True, eq=False)
 class Phase:

@@ -84,6 +84,7 @@ def assert_problem_equal(p, q):
     assert [ph.name for ph in p.phases] == [ph.name for ph in q.phases]
     for a, b in zip(p.phases, q.phases):
         assert a.modes == b.modes and a.hands_over_to == b.hands_over_to
+        assert a.synthesis == b.synthesis
         for key in ("constraints", "X", "U", "target"):
             assert_polytope_equal(getattr(a, key), getattr(b, key))
         for key in ("Q", "R", "P", "x_ref", "u_ref"):
@@ -189,6 +190,8 @@ def test_powertrain_problem_round_trip(tmp_path):
     back = read_result(path)
     assert_problem_equal(problem, back.problem)
     assert back.laws == {} and back.checks is None
+    assert back.problem.phase("contact").synthesis.margin == 5e-6  # not the default
+    assert back.problem.phase("contact").synthesis.max_rows == 24
 
 
 def test_handover_round_trip(tmp_path):

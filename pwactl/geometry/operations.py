@@ -374,6 +374,17 @@ def _axis_box(P: Polytope):
     return lo, hi
 
 
+def inset_rhs(A, b, distance, scale=None):
+    """Right-hand sides of ``{x : A x <= b}`` moved in by ``distance``: every facet shifted
+    inwards by that Euclidean distance, measured in the coordinates ``z`` with
+    ``x = c + scale * z`` (``scale`` None: in ``x`` itself)."""
+    A = np.asarray(A, dtype=np.float64)
+    if distance <= 0.0:
+        return np.asarray(b, dtype=np.float64)
+    rows = A if scale is None else A * np.asarray(scale, dtype=np.float64)[None, :]
+    return np.asarray(b, dtype=np.float64) - distance * np.linalg.norm(rows, axis=1)
+
+
 def clear_box_cache():
     """Forget the cached bounding boxes (call at the start of a unit of work whose LP count
     must not depend on what ran before in the same process)."""

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pwactl.geometry.operations import chebyshev_ball, intersect
+from pwactl.geometry.operations import chebyshev_ball, inset_rhs, intersect
 from pwactl.geometry.polytope import Polytope, PolytopeStack
 from pwactl.geometry.tolerances import MIN_RADIUS, ZERO_ROW_TOL
 from pwactl.law.table import PiecewiseAffineLaw
@@ -71,9 +71,10 @@ def one_step_mpqp(problem, phase, mode_index: int, successor: Polytope, piece: P
     md = problem.modes[mode_index]
     cost = phase.cost
     if phase.synthesis.margin > 0.0:  # the margin is a distance in scaled coordinates
-        sx = Scaling.from_problem(problem).sx
-        successor = Polytope(successor.A, successor.b - phase.synthesis.margin
-                             * np.linalg.norm(successor.A * sx[None, :], axis=1), normalise=False)
+        successor = Polytope(successor.A, inset_rhs(successor.A, successor.b,
+                                                    phase.synthesis.margin,
+                                                    Scaling.from_problem(problem).sx),
+                             normalise=False)
     return _one_step(md.A, md.B.reshape(n, m), md.f.reshape(n), cost.P, cost.R, cost.x_ref,
                      cost.u_ref, phase.constraints, successor, piece, n)
 
@@ -97,7 +98,7 @@ def scaled_one_step_mpqp(problem, phase, mode_index: int, successor: Polytope, p
     xr = (np.asarray(cost.x_ref, dtype=np.float64) - sc.cx) / sc.sx
     ur = (np.asarray(cost.u_ref, dtype=np.float64) - sc.cu) / sc.su
     Sz = sc.state_set(successor)
-    Sz = Polytope(Sz.A, phase.synthesis.shrink(Sz.A, Sz.b), normalise=False)
+    Sz = Polytope(Sz.A, inset_rhs(Sz.A, Sz.b, phase.synthesis.margin), normalise=False)
     return _one_step(Az, Bz, fz, Pz, Rz, xr, ur, sc.joint_set(phase.constraints),
                      Sz, sc.state_set(piece), n)
 

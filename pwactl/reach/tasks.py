@@ -24,7 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from pwactl.geometry.lp import lp_counts
-from pwactl.geometry.operations import bounding_box, chebyshev_ball, clear_box_cache
+from pwactl.geometry.operations import (bounding_box, chebyshev_ball, clear_box_cache,
+                                        inset_rhs)
 from pwactl.geometry.polytope import Polytope
 from pwactl.geometry.projection import project
 from pwactl.geometry.tolerances import EMPTY_TOL, MIN_RADIUS
@@ -102,7 +103,7 @@ def preset_task(geom: StepGeometry, slot: int, A, b, lo, hi):
     if _box_disjoint(md.img_lo, md.img_hi, lo, hi):
         return (PRESET_EMPTY,) + none
     if geom.margin > 0.0:  # steer that deep into the piece (SynthesisOptions.margin)
-        b = b - geom.margin * np.linalg.norm(A, axis=1)
+        b = inset_rhs(A, b, geom.margin)
     target = Polytope(A, b, normalise=False)
     if md.decoupled is not None:
         tc, tr = chebyshev_ball(target)

@@ -153,12 +153,11 @@ def _qp_solve(ctx, phase, r, x):
     cost = ph.cost
     n = prob.n
     S = _raw_successor(ctx, phase, r)
-    Sb = S.b
-    if ph.synthesis.margin > 0.0:  # the law steers this deep (scaled distance), so does the QP
-        from pwactl.scaling import Scaling
+    # the law steers synthesis.margin deep (scaled distance): so does the QP
+    from pwactl.geometry.operations import inset_rhs
+    from pwactl.scaling import Scaling
 
-        sx = Scaling.from_problem(prob).sx
-        Sb = S.b - ph.synthesis.margin * np.linalg.norm(S.A * sx[None, :], axis=1)
+    Sb = inset_rhs(S.A, S.b, ph.synthesis.margin, Scaling.from_problem(prob).sx)
     u = cp.Variable(prob.m)
     xp = md.A @ x + md.B @ u + md.f
     C = ph.constraints
