@@ -12,27 +12,29 @@ import numpy as np
 from .polytope import PolytopeStack
 from .tolerances import CONTAIN_TOL
 
-__all__ = ["stack_contains_points", "first_containing"]
+__all__ = ["stack_margins", "stack_contains_points", "first_containing"]
+
+
+def stack_margins(stack: PolytopeStack, X) -> np.ndarray:
+    """``(N, len(stack))`` matrix of largest row violations ``max_k (a_k x - b_k)``: point
+    ``X[i]`` is in polytope ``k`` exactly when ``out[i, k] <= tol``; ``-inf`` for a polytope
+    with no rows.  One matrix product over all stacked rows, then a per-polytope maximum
+    (``np.maximum.reduceat`` over the offsets) — no Python loop over polytopes."""
+    X = np.atleast_2d(np.asarray(X, dtype=np.float64))
+    out = np.full((X.shape[0], len(stack)), -np.inf)
+    if len(stack) == 0 or stack.rows.shape[0] == 0:
+        return out
+    viol = X @ stack.rows.T - stack.b[None, :]  # N x total_rows
+    nonempty = np.diff(stack.offsets) > 0
+    out[:, nonempty] = np.maximum.reduceat(viol, stack.offsets[:-1][nonempty], axis=1)
+    return out
 
 
 def stack_contains_points(stack: PolytopeStack, X, tol: float | None = None) -> np.ndarray:
-    """Boolean ``(N, len(stack))`` matrix: ``out[i, k]`` is ``X[i] ∈ stack[k]``.
-
-    One matrix product over all stacked rows, then a per-polytope minimum
-    (``np.minimum.reduceat`` over the offsets) — no Python loop over polytopes.
-    """
+    """Boolean ``(N, len(stack))`` matrix: ``out[i, k]`` is ``X[i] ∈ stack[k]``
+    (:func:`stack_margins` within ``tol``)."""
     tol = CONTAIN_TOL if tol is None else tol
-    X = np.atleast_2d(np.asarray(X, dtype=np.float64))
-    count = len(stack)
-    out = np.ones((X.shape[0], count), dtype=bool)
-    if count == 0 or stack.rows.shape[0] == 0:
-        return out
-    slack = stack.b[None, :] + tol - X @ stack.rows.T  # N x total_rows
-    starts = stack.offsets[:-1]
-    nonempty = np.diff(stack.offsets) > 0
-    mins = np.minimum.reduceat(slack, starts[nonempty], axis=1)
-    out[:, nonempty] = mins >= 0.0
-    return out
+    return stack_margins(stack, X) <= tol
 
 
 def first_containing(stack: PolytopeStack, X, tol: float | None = None) -> np.ndarray:

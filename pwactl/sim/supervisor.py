@@ -119,22 +119,21 @@ class NearestRegion:
     """
 
     def __init__(self, law, sx):
+        from pwactl.geometry.polytope import PolytopeStack
+
         st = law.regions
-        A, b = np.asarray(st.rows, float), np.asarray(st.b, float)
-        norm = np.linalg.norm(A * np.asarray(sx, float)[None, :], axis=1)
+        norm = np.linalg.norm(st.rows * np.asarray(sx, float)[None, :], axis=1)
         norm[norm == 0.0] = 1.0
-        self.A, self.b = A / norm[:, None], b / norm
-        self.owner = np.repeat(np.arange(len(st.offsets) - 1), np.diff(st.offsets))
-        self.count = len(st.offsets) - 1
+        self.scaled = PolytopeStack(st.rows / norm[:, None], st.b / norm, st.offsets)
         self.law = law
 
     def __call__(self, x):
         """``(region, violation)``: the region whose largest scaled row violation is least."""
-        if self.count == 0:
+        from pwactl.geometry.batch import stack_margins
+
+        if len(self.scaled) == 0:
             return -1, np.inf
-        v = self.A @ np.asarray(x, float) - self.b
-        worst = np.full(self.count, -np.inf)
-        np.maximum.at(worst, self.owner, v)
+        worst = stack_margins(self.scaled, x)[0]
         r = int(np.argmin(worst))  # first minimum: regions are in ascending layer order
         return r, float(worst[r])
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from pwactl.geometry.batch import stack_margins
 from pwactl.geometry.chords import chord_limits
 from pwactl.geometry.operations import chebyshev_ball
 from pwactl.geometry.tolerances import CROSSCHECK_TOL, SIM_CONTAIN_TOL
@@ -69,13 +70,7 @@ def locate(pd, x, tol=SIM_CONTAIN_TOL):
     st = pd.law.regions
     if len(st) == 0:
         return -1
-    viol = st.rows @ x - st.b
-    starts = st.offsets[:-1]
-    nonempty = st.offsets[1:] > starts
-    worst = np.full(len(st), -np.inf)
-    if np.any(nonempty):
-        worst[nonempty] = np.maximum.reduceat(viol, starts[nonempty])
-    hit = np.flatnonzero(worst <= tol)
+    hit = np.flatnonzero(stack_margins(st, x)[0] <= tol)
     return int(hit[0]) if hit.size else -1
 
 
