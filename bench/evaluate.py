@@ -2,8 +2,10 @@
 
 Uses the powertrain result file when one is given (``python bench/evaluate.py OUT.h5``);
 otherwise a synthetic law: 4 layers of random BSP partitions of overlapping boxes in 4-D,
-~2000 regions in minimal form.  Prints build (point-location tree) and evaluation seconds
-and states/s; checks 5000 states against the sequential reference search.
+~2000 regions in minimal form.  Per phase: the search tree's build time and size,
+``ctrl.evaluate`` on 10^6 states uniform in the law's box and on 10^6 states inside the
+controllable set, the sequential numpy search as the baseline (same run), and a check of
+2 x 20000 states against it.
 """
 
 import sys
@@ -57,37 +59,59 @@ def synthetic_controller(R=2000, n=4, layers=4, seed=0):
     return Controller(prob, {"synthetic": law}), np.full(n, -1.2), np.full(n, 1.2)
 
 
+def bench_phase(ctrl, name, lo, hi, label):
+    law = ctrl.laws[name]
+    print(f"{label}: {len(law)} regions, max {np.diff(law.regions.offsets).max()} rows")
+    t = time.perf_counter()
+    tree = ctrl.locator(name)
+    build = time.perf_counter() - t
+    st = tree.stats()
+    print(f"  search tree: built in {build:.1f} s; {st.groups} groups, {st.nodes} nodes, "
+          f"{st.leaves} region leaves, depth {st.depth}, {st.entries} candidate entries")
+    rng = np.random.default_rng(1)
+    X = rng.uniform(lo, hi, (10 ** 6, len(lo)))
+    ctrl.evaluate(X[:10000], phase=name)  # compiles the kernel on a first run (cached after)
+    t = time.perf_counter()
+    res = ctrl.evaluate(X, phase=name)
+    box_s = time.perf_counter() - t
+    inside = X[res.region >= 0]
+    Xin = np.resize(inside, (10 ** 6, len(lo))) if inside.size else inside
+    t = time.perf_counter()
+    res_in = ctrl.evaluate(Xin, phase=name) if inside.size else None
+    in_s = time.perf_counter() - t
+    print(f"  evaluate 10^6 states uniform in the law's box: {box_s:.3f} s = "
+          f"{1e6 / box_s:,.0f} states/s ({(res.region >= 0).mean():.1%} inside)")
+    if res_in is not None:
+        print(f"  evaluate 10^6 states inside the controllable set ({inside.shape[0]} distinct, "
+              f"repeated): {in_s:.3f} s = {1e6 / in_s:,.0f} states/s")
+    t = time.perf_counter()
+    ref = locate_sequential(law.regions, X[:20000])
+    seq_s = (time.perf_counter() - t) * 50
+    print(f"  sequential search (numpy, the reference), extrapolated to 10^6: {seq_s:.1f} s "
+          f"-> tree x{seq_s / box_s:.0f}")
+    ok = np.array_equal(ref, res.region[:20000])
+    if inside.size:
+        ok &= np.array_equal(locate_sequential(law.regions, Xin[:20000]), res_in.region[:20000])
+    print("  agrees with the sequential search on 2 x 20000 states:", bool(ok))
+
+
 def main():
     if len(sys.argv) > 1:
         import pwactl
         ctrl = pwactl.load(sys.argv[1])
-        name = max(ctrl.phase_names, key=lambda p: len(ctrl.laws[p]))  # the largest law
-        if len(ctrl.laws[name]) == 0:
-            sys.exit(f"{sys.argv[1]}: no phase has a law to evaluate")
-        geo = ctrl.law_geometry[name]
-        finite = np.all(np.isfinite(geo["bbox_lo"]) & np.isfinite(geo["bbox_hi"]), axis=1)
-        lo = geo["bbox_lo"][finite].min(axis=0)
-        hi = geo["bbox_hi"][finite].max(axis=0)
-        label = f"{sys.argv[1]} phase {name}"
+        for name in ctrl.phase_names:
+            if len(ctrl.laws[name]) == 0:
+                continue
+            geo = ctrl.law_geometry[name]
+            finite = np.all(np.isfinite(geo["bbox_lo"]) & np.isfinite(geo["bbox_hi"]), axis=1)
+            lo = geo["bbox_lo"][finite].min(axis=0)
+            hi = geo["bbox_hi"][finite].max(axis=0)
+            bench_phase(ctrl, name, lo, hi, f"{sys.argv[1]} phase {name}")
     else:
         t = time.perf_counter()
         ctrl, lo, hi = synthetic_controller()
         name = ctrl.phase_names[0]
-        label = f"synthetic 4-D law (built in {time.perf_counter() - t:.1f} s)"
-    law = ctrl.laws[name]
-    print(f"{label}: {len(law)} regions, max {np.diff(law.regions.offsets).max()} rows")
-    t = time.perf_counter()
-    loc = ctrl.locator(name)
-    print(f"point-location tree: {time.perf_counter() - t:.2f} s, {loc.leaves} leaves, depth {loc.depth}, "
-          f"{loc.entries} candidate entries")
-    X = np.random.default_rng(1).uniform(lo, hi, (10 ** 6, len(lo)))
-    t = time.perf_counter()
-    res = ctrl.evaluate(X, phase=name)
-    sec = time.perf_counter() - t
-    print(f"evaluate 10^6 states: {sec:.3f} s = {1e6 / sec:,.0f} states/s "
-          f"({(res.region >= 0).mean():.1%} inside)")
-    ref = locate_sequential(law.regions, X[:5000])
-    print("agrees with sequential search on 5000 states:", bool(np.all(ref == res.region[:5000])))
+        bench_phase(ctrl, name, lo, hi, f"synthetic 4-D law (built in {time.perf_counter() - t:.1f} s)")
 
 
 if __name__ == "__main__":

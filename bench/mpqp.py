@@ -8,11 +8,11 @@ N = 2..12, a 4-state drivetrain in positive contact (the powertrain of the
 reference paper, ZOH-discretised, regulated to an equilibrium) for N = 2..6,
 and random mp-QPs with 2-5 parameters and 2-10 variables.
 
-For every problem: pwactl's region count and time (best of 3 when it is fast),
-each serial PPOPT algorithm (combinatorial, graph, geometric,
+For every problem: pwactl's region count and time (best of 3 while a run takes
+under 1 s), each serial PPOPT algorithm (combinatorial, graph, geometric,
 combinatorial_graph; each in its own process, killed after ``--timeout``
-seconds; its solve time only, the program's construction and PPOPT's own
-constraint post-processing excluded), the ratio to the fastest PPOPT
+seconds; its solve time only, best of 3 by the same rule, the program's
+construction and PPOPT's own constraint post-processing excluded), the ratio to the fastest PPOPT
 algorithm, and the largest optimiser difference at 200 sampled parameters
 (points where exactly one of the two says "feasible" are counted apart).
 The machine is shared, so times are noisy.
@@ -144,9 +144,13 @@ def _ppopt_child(prob, points, algorithm, queue):
 
     H, f, F, A, b, B, Th = prob
     prog = MPQP_Program(A, b.reshape(-1, 1), f.reshape(-1, 1), F, H, Th.A, Th.b.reshape(-1, 1), B)
-    t0 = time.perf_counter()
-    sol = pp_solve(prog, getattr(mpqp_algorithm, algorithm))
-    dt = time.perf_counter() - t0
+    dt = np.inf
+    for _ in range(3):                 # best of 3 while fast, exactly as for pwactl
+        t0 = time.perf_counter()
+        sol = pp_solve(prog, getattr(mpqp_algorithm, algorithm))
+        dt = min(dt, time.perf_counter() - t0)
+        if dt > 1.0:
+            break
     Z = []
     for x in points:
         z = sol.evaluate(x.reshape(-1, 1))

@@ -14,8 +14,10 @@ C timings come from a small C driver (``-O2``) that loops over the states
 overhead is included; states are uniform in the law's bounding box (the share
 inside the controllable set is printed).  The Python figure is the batch
 evaluation of the same states: ``ctrl.evaluate(X, phase=...)`` for a result
-file, the same point locator (``pwactl.law.point_location.PointLocator``) plus
-``F x + G`` for the synthetic law.
+file, the same search tree (``pwactl.locate.build_search_tree``) plus ``F x + G``
+for the synthetic law.  Every timing is done twice: on states uniform in the
+law's box (mostly outside the controllable set, as a batch sweep would be) and
+on states inside it (those of a running controller).
 """
 
 from __future__ import annotations
@@ -96,10 +98,10 @@ def load_law(path):
 
         return f"result file {path}", laws, evaluate, str(ctrl.attrs.get("spec_hash", ""))
     from pwactl.export.synthetic import triangulated_law
-    from pwactl.law.point_location import PointLocator
+    from pwactl.locate import build_search_tree
 
     law = triangulated_law(n=4, cells=3, m=1, rng=np.random.default_rng(0))
-    loc = PointLocator(law.regions)
+    loc = build_search_tree(law)
 
     def evaluate(X, phase):
         r = loc.locate(X)
@@ -137,20 +139,30 @@ def bench_phase(name, law, evaluate, spec_hash, n_points, reps, workdir, compile
         n = lo.size
         rng = np.random.default_rng(0)
         X = rng.uniform(lo, hi, (n_points, n))
-        pts = d / "points.bin"
-        X.astype(np.float64).tofile(pts)
-        run = subprocess.run([str(exe), str(pts), str(reps)], check=True, capture_output=True,
-                             text=True)
-        vals = dict(line.split(" ", 1) for line in run.stdout.strip().splitlines())
-        out["c"] = {"tree_ns": float(vals["tree_ns"]), "sequential_ns": float(vals["sequential_ns"]),
-                    "tree_vs_sequential_mismatches": int(vals["mismatch"]),
-                    "inside_fraction": int(vals["inside"]) / n_points, "points": n_points,
-                    "reps": reps}
-        out["c"]["speedup"] = out["c"]["sequential_ns"] / out["c"]["tree_ns"]
-        evaluate(X[:1000], name)  # warm-up (lazy locator construction)
-        t0 = time.perf_counter()
-        evaluate(X, name)
-        out["python_batch_ns"] = 1e9 * (time.perf_counter() - t0) / n_points
+        evaluate(X[:1000], name)  # warm-up (tree construction, kernel compilation)
+        pool = rng.uniform(lo, hi, (50 * n_points, n))
+        r = evaluate(pool, name)
+        inside = pool[r >= 0][:n_points]
+        sets = {"box": X}
+        if inside.shape[0]:
+            sets["inside"] = inside
+        out["c"] = {}
+        for label, P in sets.items():
+            pts = d / f"points_{label}.bin"
+            P.astype(np.float64).tofile(pts)
+            run = subprocess.run([str(exe), str(pts), str(reps)], check=True, capture_output=True,
+                                 text=True)
+            vals = dict(line.split(" ", 1) for line in run.stdout.strip().splitlines())
+            c = {"tree_ns": float(vals["tree_ns"]), "sequential_ns": float(vals["sequential_ns"]),
+                 "tree_vs_sequential_mismatches": int(vals["mismatch"]),
+                 "inside_fraction": int(vals["inside"]) / P.shape[0], "points": int(P.shape[0]),
+                 "reps": reps}
+            c["speedup"] = c["sequential_ns"] / c["tree_ns"]
+            Pb = np.resize(P, (10 ** 6, n))
+            t0 = time.perf_counter()
+            evaluate(Pb, name)
+            c["python_batch_ns"] = 1e9 * (time.perf_counter() - t0) / Pb.shape[0]
+            out["c"][label] = c
     return out
 
 
@@ -160,7 +172,7 @@ def main(argv=None):
     ap.add_argument("--points", type=int, default=20000)
     ap.add_argument("--reps", type=int, default=20)
     ap.add_argument("--json", default=None)
-    ap.add_argument("--leaf-size", type=int, default=None, help="tree option (default: builder's)")
+    ap.add_argument("--leaf-rows", type=int, default=None, help="tree option (default: builder's)")
     ap.add_argument("--max-candidates", type=int, default=None, help="tree option")
     args = ap.parse_args(argv)
     from pwactl.export.c_build import find_c_compiler
@@ -174,23 +186,26 @@ def main(argv=None):
     print(f"law: {source}")
     with tempfile.TemporaryDirectory() as work:
         for name, law in laws.items():
-            opts = {k: v for k, v in (("leaf_size", args.leaf_size),
+            opts = {k: v for k, v in (("leaf_rows", args.leaf_rows),
                                       ("max_candidates", args.max_candidates)) if v is not None}
             r = bench_phase(name, law, evaluate, spec_hash, args.points, args.reps, work, compiler,
                             opts)
             report["phases"].append(r)
             t = r["float64"]["tree"]
             print(f"[{name}] {r['regions']} regions; tree built in "
-                  f"{r['float64']['tree_build_seconds']:.1f} s ({r['float64']['tree_lps']} LPs): "
+                  f"{r['float64']['tree_build_seconds']:.1f} s: {t['groups']} groups, "
                   f"{t['nodes']} nodes, depth {t['depth']}, hyperplane evaluations worst "
-                  f"{t['worst_evaluations']} / mean {t['mean_evaluations']:.1f}")
-            c = r["c"]
-            print(f"  C tree {c['tree_ns']:.1f} ns/eval, sequential {c['sequential_ns']:.1f} ns/eval "
-                  f"(x{c['speedup']:.1f}); {100 * c['inside_fraction']:.0f}% of states inside; "
-                  f"tree/sequential mismatches {c['tree_vs_sequential_mismatches']}")
-            print(f"  Python batch (ctrl.evaluate or its locator) {r['python_batch_ns']:.0f} ns/state")
+                  f"{t['worst_evaluations']} (bound) / mean over leaves {t['mean_evaluations']:.1f}")
+            for label, c in r["c"].items():
+                print(f"  {label:6s}: C tree {c['tree_ns']:.1f} ns/eval, sequential "
+                      f"{c['sequential_ns']:.1f} ns/eval (x{c['speedup']:.1f}); "
+                      f"{100 * c['inside_fraction']:.0f}% inside; mismatches "
+                      f"{c['tree_vs_sequential_mismatches']}; Python batch of 10^6: "
+                      f"{c['python_batch_ns']:.0f} ns/state")
             print(f"  tables: {r['float64']['table_bytes']} B (float64), "
                   f"{r['float32']['table_bytes']} B (float32)")
+        total = sum(p["float64"]["table_bytes"] for p in report["phases"])
+        print(f"all phases: tables {total} B (float64)")
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=2))
     return report

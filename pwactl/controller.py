@@ -4,7 +4,10 @@
 ``ctrl.evaluate(X)`` returns the input, region, layer and phase for one state
 or a batch.  Point location is first-hit in the stored region order
 (ascending layer), so the lowest layer containing a state wins (minimum
-time); see :mod:`pwactl.law.point_location`.
+time); see :mod:`pwactl.law.point_location`.  Batches use the phase's search
+tree (:mod:`pwactl.locate`, built on the first batch of at least
+``TREE_MIN_BATCH`` states, the same structure ``pwactl export`` writes as C);
+smaller calls use the sequential search.  Both give the same answers.
 """
 
 from __future__ import annotations
@@ -13,7 +16,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Controller", "EvalResult", "load"]
+from pwactl.law.point_location import locate_sequential
+
+__all__ = ["Controller", "EvalResult", "load", "TREE_MIN_BATCH"]
+
+#: Batches of at least this many states build (once per phase) and use the search tree;
+#: smaller ones are located sequentially (building the tree of a 1 000-region law takes
+#: seconds, more than a sequential search of a few hundred states).
+TREE_MIN_BATCH = 5000
 
 
 @dataclass(frozen=True, eq=False)
@@ -87,14 +97,24 @@ class Controller:
         return f"Controller({self.problem.name!r}; {sizes})"
 
     def locator(self, phase):
-        """The (lazily built) :class:`~pwactl.law.point_location.PointLocator` of a phase."""
-        from pwactl.law.point_location import PointLocator
+        """The (lazily built) point locator of a phase: its
+        :class:`~pwactl.locate.SearchTree` (the structure ``pwactl export`` writes as C),
+        or, for a law with unbounded regions, the sequential search
+        (:class:`~pwactl.law.point_location.SequentialLocator`)."""
+        from pwactl.geometry.errors import GeometryError
+        from pwactl.law.point_location import SequentialLocator
+        from pwactl.locate import build_search_tree
 
         name = self._phase_name(phase)
         if name not in self._locators:
             geo = self.law_geometry.get(name, {})
-            self._locators[name] = PointLocator(self.laws[name].regions, geo.get("bbox_lo"),
-                                                geo.get("bbox_hi"))
+            boxes = None
+            if geo.get("bbox_lo") is not None and geo.get("bbox_hi") is not None:
+                boxes = (geo["bbox_lo"], geo["bbox_hi"])
+            try:
+                self._locators[name] = build_search_tree(self.laws[name], boxes=boxes)
+            except GeometryError:
+                self._locators[name] = SequentialLocator(self.laws[name].regions)
         return self._locators[name]
 
     def _phase_name(self, phase):
@@ -140,7 +160,10 @@ class Controller:
             if todo.size == 0:
                 break
             law = self.laws[name]
-            r = self.locator(name).locate(X2[todo])
+            if name in self._locators or todo.size >= TREE_MIN_BATCH:
+                r = self.locator(name).locate(X2[todo])
+            else:  # a few states (the supervisor's steps): no tree build for them
+                r = locate_sequential(law.regions, X2[todo])
             hit = r >= 0
             idx, rr = todo[hit], r[hit]
             u[idx] = np.einsum("pij,pj->pi", law.F[rr], X2[idx]) + law.G[rr]

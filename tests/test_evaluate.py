@@ -10,7 +10,8 @@ from click.testing import CliRunner
 import pwactl
 from pwactl.controller import Controller
 from pwactl.geometry.polytope import Polytope, PolytopeStack
-from pwactl.law.point_location import PointLocator, locate_sequential, region_boxes
+from pwactl.law.point_location import SequentialLocator, locate_sequential
+from pwactl.locate import build_search_tree
 from pwactl.law.region_law import explicit_law
 from pwactl.store import write_result
 
@@ -45,10 +46,9 @@ def test_fast_equals_sequential_on_overlapping_regions(n, R):
     X = rng.uniform(-1.3, 1.3, (5000, n))
     ref = locate_sequential(stack, X)
     # shallow trees leave long candidate lists in the leaves; deep ones resolve most cells
-    lo, hi = region_boxes(stack)
-    for kw in ({}, {"max_depth": 2}, {"max_pairs": 500}, {"leaf_size": 2, "max_depth": 12},
-               {"leaf_size": 1, "max_depth": 8}):
-        fast = PointLocator(stack, lo, hi, **kw).locate(X)
+    for kw in ({}, {"max_depth": 2}, {"leaf_rows": 1000}, {"leaf_rows": 4, "max_depth": 12},
+               {"max_candidates": 4, "trim_size": 0}):
+        fast = build_search_tree(stack, **kw).locate(X)
         np.testing.assert_array_equal(fast, ref)
     assert (ref >= 0).mean() > 0.2
     # overlaps really occur, and the lower index wins
@@ -67,18 +67,24 @@ def test_points_on_boundaries_and_outside():
         y = rng.uniform(-1, 1, 2)
         pts.append(y - (P.A[k] @ y - P.b[k]) * P.A[k])
     X = np.array(pts)
-    np.testing.assert_array_equal(PointLocator(stack).locate(X), locate_sequential(stack, X))
-    assert PointLocator(stack).locate(np.array([[np.nan, 0.0]]))[0] == -1
+    tree = build_search_tree(stack)
+    np.testing.assert_array_equal(tree.locate(X), locate_sequential(stack, X))
+    assert tree.locate(np.array([[np.nan, 0.0]]))[0] == -1
+    # points on facets are where the band fallback answers
+    assert tree.in_band(X).any()
 
 
-def test_unbounded_regions_beyond_the_tree():
+def test_unbounded_regions_fall_back_to_the_sequential_search():
     half = Polytope(np.array([[1.0, 0.0]]), np.array([-2.0]))  # x1 <= -2, unbounded
     box = Polytope.from_box([-1, -1], [1, 1])
     stack = PolytopeStack.from_list([box, half, Polytope.from_box([-3, -3], [3, 3])])
     X = np.array([[0.0, 0.0], [-50.0, 1e6], [2.5, 0.0], [50.0, 0.0], [-2.5, 0.0]])
-    loc = PointLocator(stack)
+    from pwactl.geometry.errors import GeometryError
+
+    with pytest.raises(GeometryError, match="unbounded"):
+        build_search_tree(stack)
+    loc = SequentialLocator(stack)
     np.testing.assert_array_equal(loc.locate(X), [0, 1, 2, -1, 1])
-    np.testing.assert_array_equal(loc.locate(X), locate_sequential(stack, X))
 
 
 def test_lowest_layer_wins(di):
@@ -189,3 +195,21 @@ def test_eval_cli_bad_files(di, tmp_path):
     assert out.exit_code == 2 and "truncated" in out.output
     out = run(["eval", str(path), "--points", str(tmp_path / "none.csv")])
     assert out.exit_code == 2 and "cannot read" in out.output
+
+
+def test_large_batches_use_the_search_tree(di):
+    from pwactl.controller import TREE_MIN_BATCH
+    from pwactl.locate import SearchTree
+
+    path, _, law = di
+    ctrl = pwactl.load(path)
+    X = np.random.default_rng(3).uniform(-6, 6, (TREE_MIN_BATCH + 10, 2))
+    small = ctrl.evaluate(X[:50])
+    assert not ctrl._locators  # a few states: sequential, no tree built
+    big = ctrl.evaluate(X)
+    assert isinstance(ctrl.locator("regulate"), SearchTree)
+    np.testing.assert_array_equal(big.region, locate_sequential(law.regions, X))
+    np.testing.assert_array_equal(big.region[:50], small.region)
+    ok = big.region >= 0
+    np.testing.assert_allclose(big.u[ok], np.einsum("kij,kj->ki", law.F[big.region[ok]], X[ok])
+                               + law.G[big.region[ok]], atol=1e-12)

@@ -4,9 +4,9 @@ The C library is built with the system compiler (gcc, else cc) as a shared
 library and called through ctypes.  References: ``ctrl.evaluate`` (the
 store/law engineer's point location) and a sequential first-hit search
 written here.  States within 1e-6 of any region boundary (|margin| < 1e-6 for
-some region) or within 2 MIN_RADIUS of a splitting hyperplane on their tree
-path are left out of the identity check: there the answer legitimately
-depends on rounding (see the generated header).
+some region) are left out of the identity check against the law's own rows:
+there the answer legitimately depends on rounding (the exported rows are the
+pooled ones).  The Python tree and the C tree agree everywhere.
 """
 
 import subprocess
@@ -22,7 +22,7 @@ from pwactl.export.c_build import CController, build_shared_library, find_c_comp
 from pwactl.export.c_code import prepare_phase
 from pwactl.export.float32 import float32_row_bound, float32_u_bound
 from pwactl.export.synthetic import grid_law, triangulated_law
-from pwactl.geometry.tolerances import CONTAIN_TOL, MIN_RADIUS
+from pwactl.geometry.tolerances import CONTAIN_TOL
 from pwactl.law.region_law import explicit_law
 from pwactl.store import write_result
 
@@ -72,7 +72,6 @@ def compare(law, lib, X, tree, u_tol, row_slack=0.0):
     M = margins(law, X)
     ref_region, ref_u = first_hit_u(law, X, M)
     clear = np.abs(M - CONTAIN_TOL).min(axis=1) > 1e-6 + row_slack
-    clear &= tree.path_clearance(X) > 2 * MIN_RADIUS + row_slack
     assert clear.mean() > 0.98
     for kind in ("tree", "sequential"):
         U, region = lib.evaluate(X, kind)
@@ -101,7 +100,6 @@ def test_double_equals_python_and_ctrl_evaluate(di_file, tmp_path):
     ev = ctrl.evaluate(X, phase="regulate")
     U, region = lib.evaluate(X, "tree")
     clear = np.abs(margins(law, X) - CONTAIN_TOL).min(axis=1) > 1e-6
-    clear &= tree.path_clearance(X) > 2 * MIN_RADIUS
     assert np.array_equal(region[clear], ev.region[clear])
     hit = clear & (region >= 0)
     assert np.max(np.abs(U[hit] - ev.u[hit])) <= 1e-9

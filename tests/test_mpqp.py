@@ -296,3 +296,73 @@ def test_nearly_parallel_rows_are_not_merged_unless_implied_on_the_box():
     assert np.any(R @ p > r + 1e-6)     # the reduced description still excludes it
     q = np.array([0.5 - 3e-5, 0.99])    # inside both rows
     assert np.all(R @ q <= r + 1e-12)
+
+
+def _lp_redundant(A, b, keep, i):
+    """Row i implied by the rows in ``keep`` (other than i) — HiGHS, independent of pwactl."""
+    sel = keep.copy()
+    sel[i] = False
+    res = linprog(-A[i], A_ub=A[sel], b_ub=b[sel], bounds=[(None, None)] * A.shape[1], method="highs")
+    return res.status == 0 and -res.fun <= b[i] + 1e-9
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_polygon_sweep_gives_the_minimal_form(seed):
+    """The 2-D half-plane sweep keeps exactly the rows whose removal enlarges the polygon
+    (checked row by row with HiGHS), with duplicate and concurrent rows thrown in."""
+    from pwactl.law.mpqp_regions import _polygon_facets
+
+    rng = np.random.default_rng(seed)
+    checked = 0
+    for _ in range(60):
+        m = int(rng.integers(3, 18))
+        A = rng.standard_normal((m, 2))
+        A /= np.linalg.norm(A, axis=1)[:, None]
+        b = rng.uniform(0.1, 1.0, m)
+        v = rng.uniform(-0.2, 0.2, 2)                  # three rows through one vertex
+        for ang in rng.uniform(0, 2 * np.pi, 3):
+            a = np.array([np.cos(ang), np.sin(ang)])
+            A, b = np.vstack([A, a]), np.append(b, a @ v + 0.3)
+        A, b = np.vstack([A, A[0], np.eye(2), -np.eye(2)]), np.concatenate([b, [b[0]], np.ones(4)])
+        keep = _polygon_facets(A, b)
+        if keep is None:                               # untrusted: the caller falls back to LPs
+            continue
+        checked += 1
+        for i in range(A.shape[0]):
+            assert keep[i] != _lp_redundant(A, b, keep, i)
+    assert checked >= 50
+
+
+def test_segment_facet_lps_are_closed_form():
+    """max c'θ and the centre over a facet of a polygon (a segment) equal HiGHS' answers."""
+    from pwactl.law.mpqp_regions import FacetFrame, frame_chebyshev
+
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        a = rng.standard_normal(2)
+        a /= np.linalg.norm(a)
+        rows = rng.standard_normal((6, 2))
+        rows /= np.linalg.norm(rows, axis=1)[:, None]
+        rhs = rng.uniform(0.5, 1.5, 6)
+        fr = FacetFrame(np.vstack([rows, np.eye(2), -np.eye(2)]), np.concatenate([rhs, 2 * np.ones(4)]),
+                        a, 0.2)
+        c = rng.standard_normal(2)
+        got = fr.max_of(c, {"lps": 0})
+        res = linprog(-c, A_ub=np.vstack([rows, np.eye(2), -np.eye(2)]),
+                      b_ub=np.concatenate([rhs, 2 * np.ones(4)]), A_eq=a[None, :], b_eq=[0.2],
+                      bounds=[(None, None)] * 2, method="highs")
+        if res.status == 2:                           # the facet misses the polygon
+            assert got is None
+            continue
+        assert got == pytest.approx(-res.fun, abs=1e-9)
+        v = np.array([-a[1], a[0]])                   # the segment's direction
+        ends = []
+        for sign in (1.0, -1.0):
+            r2 = linprog(-sign * v, A_ub=np.vstack([rows, np.eye(2), -np.eye(2)]),
+                         b_ub=np.concatenate([rhs, 2 * np.ones(4)]), A_eq=a[None, :], b_eq=[0.2],
+                         bounds=[(None, None)] * 2, method="highs")
+            ends.append(r2.x)
+        p, rad = frame_chebyshev(fr)
+        assert a @ p == pytest.approx(0.2, abs=1e-12)
+        assert p == pytest.approx(0.5 * (ends[0] + ends[1]), abs=1e-9)
+        assert rad == pytest.approx(0.5 * np.linalg.norm(ends[0] - ends[1]), abs=1e-9)

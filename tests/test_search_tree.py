@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from pwactl.export import build_search_tree
-from pwactl.export.hyperplanes import pool_hyperplanes
+from pwactl.locate import build_search_tree
+from pwactl.locate.hyperplanes import pool_hyperplanes
 from pwactl.export.synthetic import grid_law, law_from_regions, triangulated_law
 from pwactl.geometry.polytope import Polytope
-from pwactl.geometry.tolerances import CONTAIN_TOL, MIN_RADIUS
+from pwactl.geometry.tolerances import CONTAIN_TOL
 
 
 def first_hit(law, X):
@@ -21,12 +21,10 @@ def first_hit(law, X):
 def check_against_reference(law, tree, X):
     got = tree.locate(X)
     ref = first_hit(law, X)
-    clear = tree.path_clearance(X)
-    far = clear > 2 * MIN_RADIUS
-    # documented guarantee: identical for states farther than 2 MIN_RADIUS from path planes
-    assert np.array_equal(got[far], ref[far])
-    assert far.mean() > 0.99
-    # everywhere: a returned region contains the state
+    # documented guarantee: identical everywhere (states in a band go to the sequential search)
+    assert np.array_equal(got, ref)
+    assert tree.in_band(X).mean() < 0.01
+    # a returned region contains the state
     hit = got >= 0
     for r in np.unique(got[hit]):
         assert law.regions[r].contains_points(X[got == r], CONTAIN_TOL).all()
@@ -64,9 +62,6 @@ def test_holes_without_cover_are_outside():
     inside_box = np.all((X > 0) & (X < 1), axis=1)
     assert np.any(inside_box & (got == -1))  # states in holes
     assert np.all(got[~np.all((X >= -CONTAIN_TOL) & (X <= 1 + CONTAIN_TOL), axis=1)] == -1)
-    # a hole is answered by failing region checks in its leaf, or by an empty leaf
-    leaf = tree.leaf_of(X[inside_box & (got == -1)])
-    assert np.all(leaf >= 0)
 
 
 def test_nested_layers_lowest_wins():
@@ -92,14 +87,17 @@ def test_triangulation_3d_and_statistics():
     got, ref = check_against_reference(law, tree, X)
     st = tree.stats()
     assert st.regions == len(law)
-    assert st.leaves == st.nodes + 1  # a full binary tree
     assert st.entries == tree.entry_region.size
+    # every child code names a node or a stored leaf; group roots name region-tree codes
+    kids = tree.node_child.ravel()
+    assert np.all(kids < st.nodes) and np.all(kids >= -max(st.leaves, st.group_leaves))
+    assert np.all(tree.group_root < st.nodes) and np.all(tree.group_root >= -st.leaves)
     # leaves hold candidates in ascending (layer) order
     for l in range(st.leaves):
         e = tree.entry_region[tree.leaf_offsets[l]:tree.leaf_offsets[l + 1]]
         assert np.all(np.diff(e) > 0)
     counts = tree.evaluation_counts(X[:3000])
-    assert counts.max() <= st.worst_evaluations
+    assert counts[~tree.in_band(X[:3000])].max() <= st.worst_evaluations
     assert st.depth <= st.worst_evaluations
     # far fewer hyperplane evaluations than a sequential search would need
     assert st.mean_evaluations < 0.2 * tree.pool.refs.size

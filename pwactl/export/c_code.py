@@ -26,11 +26,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from pwactl.geometry.tolerances import CONTAIN_TOL, MIN_RADIUS
+from pwactl.geometry.tolerances import CONTAIN_TOL
+from pwactl.locate import SearchTree, build_search_tree
 
 from .float32 import FLOAT32_UNIT, round_box_outward, round_law_float32
-from .search_tree import SearchTree
-from .tree_builder import build_search_tree
 
 __all__ = ["PhaseExport", "prepare_phase", "generate_c"]
 
@@ -120,8 +119,27 @@ def _phase_code(p: PhaseExport, suffix: str, scalar: str):
     T.array(f"{s}_box", np.concatenate([t.box_lo, t.box_hi]), comment="root box: lo[N], hi[N]")
     pt, ps = _index_type(t.node_plane)
     T.array(f"{s}_node_plane", t.node_plane, pt, ps, "node -> hyperplane; a'x <= b goes left")
+    T.array(f"{s}_node_band", t.node_band,
+            comment="|a'x - b| <= band: x is in the plane's band, located sequentially")
     ct, cs = _index_type(t.node_child, signed=True)
     T.array(f"{s}_node_child", t.node_child, ct, cs, "left, right: >= 0 node, < 0 leaf (-c-1)")
+    glt, gls = _index_type(t.group_leaf_offsets)
+    T.array(f"{s}_gleaf_off", t.group_leaf_offsets, glt, gls,
+            "group leaf l: groups gleaf_grp[gleaf_off[l] .. gleaf_off[l+1]-1]")
+    gt, gs = _index_type(t.group_entry)
+    T.array(f"{s}_gleaf_grp", t.group_entry, gt, gs, "candidate groups per group leaf, ascending")
+    grt, grs = _index_type(t.group_root, signed=True)
+    T.array(f"{s}_grp_root", t.group_root, grt, grs, "group g: root code of its region tree")
+    gbox = np.hstack([t.group_lo, t.group_hi]) if t.group_root.size else np.zeros((0, 2 * n))
+    gbox = np.where(np.isfinite(gbox), gbox, np.where(gbox > 0, 1e300, -1e300))
+    T.array(f"{s}_grp_box", gbox, comment="group g: box lo[N], hi[N] (skip the group outside)")
+    hot, hos = _index_type(t.group_hull_offsets)
+    T.array(f"{s}_grp_hull_off", t.group_hull_offsets, hot, hos,
+            "group g: hull rows grp_hull_ref[grp_hull_off[g] .. grp_hull_off[g+1]-1]")
+    hrt, hrs = _index_type(t.group_hull_ref)
+    T.array(f"{s}_grp_hull_ref", t.group_hull_ref, hrt, hrs, "hull rows: 2*h + flip")
+    T.array(f"{s}_grp_hull_ext", t.group_hull_ext,
+            comment="s (a'x - b) > ext: no region of the group holds x")
     lot, los = _index_type(t.leaf_offsets)
     T.array(f"{s}_leaf_off", t.leaf_offsets, lot, los, "leaf l: entries leaf_off[l] .. leaf_off[l+1]-1")
     ert, ers = _index_type(t.entry_region)
@@ -180,30 +198,75 @@ static int {s}_apply(int r, const double x[PWACTL_N], double u[PWACTL_M])
     return r;
 }}
 
-int {fn}(const double x[PWACTL_N], double u[PWACTL_M])
-{{
-    long c = {int(t.root)};
-    unsigned long e, last;
-    int j;
-    for (j = 0; j < PWACTL_N; ++j)
-        if (!(x[j] >= (double){s}_box[j] && x[j] <= (double){s}_box[PWACTL_N + j]))
-            return -1;
-    while (c >= 0)
-        c = {s}_node_child[2 * c + ({s}_plane({s}_node_plane[c], x) > 0.0)];
-    c = -c - 1;
-    last = {s}_leaf_off[c + 1];
-    for (e = {s}_leaf_off[c]; e < last; ++e)
-        if ({s}_hold((int){s}_ent_region[e], {s}_ent_mask[e], x))
-            return {s}_apply((int){s}_ent_region[e], x, u);
-    return -1;
-}}
-
 int {fn}_sequential(const double x[PWACTL_N], double u[PWACTL_M])
 {{
     int r;
     for (r = 0; r < {R}; ++r)
         if ({s}_hold(r, ({mt})~({mt})0, x))
             return {s}_apply(r, x, u);
+    return -1;
+}}
+
+/* Leaf code (< 0) reached from code c, or 1 when x is in the band of a plane on the way. */
+static long {s}_descend(long c, const double x[PWACTL_N])
+{{
+    while (c >= 0) {{
+        double v = {s}_plane({s}_node_plane[c], x), w = (double){s}_node_band[c];
+        if (v <= w && v >= -w)
+            return 1;
+        c = {s}_node_child[2 * c + (v > 0.0)];
+    }}
+    return c;
+}}
+
+static int {s}_in_box(const {scalar} *lo, const {scalar} *hi, const double x[PWACTL_N])
+{{
+    int j;
+    for (j = 0; j < PWACTL_N; ++j)
+        if (!(x[j] >= (double)lo[j] && x[j] <= (double)hi[j]))
+            return 0;
+    return 1;
+}}
+
+/* 1 when a hull row of group g proves that none of its regions holds x. */
+static int {s}_outside_hull(unsigned long g, const double x[PWACTL_N])
+{{
+    unsigned long q;
+    for (q = {s}_grp_hull_off[g]; q < {s}_grp_hull_off[g + 1]; ++q) {{
+        unsigned long ref = {s}_grp_hull_ref[q];
+        double v = {s}_plane(ref >> 1, x);
+        if (ref & 1u)
+            v = -v;
+        if (v > (double){s}_grp_hull_ext[q])
+            return 1;
+    }}
+    return 0;
+}}
+
+int {fn}(const double x[PWACTL_N], double u[PWACTL_M])
+{{
+    long c, leaf;
+    unsigned long k, e, last;
+    if (!{s}_in_box(&{s}_box[0], &{s}_box[PWACTL_N], x))
+        return -1;
+    c = {s}_descend({int(t.root)}, x);
+    if (c > 0)
+        return {fn}_sequential(x, u);
+    c = -c - 1;
+    for (k = {s}_gleaf_off[c]; k < {s}_gleaf_off[c + 1]; ++k) {{
+        unsigned long g = {s}_gleaf_grp[k];
+        if (!{s}_in_box(&{s}_grp_box[2 * PWACTL_N * g], &{s}_grp_box[2 * PWACTL_N * g + PWACTL_N], x)
+            || {s}_outside_hull(g, x))
+            continue;
+        leaf = {s}_descend({s}_grp_root[g], x);
+        if (leaf > 0)
+            return {fn}_sequential(x, u);
+        leaf = -leaf - 1;
+        last = {s}_leaf_off[leaf + 1];
+        for (e = {s}_leaf_off[leaf]; e < last; ++e)
+            if ({s}_hold((int){s}_ent_region[e], {s}_ent_mask[e], x))
+                return {s}_apply((int){s}_ent_region[e], x, u);
+    }}
     return -1;
 }}
 
@@ -261,6 +324,7 @@ def generate_c(phases, spec_hash="", header_name="pwactl_controller", state_name
             f"depth {st.depth},\n"
             f" *   hyperplane evaluations per call: worst {st.worst_evaluations}, mean over leaves "
             f"{st.mean_evaluations:.1f} (+ {2 * n} box comparisons);\n"
+            f" *   a state in a band: sequential search, at most {st.band_fallback_rows} rows;\n"
             f" *   static tables {nbytes} bytes.")
         protos.append(f"int pwactl_eval{suffix}(const double x[PWACTL_N], double u[PWACTL_M]);\n"
                       f"int pwactl_eval{suffix}_sequential(const double x[PWACTL_N], "
@@ -291,10 +355,8 @@ def generate_c(phases, spec_hash="", header_name="pwactl_controller", state_name
             " * *_sequential: the same by first-hit search over all regions (reference).\n"
             f" * x is in region r when every row has a'x - b <= PWACTL_TOL = {CONTAIN_TOL!r}\n"
             " * (pwactl.geometry.tolerances.CONTAIN_TOL).  The tree returns exactly what the\n"
-            " * sequential search returns for every x farther than 2 MIN_RADIUS\n"
-            f" * = {2 * MIN_RADIUS!r} from the splitting hyperplanes on its path; closer to one it\n"
-            " * may return another region containing x, or -1 if x's regions reach less than\n"
-            " * that distance across the hyperplane.\n" + prec + " */\n")
+            " * sequential search returns: a state within a node's band of its hyperplane\n"
+            " * (node_band) is handed to the sequential search.\n" + prec + " */\n")
     header = (head + f"#ifndef {guard}\n#define {guard}\n\n"
               f"#define PWACTL_N {n}\n#define PWACTL_M {m}\n\n"
               "#ifdef __cplusplus\nextern \"C\" {\n#endif\n\n" + "".join(protos)

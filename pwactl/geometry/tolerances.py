@@ -148,3 +148,25 @@ RAY_PARALLEL_TOL = 1e-14
 #: its ``y`` part is then round-off and is not normalised — the row is bounded over the facet's
 #: extent instead (:func:`pwactl.verify.facet_cover.hyperplane_section`).
 SECTION_PARALLEL_TOL = 1e-6
+
+# --- appended by the lead (pwactl/export/tree_builder.py, tree_vertices.py) -------------
+#: Padding (scaled units, where the law's box is [-1, 1] per axis) of the sets whose vertices
+#: stand in for a region in the search-tree construction: each region's expanded set
+#: ``{A x <= b + CONTAIN_TOL}`` is enlarged by at least this and to a Chebyshev radius of at
+#: least twice this before qhull enumerates it, so that the vertex hull is a strict superset
+#: despite qhull's round-off; an expanded set empty by more than this is left out.
+TREE_PAD = 1e-9
+#: Slack (state units) of the search tree's side classification: a region is kept off a side
+#: of a splitting hyperplane only when its vertices lie beyond the plane by more than this,
+#: which absorbs the round-off of the vertices and of ``a x - beta`` at states in the 1e3 range.
+TREE_SIDE_SLACK = 1e-9
+#: The band around each splitting hyperplane of the search tree is this many times what a
+#: region touching the plane from the other side reaches across it (``CONTAIN_TOL`` plus the
+#: ``TREE_PAD`` padding, in state units).  A region is sent to a side only when it reaches beyond
+#: the band into it (regions inside the band go to both), so neighbours across a shared facet are
+#: not listed on both sides; a state inside the band of a plane on its path is located by the
+#: sequential first-hit search instead, so answers are exact everywhere.
+TREE_BAND = 2.0
+#: A search-tree cell vertex (scaled units) lies on a splitting hyperplane when ``|a z - beta|``
+#: is at most this; the round-off of repeated clipping stays far below.
+TREE_CELL_TOL = 1e-12

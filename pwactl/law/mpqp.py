@@ -35,6 +35,20 @@ constraints is orders of magnitude larger than the number of regions (the
 brute-force enumeration in ``tests/test_mpqp_mpc.py`` examines ~7000 active
 sets for 13 regions at N = 5).  DAQP makes the point QPs nearly free.
 
+Cost per region
+---------------
+What a region costs is mostly fixed Python overhead per small operation, so the
+solver avoids operations rather than flops: the law and LICQ test of an active
+set are cached (the degenerate-subset enumeration asks for the same sets again
+and again), so are active sets whose region turned out empty or
+lower-dimensional (on the drivetrain most facet steps land in the same few
+slivers); a point is first looked up in the regions found so far (one stacked
+product) before a QP is solved there; facets on Θ's boundary are found for a
+whole region at once; in two parameters the minimal form of a region is the
+half-plane intersection sweep (no LP beyond the Chebyshev ball) and a facet's
+LPs are closed-form on its segment; the value functions of all regions are
+mapped back in a few stacked products at the end.
+
 Degeneracy
 ----------
 * weakly active constraints / LICQ violations at the QP solution: when DAQP's
@@ -179,7 +193,8 @@ def validate_mpqp(H, f, F, A, b, B, theta_set):
             raise ValueError(f"{name} has non-finite entries")
     if not np.all(np.isfinite(H)):
         raise ValueError("H has non-finite entries")
-    if not np.allclose(H, H.T, rtol=1e-9, atol=1e-12 * max(1.0, np.abs(H).max())):
+    absH = np.abs(H)
+    if not np.all(np.abs(H - H.T) <= 1e-12 * max(1.0, absH.max()) + 1e-9 * absH.T):   # allclose
         raise ValueError("H must be symmetric")
     H = 0.5 * (H + H.T)
     ev = np.linalg.eigvalsh(H)
@@ -232,7 +247,7 @@ def solve_mpqp(H, f, F, A, b, B, theta_set: Polytope, *, seed: int = 0) -> MPQPS
     d.theta_box = sc.box
     explorer = Explorer(d, counters, np.random.default_rng(seed))
     regions = explorer.run()
-    out = [r for r in (_critical_region(H, f, F, sc, r) for r in regions) if r is not None]
+    out = _critical_regions(H, f, F, sc, regions)
     counters["regions"] = len(out)
     return MPQPSolution(out, dict(counters), time.perf_counter() - t0, H.shape[0], theta_set.dim)
 
@@ -266,23 +281,30 @@ class _Scaling:
         th = Polytope(theta_set.A * D[None, :], theta_set.b - theta_set.A @ c)
         return Hs, fs, Fs, As, bs, Bs, th.A, th.b
 
-    def back(self, rows, rhs, K, k):
-        """Region rows and law in the original coordinates."""
-        Dinv = 1.0 / self.D
-        R = rows * Dinv[None, :]
-        r = rhs + R @ self.c
-        Ko = self.S[:, None] * K * Dinv[None, :]
-        ko = self.S * k - Ko @ self.c
-        return R, r, Ko, ko
 
-
-def _critical_region(H, f, F, sc: _Scaling, r):
-    rows, rhs, K, k = sc.back(r.rows, r.rhs, r.K, r.k)
-    HK = H @ K
-    FK = F.T @ K
-    Vq = 0.5 * (K.T @ HK) + 0.5 * (FK + FK.T)
-    Vq = 0.5 * (Vq + Vq.T)
-    Vl = HK.T @ k + K.T @ f + F.T @ k
-    Vc = float(0.5 * k @ H @ k + f @ k)
-    poly = Polytope(rows, rhs)
-    return CriticalRegion(poly, K, k, r.active, Vq, Vl, Vc)
+def _critical_regions(H, f, F, sc: _Scaling, regions):
+    """The explored regions in the original coordinates, with their value functions
+    (all regions at once: a few stacked products instead of a dozen small ones each)."""
+    if not regions:
+        return []
+    sizes = [r.rows.shape[0] for r in regions]
+    cuts = np.cumsum(sizes)[:-1]
+    Dinv = 1.0 / sc.D
+    rows = np.vstack([r.rows for r in regions]) * Dinv[None, :]
+    rhs = np.concatenate([r.rhs for r in regions]) + rows @ sc.c
+    nr = np.sqrt(np.einsum("ij,ij->i", rows, rows))   # non-zero: unit rows in scaled units
+    rows /= nr[:, None]
+    rhs /= nr
+    K = np.stack([r.K for r in regions]) * (sc.S[None, :, None] * Dinv[None, None, :])
+    k = np.stack([r.k for r in regions]) * sc.S[None, :] - np.einsum("rij,j->ri", K, sc.c)
+    HK = np.einsum("ij,rjk->rik", H, K)
+    FK = np.einsum("ji,rjk->rik", F, K)
+    Vq = 0.5 * np.einsum("rji,rjk->rik", K, HK) + 0.5 * (FK + FK.transpose(0, 2, 1))
+    Vq = 0.5 * (Vq + Vq.transpose(0, 2, 1))
+    Vl = np.einsum("rji,rj->ri", HK, k) + np.einsum("rji,j->ri", K, f) + k @ F
+    Vc = 0.5 * np.einsum("ri,ij,rj->r", k, H, k) + k @ f
+    out = []
+    for i, (R, b) in enumerate(zip(np.split(rows, cuts), np.split(rhs, cuts))):
+        out.append(CriticalRegion(Polytope(R, b, normalise=False), K[i], k[i], regions[i].active,
+                                  Vq[i], Vl[i], float(Vc[i])))
+    return out

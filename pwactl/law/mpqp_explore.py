@@ -27,7 +27,7 @@ _STEPS = (MPQP_STEP, MPQP_MIN_STEP)
 _MAX_PIECES_PER_FACET = 64       # guard against cycling on a pathological facet
 _MAX_SUBSETS = 512               # degenerate active-set enumeration cap per point
 _MAX_START_TRIES = 64
-_FACET_RETRIES = 8               # other facet points tried when no neighbour is found at the first
+_FACET_RETRIES = 3               # other facet points tried when no neighbour is found at the first
 _INFEASIBLE = -2
 _NOT_FOUND = -1
 
@@ -46,8 +46,10 @@ class Explorer:
         self.rng = rng
         self.regions: list[Region] = []
         self.by_active: dict = {}
+        self.failed: set = set()      # active sets whose region is empty/lower-dim/LICQ-violating
         self.degenerate: list[int] = []
         self.queue = deque()
+        self._stack_n = -1            # regions in the stacked rows of _known_at
         self._daqp = _daqp()
         m = max(d.m, 1)
         self._A = np.ascontiguousarray(d.A) if d.m else np.zeros((1, d.nz))
@@ -109,8 +111,32 @@ class Explorer:
                     continue
                 yield S
 
+    def _known_at(self, theta):
+        """Id of the first region found so far whose closure contains θ (within
+        ``CONTAIN_TOL``), or -1: one stacked product instead of a QP.  A critical
+        region's law is optimal on its whole closure, so any such region is valid at θ."""
+        n = len(self.regions)
+        if n == 0:
+            return -1
+        if self._stack_n != n:
+            self._stack_rows = np.vstack([r.rows for r in self.regions])
+            self._stack_rhs = np.concatenate([r.rhs for r in self.regions]) + CONTAIN_TOL
+            sizes = np.fromiter((r.rows.shape[0] for r in self.regions), dtype=np.int64, count=n)
+            self._stack_start = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+            self._stack_n = n
+        out = self._stack_rows @ theta > self._stack_rhs
+        bad = np.add.reduceat(out, self._stack_start)
+        hit = np.flatnonzero(bad == 0)
+        if hit.size:
+            self.c["known_region_hits"] += 1
+            return int(hit[0])
+        return -1
+
     def region_at(self, theta):
         """Id of a region containing θ (found or built), ``_INFEASIBLE`` or ``_NOT_FOUND``."""
+        known = self._known_at(theta)
+        if known >= 0:
+            return known
         status, z, lam = self.qp_at(theta)
         if status != OPTIMAL:
             return _INFEASIBLE
@@ -121,9 +147,13 @@ class Explorer:
                     if self.regions[rid].contains(theta, CONTAIN_TOL):
                         return rid
                 continue
+            if act in self.failed:        # build_region is deterministic in act
+                self.c["failed_cache_hits"] += 1
+                continue
             self.c["regions_explored"] += 1
             R = build_region(self.d, act, self.c)
             if R is None:
+                self.failed.add(act)
                 continue
             if not R.contains(theta, CONTAIN_TOL):
                 self.c["candidate_misses"] += 1
@@ -229,21 +259,24 @@ class Explorer:
         while self.queue:
             rid = self.queue.popleft()
             R = self.regions[rid]
+            on_theta = self._on_theta_boundary(R.rows, R.rhs)
             for r in range(R.rows.shape[0]):
                 if R.done[r]:
                     continue
                 self.c["facets"] += 1
-                if not self._on_theta_boundary(R.rows[r], R.rhs[r]):
+                if not on_theta[r]:
                     self._explore_facet(rid, r)
                 R.done[r] = True
         return self.regions
 
-    def _on_theta_boundary(self, a, beta):
+    def _on_theta_boundary(self, rows, rhs):
+        """Which rows lie on a facet hyperplane of Θ (nothing to explore beyond)."""
         d = self.d
         if d.theta_b.size == 0:
-            return False
-        hit = (d.theta_A @ a >= 1.0 - REL_TOL) & (np.abs(d.theta_b - beta) <= REL_TOL * (1 + abs(beta)))
-        return bool(np.any(hit))
+            return np.zeros(rows.shape[0], dtype=bool)
+        hit = (d.theta_A @ rows.T >= 1.0 - REL_TOL) \
+            & (np.abs(d.theta_b[:, None] - rhs[None, :]) <= REL_TOL * (1 + np.abs(rhs[None, :])))
+        return np.any(hit, axis=0)
 
     def _explore_facet(self, rid, r):
         R = self.regions[rid]

@@ -12,7 +12,10 @@ Every row of a region remembers where it came from (its *kind*: a multiplier,
 a primal constraint, a row of Θ, or a cut made when removing an overlap), so
 the explorer in :mod:`pwactl.law.mpqp` knows which active set lies across a
 facet.  All small LPs go through :func:`pwactl.geometry.lp.solve_lp_ineq`
-(DAQP with a HiGHS fallback, counted).
+(DAQP with a HiGHS fallback, counted); in two parameters the minimal form of a
+region comes from a half-plane intersection sweep instead (verified on its
+vertices, LPs when the check fails) and the LPs over a facet (a segment) are
+closed-form.
 """
 
 from __future__ import annotations
@@ -20,7 +23,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve
 
 from pwactl.geometry.lp import OPTIMAL, solve_lp_ineq
 from pwactl.geometry.tolerances import BIG, LICQ_TOL, MIN_RADIUS, REDUNDANT_TOL, REL_TOL
@@ -53,8 +55,8 @@ class MPQPData:
     def __init__(self, H, f, F, A, b, B, theta_A, theta_b):
         self.H, self.f, self.F, self.A, self.b, self.B = H, f, F, A, b, B
         self.nz, self.nth, self.m = H.shape[0], F.shape[1], A.shape[0]
-        chol = cho_factor(H)
-        Hinv = cho_solve(chol, np.eye(self.nz))
+        Linv = np.linalg.inv(np.linalg.cholesky(H))     # H⁻¹ = L⁻ᵀ L⁻¹
+        Hinv = Linv.T @ Linv
         self.Hinv = 0.5 * (Hinv + Hinv.T)
         self.AHinv = A @ self.Hinv                     # m x nz
         self.G = self.AHinv @ A.T                      # m x m
@@ -69,6 +71,15 @@ class MPQPData:
         self.theta_A = np.ascontiguousarray(theta_A)
         self.theta_b = np.ascontiguousarray(theta_b)
         self.theta_box = None   # (lo, hi) of Θ when known: rows strictly outside it are dropped
+        self.laws: dict = {}    # active set -> active_set_law(...) (the explorer asks again and again)
+        self.licq: dict = {}    # active set -> licq_holds(...)
+        # per-row scales of build_region's zero-row test (rows of Θ: 1), extended by Θ's rows
+        nT = self.theta_b.size
+        one = np.ones(nT)
+        self.absG = np.abs(self.G)
+        self.scale_row = np.concatenate([np.abs(self.AHF).sum(axis=1) + np.abs(B).sum(axis=1), one])
+        self.rscale_row = np.concatenate([np.abs(b) + np.abs(self.AHf), one])
+        self.kinds: dict = {}   # |act| -> kind column of build_region's rows
 
 
 @dataclass(eq=False)
@@ -109,14 +120,21 @@ class Region:
 
 def licq_holds(d: MPQPData, act) -> bool:
     """LICQ of the rows ``A[act]``: Gram matrix of the unit rows well conditioned."""
+    hit = d.licq.get(act)
+    if hit is None:
+        hit = d.licq[act] = _licq(d, act)
+    return hit
+
+
+def _licq(d: MPQPData, act) -> bool:
     s = len(act)
     if s == 0:
         return True
     if s > d.nz:
         return False
-    U = d.A_unit[list(act)]
     if s == 1:
         return bool(d.A_norm[act[0]] > 0)
+    U = d.A_unit[list(act)]
     return bool(np.linalg.eigvalsh(U @ U.T)[0] > LICQ_TOL)
 
 
@@ -128,7 +146,16 @@ def active_set_law(d: MPQPData, act):
     K, k : optimiser ``z = Kθ + k``
     L, l : multipliers of ``act``, ``λ = Lθ + l``
     P, p : all primal rows, ``A z(θ) - b - Bθ = Pθ - p`` (``<= 0`` means feasible)
+
+    Results are cached per active set in ``d.laws`` (callers must not modify them).
     """
+    hit = d.laws.get(act)
+    if hit is None:
+        hit = d.laws[act] = _active_set_law(d, act)
+    return hit
+
+
+def _active_set_law(d: MPQPData, act):
     if len(act) == 0:
         K, k = d.z0K, d.z0k
         L = np.zeros((0, d.nth))
@@ -181,8 +208,10 @@ def _coincidence(rows, rhs, box):
     same_b = np.abs(rhs[:, None] - rhs[None, :]) <= REL_TOL * (1.0 + np.abs(rhs[:, None]))
     coinc = (par & same_b).sum(axis=1)
     keep = np.ones(m, dtype=bool)
-    if m and par.sum() > m:  # some parallel pairs: drop the ones a tighter row implies
-        for j in np.argsort(rhs, kind="stable"):
+    npar = par.sum(axis=1)
+    if m and np.any(npar > 1):  # some parallel pairs: drop the ones a tighter row implies
+        order = np.argsort(rhs, kind="stable")
+        for j in order[npar[order] > 1]:       # rows without a parallel partner stay
             grp = np.flatnonzero(par[j] & keep)
             grp = grp[(grp != j) & (rhs[grp] <= rhs[j])]
             if grp.size == 0:
@@ -232,6 +261,12 @@ def reduce_rows(rows, rhs, kind, index, counters, box):
     if not radius > MIN_RADIUS:
         return None
     m, n = rows.shape
+    if n == 2:                                 # a polygon: half-plane intersection, no more LPs
+        keep2 = _polygon_facets(rows, rhs)
+        if keep2 is not None:
+            counters["polygon_reductions"] += 1
+            return (np.ascontiguousarray(rows[keep2]), rhs[keep2].copy(), kind[keep2], index[keep2],
+                    coinc[keep2], centre, radius)
     s = rhs - rows @ centre                    # distances of the centre to each hyperplane
     M = rows @ rows.T
     margin = s[None, :] - s[:, None] * M       # slack of row j at the hit point of ray i
@@ -239,7 +274,7 @@ def reduce_rows(rows, rhs, kind, index, counters, box):
     facet = margin.min(axis=1) > MIN_RADIUS
     keep = np.ones(m, dtype=bool)
     undecided = np.flatnonzero(~facet)
-    if undecided.size > 2 * n:                 # a bounding box (2n LPs) settles most of them
+    if undecided.size > 3 * n:                 # a bounding box (2n LPs) settles most of them
         lo, hi = _box(rows, rhs, counters)
         if lo is not None:
             u = rows[undecided]
@@ -259,6 +294,71 @@ def reduce_rows(rows, rhs, kind, index, counters, box):
             keep[i] = False
     return (np.ascontiguousarray(rows[keep]), rhs[keep].copy(), kind[keep], index[keep], coinc[keep],
             centre, radius)
+
+
+def _polygon_facets(rows, rhs):
+    """Minimal rows of a bounded polygon ``rows θ <= rhs`` (unit rows, 2-D) by the
+    half-plane intersection sweep over the normals' angles, or ``None`` when the
+    result cannot be trusted (then the LPs decide).
+
+    A row goes when the vertex of its two angular neighbours satisfies it to within
+    ``REDUNDANT_TOL`` (that vertex is where the row's maximum over the other rows
+    is attained, so this is the LP rule of :func:`reduce_rows`).  The result is
+    accepted only if every input row holds at every vertex of the result (within
+    ``REDUNDANT_TOL``: the dropped rows are implied) and every kept edge is longer
+    than ``MIN_RADIUS`` (no weakly redundant row is kept).
+    """
+    m = rows.shape[0]
+    if m < 3:
+        return None
+    ang = np.arctan2(rows[:, 1], rows[:, 0])
+    order = np.argsort(ang, kind="stable").tolist()
+    ax, ay, bb = rows[:, 0].tolist(), rows[:, 1].tolist(), rhs.tolist()
+
+    def vertex(i, j):
+        det = ax[i] * ay[j] - ay[i] * ax[j]
+        if det == 0.0:
+            return None
+        return ((bb[i] * ay[j] - ay[i] * bb[j]) / det, (ax[i] * bb[j] - bb[i] * ax[j]) / det)
+
+    dq = []
+    for k in order:
+        if dq and ax[dq[-1]] * ax[k] + ay[dq[-1]] * ay[k] >= 1.0 - REL_TOL:   # same direction
+            if bb[k] >= bb[dq[-1]]:
+                continue
+            dq.pop()
+        while len(dq) >= 2 and not _inside(vertex(dq[-2], dq[-1]), k, ax, ay, bb):
+            dq.pop()
+        while len(dq) >= 2 and not _inside(vertex(dq[0], dq[1]), k, ax, ay, bb):
+            dq.pop(0)
+        dq.append(k)
+    while len(dq) >= 3 and not _inside(vertex(dq[-2], dq[-1]), dq[0], ax, ay, bb):
+        dq.pop()
+    while len(dq) >= 3 and not _inside(vertex(dq[0], dq[1]), dq[-1], ax, ay, bb):
+        dq.pop(0)
+    if len(dq) < 3:
+        return None
+    V = []
+    for t in range(len(dq)):
+        v = vertex(dq[t], dq[(t + 1) % len(dq)])
+        if v is None:
+            return None
+        V.append(v)
+    V = np.array(V)                                   # V[t] = edge dq[t] ∩ edge dq[t+1]
+    if not np.all(np.isfinite(V)) or np.max(V @ rows.T - rhs) > REDUNDANT_TOL:
+        return None
+    edge = np.linalg.norm(V - np.roll(V, 1, axis=0), axis=1)   # edge dq[t] runs V[t-1] -> V[t]
+    if not np.all(edge > MIN_RADIUS):
+        return None
+    keep = np.zeros(m, dtype=bool)
+    keep[dq] = True
+    return keep
+
+
+def _inside(v, k, ax, ay, bb):
+    """The vertex ``v`` lies strictly inside row ``k`` (by more than ``REDUNDANT_TOL``), so
+    the rows meeting at ``v`` stay; ``None`` (parallel rows) counts as inside."""
+    return v is None or ax[k] * v[0] + ay[k] * v[1] < bb[k] - REDUNDANT_TOL
 
 
 def _box(rows, rhs, counters):
@@ -288,32 +388,36 @@ def build_region(d: MPQPData, act, counters):
         counters["licq_rejected"] += 1
         return None
     K, k, L, l, P, p = active_set_law(d, act)
-    inactive = np.ones(d.m, dtype=bool)
-    inactive[list(act)] = False
-    Pi, pi = P[inactive], p[inactive]
-    idx_i = np.flatnonzero(inactive)
-    # scales against which a row counts as numerically zero (identically active / zero multiplier)
     a = list(act)
-    absL, absl = np.abs(L).sum(axis=1), np.abs(l)
-    Ga = np.abs(d.G[np.ix_(idx_i, a)]) if a else np.zeros((idx_i.size, 0))
-    scale_p = np.abs(d.AHF[idx_i]).sum(axis=1) + Ga @ absL + np.abs(d.B[idx_i]).sum(axis=1)
-    rscale_p = np.abs(d.b[idx_i]) + np.abs(d.AHf[idx_i]) + Ga @ absl
-    if a:
-        scale_l = absL + np.abs(d.B[a]).sum(axis=1) + np.abs(d.AHF[a]).sum(axis=1)
-        rscale_l = absl + np.abs(d.b[a]) + np.abs(d.AHf[a])
-    else:
-        scale_l = rscale_l = np.zeros(0)
-    rowsL, rhsL = -L, l
-    rows = np.vstack([rowsL, Pi, d.theta_A])
-    rhs = np.concatenate([rhsL, pi, d.theta_b])
-    kind = np.concatenate([np.full(len(act), KIND_LAMBDA), np.full(idx_i.size, KIND_PRIMAL),
-                           np.full(d.theta_b.size, KIND_THETA)]).astype(np.int64)
-    index = np.concatenate([np.asarray(act, dtype=np.int64), idx_i,
-                            np.arange(d.theta_b.size)]).astype(np.int64)
-    scale = np.concatenate([scale_l, scale_p, np.ones(d.theta_b.size)])
-    rscale = np.concatenate([rscale_l, rscale_p, np.ones(d.theta_b.size)])
+    ns, nT = len(a), d.theta_b.size
+    inactive = np.ones(d.m, dtype=bool)
+    inactive[a] = False
+    idx_i = np.flatnonzero(inactive)
+    index = np.concatenate([np.asarray(a, dtype=np.int64), idx_i, np.arange(nT, dtype=np.int64)])
+    kind = d.kinds.get(ns)
+    if kind is None:
+        kind = d.kinds[ns] = np.concatenate([np.full(ns, KIND_LAMBDA), np.full(d.m - ns, KIND_PRIMAL),
+                                             np.full(nT, KIND_THETA)]).astype(np.int64)
+    rows = np.empty((ns + d.m - ns + nT, d.nth))
+    rows[:ns] = -L
+    rows[ns:d.m] = P[idx_i]
+    rows[d.m:] = d.theta_A
+    rhs = np.concatenate([l, p[idx_i], d.theta_b])
+    # scales against which a row counts as numerically zero (identically active / zero multiplier)
+    ext = index.copy()
+    ext[d.m:] += d.m                          # Θ's rows in the extended scale vectors
+    scale = d.scale_row[ext]
+    rscale = d.rscale_row[ext]
+    if ns:
+        absL = np.abs(L).sum(axis=1)
+        Ga = d.absG[np.ix_(idx_i, a)]
+        scale[:ns] += absL
+        scale[ns:d.m] += Ga @ absL
+        absl = np.abs(l)
+        rscale[:ns] += absl
+        rscale[ns:d.m] += Ga @ absl
     box = region_box(d)
-    norms = np.linalg.norm(rows, axis=1)
+    norms = np.sqrt(np.einsum("ij,ij->i", rows, rows))
     zero = norms <= REL_TOL * (1.0 + scale)
     degenerate = False
     if np.any(zero):
@@ -375,9 +479,11 @@ class FacetFrame:
         self.p0 = beta * a
         if n == 1:
             self.V = np.zeros((1, 0))
-        else:
-            _, _, Vt = np.linalg.svd(a[None, :])
-            self.V = np.ascontiguousarray(Vt[1:].T)
+        else:                     # Householder reflection taking e_0 to ±a: its other columns span a^⊥
+            u = a.copy()
+            u[0] += 1.0 if a[0] >= 0.0 else -1.0
+            Hh = np.eye(n) - (2.0 / (u @ u)) * np.outer(u, u)
+            self.V = np.ascontiguousarray(Hh[:, 1:])
         Ry = rows @ self.V
         by = rhs - rows @ self.p0
         nrm = np.linalg.norm(Ry, axis=1)
@@ -387,11 +493,32 @@ class FacetFrame:
         self.by = by[~par]
         self.nrm = nrm[~par]
 
+    def interval(self):
+        """``(lo, hi)`` of ``y`` when the facet is a segment (n = 2), else ``None``."""
+        if self.V.shape[1] != 1:
+            return None
+        r = self.Ry[:, 0]
+        up, dn = r > 0, r < 0
+        hi = float(np.min(self.by[up] / r[up])) if np.any(up) else np.inf
+        lo = float(np.max(self.by[dn] / r[dn])) if np.any(dn) else -np.inf
+        return lo, hi
+
     def max_of(self, c, counters):
-        """``max c'θ`` over the facet (``None`` if the LP is not optimal)."""
+        """``max c'θ`` over the facet (``None`` if the LP is not optimal: empty or unbounded).
+
+        A segment (n = 2) is solved in closed form, without an LP."""
         cy = self.V.T @ c
         if self.V.shape[1] == 0 or self.Ry.shape[0] == 0:
             return float(c @ self.p0) if self.V.shape[1] == 0 else None
+        iv = self.interval()
+        if iv is not None:
+            lo, hi = iv
+            if self.empty or lo > hi:
+                return None
+            top = max(cy[0] * lo, cy[0] * hi) if cy[0] != 0.0 else 0.0
+            if not np.isfinite(top):
+                return None
+            return float(c @ self.p0 + top)
         res = solve_lp_ineq(-cy, self.Ry, self.by)
         counters["lps"] += 1
         if res.status != OPTIMAL:
@@ -407,6 +534,10 @@ def frame_chebyshev(fr: FacetFrame):
         return fr.p0.copy(), np.inf
     if fr.Ry.shape[0] == 0:
         return None, np.inf
+    iv = fr.interval()
+    if iv is not None and np.isfinite(iv[0]) and np.isfinite(iv[1]):   # a segment: closed form
+        lo, hi = iv
+        return fr.p0 + fr.V[:, 0] * (0.5 * (lo + hi)), 0.5 * (hi - lo)
     y, rad = chebyshev(fr.Ry / fr.nrm[:, None], fr.by / fr.nrm)
     if y is None:
         return None, -np.inf

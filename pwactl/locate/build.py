@@ -1,0 +1,111 @@
+"""Building the two-level point-location tree of a law (:func:`build_search_tree`).
+
+The construction is described in :mod:`pwactl.locate.tree_builder` (region
+trees: vertex classification, cells, trimming, exactness) and
+:mod:`pwactl.locate.group_tree` (the group tree above them).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from pwactl.geometry.lp import lp_counts
+from pwactl.geometry.tolerances import CONTAIN_TOL, TREE_SIDE_SLACK
+
+from .group_tree import GroupBuilder, region_groups
+from .search_tree import SearchTree
+from .tree_builder import _Builder
+
+__all__ = ["build_search_tree"]
+
+
+def build_search_tree(regions, tol=CONTAIN_TOL, max_candidates=64, max_depth=60, leaf_rows=24,
+                      trim_size=40, seed=0, boxes=None) -> SearchTree:
+    """Build the point-location tree for the regions of a law.
+
+    Parameters
+    ----------
+    regions : PolytopeStack or PiecewiseAffineLaw
+        Regions in first-hit order (a law's regions are ordered by layer).
+    tol : float
+        Point tolerance: ``x`` is in region ``r`` when ``A_r x <= b_r + tol``
+        (default ``CONTAIN_TOL``, the tolerance of ``Polytope.contains_points``).
+    max_candidates : int
+        Splitting hyperplanes scored per node (a seeded sample of the facets).
+    max_depth : int
+        Bound on the depth.
+    leaf_rows : int
+        Stop splitting when the leaf's region checks need at most this many row
+        evaluations (all candidates' rows still tested, after trimming).
+    trim_size : int
+        Enumerate the cell (and trim the list, see the module docstring) at nodes
+        with at most this many candidates.
+    seed : int
+        Seed of the candidate sampling (the tree is deterministic).
+    boxes : tuple of arrays, optional
+        Per-region bounding boxes ``(lo, hi)``, shape (R, n) each (as stored in a
+        result file); only their overall extent is used, to scale coordinates.
+
+    Returns
+    -------
+    SearchTree
+        ``build_info`` has ``seconds``, ``lps`` (Chebyshev LPs), ``trimmed_cells``
+        and the options.
+
+    Raises
+    ------
+    pwactl.geometry.errors.GeometryError
+        If a region is unbounded.
+    """
+    stack = getattr(regions, "regions", regions)
+    t0 = time.perf_counter()
+    lp0 = sum(lp_counts().values())
+    b = _Builder(stack, tol, max_candidates, max_depth, leaf_rows, trim_size, seed, boxes)
+    starts = region_groups(regions if regions is not stack else None, b.alive)
+    G = starts.size - 1
+    group_root = np.zeros(G, dtype=np.int64)
+    group_lo = np.full((G, b.n), np.inf)
+    group_hi = np.full((G, b.n), -np.inf)
+    for g in range(G):
+        members = np.arange(starts[g], starts[g + 1])
+        members = members[b.alive[members]]
+        if members.size:
+            V = np.vstack([b.V[r] for r in members])
+            group_lo[g] = V.min(axis=0) - TREE_SIDE_SLACK
+            group_hi[g] = V.max(axis=0) + TREE_SIDE_SLACK
+        group_root[g] = b.build(members, group_lo[g], group_hi[g])
+    gb = GroupBuilder(b, starts)
+    root = gb.build(np.flatnonzero(gb.alive).astype(np.int64), b.box[0], b.box[1])
+    hulls = [gb.hull_rows(g) for g in range(G)]
+    group_hull_offsets = np.concatenate([[0], np.cumsum([h[0].size for h in hulls])]).astype(np.int64)
+    group_hull_ref = np.concatenate([h[0] for h in hulls] + [np.zeros(0, np.int64)])
+    group_hull_ext = np.concatenate([h[1] for h in hulls] + [np.zeros(0)])
+    group_leaf_offsets = np.concatenate([[0], np.cumsum([len(l) for l in gb.leaves])])
+    group_entry = np.array([g for l in gb.leaves for g in l], dtype=np.int64)
+    entry_region, entry_mask, leaf_offsets = [], [], [0]
+    for entries in b.leaves:
+        for i, keep in entries:
+            entry_region.append(i)
+            bits = np.asarray(keep, dtype=bool).copy()
+            bits[64:] = False
+            entry_mask.append(sum(1 << int(k) for k in np.flatnonzero(bits)))
+        leaf_offsets.append(len(entry_region))
+    i64 = np.int64
+    info = {"seconds": time.perf_counter() - t0, "lps": sum(lp_counts().values()) - lp0,
+            "trimmed_cells": b.trims + gb.trims, "groups": G, "max_candidates": max_candidates,
+            "seed": seed, "leaf_rows": leaf_rows, "trim_size": trim_size,
+            "dropped_empty_regions": int(np.count_nonzero(~b.alive))}
+    return SearchTree(pool=b.pool, tol=float(tol), box_lo=b.box[0], box_hi=b.box[1],
+                      node_plane=np.array(b.node_plane, dtype=i64),
+                      node_band=b.band[np.array(b.node_plane, dtype=i64)],
+                      node_child=np.array(b.node_child, dtype=i64).reshape(-1, 2),
+                      root=int(root), group_leaf_offsets=group_leaf_offsets.astype(i64),
+                      group_entry=group_entry, group_root=group_root, group_lo=group_lo,
+                      group_hi=group_hi, group_offsets=starts,
+                      group_hull_offsets=group_hull_offsets, group_hull_ref=group_hull_ref,
+                      group_hull_ext=group_hull_ext,
+                      leaf_offsets=np.array(leaf_offsets, dtype=i64),
+                      entry_region=np.array(entry_region, dtype=i64),
+                      entry_mask=np.array(entry_mask, dtype=np.uint64), build_info=info)

@@ -1,0 +1,161 @@
+"""The upper level of the two-level search tree: which groups of regions a state may be in.
+
+A minimum-time law is a stack of *pieces* (one per synthesized pre-set, ordered
+by layer) and each piece is partitioned by its mp-QP into disjoint regions.
+Pieces of successive layers overlap (first hit wins); the regions inside one
+piece do not.  One tree over all regions would have to resolve both at once —
+the product of the overlap and the partition, which on the powertrain's
+contact phase grows to 10^5 nodes.  So the tree has two levels:
+
+- the **group tree** (this module) over the groups — maximal runs of regions
+  with the same (layer, piece), contiguous in region order — whose leaves list
+  the groups that may hold a state of their cell, in order;
+- one **region tree** per group (:class:`~pwactl.locate.tree_builder._Builder`)
+  over the group's own regions.
+
+A group is sent to a side of a plane like a region is, on the union of its
+regions' vertex sets; it is dropped from a cell when every one of its regions
+misses the cell, and a group one of whose regions covers the cell ends the
+list.  Candidate planes are the group's boundary facets (rows that occur in
+only one orientation among its regions).  The first-hit answer is unchanged:
+the first group (in order) holding a region that contains ``x``, then the
+first such region within it — the regions are ordered by group.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pwactl.geometry.tolerances import TREE_SIDE_SLACK
+
+from .tree_builder import _Builder
+
+__all__ = ["region_groups", "GroupBuilder"]
+
+#: Smallest mean group size (regions) for which the law is split into groups.
+MIN_GROUP_SIZE = 4
+#: Groups with more boundary rows than this get no hull test.
+HULL_MAX_ROWS = 32
+#: Cost charged for entering a group's region tree (box test, a few planes, a leaf):
+#: the unit of the group tree's leaf criterion.
+GROUP_COST = 8
+
+
+def region_groups(law, alive) -> np.ndarray:
+    """Start offsets (G + 1,) of the maximal runs of regions sharing (layer, piece).
+
+    Two levels only pay when groups hold several regions: without layer/piece
+    information (a bare stack), or when the runs average fewer than
+    ``MIN_GROUP_SIZE`` regions, all regions form one group (the group tree is then
+    a single leaf and the region tree does all the work).  Regions whose expanded
+    set is empty (``~alive``) stay inside their run (their region tree drops them)."""
+    R = alive.size
+    layer = getattr(law, "layer", None)
+    piece = getattr(law, "piece", None)
+    if R == 0:
+        return np.zeros(1, dtype=np.int64)
+    if layer is None or piece is None:
+        return np.array([0, R], dtype=np.int64)
+    key = np.stack([np.asarray(layer), np.asarray(piece)], axis=1)
+    change = np.flatnonzero(np.any(np.diff(key, axis=0) != 0, axis=1)) + 1
+    if (change.size + 1) * MIN_GROUP_SIZE > R:
+        return np.array([0, R], dtype=np.int64)
+    return np.concatenate([[0], change, [R]]).astype(np.int64)
+
+
+class GroupBuilder(_Builder):
+    """Group-tree construction sharing the pool, vertices, cells and node arrays of a
+    region-level :class:`_Builder` ``base``."""
+
+    def __init__(self, base: _Builder, starts: np.ndarray):
+        for name in ("pool", "tol", "n", "max_candidates", "max_depth", "rng",
+                     "centre", "scale", "box", "band", "good_split",
+                     "GA", "Gb", "nrows", "node_plane", "node_child", "S", "min_gain"):
+            setattr(self, name, getattr(base, name))
+        self.base = base
+        self.starts = starts
+        G = starts.size - 1
+        self.members = [np.arange(starts[g], starts[g + 1]) for g in range(G)]
+        self.alive = np.array([base.alive[m].any() for m in self.members], dtype=bool)
+        self.weight = np.full(G, GROUP_COST, dtype=np.int64)
+        self.leaf_rows = GROUP_COST              # split until one group is left ...
+        self.trim_size = G                       # ... trimming every cell (groups are few)
+        self.cover_candidates = 16
+        self.weigh_by_samples = True             # nested groups: the worst child rarely improves
+        self.planes = [self._boundary_planes(m) for m in self.members]
+        self.leaves, self._leaf_ids, self.leaf_refs, self.trims = [], {}, 0, 0
+
+    def _boundary_planes(self, members):
+        """Planes bounding the group's union: rows met in one orientation only."""
+        p = self.pool
+        refs = np.concatenate([p.refs[p.offsets[r]:p.offsets[r + 1]] for r in members])
+        h = refs // 2
+        both = np.intersect1d(h[refs % 2 == 0], h[refs % 2 == 1])
+        out = np.setdiff1d(h, both)
+        return out if out.size else np.unique(h)
+
+    def hull_rows(self, g):
+        """``(refs, ext)``: the oriented boundary rows of group ``g`` and how far its
+        regions' vertex sets reach past each — ``s (a x - b) > ext`` proves that no
+        region of the group contains ``x`` (the region tree need not be entered)."""
+        p = self.pool
+        members = self.members[g][self.base.alive[self.members[g]]]
+        if members.size == 0 or len(self.members) == 1:   # one group: the root box suffices
+            return np.zeros(0, np.int64), np.zeros(0)
+        refs = np.unique(np.concatenate([p.refs[p.offsets[r]:p.offsets[r + 1]] for r in members]))
+        h = refs // 2
+        refs = refs[np.isin(h, self.planes[g]) & ~np.isin(h, np.intersect1d(h[refs % 2 == 0],
+                                                                              h[refs % 2 == 1]))]
+        if refs.size > HULL_MAX_ROWS:                 # a test that long would not pay
+            return np.zeros(0, np.int64), np.zeros(0)
+        V = np.vstack([self.base.V[r] for r in members])
+        sgn = np.where(refs % 2 == 1, -1.0, 1.0)
+        M = (V @ p.a[refs // 2].T - p.b[refs // 2]) * sgn
+        return refs.astype(np.int64), M.max(axis=0) + TREE_SIDE_SLACK
+
+    def _extent(self, planes):
+        mn, mx = self.base._extent(planes)
+        # regions without vertices (empty expanded sets) hold NaN: ignored by fmin/fmax
+        return (np.fmin.reduceat(mn, self.starts[:-1], axis=0),
+                np.fmax.reduceat(mx, self.starts[:-1], axis=0))
+
+    def _trim(self, cand, cell):
+        """Groups of ``cand`` that reach into the cell, cut after the first that covers it
+        with one of its regions; ``(groups, masks (None each), cost)``."""
+        if cell[0].shape[0] == 0 or cand.size == 0:
+            return cand[:0], [], 0
+        self.trims += 1
+        regs = np.concatenate([self.members[g] for g in cand])
+        regs = regs[self.base.alive[regs]]
+        W = self.centre + self.scale * cell[0]
+        lens = self.nrows[regs]
+        first = np.cumsum(lens) - lens
+        idx = np.repeat(self.pool.offsets[regs] - first, lens) + np.arange(int(lens.sum()))
+        M = W @ self.GA[idx].T - self.Gb[idx] - self.tol
+        starts = first
+        misses = np.maximum.reduceat(M.min(axis=0), starts) > TREE_SIDE_SLACK
+        covers = ~misses & (np.add.reduceat(M.max(axis=0) > -TREE_SIDE_SLACK, starts) == 0)
+        group_of = np.searchsorted(self.starts, regs, side="right") - 1
+        reach = np.zeros(self.starts.size - 1, dtype=bool)
+        cover = np.zeros_like(reach)
+        reach[group_of[~misses]] = True
+        cover[group_of[covers]] = True
+        keep = reach[cand]
+        cov = cover[cand] & keep
+        if cov.any():
+            keep[int(np.argmax(cov)) + 1:] = False
+        kept = cand[keep]
+        return kept, [None] * kept.size, int(self.weight[kept].sum())
+
+    def _must_planes(self, cand, masks):
+        return self.planes[cand[0]]
+
+    def _leaf(self, cand, masks):
+        key = tuple(int(g) for g in cand)
+        code = self._leaf_ids.get(key)
+        if code is None:
+            self.leaves.append(list(key))
+            code = -len(self.leaves)
+            self._leaf_ids[key] = code
+        self.leaf_refs += 1
+        return code
