@@ -34,8 +34,11 @@ __all__ = ["region_groups", "GroupBuilder"]
 
 #: Smallest mean group size (regions) for which the law is split into groups.
 MIN_GROUP_SIZE = 4
-#: Groups with more boundary rows than this get no hull test.
-HULL_MAX_ROWS = 32
+#: At most this many hull rows per group (the most selective on the sample states).
+HULL_MAX_ROWS = 6
+#: A boundary row is a hull row when the group's regions reach past it by at most this many
+#: times the plane's band (true boundary rows: about half a band).
+HULL_REACH = 10.0
 #: Cost charged for entering a group's region tree (box test, a few planes, a leaf):
 #: the unit of the group tree's leaf criterion.
 GROUP_COST = 8
@@ -106,12 +109,21 @@ class GroupBuilder(_Builder):
         h = refs // 2
         refs = refs[np.isin(h, self.planes[g]) & ~np.isin(h, np.intersect1d(h[refs % 2 == 0],
                                                                               h[refs % 2 == 1]))]
-        if refs.size > HULL_MAX_ROWS:                 # a test that long would not pay
-            return np.zeros(0, np.int64), np.zeros(0)
         V = np.vstack([self.base.V[r] for r in members])
         sgn = np.where(refs % 2 == 1, -1.0, 1.0)
-        M = (V @ p.a[refs // 2].T - p.b[refs // 2]) * sgn
-        return refs.astype(np.int64), M.max(axis=0) + TREE_SIDE_SLACK
+        a, b = self.pool.a[refs // 2] * sgn[:, None], self.pool.b[refs // 2] * sgn
+        ext = (V @ a.T - b).max(axis=0) + TREE_SIDE_SLACK
+        # rows the group reaches far beyond are internal facets that pooled apart: useless
+        useful = ext <= HULL_REACH * self.band[refs // 2]
+        refs, a, b, ext = refs[useful], a[useful], b[useful], ext[useful]
+        # most selective first on the sample states inside other regions that fall in the
+        # group's box (those that reach the test in a running controller), at most HULL_MAX_ROWS
+        lo, hi = V.min(axis=0), V.max(axis=0)
+        S = self.S[self.base.S_inner:]
+        S = S[np.all((S >= lo) & (S <= hi), axis=1)]
+        rejects = np.count_nonzero(S @ a.T - b > ext, axis=0)
+        order = np.argsort(-rejects, kind="stable")[:HULL_MAX_ROWS]
+        return refs[order].astype(np.int64), ext[order]
 
     def _extent(self, planes):
         mn, mx = self.base._extent(planes)

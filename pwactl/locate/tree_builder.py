@@ -116,6 +116,7 @@ class _Builder:
         rng = np.random.default_rng([seed, 1])
         lo, hi = self.box
         parts = [rng.uniform(lo, hi, (SAMPLE_BOX, self.n))] if np.all(lo <= hi) else []
+        self.S_inner = SAMPLE_BOX if parts else 0      # where the states inside regions start
         for V in self.V:
             if V is not None:
                 w = rng.dirichlet(np.ones(V.shape[0]), SAMPLE_PER_REGION)
