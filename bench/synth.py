@@ -97,12 +97,12 @@ def main():
 
 
 def _law_regions(problem, res, workers=1):
-    from pwactl.law.region_law import explicit_law
+    from pwactl.law.region_law import explicit_laws
     from pwactl.reach.executor import make_executor
 
     ex = make_executor(workers)
     try:
-        return sum(len(explicit_law(problem, ph, executor=ex).F) for ph in res.phases)
+        return sum(len(law.F) for law in explicit_laws(problem, res, executor=ex).values())
     finally:
         ex.close()
 

@@ -151,10 +151,16 @@ def test_law_on_two_worker_processes_equals_the_serial_law():
     ex = make_executor(2)
     try:
         par = explicit_law(problem, pl, executor=ex)
+        # all phases in one run, largest pieces first (a one-phase result here)
+        from pwactl.law.region_law import explicit_laws
+        from pwactl.reach.layers import SynthesisResult
+
+        together = explicit_laws(problem, SynthesisResult(problem, (pl,)), executor=ex)["steer"]
     finally:
         ex.close()
     assert len(par) == len(serial) > 0
-    for name in ("F", "G", "layer", "mode", "piece", "successor"):
-        np.testing.assert_array_equal(getattr(par, name), getattr(serial, name), err_msg=name)
-    for attr in ("rows", "b", "offsets"):
-        np.testing.assert_array_equal(getattr(par.regions, attr), getattr(serial.regions, attr))
+    for law in (par, together):
+        for name in ("F", "G", "layer", "mode", "piece", "successor"):
+            np.testing.assert_array_equal(getattr(law, name), getattr(serial, name), err_msg=name)
+        for attr in ("rows", "b", "offsets"):
+            np.testing.assert_array_equal(getattr(law.regions, attr), getattr(serial.regions, attr))

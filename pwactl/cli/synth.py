@@ -17,7 +17,7 @@ def finish(result, out, echo_table=True, workers=None, scheduler=None):
     print the diagnostics table."""
     import time
 
-    from pwactl.law.region_law import explicit_law
+    from pwactl.law.region_law import explicit_laws
     from pwactl.reach import format_table
     from pwactl.reach.executor import make_executor
     from pwactl.store.writer import write_result
@@ -26,12 +26,12 @@ def finish(result, out, echo_table=True, workers=None, scheduler=None):
     executor = make_executor(workers, scheduler)
     killed = False
     try:
-        for ph in result.phases:
-            click.echo(f"law of phase {ph.phase}: {ph.n_regions} pieces ...", err=True)
-            t0 = time.monotonic()
-            laws[ph.phase] = explicit_law(result.problem, ph, executor=executor)
-            click.echo(f"law of phase {ph.phase}: {len(laws[ph.phase])} regions "
-                       f"({time.monotonic() - t0:.1f} s)", err=True)
+        pieces = ", ".join(f"{ph.phase} {ph.n_regions}" for ph in result.phases)
+        click.echo(f"law: mp-QPs of the pieces ({pieces}) ...", err=True)
+        t0 = time.monotonic()
+        laws = explicit_laws(result.problem, result, executor=executor)
+        sizes = ", ".join(f"{name} {len(law)}" for name, law in laws.items())
+        click.echo(f"law: {sizes} regions ({time.monotonic() - t0:.1f} s)", err=True)
     except BaseException:
         killed = True
         raise

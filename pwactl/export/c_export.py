@@ -39,7 +39,7 @@ def _write(path: Path, text: str):
 
 
 def export_c(laws, out_dir, phase=None, float32=False, spec_hash="", state_names=None,
-             input_names=None, version="", **tree_options) -> ExportResult:
+             input_names=None, version="", log=None, **tree_options) -> ExportResult:
     """Generate ``pwactl_controller.h`` / ``.c`` in ``out_dir`` for ``laws``.
 
     Parameters
@@ -56,7 +56,7 @@ def export_c(laws, out_dir, phase=None, float32=False, spec_hash="", state_names
     float32 : bool
         Store tables as ``float`` (see :mod:`pwactl.export.float32`).
     tree_options
-        Passed to :func:`pwactl.export.tree_builder.build_search_tree`.
+        Passed to :func:`pwactl.locate.build_search_tree`.
     """
     if phase is not None:
         if phase not in laws:
@@ -67,7 +67,11 @@ def export_c(laws, out_dir, phase=None, float32=False, spec_hash="", state_names
         names = list(laws)
     if not names:
         raise PwactlError("the result file holds no law to export")
-    prepared = [prepare_phase(name, laws[name], float32=float32, **tree_options) for name in names]
+    prepared = []
+    for name in names:
+        if log is not None:
+            log(f"{name}: building the search tree of {len(laws[name])} regions ...")
+        prepared.append(prepare_phase(name, laws[name], float32=float32, **tree_options))
     header, source, nbytes = generate_c(prepared, spec_hash=spec_hash, header_name=HEADER_NAME,
                                         state_names=state_names, input_names=input_names,
                                         version=version)

@@ -42,7 +42,7 @@ from pwactl.geometry.tolerances import MIN_RADIUS, ZERO_ROW_TOL
 from pwactl.law.table import PiecewiseAffineLaw
 from pwactl.scaling import Scaling
 
-__all__ = ["explicit_law", "one_step_mpqp", "scaled_one_step_mpqp"]
+__all__ = ["explicit_law", "explicit_laws", "one_step_mpqp", "scaled_one_step_mpqp"]
 
 
 def one_step_mpqp(problem, phase, mode_index: int, successor: Polytope, piece: Polytope):
@@ -158,6 +158,68 @@ def run_piece_batch(payload):
             for key, piece, succ in items]
 
 
+def _phase_items(phase_layers):
+    """``[((j, p), piece, successor polytope)]`` of a phase's layers, in task order."""
+    items = []
+    for j in range(1, len(phase_layers.layers)):
+        below = phase_layers.layers[j - 1]
+        for p_idx, piece in enumerate(phase_layers.layers[j]):
+            items.append(((j, p_idx), piece, below[piece.successor].polytope))
+    return items
+
+
+def _assemble(problem, phase, items, per_piece) -> PiecewiseAffineLaw:
+    n, m = problem.n, problem.m
+    polys, Fs, Gs, meta = [], [], [], []
+    for (j, p_idx), piece, _ in items:  # task order, not completion order
+        for P, Fr, Gr in per_piece[(j, p_idx)]:
+            polys.append(P)
+            Fs.append(Fr)
+            Gs.append(Gr)
+            meta.append((piece.layer, piece.mode, p_idx, piece.successor))
+    meta = np.array(meta, dtype=np.int64).reshape(-1, 4)
+    order = np.argsort(meta[:, 0], kind="stable")  # pieces are already by layer; keep it so
+    return PiecewiseAffineLaw(
+        phase=phase.name,
+        regions=PolytopeStack.from_list([polys[k] for k in order], dim=n),
+        F=np.array([Fs[k] for k in order]).reshape(-1, m, n),
+        G=np.array([Gs[k] for k in order]).reshape(-1, m),
+        layer=meta[order, 0].copy(), mode=meta[order, 1].copy(), piece=meta[order, 2].copy(),
+        successor=meta[order, 3].copy())
+
+
+def explicit_laws(problem, result, executor=None) -> dict:
+    """The explicit laws of every phase of a synthesis result, ``{phase: law}``.
+
+    With a parallel ``executor`` the pieces of all phases are solved in one run,
+    the largest first (rows of piece and successor as the estimate), so that no
+    worker idles at the end of a phase; the laws are the same arrays as
+    :func:`explicit_law` gives phase by phase, whatever runs them.
+    """
+    phases = list(result.phases)
+    if executor is None or getattr(executor, "workers", 1) <= 1:
+        return {pl.phase: explicit_law(problem, pl) for pl in phases}
+    from pwactl.reach.executor import batches
+
+    items = {pl.phase: _phase_items(pl) for pl in phases}
+    tasks = [(name, it) for name in items for it in items[name]]
+    cost = [-(it[1].polytope.A.shape[0] + it[2].A.shape[0]) for _, it in tasks]
+    order = np.argsort(cost, kind="stable")
+    per_piece = {name: {} for name in items}
+    by_phase = {}
+    for k in order:
+        name, it = tasks[k]
+        by_phase.setdefault(name, []).append(it)
+    payloads = [(problem, name, b) for name in by_phase
+                for b in batches(by_phase[name], executor.workers)]
+    # interleave the phases' batches, largest pieces first
+    payloads.sort(key=lambda p: -max(x[1].polytope.A.shape[0] + x[2].A.shape[0] for x in p[2]))
+    for i, out in executor.map_unordered(run_piece_batch, payloads, lambda: False):
+        per_piece[payloads[i][1]].update(dict(out))
+    return {pl.phase: _assemble(problem, problem.phase(pl.phase), items[pl.phase],
+                                per_piece[pl.phase]) for pl in phases}
+
+
 def explicit_law(problem, phase_layers, solve=None, executor=None) -> PiecewiseAffineLaw:
     """The explicit law of one phase from its synthesized layers.
 
@@ -182,13 +244,8 @@ def explicit_law(problem, phase_layers, solve=None, executor=None) -> PiecewiseA
         target piece within the layer below.
     """
     phase = problem.phase(phase_layers.phase)
-    n, m = problem.n, problem.m
     sc = Scaling.from_problem(problem)
-    items = []
-    for j in range(1, len(phase_layers.layers)):
-        below = phase_layers.layers[j - 1]
-        for p_idx, piece in enumerate(phase_layers.layers[j]):
-            items.append(((j, p_idx), piece, below[piece.successor].polytope))
+    items = _phase_items(phase_layers)
     per_piece = {}
     if executor is not None and solve is None and getattr(executor, "workers", 1) > 1:
         from pwactl.reach.executor import batches
@@ -201,19 +258,4 @@ def explicit_law(problem, phase_layers, solve=None, executor=None) -> PiecewiseA
             from pwactl.law.mpqp import solve_mpqp as solve
         for key, piece, succ in items:
             per_piece[key] = _piece_regions(problem, phase, sc, piece, succ, solve)
-    polys, Fs, Gs, meta = [], [], [], []
-    for (j, p_idx), piece, _ in items:  # task order, not completion order
-        for P, Fr, Gr in per_piece[(j, p_idx)]:
-            polys.append(P)
-            Fs.append(Fr)
-            Gs.append(Gr)
-            meta.append((piece.layer, piece.mode, p_idx, piece.successor))
-    meta = np.array(meta, dtype=np.int64).reshape(-1, 4)
-    order = np.argsort(meta[:, 0], kind="stable")  # pieces are already by layer; keep it so
-    return PiecewiseAffineLaw(
-        phase=phase.name,
-        regions=PolytopeStack.from_list([polys[k] for k in order], dim=n),
-        F=np.array([Fs[k] for k in order]).reshape(-1, m, n),
-        G=np.array([Gs[k] for k in order]).reshape(-1, m),
-        layer=meta[order, 0].copy(), mode=meta[order, 1].copy(), piece=meta[order, 2].copy(),
-        successor=meta[order, 3].copy())
+    return _assemble(problem, phase, items, per_piece)
