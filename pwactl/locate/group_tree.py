@@ -88,27 +88,34 @@ class GroupBuilder(_Builder):
         self.planes = [self._boundary_planes(m) for m in self.members]
         self.leaves, self._leaf_ids, self.leaf_refs, self.trims = [], {}, 0, 0
 
-    def _boundary_planes(self, members):
-        """Planes bounding the group's union: rows met in one orientation only."""
+    def _boundary_refs(self, members):
+        """Oriented rows (pool references) of the group's regions met in one orientation
+        only: the facets of the group's union (and internal facets that pooled apart)."""
         p = self.pool
-        refs = np.concatenate([p.refs[p.offsets[r]:p.offsets[r + 1]] for r in members])
+        refs = np.unique(np.concatenate([p.refs[p.offsets[r]:p.offsets[r + 1]]
+                                         for r in members]))
         h = refs // 2
         both = np.intersect1d(h[refs % 2 == 0], h[refs % 2 == 1])
-        out = np.setdiff1d(h, both)
-        return out if out.size else np.unique(h)
+        return refs[~np.isin(h, both)]
+
+    def _boundary_planes(self, members):
+        """Candidate splitting planes of a group: its boundary planes (all its planes when
+        it has none)."""
+        out = np.unique(self._boundary_refs(members) // 2)
+        if out.size:
+            return out
+        p = self.pool
+        return np.unique(np.concatenate([p.refs[p.offsets[r]:p.offsets[r + 1]] // 2
+                                         for r in members]))
 
     def hull_rows(self, g):
         """``(refs, ext)``: the oriented boundary rows of group ``g`` and how far its
         regions' vertex sets reach past each — ``s (a x - b) > ext`` proves that no
         region of the group contains ``x`` (the region tree need not be entered)."""
-        p = self.pool
         members = self.members[g][self.base.alive[self.members[g]]]
         if members.size == 0 or len(self.members) == 1:   # one group: the root box suffices
             return np.zeros(0, np.int64), np.zeros(0)
-        refs = np.unique(np.concatenate([p.refs[p.offsets[r]:p.offsets[r + 1]] for r in members]))
-        h = refs // 2
-        refs = refs[np.isin(h, self.planes[g]) & ~np.isin(h, np.intersect1d(h[refs % 2 == 0],
-                                                                              h[refs % 2 == 1]))]
+        refs = self._boundary_refs(members)
         V = np.vstack([self.base.V[r] for r in members])
         sgn = np.where(refs % 2 == 1, -1.0, 1.0)
         a, b = self.pool.a[refs // 2] * sgn[:, None], self.pool.b[refs // 2] * sgn
@@ -139,14 +146,8 @@ class GroupBuilder(_Builder):
         self.trims += 1
         regs = np.concatenate([self.members[g] for g in cand])
         regs = regs[self.base.alive[regs]]
-        W = self.centre + self.scale * cell[0]
-        lens = self.nrows[regs]
-        first = np.cumsum(lens) - lens
-        idx = np.repeat(self.pool.offsets[regs] - first, lens) + np.arange(int(lens.sum()))
-        M = W @ self.GA[idx].T - self.Gb[idx] - self.tol
-        starts = first
-        misses = np.maximum.reduceat(M.min(axis=0), starts) > TREE_SIDE_SLACK
-        covers = ~misses & (np.add.reduceat(M.max(axis=0) > -TREE_SIDE_SLACK, starts) == 0)
+        _, misses, open_rows, _ = self.base._row_checks(regs, cell)
+        covers = ~misses & (open_rows == 0)
         group_of = np.searchsorted(self.starts, regs, side="right") - 1
         reach = np.zeros(self.starts.size - 1, dtype=bool)
         cover = np.zeros_like(reach)

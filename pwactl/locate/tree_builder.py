@@ -1,8 +1,9 @@
-"""Construction of the point-location :class:`~pwactl.locate.search_tree.SearchTree`.
+"""Construction of the region trees of a :class:`~pwactl.locate.search_tree.SearchTree`.
 
 Algorithm (after Tøndel, Johansen & Bemporad 2003, "Evaluation of piecewise
 affine control via binary search tree", Automatica 39(5)), adapted to
-overlapping, layer-ordered regions and built from vertices instead of LPs:
+overlapping, layer-ordered regions and built from vertices instead of LPs
+(:mod:`pwactl.locate.group_tree` builds the level above with the same machinery):
 
 1. Pool the region rows into unique hyperplanes (:mod:`.hyperplanes`).  Every
    region is used *expanded*, ``R_i^tol = {A_i x <= b_i + tol}`` — exactly the
@@ -12,32 +13,36 @@ overlapping, layer-ordered regions and built from vertices instead of LPs:
    :mod:`pwactl.locate.tree_vertices`).  An expanded region that is empty is
    never returned by the point test and is left out.
 2. Root box: the bounding box of all ``V_i``.  A state outside is outside.
-3. At a node with candidate list ``I`` (ascending, i.e. in layer order),
-   a sample of at most ``max_candidates`` facet hyperplanes ``a x = beta`` of
-   the regions in ``I`` is scored at once: region ``i`` goes left when
-   ``min a V_i <= beta + TREE_SIDE_SLACK`` and right when
-   ``max a V_i >= beta - TREE_SIDE_SLACK`` (both when it straddles).  The split
-   with the smallest ``max(|I-|, |I+|)`` (then the smallest sum) is taken if
-   it reduces the list.
-4. The node's cell ``C`` (root box and the half-spaces of its path) is
-   enumerated (qhull) when at most ``trim_size`` candidates are left; then a
-   candidate with a row violated beyond ``tol`` at every vertex of ``C`` is
-   dropped (its expanded set misses ``C``), rows that hold on all of ``C`` are
-   masked off, and a candidate with no row left covers ``C``: the list ends
-   with it (every later region is shadowed — first hit wins).
-5. A node becomes a leaf when at most ``leaf_size`` candidates are left, when
-   no sampled hyperplane reduces the list, or at ``max_depth``.
+3. At a node with candidate list ``I`` (ascending, i.e. in layer order), a
+   sample of at most ``max_candidates`` facet hyperplanes ``a x = beta`` of the
+   regions in ``I`` that cut the node's cell is scored at once: region ``i``
+   goes left when ``min a V_i - beta < -band`` and right when
+   ``max a V_i - beta > band`` (``band``: the plane's ``node_band`` plus
+   ``TREE_SIDE_SLACK``); a region inside the band goes to both sides.  The
+   split with the smallest ``max`` of the rows left on either side is taken when
+   it is balanced enough; otherwise a shortlist (with the open rows of the first
+   candidate) is scored by the trimmed cost of both children.
+4. The node's cell ``C`` (root box and the half-spaces of its path) is kept as
+   a vertex set, clipped from the parent's (:func:`.tree_vertices.clip_cell`).
+   With at most ``trim_size`` candidates (or when no split helps), a candidate
+   with a row violated beyond ``tol`` at every vertex of ``C`` is dropped (its
+   expanded set misses ``C``), rows that hold on all of ``C`` are masked off,
+   and a candidate with no row left covers ``C``: the list ends with it (every
+   later region is shadowed — first hit wins).
+5. A node becomes a leaf when its leaf would test at most ``leaf_rows`` rows,
+   when no split lowers the worst child's rows, or at ``max_depth``.
 
-Guarantee (exact, no exception zone): for every state ``x`` in the root box,
-every region whose expanded set contains ``x`` is in the list of the leaf that
-``x`` descends to, in region order, and the masked-off rows hold at ``x``.
-Because the vertices bound a superset of each expanded region, a region is
-left off a side only when no point of it lies there (``TREE_SIDE_SLACK``
-absorbs the round-off of the vertices and of ``a x - beta``).  So the tree
-returns exactly what a sequential first-hit search returns — lowest layer
-wins, -1 outside — up to the round-off of the region test itself.  No LP is
-solved in the splitting; one Chebyshev LP per region and per trimmed cell
-gives qhull its interior point.
+Guarantee: for every state ``x`` in the root box that stays outside the band
+of every plane on its path, every region whose expanded set contains ``x`` is
+in the list of the leaf that ``x`` descends to, in region order, and the
+masked-off rows hold at ``x``: the vertices bound a superset of each expanded
+region, so a region is left off a side only when no point of it lies beyond
+the band there (``TREE_SIDE_SLACK`` absorbs the round-off of the vertices and
+of ``a x - beta``).  A state inside a band is handed to the sequential search.
+So the tree returns exactly what a sequential first-hit search returns —
+lowest layer wins, -1 outside — up to the round-off of the region test
+itself.  No LP is solved in the splitting; one Chebyshev LP per region gives
+qhull its interior point.
 """
 
 from __future__ import annotations
@@ -135,6 +140,20 @@ class _Builder:
         s = 1.0 if side == 0 else -1.0
         return clip_cell(W, inc, s * a / nrm, s * beta / nrm)
 
+    def _row_checks(self, regs, cell):
+        """The rows of regions ``regs`` on the cell's vertices: ``(open, misses, open_rows,
+        starts)`` — per row whether it may fail somewhere in the cell, per region whether
+        one row fails on all of it and how many rows stay open, and each region's first
+        row in the stacked arrays."""
+        W = self.centre + self.scale * cell[0]    # physical units
+        lens = self.nrows[regs]
+        starts = np.cumsum(lens) - lens
+        idx = np.repeat(self.pool.offsets[regs] - starts, lens) + np.arange(int(lens.sum()))
+        M = W @ self.GA[idx].T - self.Gb[idx] - self.tol   # (vertices, rows): <= 0 holds
+        test = M.max(axis=0) > -TREE_SIDE_SLACK
+        misses = np.maximum.reduceat(M.min(axis=0), starts) > TREE_SIDE_SLACK
+        return test, misses, np.add.reduceat(test, starts), starts
+
     def _trim(self, cand, cell):
         """Drop candidates that miss the cell, mask rows implied by it, cut after a cover.
 
@@ -143,15 +162,7 @@ class _Builder:
         if cell[0].shape[0] == 0 or cand.size == 0:
             return cand[:0], [], 0                # no state reaches this cell
         self.trims += 1
-        W = self.centre + self.scale * cell[0]    # physical units
-        lens = self.nrows[cand]
-        first = np.cumsum(lens) - lens
-        idx = np.repeat(self.pool.offsets[cand] - first, lens) + np.arange(int(lens.sum()))
-        M = W @ self.GA[idx].T - self.Gb[idx] - self.tol   # (vertices, rows): <= 0 holds
-        test = M.max(axis=0) > -TREE_SIDE_SLACK
-        starts = np.concatenate([[0], np.cumsum(self.nrows[cand])[:-1]])
-        misses = np.maximum.reduceat(M.min(axis=0), starts) > TREE_SIDE_SLACK
-        open_rows = np.add.reduceat(test, starts)
+        test, misses, open_rows, starts = self._row_checks(cand, cell)
         keep = ~misses
         covers = keep & (open_rows == 0)
         if covers.any():                          # later regions are shadowed
