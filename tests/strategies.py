@@ -25,7 +25,7 @@ import numpy as np
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog
-from scipy.spatial import ConvexHull, HalfspaceIntersection
+from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
 
 from pwactl.geometry.polytope import Polytope
 
@@ -178,8 +178,13 @@ def qhull_vertices(P: Polytope) -> np.ndarray:
         lo = highs_max(-np.ones(1), P.A, P.b)[0]
         hi = highs_max(np.ones(1), P.A, P.b)[0]
         return np.array([[-lo], [hi]])
-    hs = HalfspaceIntersection(np.hstack([P.A, -P.b[:, None]]), x)
-    V = hs.intersections
+    H = np.hstack([P.A, -P.b[:, None]])
+    try:
+        V = HalfspaceIntersection(H, x).intersections
+    except QhullError:
+        # a precision error of qhull's exact merging on a nearly degenerate input: joggled
+        # input gives the same vertices to ~1e-11 (the comparisons allow far more)
+        V = HalfspaceIntersection(H, x, qhull_options="QJ").intersections
     return np.unique(np.round(V, 9), axis=0)
 
 
