@@ -21,9 +21,11 @@ from pwactl.law.point_location import locate_sequential
 __all__ = ["Controller", "EvalResult", "load", "TREE_MIN_BATCH"]
 
 #: Batches of at least this many states build (once per phase) and use the search tree;
-#: smaller ones are located sequentially (building the tree of a 1 000-region law takes
-#: seconds, more than a sequential search of a few hundred states).
-TREE_MIN_BATCH = 5000
+#: smaller ones are located sequentially.  Both cost about the same per region: building the
+#: tree ~10-20 ms, the sequential search ~0.05 us per state, so the build pays for itself
+#: from a few 10^5 states on (the powertrain's contact phase: 20 s of build against 56 us
+#: per state); a tree already built is used for any batch.
+TREE_MIN_BATCH = 200_000
 
 
 @dataclass(frozen=True, eq=False)
