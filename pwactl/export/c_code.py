@@ -45,6 +45,10 @@ class PhaseExport:
     float32: bool
 
 
+#: Stands in for an infinite group-box bound in the tables (float32-representable).
+_NO_STATE = 3.0e38
+
+
 def c_identifier(name: str) -> str:
     """A C identifier made of ``name`` (other characters become ``_``)."""
     s = re.sub(r"[^0-9A-Za-z_]", "_", name)
@@ -57,8 +61,19 @@ def prepare_phase(name, law, float32=False, **tree_options) -> PhaseExport:
         law = round_law_float32(law)
     tree = build_search_tree(law, **tree_options)
     if float32:
+        # every bound that rejects states is rounded outward, so the float tables reject
+        # nothing the double ones accept
         lo, hi = round_box_outward(tree.box_lo, tree.box_hi)
-        tree = replace(tree, box_lo=lo, box_hi=hi)
+        finite = np.isfinite(tree.group_lo) & np.isfinite(tree.group_hi)
+        glo, ghi = round_box_outward(np.where(finite, tree.group_lo, 0.0),
+                                     np.where(finite, tree.group_hi, 0.0))
+        ext32 = tree.group_hull_ext.astype(np.float32)
+        ext32 = np.where(ext32.astype(np.float64) < tree.group_hull_ext,
+                         np.nextafter(ext32, np.float32(np.inf)), ext32)
+        tree = replace(tree, box_lo=lo, box_hi=hi,
+                       group_lo=np.where(finite, glo, tree.group_lo),
+                       group_hi=np.where(finite, ghi, tree.group_hi),
+                       group_hull_ext=ext32.astype(np.float64))
     return PhaseExport(name=name, symbol=c_identifier(name), law=law, tree=tree, float32=float32)
 
 
@@ -131,7 +146,8 @@ def _phase_code(p: PhaseExport, suffix: str, scalar: str):
     grt, grs = _index_type(t.group_root, signed=True)
     T.array(f"{s}_grp_root", t.group_root, grt, grs, "group g: root code of its region tree")
     gbox = np.hstack([t.group_lo, t.group_hi]) if t.group_root.size else np.zeros((0, 2 * n))
-    gbox = np.where(np.isfinite(gbox), gbox, np.where(gbox > 0, 1e300, -1e300))
+    # an empty group (no region left) has lo = +inf, hi = -inf: a box no state is in
+    gbox = np.where(np.isfinite(gbox), gbox, np.where(gbox > 0, _NO_STATE, -_NO_STATE))
     T.array(f"{s}_grp_box", gbox, comment="group g: box lo[N], hi[N] (skip the group outside)")
     hot, hos = _index_type(t.group_hull_offsets)
     T.array(f"{s}_grp_hull_off", t.group_hull_offsets, hot, hos,
