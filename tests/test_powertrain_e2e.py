@@ -81,3 +81,40 @@ def test_verify_passes_and_simulate_reproduces_the_tip_in(result, tmp_path):
     assert 0.0 < reached["approach"] < reached["contact"] <= 0.45
     labels = [e["to"] for e in out["events"] if e["kind"] == "controller"]
     assert labels[-3:] == ["law:approach", "law:contact", "lq"]
+
+
+def test_export_c_of_the_powertrain_law_equals_ctrl_evaluate(result, tmp_path):
+    """`pwactl export` of both phases compiles warning-free; on 10^4 states per phase (half in
+    the box, half inside K_N) the C tree, the C sequential search and ctrl.evaluate agree."""
+    from pwactl.export.c_build import CController, build_shared_library, find_c_compiler
+    from pwactl.law.point_location import locate_sequential
+
+    if find_c_compiler() is None:
+        pytest.skip("no C compiler (gcc or cc) on PATH")
+    out_dir = tmp_path / "c"
+    res = CliRunner().invoke(main, ["export", str(result), "--c", str(out_dir)])
+    assert res.exit_code == 0, res.output
+    src = out_dir / "pwactl_controller.c"
+    stderr = build_shared_library([src], tmp_path / "libpt.so",
+                                  extra_flags=("-Werror", "-I", str(out_dir)))
+    assert stderr.strip() == ""
+    ctrl = pwactl.load(result)
+    rng = np.random.default_rng(7)
+    for name in ctrl.phase_names:
+        law = ctrl.laws[name]
+        lib = CController(tmp_path / "libpt.so", ctrl.problem.n, ctrl.problem.m, suffix="_" + name)
+        geo = ctrl.law_geometry[name]
+        lo, hi = geo["bbox_lo"].min(axis=0), geo["bbox_hi"].max(axis=0)
+        pool = rng.uniform(lo, hi, (300_000, lo.size))
+        inside = pool[locate_sequential(law.regions, pool) >= 0][:5000]
+        X = np.vstack([pool[:5000], inside])
+        ref = locate_sequential(law.regions, X)
+        assert (ref >= 0).sum() >= 5000
+        ev = ctrl.evaluate(X, phase=name)
+        U, region = lib.evaluate(X, "tree")
+        _, region_seq = lib.evaluate(X, "sequential")
+        np.testing.assert_array_equal(region, region_seq)
+        np.testing.assert_array_equal(region, ev.region)
+        np.testing.assert_array_equal(region, ref)
+        hit = region >= 0
+        assert np.max(np.abs(U[hit] - ev.u[hit])) <= 1e-9 * (1 + np.abs(ev.u[hit]).max())
