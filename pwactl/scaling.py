@@ -24,10 +24,12 @@ import numpy as np
 from pwactl.geometry.operations import bounding_box
 from pwactl.geometry.polytope import Polytope
 
-__all__ = ["Scaling"]
+__all__ = ["Scaling", "centre_scale"]
 
 
-def _centre_scale(lo, hi):
+def centre_scale(lo, hi):
+    """Centre and half-width per axis of the box ``[lo, hi]`` (0 and 1 where it is empty,
+    degenerate or unbounded)."""
     ok = np.isfinite(lo) & np.isfinite(hi) & (hi > lo)
     c = np.where(ok, 0.5 * (lo + hi), 0.0)
     s = np.where(ok, 0.5 * (hi - lo), 1.0)
@@ -54,8 +56,8 @@ class Scaling:
             lo_x, hi_x = np.minimum(lo_x, lo), np.maximum(hi_x, hi)
             lo, hi = bounding_box(ph.U)
             lo_u, hi_u = np.minimum(lo_u, lo), np.maximum(hi_u, hi)
-        cx, sx = _centre_scale(lo_x, hi_x)
-        cu, su = _centre_scale(lo_u, hi_u)
+        cx, sx = centre_scale(lo_x, hi_x)
+        cu, su = centre_scale(lo_u, hi_u)
         return cls(cx, sx, cu, su)
 
     @classmethod

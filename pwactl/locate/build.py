@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 from pwactl.geometry.lp import lp_counts
-from pwactl.geometry.tolerances import CONTAIN_TOL, TREE_SIDE_SLACK
+from pwactl.geometry.tolerances import CONTAIN_TOL
 
 from .group_tree import GroupBuilder, region_groups
 from .search_tree import SearchTree
@@ -40,8 +40,9 @@ def build_search_tree(regions, tol=CONTAIN_TOL, max_candidates=64, max_depth=60,
         Stop splitting when the leaf's region checks need at most this many row
         evaluations (all candidates' rows still tested, after trimming).
     trim_size : int
-        Enumerate the cell (and trim the list, see the module docstring) at nodes
-        with at most this many candidates.
+        Trim the candidate list on the node's cell (see
+        :mod:`pwactl.locate.tree_builder`) at nodes with at most this many candidates
+        (and wherever no split helps).
     seed : int
         Seed of the candidate sampling (the tree is deterministic).
     boxes : tuple of arrays, optional
@@ -65,18 +66,13 @@ def build_search_tree(regions, tol=CONTAIN_TOL, max_candidates=64, max_depth=60,
     b = _Builder(stack, tol, max_candidates, max_depth, leaf_rows, trim_size, seed, boxes)
     starts = region_groups(regions if regions is not stack else None, b.alive)
     G = starts.size - 1
+    gb = GroupBuilder(b, starts)
     group_root = np.zeros(G, dtype=np.int64)
     group_lo = np.full((G, b.n), np.inf)
     group_hi = np.full((G, b.n), -np.inf)
-    for g in range(G):
-        members = np.arange(starts[g], starts[g + 1])
-        members = members[b.alive[members]]
-        if members.size:
-            V = np.vstack([b.V[r] for r in members])
-            group_lo[g] = V.min(axis=0) - TREE_SIDE_SLACK
-            group_hi[g] = V.max(axis=0) + TREE_SIDE_SLACK
-        group_root[g] = b.build(members, group_lo[g], group_hi[g])
-    gb = GroupBuilder(b, starts)
+    for g in range(G):   # the region trees first: the group tree's nodes follow theirs
+        group_lo[g], group_hi[g] = gb.group_box(g)
+        group_root[g] = b.build(gb.live[g], group_lo[g], group_hi[g])
     root = gb.build(np.flatnonzero(gb.alive).astype(np.int64), b.box[0], b.box[1])
     hulls = [gb.hull_rows(g) for g in range(G)]
     group_hull_offsets = np.concatenate([[0], np.cumsum([h[0].size for h in hulls])]).astype(np.int64)

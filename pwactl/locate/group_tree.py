@@ -80,6 +80,9 @@ class GroupBuilder(_Builder):
         G = starts.size - 1
         self.members = [np.arange(starts[g], starts[g + 1]) for g in range(G)]
         self.alive = np.array([base.alive[m].any() for m in self.members], dtype=bool)
+        # each group's live regions and their stacked vertices (its box, its hull reaches)
+        self.live = [m[base.alive[m]] for m in self.members]
+        self.V = [np.vstack([base.V[r] for r in m]) if m.size else None for m in self.live]
         self.weight = np.full(G, GROUP_COST, dtype=np.int64)
         self.leaf_rows = GROUP_COST              # split until one group is left ...
         self.trim_size = G                       # ... trimming every cell (groups are few)
@@ -108,15 +111,22 @@ class GroupBuilder(_Builder):
         return np.unique(np.concatenate([p.refs[p.offsets[r]:p.offsets[r + 1]] // 2
                                          for r in members]))
 
+    def group_box(self, g):
+        """The bounding box of group ``g``'s vertex sets (empty box for a group without a
+        live region): ``(lo, hi)``."""
+        if self.V[g] is None:
+            return np.full(self.n, np.inf), np.full(self.n, -np.inf)
+        return (self.V[g].min(axis=0) - TREE_SIDE_SLACK, self.V[g].max(axis=0) + TREE_SIDE_SLACK)
+
     def hull_rows(self, g):
         """``(refs, ext)``: the oriented boundary rows of group ``g`` and how far its
         regions' vertex sets reach past each — ``s (a x - b) > ext`` proves that no
         region of the group contains ``x`` (the region tree need not be entered)."""
-        members = self.members[g][self.base.alive[self.members[g]]]
+        members = self.live[g]
         if members.size == 0 or len(self.members) == 1:   # one group: the root box suffices
             return np.zeros(0, np.int64), np.zeros(0)
         refs = self._boundary_refs(members)
-        V = np.vstack([self.base.V[r] for r in members])
+        V = self.V[g]
         sgn = np.where(refs % 2 == 1, -1.0, 1.0)
         a, b = self.pool.a[refs // 2] * sgn[:, None], self.pool.b[refs // 2] * sgn
         ext = (V @ a.T - b).max(axis=0) + TREE_SIDE_SLACK

@@ -25,6 +25,7 @@ from pwactl.geometry.errors import GeometryError
 from pwactl.geometry.operations import bounding_box, chebyshev_ball
 from pwactl.geometry.polytope import Polytope
 from pwactl.geometry.tolerances import TREE_CELL_TOL, TREE_PAD
+from pwactl.scaling import centre_scale
 
 __all__ = ["vertex_scaling", "region_vertex_sets", "box_cell", "clip_cell"]
 
@@ -58,10 +59,7 @@ def vertex_scaling(rows, tol, boxes=None):
                 if not (np.all(np.isfinite(rlo)) and np.all(np.isfinite(rhi))):
                     raise GeometryError("search tree: a region is unbounded")
                 lo, hi = np.minimum(lo, rlo), np.maximum(hi, rhi)
-    ok = np.isfinite(lo) & np.isfinite(hi) & (hi > lo)
-    centre = np.where(ok, 0.5 * (lo + hi), 0.0)
-    scale = np.where(ok, 0.5 * (hi - lo), 1.0)
-    return centre, scale
+    return centre_scale(lo, hi)
 
 
 def _qhull(As, bs, z0):
@@ -77,11 +75,16 @@ def _qhull(As, bs, z0):
     return Z
 
 
+def _corners(lo, hi):
+    """The ``2^n`` corners of the box ``[lo, hi]`` (bit ``j`` of the row index: ``hi_j``)."""
+    return np.array(list(itertools.product(*zip(lo, hi))), dtype=np.float64).reshape(-1, len(lo))
+
+
 def _box_corners(As, bs):
     lo, hi = bounding_box(Polytope(As, bs, normalise=False))
     if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
         raise GeometryError("search tree: a region is unbounded")
-    return np.array(list(itertools.product(*zip(lo, hi))), dtype=np.float64)
+    return _corners(lo, hi)
 
 
 def region_vertex_sets(rows, tol, centre, scale):
@@ -113,7 +116,7 @@ def box_cell(lo, hi, centre, scale):
     ``x_j = lo_j``."""
     n = lo.size
     zlo, zhi = (lo - centre) / scale, (hi - centre) / scale
-    corners = np.array(list(itertools.product(*zip(zlo, zhi))), dtype=np.float64).reshape(-1, n)
+    corners = _corners(zlo, zhi)
     upper = np.array(list(itertools.product(*([(False, True)] * n))), dtype=bool).reshape(-1, n)
     return corners, np.hstack([upper, ~upper])
 
