@@ -188,6 +188,25 @@ def _assemble(problem, phase, items, per_piece) -> PiecewiseAffineLaw:
         successor=meta[order, 3].copy())
 
 
+def _size(item):
+    """Rows of a piece and of its successor: the cost estimate of its mp-QP."""
+    return item[1].polytope.A.shape[0] + item[2].A.shape[0]
+
+
+def _solve_parallel(problem, items, executor):
+    """``{phase: {key: regions}}`` for ``items`` (``{phase: [(key, piece, successor)]}``),
+    solved on ``executor`` in batches of one phase each, the largest pieces first."""
+    from pwactl.reach.executor import batches
+
+    payloads = [(problem, name, b) for name, its in items.items()
+                for b in batches(sorted(its, key=_size, reverse=True), executor.workers)]
+    payloads.sort(key=lambda p: -max(_size(x) for x in p[2]))
+    per_piece = {name: {} for name in items}
+    for i, out in executor.map_unordered(run_piece_batch, payloads, lambda: False):
+        per_piece[payloads[i][1]].update(dict(out))
+    return per_piece
+
+
 def explicit_laws(problem, result, executor=None) -> dict:
     """The explicit laws of every phase of a synthesis result, ``{phase: law}``.
 
@@ -199,23 +218,8 @@ def explicit_laws(problem, result, executor=None) -> dict:
     phases = list(result.phases)
     if executor is None or getattr(executor, "workers", 1) <= 1:
         return {pl.phase: explicit_law(problem, pl) for pl in phases}
-    from pwactl.reach.executor import batches
-
     items = {pl.phase: _phase_items(pl) for pl in phases}
-    tasks = [(name, it) for name in items for it in items[name]]
-    cost = [-(it[1].polytope.A.shape[0] + it[2].A.shape[0]) for _, it in tasks]
-    order = np.argsort(cost, kind="stable")
-    per_piece = {name: {} for name in items}
-    by_phase = {}
-    for k in order:
-        name, it = tasks[k]
-        by_phase.setdefault(name, []).append(it)
-    payloads = [(problem, name, b) for name in by_phase
-                for b in batches(by_phase[name], executor.workers)]
-    # interleave the phases' batches, largest pieces first
-    payloads.sort(key=lambda p: -max(x[1].polytope.A.shape[0] + x[2].A.shape[0] for x in p[2]))
-    for i, out in executor.map_unordered(run_piece_batch, payloads, lambda: False):
-        per_piece[payloads[i][1]].update(dict(out))
+    per_piece = _solve_parallel(problem, items, executor)
     return {pl.phase: _assemble(problem, problem.phase(pl.phase), items[pl.phase],
                                 per_piece[pl.phase]) for pl in phases}
 
@@ -248,11 +252,7 @@ def explicit_law(problem, phase_layers, solve=None, executor=None) -> PiecewiseA
     items = _phase_items(phase_layers)
     per_piece = {}
     if executor is not None and solve is None and getattr(executor, "workers", 1) > 1:
-        from pwactl.reach.executor import batches
-
-        payloads = [(problem, phase.name, b) for b in batches(items, executor.workers)]
-        for _, out in executor.map_unordered(run_piece_batch, payloads, lambda: False):
-            per_piece.update(dict(out))
+        per_piece = _solve_parallel(problem, {phase.name: items}, executor)[phase.name]
     else:
         if solve is None:
             from pwactl.law.mpqp import solve_mpqp as solve
