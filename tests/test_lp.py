@@ -13,7 +13,12 @@ from strategies import geometry_settings
 
 
 def _highs(c, A, b):
-    res = linprog(c, A_ub=A, b_ub=b, bounds=[(None, None)] * len(c), method="highs")
+    free = [(None, None)] * len(c)
+    res = linprog(c, A_ub=A, b_ub=b, bounds=free, method="highs")
+    if res.status == 2:
+        # HiGHS' presolve may call a feasible unbounded LP "infeasible": confirm without it
+        res = linprog(c, A_ub=A, b_ub=b, bounds=free, method="highs",
+                      options={"presolve": False})
     return {0: "optimal", 2: "infeasible", 3: "unbounded"}[res.status], res
 
 
