@@ -206,9 +206,8 @@ def test_sigterm_with_two_workers_mid_step(tmp_path, reference):
     proc = subprocess.Popen(_pwactl("synth", SPEC, "-o", out, "--run-dir", run_dir,
                                     "--workers", 2, "--checkpoint-every", 0),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    _wait_for_step(run_dir, proc, 0)  # the workers are started before the synthesis
-    children = _process_tree(proc.pid)
     _wait_for_step(run_dir, proc, 3)  # steps 4-7 are the longest of this spec
+    children = _process_tree(proc.pid)  # the workers start while the first steps run
     assert len(children) >= 2  # the workers (and the forkserver)
     t0 = time.time()
     proc.send_signal(signal.SIGTERM)

@@ -7,8 +7,9 @@ Layout::
                            progress and diagnostics, elapsed time, file hashes
       spec.toml            a copy of the spec (its SHA-256 is in the manifest)
       p{k}_layer{j}.npz    completed layer j of the k-th phase (scaled coordinates)
-      partial-HASH.npz     finished tasks of the step in progress (optional; named by
-                           its content, so a rewrite never changes a file the manifest names)
+      partial-p{k}-HASH.npz  finished tasks of a step in progress, one per phase running
+                           (optional; the manifest's "partial" list names them; named by
+                           content, so a rewrite never changes a file the manifest names)
 
 Every file is written complete under a temporary name, flushed, fsynced and
 ``os.replace``'d into place; the manifest is replaced last, so at any

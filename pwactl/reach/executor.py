@@ -1,16 +1,20 @@
-"""Executors for the batches of a synthesis step: in-process, local processes, dask.
+"""Executors for the batches of a synthesis: in-process, local processes, dask.
 
-All three expose :meth:`map_unordered`, which yields ``(batch_index, result)``
-as batches finish and polls ``should_stop`` at least every
-``POLL_SECONDS``; when it returns true the remaining work is abandoned and
-:class:`StopRequested` is raised.  Results are keyed by batch index, so
-completion order never affects the synthesis result.
+Each executor hands out a *task queue* (:meth:`queue`): ``submit(key, fn,
+payload)`` adds a batch, ``next_done(should_stop)`` blocks until some batch
+has finished and returns ``(key, result)``, polling ``should_stop`` at least
+every ``POLL_SECONDS`` (when it returns true, :class:`StopRequested` is
+raised and nothing is lost: the unfinished batches stay queued).  Batches may
+be submitted while others run, so several phases of a synthesis keep the
+workers busy together; ``discard(keys)`` withdraws batches no longer wanted.
+Results are keyed, so completion order never affects the synthesis result.
+:meth:`map_unordered` is the one-round form, yielding ``(batch_index, result)``.
 
 Stopping is decided by the parent only (a SIGTERM/SIGINT or the time limit):
 
 - local worker processes ignore SIGINT/SIGTERM (a Ctrl-C or a batch
-  scheduler's SIGTERM to the whole process group does not break them); on a
-  stop the parent SIGKILLs the workers still running abandoned batches and
+  scheduler's SIGTERM to the whole process group does not break them); when a
+  queue is left with batches running, the parent SIGKILLs their workers and
   reaps them (no waiting for running tasks, no pool shutdown that can block);
   a worker whose parent was killed outright exits within a second;
 - an in-process batch is interrupted from an interval timer (``SIGALRM``,
@@ -25,14 +29,13 @@ import os
 import signal
 import threading
 import time
-import traceback
 from collections import deque
+
+from .local_workers import POLL_SECONDS, LocalWorker, WorkerDied
 
 __all__ = ["StopRequested", "WorkerDied", "SerialExecutor", "ProcessExecutor", "DaskExecutor",
            "make_executor", "batches", "POLL_SECONDS", "MAX_BATCH"]
 
-#: How often a waiting executor checks for a stop request [s].
-POLL_SECONDS = 0.2
 #: Largest number of tasks in one batch (bounds the granularity of time-based checkpoints).
 MAX_BATCH = 16
 #: Batches per worker aimed at in a round (load balance vs. per-batch overhead).
@@ -45,10 +48,6 @@ class StopRequested(Exception):
     """Raised by an executor when ``should_stop()`` became true while waiting."""
 
 
-class WorkerDied(RuntimeError):
-    """A local worker process ended without being asked to (crash, OOM killer, kill -9)."""
-
-
 def batches(items, workers):
     """Split ``items`` into consecutive batches: about BATCHES_PER_WORKER per worker,
     at most MAX_BATCH tasks each."""
@@ -59,8 +58,75 @@ def batches(items, workers):
     return [items[i:i + size] for i in range(0, len(items), size)]
 
 
+class _Queue:
+    """What the three task queues share: the pending batches, FIFO, and the context
+    manager that abandons whatever is left when the block is left by an exception."""
+
+    def __init__(self):
+        self.todo = deque()  # (key, fn, payload), not started
+
+    def submit(self, key, fn, payload):
+        """Queue ``fn(payload)``; its result comes back from :meth:`next_done` with ``key``."""
+        self.todo.append((key, fn, payload))
+
+    def discard(self, keys):
+        """Withdraw the batches with these keys (running ones: their results are dropped)."""
+        keys = set(keys)
+        self.todo = deque(t for t in self.todo if t[0] not in keys)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        self.abort()
+        return False
+
+
+def map_unordered(executor, fn, payloads, should_stop):
+    """Run one round of batches; yields ``(batch_index, result)`` as they finish."""
+    with executor.queue() as q:
+        for i, p in enumerate(payloads):
+            q.submit(i, fn, p)
+        while len(q):
+            yield q.next_done(should_stop)
+
+
+def _run_here(queue, should_stop):
+    """Run the queue's first batch in this process (SIGALRM polling ``should_stop``);
+    on any exception the batch stays queued."""
+    key, fn, p = task = queue.todo.popleft()
+    try:
+        with _polling_timer(should_stop):
+            queue.ex.running = True
+            try:
+                out = fn(p)
+            finally:
+                queue.ex.running = False
+    except BaseException:
+        queue.todo.appendleft(task)
+        raise
+    return key, out
+
+
+class _SerialQueue(_Queue):
+    def __init__(self, executor):
+        super().__init__()
+        self.ex = executor
+
+    def __len__(self):
+        return len(self.todo)
+
+    def next_done(self, should_stop):
+        if should_stop():
+            raise StopRequested
+        return _run_here(self, should_stop)
+
+    def abort(self):
+        self.todo.clear()
+
+
 class SerialExecutor:
-    """Runs batches in this process, in order.
+    """Runs batches in this process, in submission order.
 
     While a batch runs in the main thread, an interval timer polls
     ``should_stop`` every POLL_SECONDS and raises :class:`StopRequested` inside
@@ -73,17 +139,11 @@ class SerialExecutor:
     #: True while a batch runs: a signal handler may then raise StopRequested at once.
     running = False
 
+    def queue(self):
+        return _SerialQueue(self)
+
     def map_unordered(self, fn, payloads, should_stop):
-        for i, p in enumerate(payloads):
-            if should_stop():
-                raise StopRequested
-            with _polling_timer(should_stop):
-                self.running = True
-                try:
-                    out = fn(p)
-                finally:
-                    self.running = False
-            yield i, out
+        return map_unordered(self, fn, payloads, should_stop)
 
     def close(self, kill=False):
         pass
@@ -115,82 +175,92 @@ class _polling_timer:
         return False
 
 
-def _watch_parent(pid):
-    while True:
-        time.sleep(1.0)
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
-            os._exit(0)  # the synthesis process died (kill -9): do not linger
-        except PermissionError:  # pragma: no cover - pid reused by another user
-            os._exit(0)
+class _ProcessQueue(_Queue):
+    def __init__(self, executor):
+        super().__init__()
+        self.ex = executor
+        self.busy = {}  # conn -> (worker, key)
+        self.done = deque()  # (key, result) received, not yet returned
+        self.dropped = set()  # keys of running batches whose results are not wanted
 
+    def __len__(self):
+        return len(self.todo) + len(self.busy) - len(self.dropped) + len(self.done)
 
-def _worker_main(conn, parent_pid):
-    """Loop of a local worker: receive ``(fn, payload)``, send ``(ok, result or error)``."""
-    # The parent alone decides about stopping (it kills the workers it no longer needs).
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True).start()
-    conn.send("ready")
-    while True:
-        try:
-            msg = conn.recv()
-        except (EOFError, OSError):
-            return
-        if msg is None:
-            return
-        fn, payload = msg
-        try:
-            reply = (True, fn(payload))
-        except BaseException as exc:  # noqa: BLE001 - re-raised in the parent
-            reply = (False, exc, traceback.format_exc())
-        try:
-            conn.send(reply)
-        except (OSError, EOFError):
-            return
-        except Exception:  # an unpicklable exception: send its text
-            conn.send((False, RuntimeError(reply[2] if len(reply) > 2 else "worker error"), ""))
+    def discard(self, keys):
+        keys = set(keys)
+        super().discard(keys)
+        self.done = deque(d for d in self.done if d[0] not in keys)
+        self.dropped |= {k for _, k in self.busy.values() if k in keys}
 
+    def _dispatch(self):
+        idle = [w for w in self.ex._pool if w.ready and w.conn not in self.busy]
+        while idle and self.todo:
+            w = idle.pop()
+            key, fn, p = self.todo.popleft()
+            self.busy[w.conn] = (w, key)  # before sending: a stop during send kills it too
+            w.conn.send((fn, p))
 
-class _Worker:
-    def __init__(self, ctx):
-        self.conn, child = ctx.Pipe(duplex=True)
-        self.proc = ctx.Process(target=_worker_main, args=(child, os.getpid()), daemon=True,
-                                name="pwactl-worker")
-        self.proc.start()
-        child.close()
+    def _check_starting(self, should_stop):
+        for w in self.ex._pool:
+            if w.ready or not w.started.is_set():
+                continue
+            try:
+                if w.check_ready() or (w.sentinel is not None and w.proc.exitcode is None):
+                    continue
+            except WorkerDied:
+                pass
+            if should_stop():  # e.g. a SIGTERM to the process group ended it while starting
+                raise StopRequested
+            raise WorkerDied(f"a pwactl worker process (pid {w.proc.pid}) did not start")
 
-    def wait_ready(self, timeout=60.0):
-        """Wait for the worker's hello (sent once it ignores SIGINT/SIGTERM)."""
+    def next_done(self, should_stop):
         from multiprocessing.connection import wait
 
-        t_end = time.monotonic() + timeout
-        while time.monotonic() < t_end:
-            if self.conn.poll(POLL_SECONDS):
-                try:
-                    if self.conn.recv() == "ready":
-                        return
-                except (EOFError, OSError):
-                    break
-            if wait([self.proc.sentinel], 0):
-                break
-        self.kill()
-        raise WorkerDied(f"a pwactl worker process (pid {self.proc.pid}) did not start")
+        while not self.done:
+            if not (self.todo or len(self.busy) > len(self.dropped)):
+                raise LookupError("next_done on an empty task queue")
+            if should_stop():
+                raise StopRequested
+            self.ex._fill()
+            self._check_starting(should_stop)
+            self._dispatch()
+            if self.todo and not self.busy and not any(w.ready for w in self.ex._pool):
+                self.done.append(_run_here(self, should_stop))  # workers still starting
+                continue
+            waitables, owner = list(self.busy), {}
+            for w in self.ex._pool:
+                sen = w.sentinel
+                if sen is not None and (w.conn in self.busy or not w.ready):
+                    owner[sen] = w
+                    waitables += [sen] if w.ready else [sen, w.conn]
+            for obj in wait(waitables, timeout=POLL_SECONDS):
+                if obj in self.busy:
+                    w, key = self.busy[obj]
+                    try:
+                        reply = obj.recv()
+                    except (EOFError, OSError):
+                        raise WorkerDied(f"a pwactl worker process (pid {w.proc.pid}) ended "
+                                         f"unexpectedly") from None
+                    del self.busy[obj]
+                    if key in self.dropped:
+                        self.dropped.discard(key)
+                        continue
+                    if not reply[0]:
+                        raise reply[1]
+                    self.done.append((key, reply[1]))
+                elif obj in owner and owner[obj].conn in self.busy:
+                    w = owner[obj]
+                    raise WorkerDied(f"a pwactl worker process (pid {w.proc.pid}) ended "
+                                     f"unexpectedly (exit code {w.proc.exitcode})")
+        return self.done.popleft()
 
-    def kill(self):
-        try:
-            self.proc.kill()
-        except (OSError, AttributeError, ValueError):
-            pass
-
-    def reap(self, timeout=None):
-        self.proc.join(timeout)
-        if self.proc.exitcode is not None:
-            self.conn.close()
-            self.proc.close()
-            return True
-        return False
+    def abort(self):
+        # abandoned batches: kill their workers at once (never wait for a running task)
+        self.ex._discard([w for w, _ in self.busy.values()])
+        self.busy.clear()
+        self.dropped.clear()
+        self.todo.clear()
+        self.done.clear()
 
 
 class ProcessExecutor:
@@ -202,6 +272,9 @@ class ProcessExecutor:
     process sentinels with a timeout, and on a stop kills the busy workers.
     """
 
+    #: True while a batch runs in this process (while the workers start)
+    running = False
+
     def __init__(self, workers):
         import multiprocessing as mp
 
@@ -210,18 +283,44 @@ class ProcessExecutor:
         self._ctx = mp.get_context("forkserver")
         self._ctx.set_forkserver_preload(["pwactl.reach.tasks"])
         self._pool = []
+        self._starter = None
         self._closed = False
         self._fill()
 
     def _fill(self):
+        """Top the pool up to ``workers``; the new processes start in a background thread
+        (the first start of the forkserver waits for its imports), and until one of them
+        is ready the queue runs batches in this process."""
         self._pool = [w for w in self._pool if w.proc is not None]
-        new = [_Worker(self._ctx) for _ in range(self.workers - len(self._pool))]
+        new = [LocalWorker(self._ctx) for _ in range(self.workers - len(self._pool))]
+        if not new:
+            return
         self._pool.extend(new)
-        for w in new:  # until then a signal to the process group could still end it
-            w.wait_ready()
+        previous = self._starter
+
+        def start():
+            if previous is not None:
+                previous.join()
+            for w in new:
+                w.start()
+
+        self._starter = threading.Thread(target=start, name="pwactl-worker-start", daemon=True)
+        self._starter.start()
+
+    def wait_ready(self, timeout=60.0):
+        """Block until every worker has started and ignores SIGINT/SIGTERM."""
+        t_end = time.monotonic() + timeout
+        for w in self._pool:
+            w.started.wait(max(0.0, t_end - time.monotonic()))
+            while not w.check_ready():
+                if w.proc.exitcode is not None or time.monotonic() > t_end:
+                    self._discard([w])
+                    raise WorkerDied("a pwactl worker process did not start")
+                w.conn.poll(POLL_SECONDS)
 
     def pids(self):
-        """Process ids of the live workers (for tests and diagnostics)."""
+        """Process ids of the live workers, once they are ready (for tests and diagnostics)."""
+        self.wait_ready()
         return [w.proc.pid for w in self._pool]
 
     def _discard(self, workers):
@@ -232,53 +331,22 @@ class ProcessExecutor:
             w.proc = None
         self._pool = [w for w in self._pool if w.proc is not None]
 
-    def map_unordered(self, fn, payloads, should_stop):
-        from multiprocessing.connection import wait
-
+    def queue(self):
+        """A task queue on these workers (one queue at a time)."""
         if self._closed:
             raise RuntimeError("executor is closed")
-        self._fill()
-        todo = deque(enumerate(payloads))
-        idle = list(self._pool)
-        busy = {}  # conn -> (worker, batch index)
-        try:
-            while todo or busy:
-                if should_stop():
-                    raise StopRequested
-                while idle and todo:
-                    w = idle.pop()
-                    i, p = todo.popleft()
-                    busy[w.conn] = (w, i)  # before sending: a stop during send kills it too
-                    w.conn.send((fn, p))
-                sentinels = {w.proc.sentinel: w for w, _ in busy.values()}
-                ready = wait(list(busy) + list(sentinels), timeout=POLL_SECONDS)
-                for obj in sorted(ready, key=lambda o: busy[o][1] if o in busy else -1):
-                    if obj in busy:
-                        w, i = busy[obj]
-                        try:
-                            reply = obj.recv()
-                        except (EOFError, OSError):
-                            raise WorkerDied(f"a pwactl worker process (pid {w.proc.pid}) ended "
-                                             f"unexpectedly") from None
-                        del busy[obj]
-                        idle.append(w)
-                        if not reply[0]:
-                            raise reply[1]
-                        yield i, reply[1]
-                    elif obj in sentinels and sentinels[obj].conn in busy:
-                        w = sentinels[obj]
-                        raise WorkerDied(f"a pwactl worker process (pid {w.proc.pid}) ended "
-                                         f"unexpectedly (exit code {w.proc.exitcode})")
-        except BaseException:
-            # abandoned batches: kill their workers at once (never wait for a running task)
-            self._discard([w for w, _ in busy.values()])
-            raise
+        return _ProcessQueue(self)
+
+    def map_unordered(self, fn, payloads, should_stop):
+        return map_unordered(self, fn, payloads, should_stop)
 
     def close(self, kill=False):
         """End the workers: idle ones are told to exit, any still running is killed."""
         if self._closed:
             return
         self._closed = True
+        if self._starter is not None:
+            self._starter.join()
         if not kill:
             for w in self._pool:
                 try:
@@ -289,6 +357,57 @@ class ProcessExecutor:
             for w in self._pool:
                 w.proc.join(max(0.0, t_end - time.monotonic()))
         self._discard(list(self._pool))
+
+
+class _DaskQueue(_Queue):
+    """Batches go to the cluster at once; ``todo`` stays empty."""
+
+    def __init__(self, client):
+        super().__init__()
+        self.client = client
+        self.pending = {}  # future -> (submission number, key)
+        self.count = 0
+
+    def __len__(self):
+        return len(self.pending)
+
+    def submit(self, key, fn, payload):
+        fut = self.client.submit(fn, payload, pure=False)
+        self.pending[fut] = (self.count, key)
+        self.count += 1
+
+    def discard(self, keys):
+        keys = set(keys)
+        self._cancel([f for f, (_, k) in self.pending.items() if k in keys])
+
+    def _cancel(self, futures):
+        for f in futures:
+            self.pending.pop(f, None)
+        try:
+            self.client.cancel(futures, asynchronous=False)
+        except Exception:  # noqa: BLE001 - a lost scheduler must not mask the stop
+            pass
+
+    def next_done(self, should_stop):
+        from distributed import wait
+
+        if not self.pending:
+            raise LookupError("next_done on an empty task queue")
+        while True:
+            if should_stop():
+                raise StopRequested
+            try:
+                res = wait(list(self.pending), timeout=POLL_SECONDS, return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                continue
+            if res.done:
+                fut = min(res.done, key=lambda f: self.pending[f][0])
+                key = self.pending.pop(fut)[1]
+                return key, fut.result()
+
+    def abort(self):
+        if self.pending:
+            self._cancel(list(self.pending))
 
 
 class DaskExecutor:
@@ -311,31 +430,11 @@ class DaskExecutor:
         self.workers = max(1, sum(w.get("nthreads", 1) for w in info.get("workers", {}).values()))
         self.description = f"dask at {self._client.scheduler.address} ({self.workers} threads)"
 
-    def map_unordered(self, fn, payloads, should_stop):
-        from distributed import wait
+    def queue(self):
+        return _DaskQueue(self._client)
 
-        futures = self._client.map(fn, payloads, pure=False)
-        index = {f.key: i for i, f in enumerate(futures)}
-        pending = set(futures)
-        try:
-            while pending:
-                if should_stop():
-                    raise StopRequested
-                try:
-                    res = wait(list(pending), timeout=POLL_SECONDS, return_when="FIRST_COMPLETED")
-                except TimeoutError:
-                    continue
-                for fut in sorted(res.done, key=lambda f: index[f.key]):
-                    pending.discard(fut)
-                    yield index[fut.key], fut.result()
-        except BaseException:
-            try:
-                self._client.cancel(list(pending), asynchronous=False)
-            except Exception:  # noqa: BLE001 - a lost scheduler must not mask the stop
-                pass
-            raise
-        finally:
-            del futures
+    def map_unordered(self, fn, payloads, should_stop):
+        return map_unordered(self, fn, payloads, should_stop)
 
     def close(self, kill=False):
         if self._own:

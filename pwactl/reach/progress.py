@@ -1,7 +1,8 @@
 """Progress output of a synthesis and the volume estimate of ``K_j``.
 
-On a terminal a tqdm bar per phase (one tick per step); otherwise (batch
-logs) one plain timestamped line per step.  Both go to stderr.  The
+On a terminal a tqdm bar per phase (one tick per step; phases running at
+the same time get a line each); otherwise (batch logs) one plain timestamped
+line per step, naming its phase.  Both go to stderr.  The
 per-step table (:func:`format_table`) is printed by the CLI at the end.
 """
 
@@ -82,15 +83,17 @@ class Progress:
         self.enabled = enabled
         self.stream = stream or sys.stderr
         self.tty = (hasattr(self.stream, "isatty") and self.stream.isatty()) if tty is None else tty
-        self._bar = None
+        self._bars = {}  # phase -> tqdm bar (phases may run at the same time)
+
+    def _print(self, text):
+        if self._bars:
+            next(iter(self._bars.values())).write(text, file=self.stream)
+        else:
+            print(text, file=self.stream, flush=True)
 
     def note(self, message):
-        if not self.enabled:
-            return
-        if self._bar is not None:
-            self._bar.write(message, file=self.stream)
-        else:
-            print(f"{_stamp()} {message}", file=self.stream, flush=True)
+        if self.enabled:
+            self._print(f"{_stamp()} {message}")
 
     def phase_start(self, name, done_steps, max_steps):
         if not self.enabled:
@@ -98,29 +101,33 @@ class Progress:
         if self.tty:
             from tqdm import tqdm
 
-            self._bar = tqdm(total=max_steps, initial=done_steps, desc=f"phase {name}",
-                             unit="step", file=self.stream, dynamic_ncols=True)
+            used = {bar.pwactl_line for bar in self._bars.values()}
+            pos = min(set(range(len(used) + 1)) - used)
+            self._bars[name] = tqdm(total=max_steps, initial=done_steps, desc=f"phase {name}",
+                                    unit="step", file=self.stream, dynamic_ncols=True,
+                                    position=pos, leave=True)
+            self._bars[name].pwactl_line = pos
         else:
-            print(f"{_stamp()} phase {name}: starting at step {done_steps + 1}", file=self.stream,
-                  flush=True)
+            self._print(f"{_stamp()} phase {name}: starting at step {done_steps + 1}")
 
     def step_done(self, name, row):
         if not self.enabled:
             return
-        if self._bar is not None:
-            self._bar.set_postfix(pieces=row.pieces, regions=row.total_regions,
-                                  vol=f"{row.volume_fraction:.3f}")
-            self._bar.update(1)
+        bar = self._bars.get(name)
+        if bar is not None:
+            bar.set_postfix(pieces=row.pieces, regions=row.total_regions,
+                            vol=f"{row.volume_fraction:.3f}")
+            bar.update(1)
         else:
-            print(f"{_stamp()} phase {name} {_row_text(row)}", file=self.stream, flush=True)
+            self._print(f"{_stamp()} phase {name} {_row_text(row)}")
 
     def phase_end(self, name, reason):
         if not self.enabled:
             return
-        if self._bar is not None:
-            self._bar.close()
-            self._bar = None
-        print(f"{_stamp()} phase {name}: stopped ({reason})", file=self.stream, flush=True)
+        bar = self._bars.pop(name, None)
+        if bar is not None:
+            bar.close()
+        self._print(f"{_stamp()} phase {name}: stopped ({reason})")
 
 
 def format_table(result) -> str:

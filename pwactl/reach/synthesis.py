@@ -12,8 +12,13 @@ One step j of a phase (see ``docs/reach.md``):
    ``merged``); by induction the union of the kept pieces still equals the
    union of all candidates, so K_j is exact (up to lower-dimensional sets).
 
-Phases are computed so that a phase others hand over to comes first; the
-hand-over checks run when all phases are done.
+With local processes or dask all phases run at once, their rounds sharing one
+task queue: the main-process work of one phase (ordering, stop rules, volume
+estimate, checkpoints) overlaps the batches of the others, and a phase's
+small last round no longer leaves workers idle.  Each phase's computation is
+unchanged by that, so the arrays equal those of a serial run.  In-process
+(one worker) the phases run one after the other, a phase others hand over to
+first.  The hand-over checks run when all phases are done.
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ from pwactl.geometry.polytope import Polytope
 
 from .checkpoint import RunDirectory
 from .executor import StopRequested, batches, make_executor
+from .local_workers import single_threaded_blas
 from .layers import Piece, PhaseLayers, StepRow, SynthesisResult
 from .preset import decouple
 from .progress import Progress, VolumeEstimator
@@ -99,11 +105,26 @@ def _zpiece(P, mode, succ, radius=None):
     return ZPiece(P, mode, succ, lo, hi, float(r))
 
 
+@dataclasses.dataclass
+class _Round:
+    """A round of batches a phase hands to the driver: ``fn`` over ``payloads``; every
+    result item goes into ``results`` via ``unpack``; ``save`` checkpoints the phase's
+    partial step; ``should_stop`` says when the phase is to stop."""
+
+    fn: object
+    payloads: list
+    results: dict
+    unpack: object
+    should_stop: object
+    save: object
+    left: int = 0
+
+
 class _Synthesis:
     """One session of a run (a fresh start or a resume)."""
 
     def __init__(self, problem, settings, rundir, executor, progress, scaling, states, elapsed,
-                 partial):
+                 partials):
         self.problem = problem
         self.settings = settings
         self.rundir = rundir
@@ -113,7 +134,11 @@ class _Synthesis:
         self.states = states
         self.elapsed0 = elapsed
         self.t0 = time.monotonic()
-        self.partial = partial  # None or (phase, step, r1, r2, seconds)
+        self.resumed = dict(partials)  # phase -> (step, r1, r2, seconds) of a resumed step
+        #: phase -> manifest entry of its partial-step file (a resumed run's stay named
+        #: until the phase's step completes or is saved anew)
+        self.partials = {name: e for name, e in _partial_entries(rundir).items()
+                         if name in self.resumed}
         self.signalled = None
         #: > 0 while main-process work may be abandoned at once by a signal (no checkpoint
         #: write in progress, nothing half-updated that a later checkpoint would record)
@@ -138,16 +163,16 @@ class _Synthesis:
                           "diagnostics": [row_to_dict(r) for r in st.rows]}
                 for st in self.states.values()}
 
-    def _write_manifest(self, partial_info=None):
+    def _write_manifest(self):
         if self.rundir is None:
             return
         m = self.rundir.manifest
         m["phases"] = self._manifest_phases()
         m["elapsed"] = self.elapsed()
-        previous = (m.get("partial") or {}).get("file")
-        m["partial"] = partial_info
-        if previous is not None and previous != (partial_info or {}).get("file"):
-            self.rundir.forget(previous)
+        m["partial"] = [self.partials[k] for k in sorted(self.partials)] or None
+        named = {info["file"] for info in self.partials.values()}
+        for fname in [f for f in m["files"] if f.startswith("partial-") and f not in named]:
+            self.rundir.forget(fname)
         self.rundir.write_manifest()
         self.rundir.remove_unreferenced()
         self.last_ckpt = time.monotonic()
@@ -156,29 +181,29 @@ class _Synthesis:
         if self.rundir is None:
             return
         self.rundir.write_arrays(f"p{k}_layer{j:05d}.npz", layer_to_arrays(st.layers[j], self.problem.n))
-        self._write_manifest(None)
+        self.partials.pop(st.name, None)
+        self._write_manifest()
 
-    def _save_partial(self, name, j, r1, r2, seconds):
+    def _save_partial(self, k, name, j, r1, r2, seconds):
         if self.rundir is None:
             return
-        fname = self.rundir.write_arrays("partial-{digest}.npz",
+        fname = self.rundir.write_arrays(f"partial-p{k}-{{digest}}.npz",
                                          partial_to_arrays(r1, r2, self.problem.n))
-        self._write_manifest({"phase": name, "step": j, "seconds": seconds, "file": fname})
+        self.partials[name] = {"phase": name, "step": j, "seconds": seconds, "file": fname}
+        self._write_manifest()
 
     # -- one step ---------------------------------------------------------------------------
-    def _run_round(self, fn, payloads, results, unpack, should_stop, save):
-        for _, out in self.executor.map_unordered(fn, payloads, should_stop):
-            for item in out:
-                results[item[0]] = unpack(item)
-            ck = self.settings.get("checkpoint_every")
-            if ck is not None and time.monotonic() - self.last_ckpt >= ck:
-                save()
+    @staticmethod
+    def _run_round(fn, payloads, results, unpack, should_stop, save):
+        """Hand a round of batches to the driver (:meth:`_drive`); resumes when all are in."""
+        if payloads:
+            yield _Round(fn, payloads, results, unpack, should_stop, save)
 
     def _step(self, k, st, geom, j, should_stop, r1, r2, seconds0, rules):
         n = self.problem.n
         t0 = time.monotonic()
         seconds = lambda: seconds0 + time.monotonic() - t0  # noqa: E731
-        save = lambda: self._save_partial(st.name, j, r1, r2, seconds())  # noqa: E731
+        save = lambda: self._save_partial(k, st.name, j, r1, r2, seconds())  # noqa: E731
         prev = st.layers[j - 1]
         slots = range(len(geom.modes))
         tasks = [(t, s, slot) for t, (s, slot) in enumerate(product(range(len(prev)), slots))]
@@ -186,8 +211,8 @@ class _Synthesis:
                  prev[s].hi) for t, s, slot in tasks if t not in r1]
         try:
             payloads = [(geom, b) for b in batches(todo, self.executor.workers)]
-            self._run_round(run_preset_batch, payloads, r1, lambda it: (it[1], it[2]),
-                            should_stop, save)
+            yield from self._run_round(run_preset_batch, payloads, r1,
+                                       lambda it: (it[1], it[2]), should_stop, save)
             self.interruptible += 1  # main-process work between the rounds
             cands = [t for t, _, _ in tasks if r1[t][0][0] == PRESET_OK]
             order = sorted(cands, key=lambda t: (-r1[t][0][3], t))
@@ -208,8 +233,8 @@ class _Synthesis:
                                [(old[i].polytope.A, old[i].polytope.b) for i in mo],
                                [(r1[order[i]][0][1], r1[order[i]][0][2]) for i in me]))
             self.interruptible -= 1
-            self._run_round(run_cover_batch, batches(ctasks, self.executor.workers), r2,
-                            lambda it: (it[1], it[2]), should_stop, save)
+            yield from self._run_round(run_cover_batch, batches(ctasks, self.executor.workers),
+                                       r2, lambda it: (it[1], it[2]), should_stop, save)
         except StopRequested:
             self.interruptible = 0
             if self.signalled is not None:
@@ -239,6 +264,7 @@ class _Synthesis:
 
     # -- a phase ----------------------------------------------------------------------------
     def _phase(self, k, phase):
+        """One phase, as a generator of rounds (:class:`_Round`) for :meth:`_drive`."""
         st = self.states[phase.name]
         if st.done:
             return
@@ -259,11 +285,11 @@ class _Synthesis:
         while reason is None:
             j = len(st.layers)
             r1, r2, sec0 = {}, {}, 0.0
-            if self.partial is not None and self.partial[:2] == (phase.name, j):
-                _, _, r1, r2, sec0 = self.partial
-            self.partial = None
+            resumed = self.resumed.pop(phase.name, None)
+            if resumed is not None and resumed[0] == j:
+                _, r1, r2, sec0 = resumed
             try:
-                row = self._step(k, st, geom, j, should_stop, r1, r2, sec0, rules)
+                row = yield from self._step(k, st, geom, j, should_stop, r1, r2, sec0, rules)
             except StopRequested:
                 st.elapsed = phase_e0 + time.monotonic() - phase_t0
                 if self.signalled is not None:
@@ -275,7 +301,7 @@ class _Synthesis:
             self.progress.step_done(phase.name, row)
             reason = self._check_rules(st, rules, row)
         st.done, st.stop_reason = True, reason
-        self._write_manifest(None)
+        self._write_manifest()
         self.progress.phase_end(phase.name, reason)
 
     def _check_rules(self, st, rules, row):
@@ -303,6 +329,66 @@ class _Synthesis:
             return "time_limit"
         return None
 
+    # -- the driver -------------------------------------------------------------------------
+    def _drive(self, names, index):
+        """Run the phases ``names`` together: their rounds share one task queue of the
+        executor, and a phase resumes when its round is complete.  A phase whose
+        ``should_stop`` turns true gets :class:`StopRequested` thrown into it: it ends
+        on its time limit, or, on a signal, checkpoints its step and re-raises (then
+        every phase still in flight does the same and the run stops)."""
+        gens, rounds, count = {}, {}, [0]  # rounds: phase -> (_Round, round number)
+
+        def advance(name, exc=None):
+            rounds.pop(name, None)
+            try:
+                rnd = gens[name].throw(exc) if exc is not None else next(gens[name])
+            except StopIteration:
+                return
+            count[0] += 1
+            rnd.left = len(rnd.payloads)
+            rounds[name] = (rnd, count[0])
+            for i, payload in enumerate(rnd.payloads):
+                q.submit((name, count[0], i), rnd.fn, payload)
+
+        def any_stop():
+            return any(rnd.should_stop() for rnd, _ in rounds.values())
+
+        with self.executor.queue() as q:
+            try:
+                for name in names:
+                    gens[name] = self._phase(index[name], self.problem.phase(name))
+                    advance(name)
+                while rounds:
+                    try:
+                        (name, num, _), out = q.next_done(any_stop)
+                    except StopRequested:
+                        if self.signalled is not None:
+                            raise
+                        for nm in [nm for nm, (r, _) in rounds.items() if r.should_stop()]:
+                            r, num = rounds[nm]
+                            q.discard([(nm, num, i) for i in range(len(r.payloads))])
+                            advance(nm, StopRequested())  # the phase ends on its time limit
+                        continue
+                    rnd = rounds[name][0]
+                    for item in out:
+                        rnd.results[item[0]] = rnd.unpack(item)
+                    rnd.left -= 1
+                    ck = self.settings.get("checkpoint_every")
+                    if ck is not None and time.monotonic() - self.last_ckpt >= ck:
+                        for r, _ in rounds.values():
+                            r.save()
+                    if rnd.left == 0:
+                        advance(name)
+            except StopRequested:
+                if self.signalled is None:
+                    raise
+                for name in list(rounds):
+                    try:
+                        advance(name, StopRequested())  # checkpoints the phase's step
+                    except StopRequested:
+                        pass
+                raise
+
     # -- the run ----------------------------------------------------------------------------
     def run(self):
         self.volumes = {}
@@ -312,10 +398,14 @@ class _Synthesis:
             self.volumes[ph.name] = VolumeEstimator(Xz, lo, hi)
             self.volumes[ph.name].add([p.polytope for p in self.states[ph.name].all_pieces()[1:]])
         index = {ph.name: k for k, ph in enumerate(self.problem.phases)}
+        order = phase_order(self.problem)
         with _signals(self):
             try:
-                for name in phase_order(self.problem):
-                    self._phase(index[name], self.problem.phase(name))
+                if self.executor.workers > 1:
+                    self._drive(order, index)
+                else:
+                    for name in order:
+                        self._drive([name], index)
                 if self.signalled is not None:
                     raise StopRequested
                 return self._result()
@@ -352,7 +442,7 @@ class _Synthesis:
         if self.rundir is not None:
             self.rundir.manifest["finished"] = True
             self.rundir.manifest["handover"] = {p.phase: p.handover for p in phases}
-            self._write_manifest(None)
+            self._write_manifest()
         return SynthesisResult(problem, tuple(phases))
 
 
@@ -434,22 +524,32 @@ def synthesize(problem, *, max_steps=None, max_regions=None, time_limit=None, wo
             "scaling": sc.to_dict(), "phases": {}, "elapsed": 0.0, "partial": None,
             "phase_order": phase_order(problem), "finished": False})
     states = {ph.name: PhaseState(ph.name) for ph in problem.phases}
-    return _run(problem, settings, rundir, sc, states, 0.0, None, workers, scheduler, progress)
+    return _run(problem, settings, rundir, sc, states, 0.0, {}, workers, scheduler, progress)
 
 
-def _run(problem, settings, rundir, sc, states, elapsed, partial, workers, scheduler, progress):
+def _run(problem, settings, rundir, sc, states, elapsed, partials, workers, scheduler, progress):
     prog = progress if isinstance(progress, Progress) else Progress(bool(progress))
     executor = make_executor(workers, scheduler)
     killed = False
     try:
+        blas = single_threaded_blas()
         prog.note(f"synthesis of {problem.name}: executor {executor.description}")
-        return _Synthesis(problem, settings, rundir, executor, prog, sc, states, elapsed,
-                          partial).run()
+        try:
+            return _Synthesis(problem, settings, rundir, executor, prog, sc, states, elapsed,
+                              partials).run()
+        finally:
+            blas.restore_original_limits()
     except BaseException:
         killed = True
         raise
     finally:
         executor.close(kill=killed)
+
+
+def _partial_entries(rundir):
+    """The manifest's partial steps by phase (a list; one dict in older run directories)."""
+    entries = (rundir.manifest.get("partial") if rundir is not None else None) or []
+    return {e["phase"]: e for e in ([entries] if isinstance(entries, dict) else entries)}
 
 
 def resume(run_dir, *, workers=None, scheduler=None, progress=False):
@@ -477,11 +577,10 @@ def resume(run_dir, *, workers=None, scheduler=None, progress=False):
             st.rows = [row_from_dict(r) for r in info["diagnostics"]]
             st.done, st.stop_reason, st.elapsed = info["done"], info["stop_reason"], info["elapsed"]
         states[ph.name] = st
-    partial = None
-    if m.get("partial"):
-        p = m["partial"]
+    partials = {}
+    for name, p in _partial_entries(rd).items():
         r1, r2 = partial_from_arrays(rd.read_arrays(p["file"]))
-        partial = (p["phase"], int(p["step"]), r1, r2, float(p["seconds"]))
-    result = _run(problem, m["settings"], rd, sc, states, float(m.get("elapsed", 0.0)), partial,
+        partials[name] = (int(p["step"]), r1, r2, float(p["seconds"]))
+    result = _run(problem, m["settings"], rd, sc, states, float(m.get("elapsed", 0.0)), partials,
                   workers, scheduler, progress)
     return result, rd.manifest

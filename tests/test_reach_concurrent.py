@@ -1,0 +1,99 @@
+"""Phases computed at the same time on local processes: the same layers as one after the
+other in-process, and a signal while both are in flight checkpoints both partial steps."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import signal
+from pathlib import Path
+
+import pytest
+
+from pwactl import load_spec
+from pwactl.errors import Interrupted
+from pwactl.reach import resume, synthesize
+from pwactl.reach.layers import StepRow
+from pwactl.reach.progress import Progress
+
+from test_reach_parallel import _flat
+
+ROOT = Path(__file__).resolve().parent.parent
+POWERTRAIN = ROOT / "specs" / "powertrain.toml"
+STEPS = 13  # both phases still have single-piece layers up to here: a couple of seconds
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return load_spec(POWERTRAIN)
+
+
+@pytest.fixture(scope="module")
+def serial(problem):
+    return synthesize(problem, max_steps=STEPS, workers=1)
+
+
+def test_two_phases_at_once_equal_one_after_the_other(problem, serial):
+    assert [ph.phase for ph in serial.phases] == ["approach", "contact"]
+    par = synthesize(problem, max_steps=STEPS, workers=2)
+    assert _flat(par) == _flat(serial)
+    assert [ph.stop_reason for ph in par.phases] == ["max_steps", "max_steps"]
+
+
+class _SigtermWhenBothRunning(Progress):
+    """Sends SIGTERM to this process once both phases have finished a few steps."""
+
+    def __init__(self):
+        super().__init__(enabled=False)
+        self.steps = {}
+        self.sent = False
+
+    def step_done(self, name, row):
+        self.steps[name] = row.step
+        if not self.sent and len(self.steps) == 2 and min(self.steps.values()) >= 3:
+            self.sent = True
+            os.kill(os.getpid(), signal.SIGTERM)
+
+
+def test_sigterm_with_both_phases_in_flight_then_resume(problem, serial, tmp_path):
+    run_dir = tmp_path / "run"
+    prog = _SigtermWhenBothRunning()
+    with pytest.raises(Interrupted, match="pwactl resume"):
+        synthesize(problem, max_steps=STEPS, workers=2, run_dir=run_dir, checkpoint_every=0,
+                   progress=prog)
+    assert prog.sent
+    man = json.loads((run_dir / "manifest.json").read_text())
+    assert not man["finished"]
+    steps = {name: info["steps"] for name, info in man["phases"].items()}
+    assert min(steps.values()) >= 3 and max(steps.values()) < STEPS, steps
+    # one partial-step entry per phase that had finished batches of its running step
+    partial = man["partial"] or []
+    assert isinstance(partial, list)
+    assert len({p["phase"] for p in partial}) == len(partial)
+    for p in partial:
+        assert p["step"] == steps[p["phase"]] + 1
+        assert (run_dir / p["file"]).is_file() and p["file"] in man["files"]
+    result, manifest = resume(run_dir, workers=2)
+    assert manifest["finished"] and manifest["partial"] is None
+    assert _flat(result) == _flat(serial)
+
+
+def test_progress_bars_of_phases_running_together():
+    buf = io.StringIO()
+    prog = Progress(True, stream=buf, tty=True)
+    row = StepRow(step=1, generated=1, pruned=0, merged=0, pieces=1, total_regions=1,
+                  volume_fraction=0.25, volume_method="mc", lps=3, seconds=0.1)
+    prog.phase_start("contact", 0, 5)
+    prog.phase_start("approach", 0, 4)
+    prog.step_done("approach", row)
+    prog.step_done("contact", row)
+    prog.phase_end("contact", "covers")
+    prog.phase_start("third", 0, 2)  # takes the line contact's bar freed
+    prog.phase_end("approach", "covers")
+    prog.phase_end("third", "max_steps")
+    text = buf.getvalue()
+    for name in ("contact", "approach", "third"):
+        assert f"phase {name}:" in text
+    assert text.count("stopped (covers)") == 2 and "stopped (max_steps)" in text
+    assert "1/4" in text and "1/5" in text
