@@ -5,7 +5,10 @@
   the scenario is in K_N, contact until it covers approach's target), under
   ``--time-limit`` seconds; per phase steps, pieces per layer, LPs, seconds, regions,
   the stop reason and the hand-over check.
-- 1 vs 2 workers on the whole powertrain run (synthesis + law).
+- 1 vs 2 workers on the whole powertrain run (synthesis + law, the law solved on the
+  synthesis' workers as a ``pwactl synth`` does), each run in a fresh process (so the
+  2-worker runs include starting their worker processes), ``--repeat`` times alternating;
+  best and median.
 - the baseline of the same run: the powertrain with *exact* pieces (``sliver_ratio = 0``,
   the default row budget), synthesis + law; printed as ratios (regions, seconds) against the
   spec's settings (``--skip-exact`` to leave it out; it takes a few minutes).
@@ -18,7 +21,11 @@ from __future__ import annotations
 import argparse
 import cProfile
 import dataclasses
+import json
 import pstats
+import statistics
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -48,7 +55,14 @@ def main():
     ap.add_argument("--profile", default=None)
     ap.add_argument("--skip-full", action="store_true")
     ap.add_argument("--skip-exact", action="store_true")
+    ap.add_argument("--repeat", type=int, default=3, help="1 vs 2 worker runs of each")
+    ap.add_argument("--one", type=int, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.one is not None:  # one timed whole run in this (fresh) process
+        pt = pwactl.load_spec(ROOT / "specs" / "powertrain.toml")
+        _, regions, secs = _whole_run(pt, args.one, args.time_limit)
+        print(json.dumps({"seconds": secs, "regions": regions}))
+        return
 
     sincos = pwactl.load_spec(ROOT / "specs" / "pwa_sincos.toml")
     t = time.perf_counter()
@@ -56,55 +70,62 @@ def main():
     _report("pwa_sincos (1 worker)", res, time.perf_counter() - t)
 
     pt = pwactl.load_spec(ROOT / "specs" / "powertrain.toml")
-    times = {}
+    times = {1: [], 2: []}
+    for _ in range(args.repeat):
+        for w in (1, 2):
+            r = subprocess.run([sys.executable, __file__, "--one", str(w), "--time-limit",
+                                str(args.time_limit)], capture_output=True, text=True,
+                               check=True)
+            times[w].append(json.loads(r.stdout.strip().splitlines()[-1])["seconds"])
     for w in (1, 2):
-        t = time.perf_counter()
-        res_w = synthesize(pt, workers=w, time_limit=args.time_limit)
-        _law_regions(pt, res_w, workers=w)
-        times[w] = time.perf_counter() - t
-    print(f"== powertrain synthesis + law: 1 worker {times[1]:.1f} s, 2 workers "
-          f"{times[2]:.1f} s, speed-up {times[1] / times[2]:.2f}x")
+        print(f"   {w} worker(s): " + ", ".join(f"{t:.2f}" for t in times[w]) + " s")
+    b1, b2 = min(times[1]), min(times[2])
+    m1, m2 = statistics.median(times[1]), statistics.median(times[2])
+    print(f"== powertrain synthesis + law, fresh processes: best 1 worker {b1:.2f} s, 2 workers "
+          f"{b2:.2f} s, speed-up {b1 / b2:.2f}x; median {m1:.2f} vs {m2:.2f} s, "
+          f"{m1 / m2:.2f}x")
 
     if not args.skip_full:
         prof = cProfile.Profile() if args.profile else None
         t = time.perf_counter()
         if prof:
             prof.enable()
-        res = synthesize(pt, workers=args.workers, time_limit=args.time_limit, progress=True)
+        res, regions, secs = _whole_run(pt, args.workers, args.time_limit, progress=True)
         if prof:
             prof.disable()
             prof.dump_stats(args.profile)
             pstats.Stats(args.profile).sort_stats("cumulative").print_stats(15)
-        secs = time.perf_counter() - t
         _report(f"powertrain ({args.workers} workers, time limit {args.time_limit:.0f} s)", res,
                 secs)
-        t = time.perf_counter()
-        regions = _law_regions(pt, res, workers=args.workers)
-        secs_law = time.perf_counter() - t
-        print(f"  law: {regions} regions in {secs_law:.1f} s; total {secs + secs_law:.1f} s")
+        print(f"  law: {regions} regions; synthesis + law {secs:.1f} s")
         if not args.skip_exact:
             exact = dataclasses.replace(pt, phases=tuple(
                 dataclasses.replace(ph, synthesis=SynthesisOptions()) for ph in pt.phases))
-            t = time.perf_counter()
-            res_x = synthesize(exact, workers=args.workers, time_limit=args.time_limit)
-            regions_x = _law_regions(exact, res_x, workers=args.workers)
-            secs_x = time.perf_counter() - t
+            res_x, regions_x, secs_x = _whole_run(exact, args.workers, args.time_limit)
             _report("baseline: exact pieces (sliver_ratio = 0, default rows)", res_x, secs_x)
             print(f"  law: {regions_x} regions; total {secs_x:.1f} s")
             print(f"== spec settings vs exact pieces: regions {regions} vs {regions_x} "
-                  f"({regions_x / max(regions, 1):.1f}x fewer), wall {secs + secs_law:.1f} s vs "
-                  f"{secs_x:.1f} s ({secs_x / (secs + secs_law):.1f}x faster)")
+                  f"({regions_x / max(regions, 1):.1f}x fewer), wall {secs:.1f} s vs "
+                  f"{secs_x:.1f} s ({secs_x / secs:.1f}x faster)")
 
 
-def _law_regions(problem, res, workers=1):
-    from pwactl.law.region_law import explicit_laws
+def _whole_run(problem, workers, time_limit, progress=False):
+    """Synthesis with the law solved on its workers, then the law assembled (as the CLI):
+    ``(result, law regions, seconds)``."""
+    from pwactl.law.region_law import LawDuringSynthesis, explicit_laws, unsolved_pieces
     from pwactl.reach.executor import make_executor
 
-    ex = make_executor(workers)
+    t = time.perf_counter()
+    work = LawDuringSynthesis()
+    res = synthesize(problem, workers=workers, time_limit=time_limit, progress=progress,
+                     side_work=work)
+    ex = make_executor(workers) if unsolved_pieces(res, work.solved) else None
     try:
-        return sum(len(law.F) for law in explicit_laws(problem, res, executor=ex).values())
+        laws = explicit_laws(problem, res, executor=ex, solved=work.solved)
     finally:
-        ex.close()
+        if ex is not None:
+            ex.close()
+    return res, sum(len(law.F) for law in laws.values()), time.perf_counter() - t
 
 
 if __name__ == "__main__":

@@ -164,3 +164,30 @@ def test_law_on_two_worker_processes_equals_the_serial_law():
             np.testing.assert_array_equal(getattr(law, name), getattr(serial, name), err_msg=name)
         for attr in ("rows", "b", "offsets"):
             np.testing.assert_array_equal(getattr(law.regions, attr), getattr(serial.regions, attr))
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_law_solved_during_the_synthesis_equals_the_law_solved_after_it(workers):
+    from pwactl.law.region_law import LawDuringSynthesis, explicit_laws, unsolved_pieces
+    from pwactl.reach import synthesize
+
+    problem = pwactl.load_spec(SPECS / "powertrain.toml")
+    work = LawDuringSynthesis()
+    result = synthesize(problem, max_steps=11, workers=workers, side_work=work)
+    assert unsolved_pieces(result, work.solved) == 0
+    during = explicit_laws(problem, result, solved=work.solved)
+    after = explicit_laws(problem, synthesize(problem, max_steps=11, workers=1))
+    # a part solved during the synthesis, the rest after it (e.g. layers from a checkpoint)
+    partly = {name: {key: v for key, v in got.items() if key[0] % 2 == 0}
+              for name, got in work.solved.items()}
+    assert 0 < unsolved_pieces(result, partly) < sum(ph.n_regions for ph in result.phases)
+    mixed = explicit_laws(problem, result, solved=partly)
+    assert during.keys() == after.keys() == {"approach", "contact"}
+    for name in after:
+        assert len(after[name]) > 0
+        for law in (during[name], mixed[name]):
+            for attr in ("F", "G", "layer", "mode", "piece", "successor"):
+                np.testing.assert_array_equal(getattr(law, attr), getattr(after[name], attr))
+            for attr in ("rows", "b", "offsets"):
+                np.testing.assert_array_equal(getattr(law.regions, attr),
+                                              getattr(after[name].regions, attr))

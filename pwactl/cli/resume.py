@@ -16,11 +16,15 @@ from .synth import finish_interruptible, run_or_exit
 def command(ctx, run_dir, workers, scheduler):
     """Continue the run in RUN_DIR (same spec, same settings) and write its result file."""
     from pwactl.errors import CheckpointError
+    from pwactl.law.region_law import LawDuringSynthesis
     from pwactl.reach import resume
 
+    law_work = LawDuringSynthesis()  # the law of the layers this session computes
     result, manifest = run_or_exit(ctx, lambda: resume(run_dir, workers=workers,
-                                                       scheduler=scheduler, progress=True))
+                                                       scheduler=scheduler, progress=True,
+                                                       side_work=law_work))
     out = manifest.get("settings", {}).get("out")
     if not out:
         raise CheckpointError(f"{run_dir}: the manifest names no result file")
-    run_or_exit(ctx, lambda: finish_interruptible(result, out, run_dir, workers, scheduler))
+    run_or_exit(ctx, lambda: finish_interruptible(result, out, run_dir, workers, scheduler,
+                                                  law_work))

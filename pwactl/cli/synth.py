@@ -12,31 +12,38 @@ import click
 EXIT_INTERRUPTED = 75
 
 
-def finish(result, out, echo_table=True, workers=None, scheduler=None):
-    """Compute the explicit law of every phase (on the run's workers), write ``out`` and
-    print the diagnostics table."""
+def finish(result, out, echo_table=True, workers=None, scheduler=None, law_work=None):
+    """Compute the explicit law of every phase (on the run's workers; the pieces that
+    ``law_work``, a :class:`~pwactl.law.region_law.LawDuringSynthesis`, solved during the
+    synthesis are taken from it), write ``out`` and print the diagnostics table."""
     import time
 
-    from pwactl.law.region_law import explicit_laws
+    from pwactl.law.region_law import explicit_laws, unsolved_pieces
     from pwactl.reach import format_table
     from pwactl.reach.executor import make_executor
     from pwactl.store.writer import write_result
 
     laws = {}
-    executor = make_executor(workers, scheduler)
+    solved = law_work.solved if law_work is not None else None
+    left = unsolved_pieces(result, solved)
+    executor = make_executor(workers, scheduler) if left else None
     killed = False
     try:
         pieces = ", ".join(f"{ph.phase} {ph.n_regions}" for ph in result.phases)
-        click.echo(f"law: mp-QPs of the pieces ({pieces}) ...", err=True)
+        done = sum(ph.n_regions for ph in result.phases) - left
+        click.echo(f"law: mp-QPs of the pieces ({pieces}"
+                   + (f"; {done} solved during the synthesis" if done else "") + ") ...",
+                   err=True)
         t0 = time.monotonic()
-        laws = explicit_laws(result.problem, result, executor=executor)
+        laws = explicit_laws(result.problem, result, executor=executor, solved=solved)
         sizes = ", ".join(f"{name} {len(law)}" for name, law in laws.items())
         click.echo(f"law: {sizes} regions ({time.monotonic() - t0:.1f} s)", err=True)
     except BaseException:
         killed = True
         raise
     finally:
-        executor.close(kill=killed)
+        if executor is not None:
+            executor.close(kill=killed)
     write_result(out, result, laws)
     if echo_table:
         click.echo(format_table(result))
@@ -105,17 +112,20 @@ def command(ctx, spec, out, run_dir, max_steps, max_regions, time_limit, checkpo
             workers, scheduler):
     """Synthesize the minimum-time layers of every phase of SPEC, then the explicit law."""
     from pwactl import load_spec
+    from pwactl.law.region_law import LawDuringSynthesis
     from pwactl.reach import synthesize
 
     problem = load_spec(spec)
     run_dir = run_dir or f"{out}.run"
+    law_work = LawDuringSynthesis()
     result = run_or_exit(ctx, lambda: synthesize(
         problem, max_steps=max_steps, max_regions=max_regions, time_limit=time_limit,
         workers=workers, scheduler=scheduler, run_dir=run_dir,
-        checkpoint_every=checkpoint_every, progress=True, out=out))
-    run_or_exit(ctx, lambda: finish_interruptible(result, out, run_dir, workers, scheduler))
+        checkpoint_every=checkpoint_every, progress=True, out=out, side_work=law_work))
+    run_or_exit(ctx, lambda: finish_interruptible(result, out, run_dir, workers, scheduler,
+                                                  law_work))
 
 
-def finish_interruptible(result, out, run_dir, workers=None, scheduler=None):
+def finish_interruptible(result, out, run_dir, workers=None, scheduler=None, law_work=None):
     with interrupt_to_resume(run_dir):
-        finish(result, out, workers=workers, scheduler=scheduler)
+        finish(result, out, workers=workers, scheduler=scheduler, law_work=law_work)

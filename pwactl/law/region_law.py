@@ -207,21 +207,74 @@ def _solve_parallel(problem, items, executor):
     return per_piece
 
 
-def explicit_laws(problem, result, executor=None) -> dict:
+def _unsolved(result, solved):
+    solved = solved or {}
+    return {pl.phase: [it for it in _phase_items(pl) if it[0] not in solved.get(pl.phase, {})]
+            for pl in result.phases}
+
+
+def unsolved_pieces(result, solved=None) -> int:
+    """Pieces of ``result`` whose mp-QP is not in ``solved`` (``{phase: {key: regions}}``)."""
+    return sum(len(v) for v in _unsolved(result, solved).values())
+
+
+def explicit_laws(problem, result, executor=None, solved=None) -> dict:
     """The explicit laws of every phase of a synthesis result, ``{phase: law}``.
 
     With a parallel ``executor`` the pieces of all phases are solved in one run,
     the largest first (rows of piece and successor as the estimate), so that no
     worker idles at the end of a phase; the laws are the same arrays as
-    :func:`explicit_law` gives phase by phase, whatever runs them.
+    :func:`explicit_law` gives phase by phase, whatever runs them.  ``solved``
+    (``{phase: {key: regions}}``, e.g. :attr:`LawDuringSynthesis.solved`) holds
+    pieces already solved; only the others are.
     """
-    phases = list(result.phases)
-    if executor is None or getattr(executor, "workers", 1) <= 1:
-        return {pl.phase: explicit_law(problem, pl) for pl in phases}
-    items = {pl.phase: _phase_items(pl) for pl in phases}
-    per_piece = _solve_parallel(problem, items, executor)
-    return {pl.phase: _assemble(problem, problem.phase(pl.phase), items[pl.phase],
-                                per_piece[pl.phase]) for pl in phases}
+    items = {pl.phase: _phase_items(pl) for pl in result.phases}
+    per_piece = {name: dict((solved or {}).get(name, {})) for name in items}
+    todo = _unsolved(result, solved)
+    if executor is not None and getattr(executor, "workers", 1) > 1:
+        for name, got in _solve_parallel(problem, todo, executor).items():
+            per_piece[name].update(got)
+    else:
+        from pwactl.law.mpqp import solve_mpqp
+
+        sc = Scaling.from_problem(problem)
+        for name, its in todo.items():
+            phase = problem.phase(name)
+            for key, piece, succ in its:
+                per_piece[name][key] = _piece_regions(problem, phase, sc, piece, succ,
+                                                      solve_mpqp)
+    return {name: _assemble(problem, problem.phase(name), items[name], per_piece[name])
+            for name in items}
+
+
+class LawDuringSynthesis:
+    """The law, computed while the synthesis runs (``side_work`` of
+    :func:`pwactl.reach.synthesize`).
+
+    As each layer is complete, the mp-QPs of its pieces are queued on the
+    synthesis' workers, one piece per batch, the largest first, behind the
+    synthesis' own batches: the workers fill the synthesis' idle moments with the
+    law.  :func:`explicit_laws` then takes :attr:`solved` and solves only what is
+    missing (pieces of layers loaded from a checkpoint, or lost to an interruption).
+    Each piece is solved by the same pure function either way, so the laws are the
+    same arrays.
+    """
+
+    #: imported by the local workers' forkserver: the mp-QP's kernels load once there
+    preload = ("pwactl.law.worker_warmup",)
+
+    def __init__(self):
+        #: ``{phase: {(layer, piece index): regions}}``
+        self.solved = {}
+
+    def layer_done(self, problem, phase, j, layer, below):
+        items = [((j, p_idx), piece, below[piece.successor].polytope)
+                 for p_idx, piece in enumerate(layer)]
+        return [(run_piece_batch, (problem, phase, [it]))
+                for it in sorted(items, key=_size, reverse=True)]
+
+    def collect(self, phase, result):
+        self.solved.setdefault(phase, {}).update(dict(result))
 
 
 def explicit_law(problem, phase_layers, solve=None, executor=None) -> PiecewiseAffineLaw:

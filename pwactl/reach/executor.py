@@ -64,15 +64,26 @@ class _Queue:
 
     def __init__(self):
         self.todo = deque()  # (key, fn, payload), not started
+        self.low = deque()  # the same, started only when ``todo`` is empty
 
-    def submit(self, key, fn, payload):
-        """Queue ``fn(payload)``; its result comes back from :meth:`next_done` with ``key``."""
-        self.todo.append((key, fn, payload))
+    def submit(self, key, fn, payload, low=False):
+        """Queue ``fn(payload)``; its result comes back from :meth:`next_done` with ``key``.
+        A ``low`` priority batch starts only when no other batch waits."""
+        (self.low if low else self.todo).append((key, fn, payload))
 
     def discard(self, keys):
         """Withdraw the batches with these keys (running ones: their results are dropped)."""
         keys = set(keys)
         self.todo = deque(t for t in self.todo if t[0] not in keys)
+        self.low = deque(t for t in self.low if t[0] not in keys)
+
+    def _waiting(self):
+        return len(self.todo) + len(self.low)
+
+    def _pop(self):
+        """The next batch to start, and a function that puts it back."""
+        q = self.todo if self.todo else self.low
+        return q.popleft(), q.appendleft
 
     def __enter__(self):
         return self
@@ -94,7 +105,8 @@ def map_unordered(executor, fn, payloads, should_stop):
 def _run_here(queue, should_stop):
     """Run the queue's first batch in this process (SIGALRM polling ``should_stop``);
     on any exception the batch stays queued."""
-    key, fn, p = task = queue.todo.popleft()
+    task, put_back = queue._pop()
+    key, fn, p = task
     try:
         with _polling_timer(should_stop):
             queue.ex.running = True
@@ -103,7 +115,7 @@ def _run_here(queue, should_stop):
             finally:
                 queue.ex.running = False
     except BaseException:
-        queue.todo.appendleft(task)
+        put_back(task)
         raise
     return key, out
 
@@ -114,7 +126,7 @@ class _SerialQueue(_Queue):
         self.ex = executor
 
     def __len__(self):
-        return len(self.todo)
+        return self._waiting()
 
     def next_done(self, should_stop):
         if should_stop():
@@ -123,6 +135,7 @@ class _SerialQueue(_Queue):
 
     def abort(self):
         self.todo.clear()
+        self.low.clear()
 
 
 class SerialExecutor:
@@ -184,7 +197,7 @@ class _ProcessQueue(_Queue):
         self.dropped = set()  # keys of running batches whose results are not wanted
 
     def __len__(self):
-        return len(self.todo) + len(self.busy) - len(self.dropped) + len(self.done)
+        return self._waiting() + len(self.busy) - len(self.dropped) + len(self.done)
 
     def discard(self, keys):
         keys = set(keys)
@@ -194,9 +207,9 @@ class _ProcessQueue(_Queue):
 
     def _dispatch(self):
         idle = [w for w in self.ex._pool if w.ready and w.conn not in self.busy]
-        while idle and self.todo:
+        while idle and self._waiting():
             w = idle.pop()
-            key, fn, p = self.todo.popleft()
+            (key, fn, p), _ = self._pop()
             self.busy[w.conn] = (w, key)  # before sending: a stop during send kills it too
             w.conn.send((fn, p))
 
@@ -217,7 +230,7 @@ class _ProcessQueue(_Queue):
         from multiprocessing.connection import wait
 
         while not self.done:
-            if not (self.todo or len(self.busy) > len(self.dropped)):
+            if not (self._waiting() or len(self.busy) > len(self.dropped)):
                 raise LookupError("next_done on an empty task queue")
             if should_stop():
                 raise StopRequested
@@ -260,6 +273,7 @@ class _ProcessQueue(_Queue):
         self.busy.clear()
         self.dropped.clear()
         self.todo.clear()
+        self.low.clear()
         self.done.clear()
 
 
@@ -275,13 +289,15 @@ class ProcessExecutor:
     #: True while a batch runs in this process (while the workers start)
     running = False
 
-    def __init__(self, workers):
+    def __init__(self, workers, preload=()):
         import multiprocessing as mp
 
         self.workers = int(workers)
         self.description = f"{self.workers} local processes"
         self._ctx = mp.get_context("forkserver")
-        self._ctx.set_forkserver_preload(["pwactl.reach.tasks"])
+        # imported once by the forkserver (when this process starts it), inherited by
+        # every worker forked from it
+        self._ctx.set_forkserver_preload(["pwactl.reach.tasks", *preload])
         self._pool = []
         self._starter = None
         self._closed = False
@@ -360,7 +376,8 @@ class ProcessExecutor:
 
 
 class _DaskQueue(_Queue):
-    """Batches go to the cluster at once; ``todo`` stays empty."""
+    """Batches go to the cluster at once (low ones with a lower dask priority); ``todo``
+    and ``low`` stay empty."""
 
     def __init__(self, client):
         super().__init__()
@@ -371,8 +388,8 @@ class _DaskQueue(_Queue):
     def __len__(self):
         return len(self.pending)
 
-    def submit(self, key, fn, payload):
-        fut = self.client.submit(fn, payload, pure=False)
+    def submit(self, key, fn, payload, low=False):
+        fut = self.client.submit(fn, payload, pure=False, priority=-1 if low else 0)
         self.pending[fut] = (self.count, key)
         self.count += 1
 
@@ -444,10 +461,12 @@ class DaskExecutor:
                 self._client.close()
 
 
-def make_executor(workers=None, scheduler=None):
+def make_executor(workers=None, scheduler=None, preload=()):
     """The executor for ``--workers N`` / ``--scheduler ADDRESS`` (scheduler wins).
 
     ``workers=None`` means ``os.cpu_count()``; one worker runs in-process.
+    ``preload``: modules the local workers' forkserver imports before it forks them
+    (effective for the first local executor of a process, which starts the forkserver).
     """
     if scheduler is not None:
         return DaskExecutor(scheduler)
@@ -455,4 +474,4 @@ def make_executor(workers=None, scheduler=None):
         workers = os.cpu_count() or 1
     if int(workers) < 1:
         raise ValueError(f"workers must be at least 1, got {workers}")
-    return SerialExecutor() if int(workers) == 1 else ProcessExecutor(int(workers))
+    return SerialExecutor() if int(workers) == 1 else ProcessExecutor(int(workers), preload)

@@ -120,11 +120,20 @@ class _Round:
     left: int = 0
 
 
+@dataclasses.dataclass
+class _SideTasks:
+    """Batches of the caller's side work (e.g. the law of a finished layer): queued behind
+    the synthesis' own, not waited for."""
+
+    phase: str
+    tasks: list  # (fn, payload)
+
+
 class _Synthesis:
     """One session of a run (a fresh start or a resume)."""
 
     def __init__(self, problem, settings, rundir, executor, progress, scaling, states, elapsed,
-                 partials):
+                 partials, side_work=None):
         self.problem = problem
         self.settings = settings
         self.rundir = rundir
@@ -144,9 +153,16 @@ class _Synthesis:
         #: write in progress, nothing half-updated that a later checkpoint would record)
         self.interruptible = 0
         self.last_ckpt = time.monotonic()
+        self.side_work = side_work
+        self.final_elapsed = None
+        self._layers = {}  # (phase, j) -> the layer in state coordinates (tuple of Piece)
 
     # -- time and stop --------------------------------------------------------------------
     def elapsed(self):
+        """Seconds of synthesis (across resumes); frozen once every phase has stopped
+        (the side work still finishing after that is not synthesis)."""
+        if self.final_elapsed is not None:
+            return self.final_elapsed
         return self.elapsed0 + time.monotonic() - self.t0
 
     def _time_up(self, st, rules, phase_t0, phase_e0):
@@ -299,6 +315,12 @@ class _Synthesis:
             st.elapsed = phase_e0 + time.monotonic() - phase_t0
             self._save_layer(k, st, j)
             self.progress.step_done(phase.name, row)
+            if self.side_work is not None:
+                tasks = self.side_work.layer_done(self.problem, phase.name, j,
+                                                  self._layer(phase.name, j),
+                                                  self._layer(phase.name, j - 1))
+                if tasks:
+                    yield _SideTasks(phase.name, list(tasks))
             reason = self._check_rules(st, rules, row)
         st.done, st.stop_reason = True, reason
         self._write_manifest()
@@ -329,45 +351,76 @@ class _Synthesis:
             return "time_limit"
         return None
 
+    def _layer(self, name, j):
+        """Layer j of a phase in state coordinates (unscaled once, then kept)."""
+        if (name, j) not in self._layers:
+            self._layers[(name, j)] = tuple(
+                Piece(self.sc.unscale_set(p.polytope), j, p.mode, p.successor)
+                for p in self.states[name].layers[j])
+        return self._layers[(name, j)]
+
     # -- the driver -------------------------------------------------------------------------
-    def _drive(self, names, index):
-        """Run the phases ``names`` together: their rounds share one task queue of the
-        executor, and a phase resumes when its round is complete.  A phase whose
-        ``should_stop`` turns true gets :class:`StopRequested` thrown into it: it ends
-        on its time limit, or, on a signal, checkpoints its step and re-raises (then
-        every phase still in flight does the same and the run stops)."""
-        gens, rounds, count = {}, {}, [0]  # rounds: phase -> (_Round, round number)
+    def _drive(self, names, index, together):
+        """Run the phases ``names``, all at once (``together``) or one after the other:
+        their rounds share one task queue of the executor, and a phase resumes when its
+        round is complete.  Side tasks (:class:`_SideTasks`) wait behind the rounds;
+        they are finished after the last phase stopped.  A phase whose ``should_stop``
+        turns true gets :class:`StopRequested` thrown into it: it ends on its time
+        limit, or, on a signal, checkpoints its step and re-raises (then every phase
+        still in flight does the same and the run stops)."""
+        gens, rounds, count, side = {}, {}, [0], [0]  # rounds: phase -> (_Round, number)
+        waiting = list(names)  # phases not started yet
+
+        def start_next():
+            while waiting and (together or not rounds):
+                name = waiting.pop(0)
+                gens[name] = self._phase(index[name], self.problem.phase(name))
+                advance(name)
+            if not rounds and not waiting and self.final_elapsed is None:
+                self.final_elapsed = self.elapsed()
 
         def advance(name, exc=None):
             rounds.pop(name, None)
-            try:
-                rnd = gens[name].throw(exc) if exc is not None else next(gens[name])
-            except StopIteration:
+            while True:
+                try:
+                    rnd = gens[name].throw(exc) if exc is not None else next(gens[name])
+                except StopIteration:
+                    start_next()
+                    return
+                exc = None
+                count[0] += 1
+                if isinstance(rnd, _SideTasks):
+                    for i, (fn, payload) in enumerate(rnd.tasks):
+                        q.submit(("side", name, count[0], i), fn, payload, low=True)
+                    side[0] += len(rnd.tasks)
+                    continue
+                rnd.left = len(rnd.payloads)
+                rounds[name] = (rnd, count[0])
+                for i, payload in enumerate(rnd.payloads):
+                    q.submit(("round", name, count[0], i), rnd.fn, payload)
                 return
-            count[0] += 1
-            rnd.left = len(rnd.payloads)
-            rounds[name] = (rnd, count[0])
-            for i, payload in enumerate(rnd.payloads):
-                q.submit((name, count[0], i), rnd.fn, payload)
 
         def any_stop():
-            return any(rnd.should_stop() for rnd, _ in rounds.values())
+            return self.signalled is not None \
+                or any(rnd.should_stop() for rnd, _ in rounds.values())
 
         with self.executor.queue() as q:
             try:
-                for name in names:
-                    gens[name] = self._phase(index[name], self.problem.phase(name))
-                    advance(name)
-                while rounds:
+                start_next()
+                while rounds or side[0]:
                     try:
-                        (name, num, _), out = q.next_done(any_stop)
+                        (kind, name, num, _), out = q.next_done(any_stop)
                     except StopRequested:
                         if self.signalled is not None:
                             raise
                         for nm in [nm for nm, (r, _) in rounds.items() if r.should_stop()]:
                             r, num = rounds[nm]
-                            q.discard([(nm, num, i) for i in range(len(r.payloads))])
+                            q.discard([("round", nm, num, i) for i in range(len(r.payloads))])
                             advance(nm, StopRequested())  # the phase ends on its time limit
+                        continue
+                    if kind == "side":
+                        side[0] -= 1
+                        self.side_work.collect(name, out)
                         continue
                     rnd = rounds[name][0]
                     for item in out:
@@ -401,11 +454,7 @@ class _Synthesis:
         order = phase_order(self.problem)
         with _signals(self):
             try:
-                if self.executor.workers > 1:
-                    self._drive(order, index)
-                else:
-                    for name in order:
-                        self._drive([name], index)
+                self._drive(order, index, together=self.executor.workers > 1)
                 if self.signalled is not None:
                     raise StopRequested
                 return self._result()
@@ -436,8 +485,7 @@ class _Synthesis:
                     wit = None if w is None else sc.unscale_points(w)[0].tolist()
                 handover = {"next": nxt, "holds": bool(holds), "witness": wit}
                 self.interruptible -= 1
-            layers = tuple(tuple(Piece(sc.unscale_set(p.polytope), j, p.mode, p.successor)
-                                 for p in L) for j, L in enumerate(st.layers))
+            layers = tuple(self._layer(ph.name, j) for j in range(len(st.layers)))
             phases.append(PhaseLayers(ph.name, layers, tuple(st.rows), st.stop_reason, handover))
         if self.rundir is not None:
             self.rundir.manifest["finished"] = True
@@ -479,7 +527,8 @@ def _settings(max_steps, max_regions, time_limit, checkpoint_every, out):
 
 
 def synthesize(problem, *, max_steps=None, max_regions=None, time_limit=None, workers=None,
-               scheduler=None, run_dir=None, checkpoint_every=300.0, progress=False, out=None):
+               scheduler=None, run_dir=None, checkpoint_every=300.0, progress=False, out=None,
+               side_work=None):
     """Minimum-time layers of every phase of ``problem``.
 
     Parameters
@@ -501,6 +550,15 @@ def synthesize(problem, *, max_steps=None, max_regions=None, time_limit=None, wo
         Report progress on stderr (tqdm bar on a terminal, lines otherwise).
     out : path, optional
         The result file the run is for (recorded in the manifest for resume).
+    side_work : optional
+        Work to run on the same workers as each layer is completed (the law, see
+        :class:`pwactl.law.region_law.LawDuringSynthesis`): an object with
+        ``layer_done(problem, phase, j, layer, below) -> [(fn, payload)]`` (``layer`` and
+        ``below`` are layers j and j-1 as tuples of :class:`Piece`) and
+        ``collect(phase, result)`` for each ``fn(payload)``, and optionally ``preload``,
+        modules the local workers import once, before they start.  Its batches start only
+        when no batch of the synthesis waits; they are finished before this returns
+        (and lost on an interruption).
 
     Returns
     -------
@@ -524,19 +582,21 @@ def synthesize(problem, *, max_steps=None, max_regions=None, time_limit=None, wo
             "scaling": sc.to_dict(), "phases": {}, "elapsed": 0.0, "partial": None,
             "phase_order": phase_order(problem), "finished": False})
     states = {ph.name: PhaseState(ph.name) for ph in problem.phases}
-    return _run(problem, settings, rundir, sc, states, 0.0, {}, workers, scheduler, progress)
+    return _run(problem, settings, rundir, sc, states, 0.0, {}, workers, scheduler, progress,
+                side_work)
 
 
-def _run(problem, settings, rundir, sc, states, elapsed, partials, workers, scheduler, progress):
+def _run(problem, settings, rundir, sc, states, elapsed, partials, workers, scheduler, progress,
+         side_work=None):
     prog = progress if isinstance(progress, Progress) else Progress(bool(progress))
-    executor = make_executor(workers, scheduler)
+    executor = make_executor(workers, scheduler, getattr(side_work, "preload", ()))
     killed = False
     try:
         blas = single_threaded_blas()
         prog.note(f"synthesis of {problem.name}: executor {executor.description}")
         try:
             return _Synthesis(problem, settings, rundir, executor, prog, sc, states, elapsed,
-                              partials).run()
+                              partials, side_work).run()
         finally:
             blas.restore_original_limits()
     except BaseException:
@@ -552,12 +612,13 @@ def _partial_entries(rundir):
     return {e["phase"]: e for e in ([entries] if isinstance(entries, dict) else entries)}
 
 
-def resume(run_dir, *, workers=None, scheduler=None, progress=False):
+def resume(run_dir, *, workers=None, scheduler=None, progress=False, side_work=None):
     """Continue the run in ``run_dir``; returns ``(SynthesisResult, manifest)``.
 
     Refuses (:class:`~pwactl.errors.CheckpointError`) a run directory whose
     spec copy or original spec changed, that another pwactl major version
-    wrote, or whose files are damaged.
+    wrote, or whose files are damaged.  ``side_work`` as for
+    :func:`synthesize` (for the layers computed in this session).
     """
     from pwactl import __version__, load_spec
 
@@ -582,5 +643,5 @@ def resume(run_dir, *, workers=None, scheduler=None, progress=False):
         r1, r2 = partial_from_arrays(rd.read_arrays(p["file"]))
         partials[name] = (int(p["step"]), r1, r2, float(p["seconds"]))
     result = _run(problem, m["settings"], rd, sc, states, float(m.get("elapsed", 0.0)), partials,
-                  workers, scheduler, progress)
+                  workers, scheduler, progress, side_work)
     return result, rd.manifest
