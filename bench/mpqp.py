@@ -15,7 +15,10 @@ seconds; its solve time only, best of 3 by the same rule, the program's
 construction and PPOPT's own constraint post-processing excluded), the ratio to the fastest PPOPT
 algorithm, and the largest optimiser difference at 200 sampled parameters
 (points where exactly one of the two says "feasible" are counted apart).
-The machine is shared, so times are noisy.
+The machine is shared, so times are noisy.  Before the first timing, two small
+problems are solved once untimed so that pwactl's compiled (numba) kernels are
+loaded from numba's cache — or compiled, on a first run — as PPOPT's imports
+and program construction are left out of its times.
 """
 
 from __future__ import annotations
@@ -198,6 +201,8 @@ def main(argv=None):
     have_ppopt, note = ensure_ppopt()
     if not have_ppopt:
         print(f"PPOPT could not be installed: {note}; running pwactl only")
+    for warm in (double_integrator(2), random_problem(3, 3, 3, 10)):   # load the numba kernels
+        solve_mpqp(*warm)
     rows = []
     timed_out = set()
     hdr = (f"{'problem':34s} {'nθ':>2s} {'nz':>2s} {'m':>3s} {'reg pw':>6s} {'reg pp':>6s} "

@@ -170,3 +170,19 @@ TREE_BAND = 2.0
 #: A search-tree cell vertex (scaled units) lies on a splitting hyperplane when ``|a z - beta|``
 #: is at most this; the round-off of repeated clipping stays far below.
 TREE_CELL_TOL = 1e-12
+#: Multiplier and stationarity tolerance of the compiled small-LP kernel of the mp-QP solver
+#: (:mod:`pwactl.law.mpqp_lp_kernel`, unit rows): its optimum is accepted only when the working
+#: set's multipliers are ``>= -MPQP_KERNEL_DUAL_TOL`` and reproduce ``c`` to this, relative to ``|c|``.
+MPQP_KERNEL_DUAL_TOL = 1e-9
+#: The mp-QP solver's compiled LPs decide a comparison (redundant row, row cutting a facet) only
+#: when their certified optimum is farther than this (relative, ``(1 + |threshold|)``) from the
+#: threshold; nearer ones (e.g. weakly redundant rows, exactly at ``REDUNDANT_TOL``) are re-decided
+#: by the status-checked DAQP path, so that both paths give the same answer.  Below ``CONTAIN_TOL``
+#: (the offset of the facet-cut threshold) and above ``REDUNDANT_TOL``.
+MPQP_KERNEL_MARGIN = 1e-8
+#: The same for the redundancy LPs of a critical region's minimal form: a row is decided by the
+#: compiled LP only when its maximum is farther than this (relative) from ``rhs + REDUNDANT_TOL``.
+#: DAQP, whose answer decides the rows nearer the threshold, solves these LPs to ``LP_PRIMAL_TOL``
+#: (1e-6) and keeps some rows redundant by ~1e-7 (on the powertrain law ~30 of 19 000); with this
+#: margin those rows stay with DAQP and the minimal forms are the ones DAQP alone gave.
+MPQP_KERNEL_REDUNDANT_MARGIN = 1e-5

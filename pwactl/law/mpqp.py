@@ -49,6 +49,22 @@ half-plane intersection sweep (no LP beyond the Chebyshev ball) and a facet's
 LPs are closed-form on its segment; the value functions of all regions are
 mapped back in a few stacked products at the end.
 
+The small per-region and per-facet work runs in compiled numba kernels
+(:mod:`pwactl.law.mpqp_lp_kernel`, :mod:`pwactl.law.mpqp_region_kernel`): the
+assembly of a region's rows, the parallel-row filter, the ray and polygon tests,
+the point look-ups, and the LPs whose answer is only compared with a threshold
+(redundant rows, the bounding box, rows of a neighbour cutting a facet).  Those
+LPs are solved by a primal active-set method whose optimum is accepted only
+with a checked certificate (primal feasibility, dual feasibility, duality gap);
+uncertified ones, and answers within ``MPQP_KERNEL_MARGIN`` /
+``MPQP_KERNEL_REDUNDANT_MARGIN`` of their threshold, are re-solved through the
+status-checked :func:`~pwactl.geometry.lp.solve_lp_ineq`, so every decision is
+the one the DAQP path takes (the output is bit for bit that of the DAQP-only
+solver on the benchmark problems).  LPs whose optimal *point* is used (the
+Chebyshev centres of regions and facets) stay with DAQP.  Once one of the two
+facets on a hyperplane is found to contain the other and vice versa, the second
+one is not explored again (``mirrored_facets``).
+
 Degeneracy
 ----------
 * weakly active constraints / LICQ violations at the QP solution: when DAQP's

@@ -17,6 +17,8 @@ from pwactl.geometry.lp import INFEASIBLE, OPTIMAL, solve_qp
 from pwactl.geometry.tolerances import (ACTIVE_TOL, BIG, CONTAIN_TOL, FEAS_TOL, LP_ITER_LIMIT,
                                         MIN_RADIUS, MPQP_MIN_STEP, MPQP_STEP, REL_TOL)
 
+from .mpqp_lp_kernel import TOLS, facet_cuts
+from .mpqp_region_kernel import first_containing, gap_along, has_opposite, violates
 from .mpqp_regions import (KIND_CUT, KIND_LAMBDA, KIND_PRIMAL, MPQPData, Region,
                            FacetFrame, active_set_law, build_region, chebyshev, facet_point, frame_chebyshev,
                            licq_holds, reduce_rows, region_box)
@@ -113,24 +115,48 @@ class Explorer:
 
     def _known_at(self, theta):
         """Id of the first region found so far whose closure contains θ (within
-        ``CONTAIN_TOL``), or -1: one stacked product instead of a QP.  A critical
-        region's law is optimal on its whole closure, so any such region is valid at θ."""
+        ``CONTAIN_TOL``), or -1: a compiled scan of the stacked rows instead of a QP.
+        A critical region's law is optimal on its whole closure, so any such region is
+        valid at θ."""
         n = len(self.regions)
         if n == 0:
             return -1
         if self._stack_n != n:
-            self._stack_rows = np.vstack([r.rows for r in self.regions])
-            self._stack_rhs = np.concatenate([r.rhs for r in self.regions]) + CONTAIN_TOL
-            sizes = np.fromiter((r.rows.shape[0] for r in self.regions), dtype=np.int64, count=n)
-            self._stack_start = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-            self._stack_n = n
-        out = self._stack_rows @ theta > self._stack_rhs
-        bad = np.add.reduceat(out, self._stack_start)
-        hit = np.flatnonzero(bad == 0)
-        if hit.size:
+            self._restack(n)
+        hit = first_containing(self._stack_rows, self._stack_rhs, self._stack_start, n,
+                               np.ascontiguousarray(theta, dtype=np.float64), CONTAIN_TOL)
+        if hit >= 0:
             self.c["known_region_hits"] += 1
-            return int(hit[0])
-        return -1
+        return int(hit)
+
+    def _restack(self, n):
+        """Append the rows of regions ``_stack_n..n-1`` to the stacked arrays (grown by doubling)."""
+        new = self.regions[max(self._stack_n, 0):n]
+        add = sum(r.rows.shape[0] for r in new)
+        if self._stack_n < 0:
+            self._stack_rows = np.empty((max(64, 2 * add), self.d.nth))
+            self._stack_rhs = np.empty(self._stack_rows.shape[0])
+            self._stack_start = np.zeros(max(16, 2 * n) + 1, dtype=np.int64)
+            self._stack_n = 0
+        used = int(self._stack_start[self._stack_n])
+        if used + add > self._stack_rows.shape[0]:
+            cap = 2 * (used + add)
+            rows = np.empty((cap, self.d.nth))
+            rows[:used] = self._stack_rows[:used]
+            rhs = np.empty(cap)
+            rhs[:used] = self._stack_rhs[:used]
+            self._stack_rows, self._stack_rhs = rows, rhs
+        if n + 1 > self._stack_start.size:
+            start = np.zeros(2 * n + 1, dtype=np.int64)
+            start[:self._stack_n + 1] = self._stack_start[:self._stack_n + 1]
+            self._stack_start = start
+        for i, r in enumerate(new, start=self._stack_n):
+            k = r.rows.shape[0]
+            self._stack_rows[used:used + k] = r.rows
+            self._stack_rhs[used:used + k] = r.rhs
+            used += k
+            self._stack_start[i + 1] = used
+        self._stack_n = n
 
     def region_at(self, theta):
         """Id of a region containing θ (found or built), ``_INFEASIBLE`` or ``_NOT_FOUND``."""
@@ -310,7 +336,32 @@ class Explorer:
             if gap == 0.0 and piece is None and self._certified(R, r, N):
                 self.c["certified_facets"] += 1
                 continue
-            pieces.extend(self._uncovered(R, r, piece, N, gap))
+            rest = self._uncovered(R, r, piece, N, gap, p)
+            if not rest and gap == 0.0 and piece is None:
+                self._mirror(R, r, N, p)
+            pieces.extend(rest)
+
+    def _mirror(self, R, r, N, p):
+        """``N`` covers all of facet ``r`` of ``R``; when also ``N``'s facet on the same
+        hyperplane lies in ``R``'s closure (no row of ``R`` cuts it: the compiled LPs of
+        :func:`~pwactl.law.mpqp_lp_kernel.facet_cuts`, certified), the two facets are the
+        same and ``N``'s needs no exploration: stepping across it would land in ``R``
+        and find nothing uncovered."""
+        if R.piece or N.piece:
+            return
+        a, beta = R.rows[r], R.rhs[r]
+        opp = np.flatnonzero((N.rows @ a <= -1.0 + REL_TOL)
+                             & (np.abs(N.rhs + beta) <= CONTAIN_TOL * (1.0 + abs(beta))) & ~N.done)
+        if opp.size != 1:
+            return
+        verdict = facet_cuts(N.rows, N.rhs, int(opp[0]), N.rows.shape[0], R.rows, R.rhs, 0.0, p,
+                             CONTAIN_TOL, REL_TOL, TOLS)
+        nlp = int(np.count_nonzero(verdict != 2))
+        self.c["lps"] += nlp
+        self.c["kernel_lps"] += nlp
+        if np.all((verdict == 0) | (verdict == 2)):
+            N.done[opp[0]] = True
+            self.c["mirrored_facets"] += 1
 
     def _neighbour(self, rid, p, a, beta):
         """Region across the facet at ``p``: ``(id, on_boundary, gap)``.
@@ -325,7 +376,7 @@ class Explorer:
         for eps in _STEPS:
             th = p + eps * a
             self.c["facet_steps"] += 1
-            if np.any(d.theta_A @ th > d.theta_b + CONTAIN_TOL):
+            if violates(d.theta_A, d.theta_b, th, CONTAIN_TOL):
                 infeasible += 1
                 continue
             nid = self.region_at(th)
@@ -382,18 +433,11 @@ class Explorer:
     @staticmethod
     def _gap(N, p, a):
         """How far beyond ``p`` along ``a`` the closure of ``N`` starts (0 if it contains p)."""
-        viol = N.rows @ p - N.rhs
-        bad = viol > CONTAIN_TOL
-        if not np.any(bad):
-            return 0.0
-        na = N.rows[bad] @ a
-        if np.any(na >= 0):
-            return np.inf
-        return float(np.max(viol[bad] / -na))
+        return float(gap_along(N.rows, N.rhs, p, a, CONTAIN_TOL))
 
     @staticmethod
     def _has_opposite(N, a, beta, tol):
-        return bool(np.any((N.rows @ a <= -1.0 + REL_TOL) & (np.abs(N.rhs + beta) <= tol * (1.0 + abs(beta)))))
+        return bool(has_opposite(N.rows, N.rhs, a, float(beta), tol, REL_TOL))
 
     def _certified(self, R, r, N):
         """Facet ``r`` of ``R`` provably equals a facet of ``N`` (see module doc of mpqp)."""
@@ -423,21 +467,35 @@ class Explorer:
             rows, rhs = np.vstack([rows, piece[0]]), np.concatenate([rhs, piece[1]])
         return FacetFrame(rows, rhs, R.rows[r], R.rhs[r])
 
-    def _uncovered(self, R, r, piece, N, gap):
+    def _uncovered(self, R, r, piece, N, gap, p):
         """Parts of the facet (piece) not covered by ``N``'s closure (grown by ``gap``),
-        as extra-row sets ``(rows, rhs)``."""
-        a = R.rows[r]
-        fr = self._frame(R, r, piece)
+        as extra-row sets ``(rows, rhs)``; ``p`` is a point of the facet (piece).
+
+        Row ``j`` of ``N`` cuts the facet when its maximum over the facet exceeds
+        ``N.rhs[j] + gap |n_j a| + CONTAIN_TOL``: decided by the compiled LPs of
+        :func:`~pwactl.law.mpqp_lp_kernel.facet_cuts` where certified away from the threshold, else by the
+        status-checked LP of :meth:`FacetFrame.max_of`."""
+        if piece is None:
+            rows, rhs = R.rows, R.rhs
+        else:
+            rows, rhs = np.vstack([R.rows, piece[0]]), np.concatenate([R.rhs, piece[1]])
+        verdict = facet_cuts(rows, rhs, r, R.rows.shape[0], N.rows, N.rhs, gap, p, CONTAIN_TOL,
+                             REL_TOL, TOLS)
+        nlp = int(np.count_nonzero(verdict != 2))
+        self.c["lps"] += nlp
+        self.c["kernel_lps"] += nlp
         violated = []
-        # a row of N implied by a row of R (same normal, R's no looser) holds on the facet
-        implied = np.any((N.rows @ R.rows.T >= 1.0 - REL_TOL)
-                         & (R.rhs[None, :] <= N.rhs[:, None] + CONTAIN_TOL), axis=1)
-        for j in range(N.rows.shape[0]):
-            nj = N.rows[j]
-            if nj @ a <= -1.0 + REL_TOL or implied[j]:
-                continue
-            top = fr.max_of(nj, self.c)
-            if top is not None and top > N.rhs[j] + gap * abs(nj @ a) + CONTAIN_TOL:
+        fr = None
+        for j in np.flatnonzero((verdict == 1) | (verdict == -1)).tolist():
+            if verdict[j] < 0:
+                self.c["kernel_fallbacks"] += 1
+                if fr is None:
+                    fr = self._frame(R, r, piece)
+                thr = N.rhs[j] + gap * abs(N.rows[j] @ R.rows[r]) + CONTAIN_TOL
+                top = fr.max_of(N.rows[j], self.c)
+                if top is not None and top > thr:
+                    violated.append(j)
+            else:
                 violated.append(j)
         out = []
         extra_r = np.zeros((0, self.d.nth)) if piece is None else piece[0]

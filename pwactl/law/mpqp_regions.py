@@ -11,10 +11,15 @@ and the critical region is ``{θ ∈ Θ : λ(θ) >= 0, A_i z(θ) <= b_i + B_i θ
 Every row of a region remembers where it came from (its *kind*: a multiplier,
 a primal constraint, a row of Θ, or a cut made when removing an overlap), so
 the explorer in :mod:`pwactl.law.mpqp` knows which active set lies across a
-facet.  All small LPs go through :func:`pwactl.geometry.lp.solve_lp_ineq`
-(DAQP with a HiGHS fallback, counted); in two parameters the minimal form of a
-region comes from a half-plane intersection sweep instead (verified on its
-vertices, LPs when the check fails) and the LPs over a facet (a segment) are
+facet.  LPs whose optimal point is used (Chebyshev centres) go through
+:func:`pwactl.geometry.lp.solve_lp_ineq` (DAQP with a HiGHS fallback, counted);
+the redundancy and bounding-box LPs, whose answer is only compared with a
+threshold, are solved by the certified compiled kernel of
+:mod:`pwactl.law.mpqp_lp_kernel` first (``solve_lp_ineq`` decides what it
+cannot certify or what lies near the threshold); in two parameters the minimal form of a
+region comes from a half-plane intersection sweep instead
+(:func:`~pwactl.law.mpqp_region_kernel.polygon_facets`, verified on its vertices, LPs when
+the check fails) and the LPs over a facet (a segment) are
 closed-form.
 """
 
@@ -25,7 +30,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pwactl.geometry.lp import OPTIMAL, solve_lp_ineq
-from pwactl.geometry.tolerances import BIG, LICQ_TOL, MIN_RADIUS, REDUNDANT_TOL, REL_TOL
+from pwactl.geometry.tolerances import (BIG, LICQ_TOL, MIN_RADIUS, MPQP_KERNEL_REDUNDANT_MARGIN,
+                                        REDUNDANT_TOL, REL_TOL)
+
+from .mpqp_lp_kernel import TOLS, box_of, redundancy_pass
+from .mpqp_region_kernel import (assemble_region, chebyshev_lp, coincidence, facet_frame,
+                                 polygon_facets, ray_facets, ray_hit, violates)
 
 __all__ = ["MPQPData", "Region", "active_set_law", "build_region", "reduce_rows", "region_box",
            "KIND_LAMBDA", "KIND_PRIMAL", "KIND_THETA", "KIND_CUT"]
@@ -79,7 +89,6 @@ class MPQPData:
         self.absG = np.abs(self.G)
         self.scale_row = np.concatenate([np.abs(self.AHF).sum(axis=1) + np.abs(B).sum(axis=1), one])
         self.rscale_row = np.concatenate([np.abs(b) + np.abs(self.AHf), one])
-        self.kinds: dict = {}   # |act| -> kind column of build_region's rows
 
 
 @dataclass(eq=False)
@@ -115,7 +124,7 @@ class Region:
             self.done = np.zeros(self.rows.shape[0], dtype=bool)
 
     def contains(self, theta, tol) -> bool:
-        return bool(np.all(self.rows @ theta <= self.rhs + tol))
+        return not violates(self.rows, self.rhs, theta, tol)
 
 
 def licq_holds(d: MPQPData, act) -> bool:
@@ -202,39 +211,15 @@ def _coincidence(rows, rhs, box):
     ``j`` goes only when ``b_i + max_box (a_j - a_i) θ <= b_j + REDUNDANT_TOL``
     for a kept row ``i`` (then ``a_i θ <= b_i`` implies ``a_j θ <= b_j`` on the box).
     """
-    m = rows.shape[0]
-    M = rows @ rows.T
-    par = M >= 1.0 - REL_TOL
-    same_b = np.abs(rhs[:, None] - rhs[None, :]) <= REL_TOL * (1.0 + np.abs(rhs[:, None]))
-    coinc = (par & same_b).sum(axis=1)
-    keep = np.ones(m, dtype=bool)
-    npar = par.sum(axis=1)
-    if m and np.any(npar > 1):  # some parallel pairs: drop the ones a tighter row implies
-        order = np.argsort(rhs, kind="stable")
-        for j in order[npar[order] > 1]:       # rows without a parallel partner stay
-            grp = np.flatnonzero(par[j] & keep)
-            grp = grp[(grp != j) & (rhs[grp] <= rhs[j])]
-            if grp.size == 0:
-                continue
-            worst = rhs[grp] + _box_max(rows[j][None, :] - rows[grp], box)
-            if np.any(worst <= rhs[j] + REDUNDANT_TOL):
-                keep[j] = False
-    return coinc, keep
+    order = np.argsort(rhs, kind="stable")
+    return coincidence(np.ascontiguousarray(rows), np.ascontiguousarray(rhs), order, box[0], box[1],
+                       REL_TOL, REDUNDANT_TOL)
 
 
 def chebyshev(rows, rhs):
     """Centre and radius of the largest ball in ``rows θ <= rhs`` (unit rows); one LP."""
-    m, n = rows.shape
-    Ab = np.empty((m + 1, n + 1))
-    Ab[:m, :n] = rows
-    Ab[:m, n] = 1.0
-    Ab[m, :n] = 0.0
-    Ab[m, n] = 1.0
-    bb = np.empty(m + 1)
-    bb[:m] = rhs
-    bb[m] = BIG
-    c = np.zeros(n + 1)
-    c[n] = -1.0
+    n = rows.shape[1]
+    c, Ab, bb = chebyshev_lp(np.ascontiguousarray(rows), np.ascontiguousarray(rhs), BIG)
     res = solve_lp_ineq(c, Ab, bb)
     if res.status != OPTIMAL:
         return None, -np.inf
@@ -267,33 +252,53 @@ def reduce_rows(rows, rhs, kind, index, counters, box):
             counters["polygon_reductions"] += 1
             return (np.ascontiguousarray(rows[keep2]), rhs[keep2].copy(), kind[keep2], index[keep2],
                     coinc[keep2], centre, radius)
-    s = rhs - rows @ centre                    # distances of the centre to each hyperplane
-    M = rows @ rows.T
-    margin = s[None, :] - s[:, None] * M       # slack of row j at the hit point of ray i
-    np.fill_diagonal(margin, np.inf)
-    facet = margin.min(axis=1) > MIN_RADIUS
+    facet = ray_facets(rows, rhs, centre, MIN_RADIUS)
     keep = np.ones(m, dtype=bool)
     undecided = np.flatnonzero(~facet)
     if undecided.size > 3 * n:                 # a bounding box (2n LPs) settles most of them
-        lo, hi = _box(rows, rhs, counters)
+        ok, lo, hi = box_of(rows, rhs, centre, TOLS)   # compiled and certified LPs
+        counters["lps"] += 2 * n
+        counters["kernel_lps"] += 2 * n
+        margin = MPQP_KERNEL_REDUNDANT_MARGIN         # rows nearer the threshold: the LP rule
+        if not ok:
+            lo, hi = _box(rows, rhs, counters)
+            margin = 0.0
         if lo is not None:
             u = rows[undecided]
             boxmax = np.maximum(u * hi, u * lo).sum(axis=1)
-            red = boxmax < rhs[undecided] - REDUNDANT_TOL   # strictly inside: cannot be a facet
+            thr = rhs[undecided] - REDUNDANT_TOL
+            red = boxmax < thr - margin * (1.0 + np.abs(thr))   # strictly inside: cannot be a facet
             keep[undecided[red]] = False
             undecided = undecided[~red]
-    for i in undecided:
-        keep[i] = True
-        sel = np.flatnonzero(keep)
-        Ai = rows[sel]
-        bi = rhs[sel].copy()
-        bi[np.searchsorted(sel, i)] += 1.0
-        res = solve_lp_ineq(-rows[i], Ai, bi)
-        counters["lps"] += 1
-        if res.status == OPTIMAL and -res.fun <= rhs[i] + REDUNDANT_TOL:
-            keep[i] = False
+    _redundancy_lps(rows, rhs, keep, undecided, centre, counters)
     return (np.ascontiguousarray(rows[keep]), rhs[keep].copy(), kind[keep], index[keep], coinc[keep],
             centre, radius)
+
+
+def _redundancy_lps(rows, rhs, keep, undecided, centre, counters):
+    """The LP rule of :func:`reduce_rows` for the rows ``undecided`` in turn (``keep`` updated):
+    row ``i`` goes when ``max rows[i] θ`` over the kept rows (row ``i`` relaxed by 1) is
+    ``<= rhs[i] + REDUNDANT_TOL``.  The compiled kernel decides what it can certify away from
+    the threshold; the other rows are decided by the status-checked :func:`solve_lp_ineq`."""
+    order = np.asarray(undecided, dtype=np.int64)
+    pos = 0
+    while pos < order.size:
+        stop, nlp = redundancy_pass(rows, rhs, keep, order, pos, centre, 1.0, REDUNDANT_TOL, TOLS)
+        counters["lps"] += nlp
+        counters["kernel_lps"] += nlp
+        if stop >= order.size:
+            break
+        i = order[stop]
+        keep[i] = True
+        sel = np.flatnonzero(keep)
+        bi = rhs[sel].copy()
+        bi[np.searchsorted(sel, i)] += 1.0
+        res = solve_lp_ineq(-rows[i], rows[sel], bi)
+        counters["lps"] += 1
+        counters["kernel_fallbacks"] += 1
+        if res.status == OPTIMAL and -res.fun <= rhs[i] + REDUNDANT_TOL:
+            keep[i] = False
+        pos = stop + 1
 
 
 def _polygon_facets(rows, rhs):
@@ -306,59 +311,14 @@ def _polygon_facets(rows, rhs):
     is attained, so this is the LP rule of :func:`reduce_rows`).  The result is
     accepted only if every input row holds at every vertex of the result (within
     ``REDUNDANT_TOL``: the dropped rows are implied) and every kept edge is longer
-    than ``MIN_RADIUS`` (no weakly redundant row is kept).
+    than ``MIN_RADIUS`` (no weakly redundant row is kept).  The sweep itself is the
+    compiled :func:`~pwactl.law.mpqp_region_kernel.polygon_facets`.
     """
-    m = rows.shape[0]
-    if m < 3:
-        return None
-    ang = np.arctan2(rows[:, 1], rows[:, 0])
-    order = np.argsort(ang, kind="stable").tolist()
-    ax, ay, bb = rows[:, 0].tolist(), rows[:, 1].tolist(), rhs.tolist()
-
-    def vertex(i, j):
-        det = ax[i] * ay[j] - ay[i] * ax[j]
-        if det == 0.0:
-            return None
-        return ((bb[i] * ay[j] - ay[i] * bb[j]) / det, (ax[i] * bb[j] - bb[i] * ax[j]) / det)
-
-    dq = []
-    for k in order:
-        if dq and ax[dq[-1]] * ax[k] + ay[dq[-1]] * ay[k] >= 1.0 - REL_TOL:   # same direction
-            if bb[k] >= bb[dq[-1]]:
-                continue
-            dq.pop()
-        while len(dq) >= 2 and not _inside(vertex(dq[-2], dq[-1]), k, ax, ay, bb):
-            dq.pop()
-        while len(dq) >= 2 and not _inside(vertex(dq[0], dq[1]), k, ax, ay, bb):
-            dq.pop(0)
-        dq.append(k)
-    while len(dq) >= 3 and not _inside(vertex(dq[-2], dq[-1]), dq[0], ax, ay, bb):
-        dq.pop()
-    while len(dq) >= 3 and not _inside(vertex(dq[0], dq[1]), dq[-1], ax, ay, bb):
-        dq.pop(0)
-    if len(dq) < 3:
-        return None
-    V = []
-    for t in range(len(dq)):
-        v = vertex(dq[t], dq[(t + 1) % len(dq)])
-        if v is None:
-            return None
-        V.append(v)
-    V = np.array(V)                                   # V[t] = edge dq[t] ∩ edge dq[t+1]
-    if not np.all(np.isfinite(V)) or np.max(V @ rows.T - rhs) > REDUNDANT_TOL:
-        return None
-    edge = np.linalg.norm(V - np.roll(V, 1, axis=0), axis=1)   # edge dq[t] runs V[t-1] -> V[t]
-    if not np.all(edge > MIN_RADIUS):
-        return None
-    keep = np.zeros(m, dtype=bool)
-    keep[dq] = True
-    return keep
-
-
-def _inside(v, k, ax, ay, bb):
-    """The vertex ``v`` lies strictly inside row ``k`` (by more than ``REDUNDANT_TOL``), so
-    the rows meeting at ``v`` stay; ``None`` (parallel rows) counts as inside."""
-    return v is None or ax[k] * v[0] + ay[k] * v[1] < bb[k] - REDUNDANT_TOL
+    order = np.argsort(np.arctan2(rows[:, 1], rows[:, 0]), kind="stable")
+    ok, keep = polygon_facets(np.ascontiguousarray(rows, dtype=np.float64),
+                              np.ascontiguousarray(rhs, dtype=np.float64), order, REL_TOL,
+                              REDUNDANT_TOL, MIN_RADIUS)
+    return keep if ok else None
 
 
 def _box(rows, rhs, counters):
@@ -388,53 +348,18 @@ def build_region(d: MPQPData, act, counters):
         counters["licq_rejected"] += 1
         return None
     K, k, L, l, P, p = active_set_law(d, act)
-    a = list(act)
-    ns, nT = len(a), d.theta_b.size
-    inactive = np.ones(d.m, dtype=bool)
-    inactive[a] = False
-    idx_i = np.flatnonzero(inactive)
-    index = np.concatenate([np.asarray(a, dtype=np.int64), idx_i, np.arange(nT, dtype=np.int64)])
-    kind = d.kinds.get(ns)
-    if kind is None:
-        kind = d.kinds[ns] = np.concatenate([np.full(ns, KIND_LAMBDA), np.full(d.m - ns, KIND_PRIMAL),
-                                             np.full(nT, KIND_THETA)]).astype(np.int64)
-    rows = np.empty((ns + d.m - ns + nT, d.nth))
-    rows[:ns] = -L
-    rows[ns:d.m] = P[idx_i]
-    rows[d.m:] = d.theta_A
-    rhs = np.concatenate([l, p[idx_i], d.theta_b])
-    # scales against which a row counts as numerically zero (identically active / zero multiplier)
-    ext = index.copy()
-    ext[d.m:] += d.m                          # Θ's rows in the extended scale vectors
-    scale = d.scale_row[ext]
-    rscale = d.rscale_row[ext]
-    if ns:
-        absL = np.abs(L).sum(axis=1)
-        Ga = d.absG[np.ix_(idx_i, a)]
-        scale[:ns] += absL
-        scale[ns:d.m] += Ga @ absL
-        absl = np.abs(l)
-        rscale[:ns] += absl
-        rscale[ns:d.m] += Ga @ absl
     box = region_box(d)
+    empty, degenerate, rows, rhs, kind, index = assemble_region(
+        np.asarray(act, dtype=np.int64), L, l, P, p, d.theta_A, d.theta_b, d.scale_row, d.rscale_row,
+        d.absG, REL_TOL)
+    if empty:
+        counters["empty"] += 1
+        return None            # a constant constraint that is violated: empty region
     norms = np.sqrt(np.einsum("ij,ij->i", rows, rows))
-    zero = norms <= REL_TOL * (1.0 + scale)
-    degenerate = False
-    if np.any(zero):
-        # numerically constant rows (their variation over Θ's box is round-off)
-        zb, zs = rhs[zero], REL_TOL * (1.0 + rscale[zero])
-        if np.any(zb < -zs):
-            counters["empty"] += 1
-            return None        # a constant constraint that is violated: empty region
-        # a constraint active everywhere, or a multiplier zero everywhere, on the region
-        degenerate = bool(np.any(zb <= zs))
-        nz = ~zero
-        rows, rhs, kind, index, norms = rows[nz], rhs[nz], kind[nz], index[nz], norms[nz]
-    rows = rows / norms[:, None]
-    rhs = rhs / norms
+    rows /= norms[:, None]
+    rhs /= norms
     if d.theta_box is not None:               # rows no point of Θ's box reaches: redundant
-        boxmax = _box_max(rows, box)
-        far = (boxmax < rhs - REDUNDANT_TOL) & (kind != KIND_THETA)
+        far = (_box_max(rows, box) < rhs - REDUNDANT_TOL) & (kind != KIND_THETA)
         if np.any(far):
             rows, rhs, kind, index = rows[~far], rhs[~far], kind[~far], index[~far]
     red = reduce_rows(rows, rhs, kind, index, counters, box)
@@ -457,12 +382,9 @@ def facet_point(region: Region, r, step):
     """
     rows, rhs = region.rows, region.rhs
     a = rows[r]
-    s = rhs - rows @ region.centre
-    p = region.centre + s[r] * a
-    slack = rhs - rows @ p
-    slack[r] = np.inf
-    if slack.min() > 10.0 * step:
-        return p, float(slack.min()), 0
+    p, low = ray_hit(rows, rhs, region.centre, r)
+    if low > 10.0 * step:
+        return p, float(low), 0
     keep = np.ones(rows.shape[0], dtype=bool)
     keep[r] = False
     c, rad = frame_chebyshev(FacetFrame(rows[keep], rhs[keep], a, rhs[r]))
@@ -474,24 +396,10 @@ class FacetFrame:
     ``θ = p0 + V y`` (``V`` orthonormal, n x (n-1)), constraints ``Ry y <= by``."""
 
     def __init__(self, rows, rhs, a, beta):
-        n = a.size
         self.a, self.beta = a, beta
-        self.p0 = beta * a
-        if n == 1:
-            self.V = np.zeros((1, 0))
-        else:                     # Householder reflection taking e_0 to ±a: its other columns span a^⊥
-            u = a.copy()
-            u[0] += 1.0 if a[0] >= 0.0 else -1.0
-            Hh = np.eye(n) - (2.0 / (u @ u)) * np.outer(u, u)
-            self.V = np.ascontiguousarray(Hh[:, 1:])
-        Ry = rows @ self.V
-        by = rhs - rows @ self.p0
-        nrm = np.linalg.norm(Ry, axis=1)
-        par = nrm <= REL_TOL
-        self.empty = bool(np.any(by[par] < -REL_TOL * (1.0 + np.abs(rhs[par]))))
-        self.Ry = np.ascontiguousarray(Ry[~par])
-        self.by = by[~par]
-        self.nrm = nrm[~par]
+        self.empty, self.p0, self.V, self.Ry, self.by, self.nrm = facet_frame(
+            np.ascontiguousarray(rows), np.ascontiguousarray(rhs), np.ascontiguousarray(a),
+            float(beta), REL_TOL)
 
     def interval(self):
         """``(lo, hi)`` of ``y`` when the facet is a segment (n = 2), else ``None``."""

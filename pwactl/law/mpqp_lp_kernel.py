@@ -1,0 +1,297 @@
+"""Compiled (numba) small LPs of the mp-QP solver, each with a checked optimality certificate.
+
+The mp-QP solver asks thousands of tiny LPs (a few parameters, tens of rows)
+whose answer is only compared with a threshold: is row ``i`` of a region
+redundant, does a row of the neighbour cut the facet just crossed.  Through
+:func:`pwactl.geometry.lp.solve_lp_ineq` each costs ~15 µs of Python around a
+~5 µs DAQP solve, plus the caller's glue; here one compiled call answers a
+whole batch.
+
+:func:`lp_max` is a primal active-set (gradient-projection) method started
+from a feasible point: project ``c`` onto the null space of the working set,
+step to the first blocking row, and at a stationary point drop the most
+negative multiplier.  Its answer is accepted only with a certificate checked
+at the end — the point satisfies every row within ``FEAS_TOL (1 + |b|)``, the
+working-set multipliers are ``>= -MPQP_KERNEL_DUAL_TOL`` and reproduce ``c`` to
+``MPQP_KERNEL_DUAL_TOL (1 + |c|)``, and the duality gap is within round-off — so
+the status of every LP is checked; without a certificate (iteration limit,
+dependent working set, no blocking row) the status is ``KERNEL_UNDECIDED`` and
+the caller asks :func:`~pwactl.geometry.lp.solve_lp_ineq` instead.  Callers
+also hand an answer within ``MPQP_KERNEL_MARGIN`` of its threshold back to the
+status-checked DAQP path, so that a decision taken here is one the previous
+(DAQP-only) solver took as well.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from pwactl.geometry.tolerances import (FEAS_TOL, LICQ_TOL, MPQP_KERNEL_DUAL_TOL, MPQP_KERNEL_MARGIN,
+                                        MPQP_KERNEL_REDUNDANT_MARGIN, RAY_PARALLEL_TOL)
+
+__all__ = ["KERNEL_OPTIMAL", "KERNEL_UNDECIDED", "TOLS", "lp_max", "redundancy_pass",
+           "facet_cuts", "box_of"]
+
+KERNEL_OPTIMAL = 0     #: optimal, certificate checked
+KERNEL_UNDECIDED = 1   #: no certificate: ask the status-checked DAQP/HiGHS path
+
+#: the tolerances handed to every kernel: FEAS_TOL, MPQP_KERNEL_DUAL_TOL, MPQP_KERNEL_MARGIN,
+#: LICQ_TOL (working rows independent), RAY_PARALLEL_TOL (a row blocks a step direction d
+#: when ``a d > RAY_PARALLEL_TOL |d|``) and MPQP_KERNEL_REDUNDANT_MARGIN
+TOLS = np.array([FEAS_TOL, MPQP_KERNEL_DUAL_TOL, MPQP_KERNEL_MARGIN, LICQ_TOL, RAY_PARALLEL_TOL,
+                 MPQP_KERNEL_REDUNDANT_MARGIN])
+
+_MAX_ITER_PER_ROW = 4  # iteration limit = 20 + this * rows (a pivot per row is typical)
+
+
+@njit(cache=True, nogil=True)
+def lp_max(c, A, b, skip, x0, eq, tols):
+    """``max c'x  s.t.  A[j] x <= b[j]`` for ``j`` with ``skip[j] == False``, and
+    ``A[eq] x = b[eq]`` when ``eq >= 0``, started from ``x0`` (feasible).
+
+    ``tols`` is :data:`TOLS` (passed in: a cached compiled function would
+    freeze module globals).  Returns ``(status, value, x)``; ``value`` is
+    meaningful only when ``status`` is ``KERNEL_OPTIMAL``.
+    """
+    feas_tol, dual_tol, licq_tol, par_tol = tols[0], tols[1], tols[3], tols[4]
+    m, n = A.shape
+    x = x0.copy()
+    W = np.empty(n + 1, np.int64)
+    inW = np.zeros(m, np.bool_)
+    k = 0
+    if eq >= 0:
+        W[0] = eq
+        inW[eq] = True
+        k = 1
+    Q = np.empty((n + 1, n))
+    T = np.zeros((n + 1, n + 1))
+    g = np.empty(n + 1)
+    lam = np.empty(n + 1)
+    d = np.empty(n)
+    cn = 0.0
+    for t in range(n):
+        cn += c[t] * c[t]
+    cn = np.sqrt(cn)
+    max_iter = 20 + _MAX_ITER_PER_ROW * m
+    for _ in range(max_iter):
+        # orthonormal basis Q of the working rows (modified Gram-Schmidt), A_W = T Q
+        for i in range(k):
+            row = W[i]
+            for t in range(n):
+                Q[i, t] = A[row, t]
+            for j in range(i):
+                s = 0.0
+                for t in range(n):
+                    s += Q[j, t] * Q[i, t]
+                T[i, j] = s
+                for t in range(n):
+                    Q[i, t] -= s * Q[j, t]
+            nrm = 0.0
+            for t in range(n):
+                nrm += Q[i, t] * Q[i, t]
+            nrm = np.sqrt(nrm)
+            if not nrm > np.sqrt(licq_tol):
+                return KERNEL_UNDECIDED, 0.0, x      # working rows (nearly) dependent
+            T[i, i] = nrm
+            for t in range(n):
+                Q[i, t] /= nrm
+        for t in range(n):
+            d[t] = c[t]
+        for i in range(k):
+            s = 0.0
+            for t in range(n):
+                s += Q[i, t] * c[t]
+            g[i] = s
+            for t in range(n):
+                d[t] -= s * Q[i, t]
+        dn = 0.0
+        for t in range(n):
+            dn += d[t] * d[t]
+        dn = np.sqrt(dn)
+        if k == n or dn <= dual_tol * (1.0 + cn):
+            # stationary: multipliers from T' lam = g (upper triangular)
+            for i in range(k - 1, -1, -1):
+                s = g[i]
+                for j in range(i + 1, k):
+                    s -= T[j, i] * lam[j]
+                lam[i] = s / T[i, i]
+            q = -1
+            worst = -dual_tol
+            for i in range(k):
+                if W[i] != eq and lam[i] < worst:
+                    worst = lam[i]
+                    q = i
+            if q < 0:
+                return _certify(c, A, b, skip, x, eq, W, k, lam, cn, feas_tol, dual_tol)
+            inW[W[q]] = False
+            for i in range(q, k - 1):
+                W[i] = W[i + 1]
+            k -= 1
+            continue
+        # ratio test along d
+        step = np.inf
+        jb = -1
+        for j in range(m):
+            if skip[j] or inW[j]:
+                continue
+            ad = 0.0
+            ax = 0.0
+            for t in range(n):
+                ad += A[j, t] * d[t]
+                ax += A[j, t] * x[t]
+            if ad > par_tol * dn:
+                s = b[j] - ax
+                if s < 0.0:
+                    s = 0.0
+                tj = s / ad
+                if tj < step:
+                    step = tj
+                    jb = j
+        if jb < 0:
+            return KERNEL_UNDECIDED, 0.0, x          # no blocking row: unbounded (or numerics)
+        for t in range(n):
+            x[t] += step * d[t]
+        W[k] = jb
+        inW[jb] = True
+        k += 1
+    return KERNEL_UNDECIDED, 0.0, x
+
+
+@njit(cache=True, nogil=True)
+def _certify(c, A, b, skip, x, eq, W, k, lam, cn, feas_tol, dual_tol):
+    m, n = A.shape
+    for j in range(m):
+        if skip[j]:
+            continue
+        ax = 0.0
+        for t in range(n):
+            ax += A[j, t] * x[t]
+        tol = feas_tol * (1.0 + abs(b[j]))
+        if ax - b[j] > tol or (j == eq and b[j] - ax > tol):
+            return KERNEL_UNDECIDED, 0.0, x
+    # residual c - A_W' lam and duality gap lam'(b_W - A_W x)
+    val = 0.0
+    for t in range(n):
+        val += c[t] * x[t]
+    gap = 0.0
+    lsum = 0.0
+    for t in range(n):
+        r = c[t]
+        for i in range(k):
+            r -= lam[i] * A[W[i], t]
+        if abs(r) > dual_tol * (1.0 + cn):
+            return KERNEL_UNDECIDED, 0.0, x
+    for i in range(k):
+        ax = 0.0
+        for t in range(n):
+            ax += A[W[i], t] * x[t]
+        gap += lam[i] * (b[W[i]] - ax)
+        lsum += abs(lam[i])
+    if abs(gap) > feas_tol * (1.0 + lsum):
+        return KERNEL_UNDECIDED, 0.0, x
+    return KERNEL_OPTIMAL, val, x
+
+
+@njit(cache=True, nogil=True)
+def redundancy_pass(rows, rhs, keep, order, start, centre, relax, tol, tols):
+    """Redundancy LPs of :func:`pwactl.law.mpqp_regions.reduce_rows` for the rows
+    ``order[start:]`` in turn: row ``i`` goes (``keep[i] = False``) when
+    ``max rows[i] θ`` over the kept rows, with row ``i`` relaxed by ``relax``,
+    is ``<= rhs[i] + tol``.  ``keep`` is updated in place.
+
+    Stops at the first row it cannot decide (no certificate, or the maximum
+    within ``MPQP_KERNEL_REDUNDANT_MARGIN`` of the threshold) and returns ``(position, lps)``:
+    ``position == len(order)`` when all are decided, else the index into
+    ``order`` of the row the caller must decide by a status-checked LP.
+    """
+    m = rows.shape[0]
+    b = rhs.copy()
+    skip = np.empty(m, np.bool_)
+    lps = 0
+    for pos in range(start, order.shape[0]):
+        i = order[pos]
+        keep[i] = True
+        for j in range(m):
+            skip[j] = not keep[j]
+        b[i] = rhs[i] + relax
+        st, val, _ = lp_max(rows[i], rows, b, skip, centre, -1, tols)
+        b[i] = rhs[i]
+        lps += 1
+        if st != KERNEL_OPTIMAL:
+            return pos, lps
+        thr = rhs[i] + tol
+        if abs(val - thr) <= tols[5] * (1.0 + abs(thr)):
+            return pos, lps
+        if val <= thr:
+            keep[i] = False
+    return order.shape[0], lps
+
+
+@njit(cache=True, nogil=True)
+def box_of(rows, rhs, centre, tols):
+    """Bounding box ``(ok, lo, hi)`` of ``rows θ <= rhs`` by 2n certified LPs from ``centre``
+    (``ok`` False when one has no certificate)."""
+    m, n = rows.shape
+    skip = np.zeros(m, np.bool_)
+    lo = np.empty(n)
+    hi = np.empty(n)
+    e = np.zeros(n)
+    for j in range(n):
+        e[j] = 1.0
+        st, v, _ = lp_max(e, rows, rhs, skip, centre, -1, tols)
+        if st != KERNEL_OPTIMAL:
+            return False, lo, hi
+        hi[j] = v
+        e[j] = -1.0
+        st, v, _ = lp_max(e, rows, rhs, skip, centre, -1, tols)
+        if st != KERNEL_OPTIMAL:
+            return False, lo, hi
+        lo[j] = -v
+        e[j] = 0.0
+    return True, lo, hi
+
+
+@njit(cache=True, nogil=True)
+def facet_cuts(rows, rhs, r, mown, nrows, nrhs, gap, p, contain_tol, rel_tol, tols):
+    """Which rows of a neighbour ``nrows θ <= nrhs`` cut the facet ``rows[r] θ = rhs[r]``
+    of ``rows θ <= rhs`` (the explorer's ``_uncovered``): row ``j`` cuts when its maximum
+    over the facet exceeds ``nrhs[j] + gap |n_j a| + contain_tol``.
+
+    Rows opposite to the facet's normal and rows implied by one of the first ``mown``
+    rows of ``rows`` (the region's own; same normal within ``rel_tol``, no looser within
+    ``contain_tol``) are skipped.  Returns an int array over the neighbour's rows: 1 cuts,
+    0 does not, 2 skipped (no LP), -1 undecided (the caller decides by a status-checked
+    LP); ``p`` is a point of the facet.
+    """
+    m, n = rows.shape
+    mn = nrows.shape[0]
+    skip = np.zeros(m, np.bool_)
+    out = np.full(mn, 2, np.int64)
+    c = np.empty(n)
+    for j in range(mn):
+        na = 0.0
+        for t in range(n):
+            c[t] = nrows[j, t]
+            na += nrows[j, t] * rows[r, t]
+        if na <= -1.0 + rel_tol:
+            continue
+        implied = False
+        for i in range(mown):
+            dot = 0.0
+            for t in range(n):
+                dot += nrows[j, t] * rows[i, t]
+            if dot >= 1.0 - rel_tol and rhs[i] <= nrhs[j] + contain_tol:
+                implied = True
+                break
+        if implied:
+            continue
+        thr = nrhs[j] + gap * abs(na) + contain_tol
+        st, val, _ = lp_max(c, rows, rhs, skip, p, r, tols)
+        if st != KERNEL_OPTIMAL or abs(val - thr) <= tols[2] * (1.0 + abs(thr)):
+            out[j] = -1
+        elif val > thr:
+            out[j] = 1
+        else:
+            out[j] = 0
+    return out

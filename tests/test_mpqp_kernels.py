@@ -1,0 +1,184 @@
+"""The compiled kernels of the mp-QP solver against HiGHS and plain numpy (independent references)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import linprog
+
+from pwactl.law.mpqp_lp_kernel import (KERNEL_OPTIMAL, TOLS, box_of, facet_cuts, lp_max,
+                                       redundancy_pass)
+from pwactl.law.mpqp_region_kernel import (coincidence, first_containing, gap_along, has_opposite,
+                                           ray_facets, violates)
+
+
+def _random_polytope(rng, n, m, degenerate=False):
+    """Unit rows, a box of half-width 2 (bounded), the origin strictly inside."""
+    A = rng.standard_normal((m, n))
+    if degenerate:                       # integer normals: many rows through one vertex, ties
+        A = np.round(A)
+        A = A[np.linalg.norm(A, axis=1) > 0]
+    A /= np.linalg.norm(A, axis=1)[:, None]
+    b = np.ones(A.shape[0]) if degenerate else rng.uniform(0.1, 1.0, A.shape[0])
+    A = np.vstack([A, np.eye(n), -np.eye(n)])
+    b = np.concatenate([b, np.full(2 * n, 2.0)])
+    return np.ascontiguousarray(A), b
+
+
+def _highs_max(c, A, b, A_eq=None, b_eq=None):
+    res = linprog(-c, A_ub=A, b_ub=b, A_eq=A_eq, b_eq=b_eq, bounds=[(None, None)] * A.shape[1],
+                  method="highs")
+    assert res.status == 0
+    return -res.fun
+
+
+@pytest.mark.parametrize("degenerate", [False, True])
+def test_lp_max_equals_highs(degenerate):
+    """Certified optima equal HiGHS' (inequalities only, some rows skipped, and with one
+    row held as an equality); almost every LP is certified."""
+    rng = np.random.default_rng(7 if degenerate else 3)
+    done = undecided = 0
+    for _ in range(400):
+        n = int(rng.integers(1, 6))
+        A, b = _random_polytope(rng, n, int(rng.integers(n + 1, 25)), degenerate)
+        m = A.shape[0]
+        c = rng.standard_normal(n) if rng.random() < 0.7 else A[int(rng.integers(m))].copy()
+        skip = rng.random(m) < 0.2
+        skip[-2 * n:] = False                               # keep the box: bounded
+        st, val, x = lp_max(c, A, b, skip, np.zeros(n), -1, TOLS)
+        if st != KERNEL_OPTIMAL:
+            undecided += 1
+            continue
+        done += 1
+        assert val == pytest.approx(_highs_max(c, A[~skip], b[~skip]), abs=1e-8)
+        assert np.all(A[~skip] @ x <= b[~skip] + 1e-8)
+        # the facet of row 0 (a point on it: the origin pushed along its normal, if feasible)
+        p = b[0] * A[0]
+        if not skip[0] and np.all(A[~skip] @ p <= b[~skip] + 1e-12):
+            st, val, x = lp_max(c, A, b, skip, p, 0, TOLS)
+            if st == KERNEL_OPTIMAL:
+                sel = ~skip
+                sel[0] = False
+                ref = _highs_max(c, A[sel], b[sel], A[:1], b[:1])
+                assert val == pytest.approx(ref, abs=1e-8)
+                assert abs(A[0] @ x - b[0]) <= 1e-9
+    assert done >= 0.95 * (done + undecided)
+
+
+def test_lp_max_reports_unbounded_as_undecided():
+    A = np.array([[1.0, 0.0], [0.0, 1.0]])
+    st, _, _ = lp_max(np.array([-1.0, 0.0]), A, np.ones(2), np.zeros(2, dtype=bool), np.zeros(2), -1,
+                      TOLS)
+    assert st != KERNEL_OPTIMAL
+
+
+def test_redundancy_pass_matches_highs_row_by_row():
+    """Rows the pass drops are redundant among the rows kept, rows it keeps are not
+    (HiGHS); it stops only on rows it cannot decide, which the caller then handles."""
+    rng = np.random.default_rng(11)
+    for _ in range(60):
+        n = int(rng.integers(2, 6))
+        A, b = _random_polytope(rng, n, int(rng.integers(n + 2, 20)))
+        keep = np.ones(A.shape[0], dtype=bool)
+        order = np.arange(A.shape[0], dtype=np.int64)
+        pos = 0
+        undecided = set()
+        while pos < order.size:
+            pos, _ = redundancy_pass(A, b, keep, order, pos, np.zeros(n), 1.0, 1e-9, TOLS)
+            undecided.add(int(pos))                      # stays (the caller's LP decides it)
+            pos += 1
+        for i in np.flatnonzero(keep):
+            if i in undecided:
+                continue
+            sel = keep.copy()
+            sel[i] = False
+            assert _highs_max(A[i], np.vstack([A[sel], A[i]]),
+                              np.concatenate([b[sel], [b[i] + 1.0]])) > b[i] + 1e-9
+        # the kept rows describe the same polytope: each dropped row is implied
+        for i in np.flatnonzero(~keep):
+            assert _highs_max(A[i], A[keep], b[keep]) <= b[i] + 1e-7
+
+
+def test_box_of_equals_highs():
+    rng = np.random.default_rng(5)
+    for _ in range(40):
+        n = int(rng.integers(1, 6))
+        A, b = _random_polytope(rng, n, int(rng.integers(n + 1, 15)))
+        ok, lo, hi = box_of(A, b, np.zeros(n), TOLS)
+        assert ok
+        for j in range(n):
+            e = np.zeros(n)
+            e[j] = 1.0
+            assert hi[j] == pytest.approx(_highs_max(e, A, b), abs=1e-8)
+            assert lo[j] == pytest.approx(-_highs_max(-e, A, b), abs=1e-8)
+
+
+def test_facet_cuts_equal_highs():
+    """A neighbour's row cuts the facet exactly when HiGHS' maximum over the facet exceeds
+    the threshold; skipped rows are opposite or implied ones."""
+    rng = np.random.default_rng(9)
+    checked = 0
+    for _ in range(80):
+        n = int(rng.integers(2, 5))
+        A, b = _random_polytope(rng, n, int(rng.integers(n + 2, 12)))
+        r = 0
+        p = b[r] * A[r]
+        if not np.all(A @ p <= b + 1e-12):
+            continue
+        N, nb = _random_polytope(rng, n, 6)
+        nb = nb + rng.uniform(-0.5, 0.5, nb.size)
+        verdict = facet_cuts(A, b, r, A.shape[0], N, nb, 0.0, p, 1e-7, 1e-9, TOLS)
+        sel = np.ones(A.shape[0], dtype=bool)
+        sel[r] = False
+        for j in range(N.shape[0]):
+            if verdict[j] == 2:
+                assert N[j] @ A[r] <= -1.0 + 1e-9 or np.any((A @ N[j] >= 1.0 - 1e-9) & (b <= nb[j] + 1e-7))
+                continue
+            if verdict[j] < 0:
+                continue
+            top = _highs_max(N[j], A[sel], b[sel], A[r:r + 1], b[r:r + 1])
+            assert verdict[j] == int(top > nb[j] + 1e-7)
+            checked += 1
+    assert checked > 100
+
+
+def test_point_tests_equal_numpy():
+    rng = np.random.default_rng(2)
+    rows, rhs = _random_polytope(rng, 3, 10)
+    starts = np.array([0, 4, 10, rows.shape[0]], dtype=np.int64)
+    for _ in range(300):
+        x = rng.uniform(-2.5, 2.5, 3)
+        a = rng.standard_normal(3)
+        a /= np.linalg.norm(a)
+        ins = [bool(np.all(rows[s:e] @ x <= rhs[s:e] + 1e-7)) for s, e in zip(starts[:-1], starts[1:])]
+        expect = ins.index(True) if any(ins) else -1
+        assert first_containing(rows, rhs, starts, 3, x, 1e-7) == expect
+        assert violates(rows, rhs, x, 1e-7) == bool(np.any(rows @ x > rhs + 1e-7))
+        viol = rows @ x - rhs
+        bad = viol > 1e-7
+        if not bad.any():
+            ref = 0.0
+        elif np.any(rows[bad] @ a >= 0):
+            ref = np.inf
+        else:
+            ref = np.max(viol[bad] / -(rows[bad] @ a))
+        assert gap_along(rows, rhs, x, a, 1e-7) == pytest.approx(ref, rel=1e-12)
+    assert has_opposite(rows, rhs, -rows[2], -rhs[2], 1e-7, 1e-9)
+    assert not has_opposite(rows, rhs, -rows[2], -rhs[2] + 1e-3, 1e-7, 1e-9)
+
+
+def test_ray_facets_are_facets_and_coincidence_counts():
+    rng = np.random.default_rng(4)
+    for _ in range(30):
+        n = int(rng.integers(2, 5))
+        A, b = _random_polytope(rng, n, 10)
+        facet = ray_facets(A, b, np.zeros(n), 1e-6)
+        for i in np.flatnonzero(facet):                 # removing row i enlarges the polytope
+            sel = np.ones(A.shape[0], dtype=bool)
+            sel[i] = False
+            assert _highs_max(A[i], A[sel], b[sel]) > b[i] + 1e-9
+        A2, b2 = np.vstack([A, A[:2]]), np.concatenate([b, b[:2]])   # duplicates
+        lo, hi = -2.0 * np.ones(n), 2.0 * np.ones(n)
+        coinc, keep = coincidence(A2, b2, np.argsort(b2, kind="stable"), lo, hi, 1e-9, 1e-9)
+        assert coinc[0] == 2 and coinc[1] == 2 and coinc[-1] == 2
+        assert keep[:2].sum() + keep[-2:].sum() == 2    # one of each duplicate pair goes
