@@ -262,6 +262,8 @@ class LawDuringSynthesis:
 
     #: imported by the local workers' forkserver: the mp-QP's kernels load once there
     preload = ("pwactl.law.worker_warmup",)
+    #: what its tasks are (for progress lines)
+    label = "mp-QPs of the law's pieces"
 
     def __init__(self):
         #: ``{phase: {(layer, piece index): regions}}``

@@ -378,6 +378,9 @@ class _Synthesis:
                 advance(name)
             if not rounds and not waiting and self.final_elapsed is None:
                 self.final_elapsed = self.elapsed()
+                if side[0]:
+                    label = getattr(self.side_work, "label", "side tasks")
+                    self.progress.note(f"synthesis done; {side[0]} {label} still running")
 
         def advance(name, exc=None):
             rounds.pop(name, None)
