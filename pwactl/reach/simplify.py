@@ -27,7 +27,6 @@ can be assigned a layer above its true minimum time.  Small problems
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import nnls
 
 from pwactl.geometry.lp import OPTIMAL, solve_lp
 from pwactl.geometry.operations import chebyshev_ball
@@ -71,6 +70,8 @@ def _exact_dual(AS, a, y):
         return None
     z, *_ = np.linalg.lstsq(AS[act].T, a, rcond=None)
     if np.any(z < 0):
+        from scipy.optimize import nnls  # rarely needed: not imported by every worker
+
         z, _ = nnls(AS[act].T, a)
     if np.abs(AS[act].T @ z - a).max() > 1e-12:
         return None
