@@ -182,3 +182,136 @@ def test_ray_facets_are_facets_and_coincidence_counts():
         coinc, keep = coincidence(A2, b2, np.argsort(b2, kind="stable"), lo, hi, 1e-9, 1e-9)
         assert coinc[0] == 2 and coinc[1] == 2 and coinc[-1] == 2
         assert keep[:2].sum() + keep[-2:].sum() == 2    # one of each duplicate pair goes
+
+
+def test_chebyshev_ball_equals_highs():
+    """The compiled Chebyshev-ball LP: its certified radius equals HiGHS' optimum, its centre
+    is a ball of that radius inside the polytope; empty sets give a negative radius."""
+    from pwactl.law.mpqp_lp_kernel import chebyshev_ball
+
+    rng = np.random.default_rng(11)
+    done = 0
+    for trial in range(200):
+        n = int(rng.integers(1, 6))
+        A, b = _random_polytope(rng, n, int(rng.integers(n + 1, 20)), degenerate=trial % 3 == 0)
+        if trial % 5 == 0:                      # shifted away from the origin: start infeasible
+            s = rng.standard_normal(n)
+            b = b + A @ s
+        if trial % 7 == 0:                      # an empty set: two opposite rows that cross
+            A = np.vstack([A, A[:1], -A[:1]])
+            b = np.concatenate([b, [-0.5], [-0.5]])
+        A = np.ascontiguousarray(A)
+        st, centre, rad = chebyshev_ball(A, b, 1e7, TOLS)
+        if st != KERNEL_OPTIMAL:
+            continue
+        done += 1
+        Aub = np.hstack([A, np.ones((A.shape[0], 1))])
+        ref = _highs_max(np.r_[np.zeros(n), 1.0], Aub, b)
+        assert rad == pytest.approx(ref, abs=1e-8)
+        assert np.all(A @ centre + rad <= b + 1e-8)
+    assert done >= 180
+
+
+def test_active_set_law_kernel_equals_numpy_kkt():
+    """The compiled KKT solution of an active set equals the KKT system solved by numpy."""
+    from pwactl.law.mpqp_region_kernel import active_set_law_kernel
+
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        nz, nth, m = int(rng.integers(2, 7)), int(rng.integers(1, 5)), int(rng.integers(3, 12))
+        M = rng.standard_normal((nz, nz))
+        H = M @ M.T + 0.5 * np.eye(nz)
+        f, F = rng.standard_normal(nz), rng.standard_normal((nz, nth))
+        A, b, B = rng.standard_normal((m, nz)), rng.standard_normal(m), rng.standard_normal((m, nth))
+        Hinv = np.linalg.inv(H)
+        AHinv = A @ Hinv
+        act = np.sort(rng.choice(m, size=int(rng.integers(1, min(nz, m) + 1)), replace=False))
+        ok, K, k, L, l, P, p = active_set_law_kernel(AHinv @ A.T, B, AHinv @ F, b, AHinv @ f,
+                                                     AHinv, -Hinv @ F, -Hinv @ f, act)
+        assert ok
+        th = rng.standard_normal(nth)
+        # reference: the KKT system [H A_a'; A_a 0] [z; λ] = [-(f + Fθ); b_a + B_a θ]
+        s = act.size
+        KKT = np.block([[H, A[act].T], [A[act], np.zeros((s, s))]])
+        sol = np.linalg.solve(KKT, np.r_[-(f + F @ th), b[act] + B[act] @ th])
+        assert np.allclose(K @ th + k, sol[:nz], atol=1e-9)
+        assert np.allclose(L @ th + l, sol[nz:], atol=1e-9)
+        assert np.allclose(P @ th - p, A @ sol[:nz] - b - B @ th, atol=1e-9)
+
+
+def test_farkas_boundary_certifies_only_infeasible_steps():
+    """A constraint certified on the boundary of the feasible set: every parameter beyond its
+    hyperplane is infeasible (checked by HiGHS), and a row outside the active rows' span, or
+    with a positive coefficient, is not certified."""
+    from pwactl.law.mpqp_region_kernel import farkas_boundary
+
+    rng = np.random.default_rng(4)
+    checked = 0
+    for _ in range(60):
+        nz = int(rng.integers(2, 5))
+        U = rng.standard_normal((nz - 1, nz))
+        c_neg = -rng.uniform(0.2, 2.0, nz - 1)
+        c_mix = c_neg.copy()
+        c_mix[0] = 0.7
+        rows = np.vstack([U, c_neg @ U, c_mix @ U, rng.standard_normal(nz)])
+        A = rows / np.linalg.norm(rows, axis=1)[:, None]
+        act = np.arange(nz - 1, dtype=np.int64)
+        ok = farkas_boundary(np.ascontiguousarray(A), act, np.array([nz - 1, nz, nz + 1]), 1e-9)
+        assert ok.tolist() == [True, False, False]
+        # A_i z >= Σ c_j b_j on {A_act z <= b_act} (c <= 0), attained where the active rows are
+        # tight: with b_i below that value the system is infeasible, above it feasible
+        b_act = rng.uniform(-1, 1, nz - 1)
+        z = np.linalg.lstsq(A[act], b_act, rcond=None)[0]
+        bound = A[nz - 1] @ z                   # A_i z on the set where the active rows hold
+        for delta, feasible in ((1e-3, True), (-1e-3, False)):
+            res = linprog(np.zeros(nz), A_ub=np.vstack([A[act], A[nz - 1]]),
+                          b_ub=np.r_[b_act, bound + delta], bounds=[(None, None)] * nz,
+                          method="highs")
+            assert (res.status == 0) == feasible
+            checked += 1
+    assert checked == 120
+
+
+def test_qp_point_feasible_matches_numpy():
+    from pwactl.law.mpqp_region_kernel import qp_point_feasible
+
+    rng = np.random.default_rng(9)
+    for _ in range(300):
+        A = rng.standard_normal((int(rng.integers(1, 10)), int(rng.integers(1, 6))))
+        x = rng.standard_normal(A.shape[1])
+        bu = A @ x + rng.normal(0.0, 1e-6, A.shape[0])
+        tol = 1e-6
+        ref = bool(np.all(A @ x - bu <= tol * (1.0 + np.abs(bu)) * (1.0 + np.abs(x).max())))
+        assert qp_point_feasible(A, x, bu, tol) == ref
+    assert not qp_point_feasible(np.ones((2, 2)), np.array([np.nan, 0.0]), np.zeros(2), 1.0)
+
+
+def test_facet_chebyshev_lp_is_the_frame_lp():
+    """The facet Chebyshev LP built in one compiled call is, array for array, the LP of the
+    facet's frame, and its solution is a ball of the facet (checked against HiGHS)."""
+    from pwactl.geometry.lp import OPTIMAL, solve_lp_ineq
+    from pwactl.law.mpqp_lp_kernel import facet_chebyshev_lp
+    from pwactl.law.mpqp_region_kernel import chebyshev_lp
+    from pwactl.law.mpqp_regions import FacetFrame
+
+    rng = np.random.default_rng(5)
+    done = 0
+    for _ in range(100):
+        n = int(rng.integers(3, 6))
+        A, b = _random_polytope(rng, n, int(rng.integers(n + 2, 18)))
+        r = int(rng.integers(A.shape[0] - 2 * n))
+        ok, p0, V, c, Ab, bb = facet_chebyshev_lp(A, b, r, 1e-9, 1e7)
+        keep = np.arange(A.shape[0]) != r
+        fr = FacetFrame(A[keep], b[keep], A[r], b[r])
+        if not ok:
+            assert fr.empty or fr.Ry.shape[0] == 0
+            continue
+        c2, A2, b2 = chebyshev_lp(np.ascontiguousarray(fr.Ry / fr.nrm[:, None]), fr.by / fr.nrm, 1e7)
+        assert np.array_equal(c, c2) and np.array_equal(Ab, A2) and np.array_equal(bb, b2)
+        assert np.array_equal(p0, fr.p0) and np.array_equal(V, fr.V)
+        res = solve_lp_ineq(c, Ab, bb)
+        assert res.status == OPTIMAL
+        ref = _highs_max(-c, Ab, bb)
+        assert -res.fun == pytest.approx(ref, abs=1e-6)
+        done += 1
+    assert done >= 80

@@ -186,3 +186,15 @@ MPQP_KERNEL_MARGIN = 1e-8
 #: (1e-6) and keeps some rows redundant by ~1e-7 (on the powertrain law ~30 of 19 000); with this
 #: margin those rows stay with DAQP and the minimal forms are the ones DAQP alone gave.
 MPQP_KERNEL_REDUNDANT_MARGIN = 1e-5
+#: A facet of an mp-QP critical region whose row comes from an inactive constraint ``i`` lies on
+#: the boundary of the feasible parameter set (nothing to explore beyond it, no QP there) when
+#: ``A_i = Σ_j c_j A_j`` over the active rows (unit rows, residual norm at most this) with every
+#: ``c_j`` at most this: then ``y = (-c, 1) >= 0`` is a Farkas certificate of infeasibility for
+#: every θ beyond the facet (:meth:`pwactl.law.mpqp_explore.Explorer._skipped_facets`).
+MPQP_BOUNDARY_TOL = 1e-9
+#: The mp-QP solver's compiled Chebyshev-ball LP (:func:`pwactl.law.mpqp_lp_kernel.chebyshev_ball`)
+#: decides alone only when its certified radius is farther than this (absolute, scaled units) from
+#: ``MIN_RADIUS``; nearer ones (slivers about as thin as ``MIN_RADIUS``) are re-solved by the
+#: status-checked DAQP path, whose answer (to ``LP_PRIMAL_TOL``) decides whether the set counts as
+#: lower-dimensional, as it did before the kernel existed.
+MPQP_KERNEL_RADIUS_MARGIN = 1e-5

@@ -51,19 +51,32 @@ mapped back in a few stacked products at the end.
 
 The small per-region and per-facet work runs in compiled numba kernels
 (:mod:`pwactl.law.mpqp_lp_kernel`, :mod:`pwactl.law.mpqp_region_kernel`): the
-assembly of a region's rows, the parallel-row filter, the ray and polygon tests,
-the point look-ups, and the LPs whose answer is only compared with a threshold
-(redundant rows, the bounding box, rows of a neighbour cutting a facet).  Those
-LPs are solved by a primal active-set method whose optimum is accepted only
-with a checked certificate (primal feasibility, dual feasibility, duality gap);
-uncertified ones, and answers within ``MPQP_KERNEL_MARGIN`` /
-``MPQP_KERNEL_REDUNDANT_MARGIN`` of their threshold, are re-solved through the
-status-checked :func:`~pwactl.geometry.lp.solve_lp_ineq`, so every decision is
-the one the DAQP path takes (the output is bit for bit that of the DAQP-only
-solver on the benchmark problems).  LPs whose optimal *point* is used (the
-Chebyshev centres of regions and facets) stay with DAQP.  Once one of the two
-facets on a hyperplane is found to contain the other and vice versa, the second
-one is not explored again (``mirrored_facets``).
+assembly of a region's rows and the law of an active set (Cholesky of the KKT
+system's Schur complement), the parallel-row filter, the ray and polygon tests,
+the point look-ups, the acceptance test of a point QP, and the small LPs
+(redundant rows, the bounding box, rows of a neighbour cutting a facet, the
+Chebyshev balls of regions; the facet points and the starting point keep
+DAQP's Chebyshev centres, which decide the order in which regions are found).  Those LPs are solved by a primal
+active-set method whose optimum is accepted only with a checked certificate
+(primal feasibility, dual feasibility, duality gap); uncertified ones, and
+answers within ``MPQP_KERNEL_MARGIN`` / ``MPQP_KERNEL_REDUNDANT_MARGIN`` /
+``MPQP_KERNEL_RADIUS_MARGIN`` of their threshold, are re-solved through the
+status-checked :func:`~pwactl.geometry.lp.solve_lp_ineq`, so every decision
+near a threshold is the one the DAQP path takes.  (A region's Chebyshev centre
+from the kernel may differ from DAQP's where the optimal centre is not unique;
+on the benchmark problems and the powertrain law the regions, their order and
+their laws are those of the DAQP-only solver up to round-off, and the order of
+a few regions' rows.)  Once one of the two facets on a hyperplane is found to
+contain the other and vice versa, the second one is not explored again
+(``mirrored_facets``).
+
+Facets that need no step across them: rows of Θ; facets certified on the
+boundary of the feasible parameter set by a Farkas vector built from the
+region's own active set (``feasible_boundary_facets``, see
+:meth:`~pwactl.law.mpqp_explore.Explorer._skipped_facets`); and simple facets
+whose neighbour across (active set ``𝒜 \\ {j}`` or ``𝒜 ∪ {i}``) has already been
+found with the matching simple facet on the same hyperplane
+(``certified_known``).
 
 Degeneracy
 ----------

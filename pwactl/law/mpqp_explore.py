@@ -15,10 +15,12 @@ import numpy as np
 
 from pwactl.geometry.lp import INFEASIBLE, OPTIMAL, solve_qp
 from pwactl.geometry.tolerances import (ACTIVE_TOL, BIG, CONTAIN_TOL, FEAS_TOL, LP_ITER_LIMIT,
-                                        MIN_RADIUS, MPQP_MIN_STEP, MPQP_STEP, REL_TOL)
+                                        MIN_RADIUS, MPQP_BOUNDARY_TOL, MPQP_MIN_STEP, MPQP_STEP,
+                                        REL_TOL)
 
 from .mpqp_lp_kernel import TOLS, facet_cuts
-from .mpqp_region_kernel import first_containing, gap_along, has_opposite, violates
+from .mpqp_region_kernel import (facets_to_skip, first_containing, gap_along, has_opposite,
+                                 law_matches, qp_point_feasible, violates)
 from .mpqp_regions import (KIND_CUT, KIND_LAMBDA, KIND_PRIMAL, MPQPData, Region,
                            FacetFrame, active_set_law, build_region, chebyshev, facet_point, frame_chebyshev,
                            licq_holds, reduce_rows, region_box)
@@ -72,7 +74,7 @@ class Explorer:
                                       primal_tol=FEAS_TOL, iter_limit=LP_ITER_LIMIT)
         if flag == 1 or flag == 2:
             x = np.asarray(x)
-            if np.all(d.A @ x - bu <= 1e3 * FEAS_TOL * (1.0 + np.abs(bu)) * (1.0 + np.abs(x).max())):
+            if qp_point_feasible(self._A, x, bu, 1e3 * FEAS_TOL):
                 return OPTIMAL, x, np.abs(np.asarray(info["lam"]))
         elif flag == -1:
             return INFEASIBLE, None, None
@@ -90,7 +92,7 @@ class Explorer:
         if d.m == 0:
             yield ()
             return
-        strong = tuple(int(i) for i in np.flatnonzero(lam > ACTIVE_TOL * (1.0 + lam.max())))
+        strong = tuple(np.flatnonzero(lam > ACTIVE_TOL * (1.0 + lam.max())).tolist())
         yield strong
         bu = d.b + d.B @ theta
         slack = bu - d.A @ z
@@ -109,7 +111,7 @@ class Explorer:
                 if not licq_holds(d, S):
                     continue
                 K, k, L, l, P, p = active_set_law(d, S)
-                if np.any(L @ theta + l < -zscale) or np.max(np.abs(K @ theta + k - z)) > zscale:
+                if not law_matches(K, k, L, l, theta, z, zscale):
                     continue
                 yield S
 
@@ -259,13 +261,15 @@ class Explorer:
         box = np.eye(n)
         rows += [box[:d.nz], -box[:d.nz]]      # keep z bounded (BIG) for the LP
         rhs += [np.full(d.nz, BIG), np.full(d.nz, BIG)]
-        centre, rad = chebyshev(np.vstack(rows), np.concatenate(rhs))
+        # the starting point is the DAQP centre (the kernel's may differ where it is not
+        # unique, and the start decides the order in which regions are found)
+        centre, rad = chebyshev(np.vstack(rows), np.concatenate(rhs), kernel=False)
         self.c["lps"] += 1
         if centre is None:
             return
         th = centre[d.nz:]
         yield th
-        tc, trad = chebyshev(d.theta_A, d.theta_b)
+        tc, trad = chebyshev(d.theta_A, d.theta_b, kernel=False)
         self.c["lps"] += 1
         scale = max(min(rad, trad), MPQP_STEP) if rad > 0 else trad
         for _ in range(_MAX_START_TRIES):
@@ -285,24 +289,73 @@ class Explorer:
         while self.queue:
             rid = self.queue.popleft()
             R = self.regions[rid]
-            on_theta = self._on_theta_boundary(R.rows, R.rhs)
+            skip = self._skipped_facets(R)
             for r in range(R.rows.shape[0]):
                 if R.done[r]:
                     continue
                 self.c["facets"] += 1
-                if not on_theta[r]:
+                if not skip[r] and not self._known_neighbour(R, r):
                     self._explore_facet(rid, r)
                 R.done[r] = True
         return self.regions
 
-    def _on_theta_boundary(self, rows, rhs):
-        """Which rows lie on a facet hyperplane of Θ (nothing to explore beyond)."""
+    def _known_neighbour(self, R, r):
+        """Facet ``r`` of ``R`` certified shared in full with an already found region,
+        without stepping across it: the rule of :meth:`_certified` (a simple facet of
+        multiplier ``j`` or constraint ``i``; the neighbour's active set is ``𝒜 \\ {j}``
+        or ``𝒜 ∪ {i}``) applied to the one region found so far with that active set,
+        whose matching row must be a simple facet on the same hyperplane (its facet there
+        is then the same set; it is marked explored too)."""
+        if R.piece or R.coincident[r] != 1:
+            return False
+        kind, j = int(R.kind[r]), int(R.index[r])
+        if kind == KIND_LAMBDA:
+            expected = tuple(i for i in R.active if i != j)
+            back = KIND_PRIMAL
+        elif kind == KIND_PRIMAL:
+            expected = tuple(sorted(R.active + (j,)))
+            back = KIND_LAMBDA
+        else:
+            return False
+        known = self.by_active.get(expected)
+        if known is None or len(known) != 1:
+            return False
+        N = self.regions[known[0]]
+        if N.piece:
+            return False
+        row = np.flatnonzero((N.kind == back) & (N.index == j))
+        if row.size != 1 or N.coincident[row[0]] != 1:
+            return False
+        q = int(row[0])
+        beta = R.rhs[r]
+        if not (N.rows[q] @ R.rows[r] <= -1.0 + REL_TOL
+                and abs(N.rhs[q] + beta) <= CONTAIN_TOL * (1.0 + abs(beta))):
+            return False
+        N.done[q] = True
+        self.c["certified_facets"] += 1
+        self.c["certified_known"] += 1
+        return True
+
+    def _skipped_facets(self, R):
+        """Which facets of ``R`` need no exploration: those on a facet hyperplane of Θ, and
+        those certified on the boundary of the feasible parameter set from the region's own
+        data (no QP across them), both by the compiled
+        :func:`~pwactl.law.mpqp_region_kernel.facets_to_skip`.
+
+        A facet row from an inactive constraint ``i`` is ``A_i z(θ) <= b_i + B_i θ`` with
+        ``z(θ)`` the law of the active set ``𝒜``.  When ``A_i = Σ_j c_j A_j`` over
+        ``j ∈ 𝒜`` with all ``c_j <= 0`` (to ``MPQP_BOUNDARY_TOL``), the rows ``𝒜 ∪ {i}``
+        have the Farkas vector ``y = (-c, 1) >= 0`` with ``y' A = 0``; on the region the
+        active rows hold with equality, so the facet row is exactly
+        ``y'(b + Bθ) >= 0`` and every θ beyond the facet is infeasible for all ``z``:
+        the facet steps would find only infeasible QPs."""
         d = self.d
-        if d.theta_b.size == 0:
-            return np.zeros(rows.shape[0], dtype=bool)
-        hit = (d.theta_A @ rows.T >= 1.0 - REL_TOL) \
-            & (np.abs(d.theta_b[:, None] - rhs[None, :]) <= REL_TOL * (1 + np.abs(rhs[None, :])))
-        return np.any(hit, axis=0)
+        skip, nb = facets_to_skip(R.rows, R.rhs, R.kind, R.index, R.done, d.theta_A, d.theta_b,
+                                  d.A_unit, np.asarray(R.active, dtype=np.int64), REL_TOL,
+                                  MPQP_BOUNDARY_TOL, KIND_PRIMAL)
+        if nb:
+            self.c["feasible_boundary_facets"] += int(nb)
+        return skip
 
     def _explore_facet(self, rid, r):
         R = self.regions[rid]

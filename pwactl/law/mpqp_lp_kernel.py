@@ -31,7 +31,7 @@ from pwactl.geometry.tolerances import (FEAS_TOL, LICQ_TOL, MPQP_KERNEL_DUAL_TOL
                                         MPQP_KERNEL_REDUNDANT_MARGIN, RAY_PARALLEL_TOL)
 
 __all__ = ["KERNEL_OPTIMAL", "KERNEL_UNDECIDED", "TOLS", "lp_max", "redundancy_pass",
-           "facet_cuts", "box_of"]
+           "facet_cuts", "box_of", "chebyshev_ball", "facet_frame"]
 
 KERNEL_OPTIMAL = 0     #: optimal, certificate checked
 KERNEL_UNDECIDED = 1   #: no certificate: ask the status-checked DAQP/HiGHS path
@@ -295,3 +295,123 @@ def facet_cuts(rows, rhs, r, mown, nrows, nrhs, gap, p, contain_tol, rel_tol, to
         else:
             out[j] = 0
     return out
+
+
+@njit(cache=True, nogil=True)
+def chebyshev_ball(rows, rhs, big, tols):
+    """The Chebyshev ball of ``rows θ <= rhs`` (unit rows): ``max r  s.t.  rows θ + r <= rhs,
+    r <= big`` by :func:`lp_max`, started from ``θ = 0`` with ``r = min(rhs)`` (feasible: ``r`` is
+    free below, so the LP is always feasible; its optimum is negative for an empty set).
+
+    Returns ``(status, centre, radius)``; without a certificate (``KERNEL_UNDECIDED``) the caller
+    solves the LP on the status-checked path.
+    """
+    m, n = rows.shape
+    A = np.zeros((m + 1, n + 1))
+    b = np.empty(m + 1)
+    r0 = big
+    for i in range(m):
+        for t in range(n):
+            A[i, t] = rows[i, t]
+        A[i, n] = 1.0
+        b[i] = rhs[i]
+        if rhs[i] < r0:
+            r0 = rhs[i]
+    A[m, n] = 1.0
+    b[m] = big
+    c = np.zeros(n + 1)
+    c[n] = 1.0
+    x0 = np.zeros(n + 1)
+    x0[n] = r0
+    skip = np.zeros(m + 1, np.bool_)
+    st, val, x = lp_max(c, A, b, skip, x0, -1, tols)
+    return st, x[:n].copy(), val
+
+
+@njit(cache=True, nogil=True)
+def facet_frame(rows, rhs, a, beta, rel_tol):
+    """Arrays of :class:`pwactl.law.mpqp_regions.FacetFrame`: the facet ``{rows θ <= rhs,
+    a θ = beta}`` as ``θ = p0 + V y``, ``Ry y <= by`` (``V``: the Householder reflection taking
+    e_0 to ±a without its first column).  Rows parallel to ``a`` (``|Ry| <= rel_tol``) are
+    left out; ``empty`` tells whether one of them excludes the hyperplane.
+
+    Returns ``(empty, p0, V, Ry, by, nrm)``.
+    """
+    m, n = rows.shape
+    p0 = beta * a
+    V = np.empty((n, n - 1))
+    if n > 1:
+        u = a.copy()
+        u[0] += 1.0 if a[0] >= 0.0 else -1.0
+        uu = 0.0
+        for t in range(n):
+            uu += u[t] * u[t]
+        k = 2.0 / uu
+        for i in range(n):
+            for j in range(1, n):
+                V[i, j - 1] = (1.0 if i == j else 0.0) - k * (u[i] * u[j])
+    Ry = np.empty((m, n - 1))
+    by = np.empty(m)
+    nrm = np.empty(m)
+    keep = np.ones(m, np.bool_)
+    empty = False
+    for i in range(m):
+        s = 0.0
+        for t in range(n):
+            s += rows[i, t] * p0[t]
+        by[i] = rhs[i] - s
+        q = 0.0
+        for j in range(n - 1):
+            v = 0.0
+            for t in range(n):
+                v += rows[i, t] * V[t, j]
+            Ry[i, j] = v
+            q += v * v
+        nrm[i] = np.sqrt(q)
+        if nrm[i] <= rel_tol:
+            keep[i] = False
+            if by[i] < -rel_tol * (1.0 + abs(rhs[i])):
+                empty = True
+    sel = np.flatnonzero(keep)
+    return empty, p0, V, Ry[sel], by[sel], nrm[sel]
+
+
+@njit(cache=True, nogil=True)
+def facet_chebyshev_lp(rows, rhs, r, rel_tol, big):
+    """The Chebyshev-ball LP of facet ``r`` of ``rows θ <= rhs`` in its hyperplane, built in one
+    call: the frame of :func:`facet_frame` (the other rows), its rows scaled to unit norm, and the
+    LP of :func:`pwactl.law.mpqp_region_kernel.chebyshev_lp` — the same arrays, operation for
+    operation, that :func:`pwactl.law.mpqp_regions.frame_chebyshev` hands to the status-checked
+    solver.  ``ok`` is False for the cases that function decides without this LP (an empty
+    frame, one or two parameters, no rows in the frame).
+
+    Returns ``(ok, p0, V, c, A, b)``; the facet point is ``p0 + V y`` for the LP's ``x = (y, r)``.
+    """
+    m, n = rows.shape
+    sub = np.empty((m - 1, n))
+    subr = np.empty(m - 1)
+    q = 0
+    for i in range(m):
+        if i == r:
+            continue
+        for t in range(n):
+            sub[q, t] = rows[i, t]
+        subr[q] = rhs[i]
+        q += 1
+    a = rows[r].copy()
+    empty, p0, V, Ry, by, nrm = facet_frame(sub, subr, a, rhs[r], rel_tol)
+    k = Ry.shape[0]
+    A = np.zeros((k + 1, n))
+    b = np.empty(k + 1)
+    c = np.zeros(n)
+    if empty or n < 3 or k == 0:
+        return False, p0, V, c, A, b
+    for i in range(k):
+        for j in range(n - 1):
+            A[i, j] = Ry[i, j] / nrm[i]
+        A[i, n - 1] = 1.0
+        b[i] = by[i] / nrm[i]
+    A[k, n - 1] = 1.0
+    b[k] = big
+    c[n - 1] = -1.0
+    return True, p0, V, c, A, b

@@ -197,54 +197,6 @@ def assemble_region(act, L, l, P, p, theta_A, theta_b, scale_row, rscale_row, ab
 
 
 @njit(cache=True, nogil=True)
-def facet_frame(rows, rhs, a, beta, rel_tol):
-    """Arrays of :class:`pwactl.law.mpqp_regions.FacetFrame`: the facet ``{rows θ <= rhs,
-    a θ = beta}`` as ``θ = p0 + V y``, ``Ry y <= by`` (``V``: the Householder reflection taking
-    e_0 to ±a without its first column).  Rows parallel to ``a`` (``|Ry| <= rel_tol``) are
-    left out; ``empty`` tells whether one of them excludes the hyperplane.
-
-    Returns ``(empty, p0, V, Ry, by, nrm)``.
-    """
-    m, n = rows.shape
-    p0 = beta * a
-    V = np.empty((n, n - 1))
-    if n > 1:
-        u = a.copy()
-        u[0] += 1.0 if a[0] >= 0.0 else -1.0
-        uu = 0.0
-        for t in range(n):
-            uu += u[t] * u[t]
-        k = 2.0 / uu
-        for i in range(n):
-            for j in range(1, n):
-                V[i, j - 1] = (1.0 if i == j else 0.0) - k * (u[i] * u[j])
-    Ry = np.empty((m, n - 1))
-    by = np.empty(m)
-    nrm = np.empty(m)
-    keep = np.ones(m, np.bool_)
-    empty = False
-    for i in range(m):
-        s = 0.0
-        for t in range(n):
-            s += rows[i, t] * p0[t]
-        by[i] = rhs[i] - s
-        q = 0.0
-        for j in range(n - 1):
-            v = 0.0
-            for t in range(n):
-                v += rows[i, t] * V[t, j]
-            Ry[i, j] = v
-            q += v * v
-        nrm[i] = np.sqrt(q)
-        if nrm[i] <= rel_tol:
-            keep[i] = False
-            if by[i] < -rel_tol * (1.0 + abs(rhs[i])):
-                empty = True
-    sel = np.flatnonzero(keep)
-    return empty, p0, V, Ry[sel], by[sel], nrm[sel]
-
-
-@njit(cache=True, nogil=True)
 def coincidence(rows, rhs, order, lo, hi, rel_tol, red_tol):
     """Coincident-row counts and the parallel-row filter of
     :func:`pwactl.law.mpqp_regions._coincidence` (``order``: ``argsort(rhs)``, stable).
@@ -403,3 +355,220 @@ def ray_hit(rows, rhs, centre, r):
         if rhs[i] - v < low:
             low = rhs[i] - v
     return p, low
+
+
+@njit(cache=True, nogil=True)
+def farkas_boundary(A_unit, act, idx, tol):
+    """For each constraint ``idx[q]`` (inactive), whether its unit row is a combination
+    ``Σ_j c_j A_j`` of the active unit rows ``act`` (residual norm ``<= tol``) with every
+    ``c_j <= tol`` — the certificate of :meth:`pwactl.law.mpqp_explore.Explorer._skipped_facets`.
+    The active rows must be linearly independent (LICQ); they are orthonormalised by modified
+    Gram-Schmidt (``A_act = T Q``) and ``c`` solves ``T' c = Q a``."""
+    s = act.shape[0]
+    nz = A_unit.shape[1]
+    Q = np.empty((s, nz))
+    T = np.zeros((s, s))
+    out = np.zeros(idx.shape[0], np.bool_)
+    for i in range(s):
+        for t in range(nz):
+            Q[i, t] = A_unit[act[i], t]
+        for j in range(i):
+            v = 0.0
+            for t in range(nz):
+                v += Q[j, t] * Q[i, t]
+            T[i, j] = v
+            for t in range(nz):
+                Q[i, t] -= v * Q[j, t]
+        nrm = 0.0
+        for t in range(nz):
+            nrm += Q[i, t] * Q[i, t]
+        nrm = np.sqrt(nrm)
+        if not nrm > 0.0:
+            return out                       # dependent active rows: certify nothing
+        T[i, i] = nrm
+        for t in range(nz):
+            Q[i, t] /= nrm
+    g = np.empty(s)
+    c = np.empty(s)
+    r = np.empty(nz)
+    for q in range(idx.shape[0]):
+        for t in range(nz):
+            r[t] = A_unit[idx[q], t]
+        for k in range(s):
+            v = 0.0
+            for t in range(nz):
+                v += Q[k, t] * A_unit[idx[q], t]
+            g[k] = v
+            for t in range(nz):
+                r[t] -= v * Q[k, t]
+        res = 0.0
+        for t in range(nz):
+            res += r[t] * r[t]
+        if not np.sqrt(res) <= tol:
+            continue
+        ok = True
+        for k in range(s - 1, -1, -1):
+            v = g[k]
+            for j in range(k + 1, s):
+                v -= T[j, k] * c[j]
+            c[k] = v / T[k, k]
+            if not c[k] <= tol:
+                ok = False
+                break
+        out[q] = ok
+    return out
+
+
+@njit(cache=True, nogil=True)
+def active_set_law_kernel(G, B, AHF, b, AHf, AHinv, z0K, z0k, act):
+    """The KKT solution of the (LICQ) active set ``act`` of
+    :func:`pwactl.law.mpqp_regions.active_set_law`: ``S = G[act, act]`` (positive definite) is
+    factored by Cholesky and ``S X = [B_act + AHF_act, b_act + AHf_act]`` solved, then
+    ``L = -X[:, :-1]``, ``l = -X[:, -1]``, ``K = z0K - H⁻¹A_act' L``, ``k = z0k - H⁻¹A_act' l``,
+    ``P = -AHF - G[:, act] L - B``, ``p = b + AHf + G[:, act] l``.
+
+    Returns ``(ok, K, k, L, l, P, p)``; ``ok`` is False when the Cholesky factorisation
+    breaks down (a pivot not positive), and then the caller uses numpy's solver.
+    """
+    s = act.shape[0]
+    m, nth = B.shape
+    nz = z0K.shape[0]
+    C = np.zeros((s, s))
+    for i in range(s):
+        for j in range(i + 1):
+            v = G[act[i], act[j]]
+            for t in range(j):
+                v -= C[i, t] * C[j, t]
+            if i == j:
+                if not v > 0.0:
+                    return (False, z0K, z0k, np.zeros((s, nth)), np.zeros(s), B, b)
+                C[i, i] = np.sqrt(v)
+            else:
+                C[i, j] = v / C[j, j]
+    X = np.empty((s, nth + 1))
+    for i in range(s):
+        for t in range(nth):
+            X[i, t] = B[act[i], t] + AHF[act[i], t]
+        X[i, nth] = b[act[i]] + AHf[act[i]]
+    for col in range(nth + 1):              # C C' x = rhs
+        for i in range(s):
+            v = X[i, col]
+            for t in range(i):
+                v -= C[i, t] * X[t, col]
+            X[i, col] = v / C[i, i]
+        for i in range(s - 1, -1, -1):
+            v = X[i, col]
+            for t in range(i + 1, s):
+                v -= C[t, i] * X[t, col]
+            X[i, col] = v / C[i, i]
+    L = np.empty((s, nth))
+    l = np.empty(s)
+    for i in range(s):
+        for t in range(nth):
+            L[i, t] = -X[i, t]
+        l[i] = -X[i, nth]
+    K = np.empty((nz, nth))
+    k = np.empty(nz)
+    for r in range(nz):
+        for t in range(nth):
+            v = 0.0
+            for i in range(s):
+                v += AHinv[act[i], r] * L[i, t]
+            K[r, t] = z0K[r, t] - v
+        v = 0.0
+        for i in range(s):
+            v += AHinv[act[i], r] * l[i]
+        k[r] = z0k[r] - v
+    P = np.empty((m, nth))
+    p = np.empty(m)
+    for r in range(m):
+        for t in range(nth):
+            v = 0.0
+            for i in range(s):
+                v += G[r, act[i]] * L[i, t]
+            P[r, t] = -AHF[r, t] - v - B[r, t]
+        v = 0.0
+        for i in range(s):
+            v += G[r, act[i]] * l[i]
+        p[r] = b[r] + AHf[r] + v
+    return True, K, k, L, l, P, p
+
+
+@njit(cache=True, nogil=True)
+def facets_to_skip(rows, rhs, kind, index, done, theta_A, theta_b, A_unit, act, rel_tol, bnd_tol,
+                   kind_primal):
+    """Facets of a region with nothing to explore beyond: rows on a facet hyperplane of Θ
+    (normal within ``rel_tol``, offset within ``rel_tol (1 + |rhs|)``), and rows of inactive
+    constraints (``kind == kind_primal``, not ``done``) certified on the boundary of the feasible
+    parameter set by :func:`farkas_boundary`.  Returns ``(skip, n_feasible_boundary)``."""
+    m, n = rows.shape
+    nT = theta_b.shape[0]
+    skip = np.zeros(m, np.bool_)
+    for r in range(m):
+        for i in range(nT):
+            v = 0.0
+            for t in range(n):
+                v += theta_A[i, t] * rows[r, t]
+            if v >= 1.0 - rel_tol and abs(theta_b[i] - rhs[r]) <= rel_tol * (1.0 + abs(rhs[r])):
+                skip[r] = True
+                break
+    cnt = 0
+    for r in range(m):
+        if kind[r] == kind_primal and not skip[r] and not done[r]:
+            cnt += 1
+    if cnt == 0:
+        return skip, 0
+    prim = np.empty(cnt, np.int64)
+    idx = np.empty(cnt, np.int64)
+    q = 0
+    for r in range(m):
+        if kind[r] == kind_primal and not skip[r] and not done[r]:
+            prim[q] = r
+            idx[q] = index[r]
+            q += 1
+    ok = farkas_boundary(A_unit, act, idx, bnd_tol)
+    nb = 0
+    for q in range(cnt):
+        if ok[q]:
+            skip[prim[q]] = True
+            nb += 1
+    return skip, nb
+
+
+@njit(cache=True, nogil=True)
+def qp_point_feasible(A, x, bu, tol):
+    """Whether ``A x - bu <= tol (1 + |bu|)(1 + max|x|)`` in every row (the acceptance test of a
+    QP solution in :meth:`pwactl.law.mpqp_explore.Explorer.qp_at`)."""
+    m, n = A.shape
+    xm = 0.0
+    for t in range(n):
+        if abs(x[t]) > xm:
+            xm = abs(x[t])
+    for i in range(m):                       # a NaN makes the comparison False
+        v = 0.0
+        for t in range(n):
+            v += A[i, t] * x[t]
+        if not v - bu[i] <= tol * (1.0 + abs(bu[i])) * (1.0 + xm):
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def law_matches(K, k, L, l, theta, z, zscale):
+    """Whether the law of an active set reproduces the QP solution at θ: ``L θ + l >= -zscale``
+    in every multiplier and ``|K θ + k - z| <= zscale`` in every variable (the cheap KKT filter of
+    :meth:`pwactl.law.mpqp_explore.Explorer._candidates`)."""
+    s, n = L.shape
+    for i in range(s):
+        v = l[i]
+        for t in range(n):
+            v += L[i, t] * theta[t]
+        if v < -zscale:
+            return False
+    for i in range(K.shape[0]):
+        v = k[i]
+        for t in range(n):
+            v += K[i, t] * theta[t]
+        if not abs(v - z[i]) <= zscale:
+            return False
+    return True

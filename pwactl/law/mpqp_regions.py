@@ -11,12 +11,13 @@ and the critical region is ``{θ ∈ Θ : λ(θ) >= 0, A_i z(θ) <= b_i + B_i θ
 Every row of a region remembers where it came from (its *kind*: a multiplier,
 a primal constraint, a row of Θ, or a cut made when removing an overlap), so
 the explorer in :mod:`pwactl.law.mpqp` knows which active set lies across a
-facet.  LPs whose optimal point is used (Chebyshev centres) go through
-:func:`pwactl.geometry.lp.solve_lp_ineq` (DAQP with a HiGHS fallback, counted);
-the redundancy and bounding-box LPs, whose answer is only compared with a
-threshold, are solved by the certified compiled kernel of
-:mod:`pwactl.law.mpqp_lp_kernel` first (``solve_lp_ineq`` decides what it
-cannot certify or what lies near the threshold); in two parameters the minimal form of a
+facet.  The LPs (Chebyshev balls, redundancy, bounding boxes) are solved by the
+certified compiled kernel of :mod:`pwactl.law.mpqp_lp_kernel` first;
+:func:`pwactl.geometry.lp.solve_lp_ineq` (DAQP with a HiGHS fallback, counted)
+decides what it cannot certify or what lies near the threshold (a radius near
+``MIN_RADIUS``, a redundancy margin near ``REDUNDANT_TOL``); the law of an active
+set is the compiled Cholesky solve of
+:func:`~pwactl.law.mpqp_region_kernel.active_set_law_kernel`; in two parameters the minimal form of a
 region comes from a half-plane intersection sweep instead
 (:func:`~pwactl.law.mpqp_region_kernel.polygon_facets`, verified on its vertices, LPs when
 the check fails) and the LPs over a facet (a segment) are
@@ -30,11 +31,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pwactl.geometry.lp import OPTIMAL, solve_lp_ineq
-from pwactl.geometry.tolerances import (BIG, LICQ_TOL, MIN_RADIUS, MPQP_KERNEL_REDUNDANT_MARGIN,
+from pwactl.geometry.tolerances import (BIG, LICQ_TOL, MIN_RADIUS, MPQP_KERNEL_RADIUS_MARGIN,
+                                        MPQP_KERNEL_REDUNDANT_MARGIN,
                                         REDUNDANT_TOL, REL_TOL)
 
-from .mpqp_lp_kernel import TOLS, box_of, redundancy_pass
-from .mpqp_region_kernel import (assemble_region, chebyshev_lp, coincidence, facet_frame,
+from .mpqp_lp_kernel import (KERNEL_OPTIMAL, TOLS, box_of, chebyshev_ball, facet_chebyshev_lp,
+                             facet_frame, redundancy_pass)
+from .mpqp_region_kernel import (active_set_law_kernel, assemble_region, chebyshev_lp, coincidence,
                                  polygon_facets, ray_facets, ray_hit, violates)
 
 __all__ = ["MPQPData", "Region", "active_set_law", "build_region", "reduce_rows", "region_box",
@@ -172,6 +175,10 @@ def _active_set_law(d: MPQPData, act):
         P = -d.AHF - d.B
         p = d.b + d.AHf
         return K, k, L, l, P, p
+    ok, K, k, L, l, P, p = active_set_law_kernel(d.G, d.B, d.AHF, d.b, d.AHf, d.AHinv, d.z0K,
+                                                 d.z0k, np.asarray(act, dtype=np.int64))
+    if ok:
+        return K, k, L, l, P, p
     a = list(act)
     S = d.G[np.ix_(a, a)]
     rhs = np.hstack([d.B[a] + d.AHF[a], (d.b[a] + d.AHf[a])[:, None]])
@@ -216,10 +223,20 @@ def _coincidence(rows, rhs, box):
                        REL_TOL, REDUNDANT_TOL)
 
 
-def chebyshev(rows, rhs):
-    """Centre and radius of the largest ball in ``rows θ <= rhs`` (unit rows); one LP."""
+def chebyshev(rows, rhs, kernel=True):
+    """Centre and radius of the largest ball in ``rows θ <= rhs`` (unit rows); one LP, by the
+    certified compiled :func:`~pwactl.law.mpqp_lp_kernel.chebyshev_ball` (``kernel``; a radius
+    within ``MPQP_KERNEL_RADIUS_MARGIN`` of ``MIN_RADIUS`` is re-solved), else by the
+    status-checked :func:`solve_lp_ineq` (DAQP, HiGHS fallback).  Where the optimal centre is
+    not unique the two may return different centres."""
     n = rows.shape[1]
-    c, Ab, bb = chebyshev_lp(np.ascontiguousarray(rows), np.ascontiguousarray(rhs), BIG)
+    rows = np.ascontiguousarray(rows, dtype=np.float64)
+    rhs = np.ascontiguousarray(rhs, dtype=np.float64)
+    if kernel:
+        st, centre, radius = chebyshev_ball(rows, rhs, BIG, TOLS)
+        if st == KERNEL_OPTIMAL and abs(radius - MIN_RADIUS) > MPQP_KERNEL_RADIUS_MARGIN:
+            return centre, float(radius)
+    c, Ab, bb = chebyshev_lp(rows, rhs, BIG)
     res = solve_lp_ineq(c, Ab, bb)
     if res.status != OPTIMAL:
         return None, -np.inf
@@ -385,6 +402,13 @@ def facet_point(region: Region, r, step):
     p, low = ray_hit(rows, rhs, region.centre, r)
     if low > 10.0 * step:
         return p, float(low), 0
+    ok, p0, V, c, A, b = facet_chebyshev_lp(rows, rhs, r, REL_TOL, BIG)   # one compiled call
+    if ok:
+        res = solve_lp_ineq(c, A, b)
+        if res.status != OPTIMAL:
+            return None, -np.inf, 1
+        n1 = V.shape[1]
+        return p0 + V @ res.x[:n1], float(res.x[n1]), 1
     keep = np.ones(rows.shape[0], dtype=bool)
     keep[r] = False
     c, rad = frame_chebyshev(FacetFrame(rows[keep], rhs[keep], a, rhs[r]))
@@ -446,7 +470,8 @@ def frame_chebyshev(fr: FacetFrame):
     if iv is not None and np.isfinite(iv[0]) and np.isfinite(iv[1]):   # a segment: closed form
         lo, hi = iv
         return fr.p0 + fr.V[:, 0] * (0.5 * (lo + hi)), 0.5 * (hi - lo)
-    y, rad = chebyshev(fr.Ry / fr.nrm[:, None], fr.by / fr.nrm)
+    # DAQP's centre (the facet point decides the order in which regions are found)
+    y, rad = chebyshev(fr.Ry / fr.nrm[:, None], fr.by / fr.nrm, kernel=False)
     if y is None:
         return None, -np.inf
     return fr.p0 + fr.V @ y, rad
