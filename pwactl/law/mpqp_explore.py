@@ -41,6 +41,20 @@ def _daqp():
     return daqp.solve
 
 
+def _simple_neighbour(R, r):
+    """For a simple facet ``r`` of multiplier ``j`` or constraint ``j`` of region ``R``:
+    ``(active set across it, kind of the matching facet there, j)`` -- ``𝒜 \\ {j}`` and a
+    constraint facet, or ``𝒜 ∪ {j}`` and a multiplier facet; None for other facets."""
+    if R.piece or R.coincident[r] != 1:
+        return None
+    kind, j = int(R.kind[r]), int(R.index[r])
+    if kind == KIND_LAMBDA:
+        return tuple(i for i in R.active if i != j), KIND_PRIMAL, j
+    if kind == KIND_PRIMAL:
+        return tuple(sorted(R.active + (j,))), KIND_LAMBDA, j
+    return None
+
+
 class Explorer:
     """State of one mp-QP solve: the regions found so far and the work queue."""
 
@@ -306,17 +320,10 @@ class Explorer:
         or ``𝒜 ∪ {i}``) applied to the one region found so far with that active set,
         whose matching row must be a simple facet on the same hyperplane (its facet there
         is then the same set; it is marked explored too)."""
-        if R.piece or R.coincident[r] != 1:
+        across = _simple_neighbour(R, r)
+        if across is None:
             return False
-        kind, j = int(R.kind[r]), int(R.index[r])
-        if kind == KIND_LAMBDA:
-            expected = tuple(i for i in R.active if i != j)
-            back = KIND_PRIMAL
-        elif kind == KIND_PRIMAL:
-            expected = tuple(sorted(R.active + (j,)))
-            back = KIND_LAMBDA
-        else:
-            return False
+        expected, back, j = across
         known = self.by_active.get(expected)
         if known is None or len(known) != 1:
             return False
@@ -494,17 +501,10 @@ class Explorer:
 
     def _certified(self, R, r, N):
         """Facet ``r`` of ``R`` provably equals a facet of ``N`` (see module doc of mpqp)."""
-        if R.piece or N.piece or R.coincident[r] != 1:
+        across = None if N.piece else _simple_neighbour(R, r)
+        if across is None:
             return False
-        kind, j = int(R.kind[r]), int(R.index[r])
-        if kind == KIND_LAMBDA:
-            expected = tuple(i for i in R.active if i != j)
-            back = KIND_PRIMAL
-        elif kind == KIND_PRIMAL:
-            expected = tuple(sorted(R.active + (j,)))
-            back = KIND_LAMBDA
-        else:
-            return False
+        expected, back, j = across
         if N.active != expected:
             return False
         row = np.flatnonzero((N.kind == back) & (N.index == j))
