@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 from pwactl.geometry.operations import (bounding_box, chebyshev_ball, contains, empty_polytope,
                                         is_empty, is_full_dim, minimal, preimage, affine_image)
 from pwactl.geometry.polytope import Polytope
-from pwactl.geometry.tolerances import MIN_RADIUS
+from pwactl.geometry.tolerances import LP_PRIMAL_TOL, MIN_RADIUS
 
 from strategies import (any_polytopes, bounded_polytopes, duplicated_polytopes, empty_polytopes,
                         many_row_polytopes, minimal_reference,
@@ -61,13 +61,14 @@ def _check_membership(P, M, rng):
 def test_minimal_preserves_membership_is_irredundant_and_idempotent(P, seed):
     M = minimal(P)
     _check_membership(P, M, np.random.default_rng(seed))
-    # every kept row is needed: dropping it lets the max of its normal grow (HiGHS oracle)
+    # every kept row is needed: dropping it lets the max of its normal grow (HiGHS oracle),
+    # up to the accuracy of the LPs that decide it (a row redundant by 6e-8 may stay)
     for i in range(M.n_rows):
         others = np.delete(np.arange(M.n_rows), i)
         if others.size == 0:
             continue
         val, status = highs_max(M.A[i], M.A[others], M.b[others])
-        assert status == "unbounded" or val > M.b[i] + 1e-9
+        assert status == "unbounded" or val > M.b[i] - LP_PRIMAL_TOL
     MM = minimal(M)
     assert MM.n_rows == M.n_rows
     assert np.allclose(np.sort(MM.b), np.sort(M.b))
