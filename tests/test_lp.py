@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 from scipy.optimize import linprog
 
@@ -15,11 +15,13 @@ from strategies import geometry_settings
 def _highs(c, A, b):
     free = [(None, None)] * len(c)
     res = linprog(c, A_ub=A, b_ub=b, bounds=free, method="highs")
-    if res.status == 2:
-        # HiGHS' presolve may call a feasible unbounded LP "infeasible": confirm without it
+    if res.status not in (0, 3):
+        # HiGHS' presolve may call a feasible unbounded LP "infeasible", or meet numerical
+        # trouble (status 4): confirm without it
         res = linprog(c, A_ub=A, b_ub=b, bounds=free, method="highs",
                       options={"presolve": False})
-    return {0: "optimal", 2: "infeasible", 3: "unbounded"}[res.status], res
+    # "undecided": the oracle itself cannot decide this LP (the property tests skip it)
+    return {0: "optimal", 2: "infeasible", 3: "unbounded"}.get(res.status, "undecided"), res
 
 
 @st.composite
@@ -55,6 +57,7 @@ def tiny_lps(draw):
 def test_lp_core_agrees_with_highs(prob):
     c, A, b = prob
     status, ref = _highs(c, A, b)
+    assume(status != "undecided")
     for res in (solve_lp_ineq(c, A.copy(), b.copy()), solve_lp(c, A, b)):
         assert res.status == status
         if status == "optimal":
@@ -109,6 +112,7 @@ def test_certificate_verdicts_agree_with_highs(prob):
     HiGHS: on a feasible bounded LP it returns None, otherwise the right status or None."""
     c, A, b = prob
     status, _ = _highs(c, A, b)
+    assume(status != "undecided")
     cert = lp.certify_infeasible_or_unbounded(c, A, b)
     if status == "optimal":
         assert cert is None
@@ -152,6 +156,7 @@ def test_general_wrapper_with_bounds_and_equalities_agrees_with_highs(prob, seed
     beq = None if Aeq is None else rng.standard_normal(1)
     ref = linprog(c, A_ub=A, b_ub=b, A_eq=Aeq, b_eq=beq, bounds=list(zip(
         np.where(np.isfinite(lb), lb, None), np.where(np.isfinite(ub), ub, None))), method="highs")
+    assume(ref.status in (0, 2, 3))  # status 4: the oracle met numerical trouble
     status = {0: "optimal", 2: "infeasible", 3: "unbounded"}[ref.status]
     res = solve_lp(c, A, b, Aeq, beq, lb, ub)
     if status == "infeasible" and res.status == "unbounded":
