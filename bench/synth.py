@@ -8,7 +8,10 @@
 - 1 vs 2 workers on the whole powertrain run (synthesis + law, the law solved on the
   synthesis' workers as a ``pwactl synth`` does), each run in a fresh process (so the
   2-worker runs include starting their worker processes), ``--repeat`` times alternating;
-  best and median.
+  best and median.  Alternating with them, the machine's own 2-process ceiling: two
+  independent 1-worker runs started together (on a 2-core virtual machine two busy
+  processes each run slower than one alone; the ratio is what perfect parallelism would
+  give here).
 - the baseline of the same run: the powertrain with *exact* pieces (``sliver_ratio = 0``,
   the default row budget), synthesis + law; printed as ratios (regions, seconds) against the
   spec's settings (``--skip-exact`` to leave it out; it takes a few minutes).
@@ -70,20 +73,23 @@ def main():
     _report("pwa_sincos (1 worker)", res, time.perf_counter() - t)
 
     pt = pwactl.load_spec(ROOT / "specs" / "powertrain.toml")
-    times = {1: [], 2: []}
+    times = {1: [], 2: [], "pair": []}
     for _ in range(args.repeat):
-        for w in (1, 2):
-            r = subprocess.run([sys.executable, __file__, "--one", str(w), "--time-limit",
-                                str(args.time_limit)], capture_output=True, text=True,
-                               check=True)
-            times[w].append(json.loads(r.stdout.strip().splitlines()[-1])["seconds"])
+        for w in (1, 2, "pair"):
+            times[w].append(_fresh_runs(w, args.time_limit))
     for w in (1, 2):
         print(f"   {w} worker(s): " + ", ".join(f"{t:.2f}" for t in times[w]) + " s")
+    print("   two 1-worker runs at once (slower of the two): "
+          + ", ".join(f"{t:.2f}" for t in times["pair"]) + " s")
     b1, b2 = min(times[1]), min(times[2])
     m1, m2 = statistics.median(times[1]), statistics.median(times[2])
+    mp_ = statistics.median(times["pair"])
     print(f"== powertrain synthesis + law, fresh processes: best 1 worker {b1:.2f} s, 2 workers "
           f"{b2:.2f} s, speed-up {b1 / b2:.2f}x; median {m1:.2f} vs {m2:.2f} s, "
           f"{m1 / m2:.2f}x")
+    print(f"== this machine's 2-process throughput (two independent 1-worker runs at once, "
+          f"median {mp_:.2f} s against {m1:.2f} s alone): {2 * m1 / mp_:.2f}x; the 2-worker "
+          f"median speed-up is {100 * (m1 / m2) / (2 * m1 / mp_):.0f} % of it")
 
     if not args.skip_full:
         prof = cProfile.Profile() if args.profile else None
@@ -107,6 +113,23 @@ def main():
             print(f"== spec settings vs exact pieces: regions {regions} vs {regions_x} "
                   f"({regions_x / max(regions, 1):.1f}x fewer), wall {secs:.1f} s vs "
                   f"{secs_x:.1f} s ({secs_x / secs:.1f}x faster)")
+
+
+def _fresh_runs(workers, time_limit):
+    """Seconds of one whole run in a fresh process (``workers`` 1 or 2), or, for
+    ``"pair"``, of the slower of two 1-worker runs started at the same time (what the
+    machine's two cores give two independent processes: the ceiling of a 2-worker run)."""
+    cmd = [sys.executable, __file__, "--one", "1" if workers == "pair" else str(workers),
+           "--time-limit", str(time_limit)]
+    procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+             for _ in range(2 if workers == "pair" else 1)]
+    secs = []
+    for p in procs:
+        out, _ = p.communicate()
+        if p.returncode != 0:
+            raise SystemExit(f"bench run {cmd} failed (exit {p.returncode})")
+        secs.append(json.loads(out.strip().splitlines()[-1])["seconds"])
+    return max(secs)
 
 
 def _whole_run(problem, workers, time_limit, progress=False):

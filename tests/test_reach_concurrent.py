@@ -9,6 +9,7 @@ import os
 import signal
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from pwactl import load_spec
@@ -39,6 +40,18 @@ def test_two_phases_at_once_equal_one_after_the_other(problem, serial):
     par = synthesize(problem, max_steps=STEPS, workers=2)
     assert _flat(par) == _flat(serial)
     assert [ph.stop_reason for ph in par.phases] == ["max_steps", "max_steps"]
+
+
+def test_handover_not_reached_names_a_point_outside_every_piece(problem, serial):
+    """After 13 steps the approach target is not yet inside K_13(contact): the hand-over
+    (answered by contact's last until_covers test) says so, and its witness is a point of
+    the target that no piece of contact contains."""
+    ho = serial.phases[0].handover
+    assert ho["next"] == "contact" and ho["holds"] is False
+    w = np.asarray(ho["witness"], dtype=float)[None, :]
+    assert problem.phase("approach").target.contains_points(w)[0]
+    contact = serial.phases[1]
+    assert not any(p.polytope.contains_points(w)[0] for L in contact.layers for p in L)
 
 
 class _SigtermWhenBothRunning(Progress):

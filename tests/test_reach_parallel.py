@@ -104,3 +104,31 @@ def test_serial_executor_interrupts_a_long_batch():
     with pytest.raises(StopRequested):
         list(SerialExecutor().map_unordered(time.sleep, [30.0], _deadline(0.5)))
     assert time.monotonic() - t0 < 2.0
+
+
+def _started_at(seconds):
+    t = time.time()
+    time.sleep(seconds)
+    return t
+
+
+def test_low_batches_queue_behind_running_ones_while_the_parent_is_busy():
+    """While the parent is away from the queue (a phase's own work), a worker that finishes
+    goes on with a low-priority batch already queued on its pipe instead of idling."""
+    from pwactl.reach.executor import ProcessExecutor
+
+    ex = ProcessExecutor(2)
+    try:
+        ex.wait_ready()
+        with ex.queue() as q:
+            for i in range(4):
+                q.submit(i, _started_at, 0.2, low=True)
+            t0 = time.time()
+            first = q.next_done(lambda: False)  # sends two batches and queues two behind them
+            time.sleep(2.0)  # the parent is busy elsewhere
+            rest = [q.next_done(lambda: False) for _ in range(3)]
+        starts = sorted(v for _, v in [first, *rest])
+        assert sorted(k for k, _ in [first, *rest]) == [0, 1, 2, 3]
+        assert starts[3] < t0 + 1.5  # all four started before the parent came back
+    finally:
+        ex.close()

@@ -101,6 +101,12 @@ ACTIVE_TOL = 1e-8
 #: before bucketing, so that points accepted by the ``A x <= b + CONTAIN_TOL`` test just
 #: outside a region (near sharp vertices) are never lost by the bucketing.
 LOCATE_BOX_MARGIN = 1e-6
+#: Margin (scaled state units) by which the synthesis' volume estimate widens a piece's
+#: bounding box before testing the Monte Carlo samples inside it against the piece's rows
+#: (``A x <= b + CONTAIN_TOL``): only samples in the widened box are tested, so that the
+#: estimate costs the samples near each piece, not all of them (same role as
+#: ``LOCATE_BOX_MARGIN`` in point location).
+VOLUME_BOX_MARGIN = 1e-6
 #: Leak ``1 - LQ_INTEGRATOR_LEAK`` of the acceleration integrator in the *design* model of the
 #: back-up LQ controller (pwactl/sim/lq.py).  The integral of an acceleration error is an
 #: uncontrollable mode at exactly z = 1 (the DC gain from torque to acceleration is zero), so the

@@ -234,7 +234,7 @@ def explicit_laws(problem, result, executor=None, solved=None) -> dict:
     if executor is not None and getattr(executor, "workers", 1) > 1:
         for name, got in _solve_parallel(problem, todo, executor).items():
             per_piece[name].update(got)
-    else:
+    elif any(todo.values()):
         from pwactl.law.mpqp import solve_mpqp
 
         sc = Scaling.from_problem(problem)
@@ -260,8 +260,9 @@ class LawDuringSynthesis:
     same arrays.
     """
 
-    #: imported by the local workers' forkserver: the mp-QP's kernels load once there
-    preload = ("pwactl.law.worker_warmup",)
+    #: imported by the local workers' forkserver: this module (its tasks) and the warm-up,
+    #: so that the mp-QP's kernels load once there
+    preload = ("pwactl.law.region_law", "pwactl.law.worker_warmup")
     #: what its tasks are (for progress lines)
     label = "mp-QPs of the law's pieces"
 

@@ -36,6 +36,13 @@ from .local_workers import POLL_SECONDS, LocalWorker, WorkerDied
 __all__ = ["StopRequested", "WorkerDied", "SerialExecutor", "ProcessExecutor", "DaskExecutor",
            "make_executor", "batches", "POLL_SECONDS", "MAX_BATCH"]
 
+#: Modules the local workers' forkserver imports before it forks them: the synthesis'
+#: tasks, and the parts of scipy they import lazily (qhull in the pre-sets, nnls in the
+#: inner approximations).  A worker forked without them paid about 0.6 s of imports on its
+#: first tasks, every worker again; the forkserver pays it once, while the main process
+#: runs the first batches itself.
+WORKER_PRELOAD = ("pwactl.reach.tasks", "scipy.spatial", "scipy.optimize")
+
 #: Largest number of tasks in one batch (bounds the granularity of time-based checkpoints).
 MAX_BATCH = 16
 #: Batches per worker aimed at in a round (load balance vs. per-batch overhead).
@@ -192,26 +199,44 @@ class _ProcessQueue(_Queue):
     def __init__(self, executor):
         super().__init__()
         self.ex = executor
-        self.busy = {}  # conn -> (worker, key)
+        self.busy = {}  # conn -> deque of (worker, key) sent to it, in order (oldest runs)
         self.done = deque()  # (key, result) received, not yet returned
         self.dropped = set()  # keys of running batches whose results are not wanted
 
     def __len__(self):
-        return self._waiting() + len(self.busy) - len(self.dropped) + len(self.done)
+        return self._waiting() + self._in_flight() - len(self.dropped) + len(self.done)
+
+    def _in_flight(self):
+        return sum(len(sent) for sent in self.busy.values())
 
     def discard(self, keys):
         keys = set(keys)
         super().discard(keys)
         self.done = deque(d for d in self.done if d[0] not in keys)
-        self.dropped |= {k for _, k in self.busy.values() if k in keys}
+        self.dropped |= {k for sent in self.busy.values() for _, k in sent if k in keys}
+
+    def _send(self, w):
+        (key, fn, p), _ = self._pop()
+        # recorded before sending: a stop during the send kills this worker too
+        self.busy.setdefault(w.conn, deque()).append((w, key))
+        w.conn.send((fn, p))
 
     def _dispatch(self):
-        idle = [w for w in self.ex._pool if w.ready and w.conn not in self.busy]
-        while idle and self._waiting():
-            w = idle.pop()
-            (key, fn, p), _ = self._pop()
-            self.busy[w.conn] = (w, key)  # before sending: a stop during send kills it too
-            w.conn.send((fn, p))
+        """Idle workers get the next batch; then, while no normal batch waits, a worker
+        running one batch gets a low-priority one queued behind it on its pipe, so that it
+        does not idle while this process is busy with a phase's own work (between two
+        calls of :meth:`next_done`)."""
+        ready = [w for w in self.ex._pool if w.ready]
+        for w in ready:
+            if not self._waiting():
+                return
+            if not self.busy.get(w.conn):
+                self._send(w)
+        for w in ready:
+            if self.todo or not self.low:
+                return
+            if len(self.busy.get(w.conn, ())) == 1:
+                self._send(w)
 
     def _check_starting(self, should_stop):
         for w in self.ex._pool:
@@ -230,38 +255,39 @@ class _ProcessQueue(_Queue):
         from multiprocessing.connection import wait
 
         while not self.done:
-            if not (self._waiting() or len(self.busy) > len(self.dropped)):
+            if not (self._waiting() or self._in_flight() > len(self.dropped)):
                 raise LookupError("next_done on an empty task queue")
             if should_stop():
                 raise StopRequested
             self.ex._fill()
             self._check_starting(should_stop)
             self._dispatch()
-            if self.todo and not self.busy and not any(w.ready for w in self.ex._pool):
+            if self.todo and not self._in_flight() and not any(w.ready for w in self.ex._pool):
                 self.done.append(_run_here(self, should_stop))  # workers still starting
                 continue
-            waitables, owner = list(self.busy), {}
+            waitables, owner = [c for c, sent in self.busy.items() if sent], {}
             for w in self.ex._pool:
                 sen = w.sentinel
-                if sen is not None and (w.conn in self.busy or not w.ready):
+                if sen is not None and (self.busy.get(w.conn) or not w.ready):
                     owner[sen] = w
                     waitables += [sen] if w.ready else [sen, w.conn]
             for obj in wait(waitables, timeout=POLL_SECONDS):
-                if obj in self.busy:
-                    w, key = self.busy[obj]
+                if self.busy.get(obj):
+                    w, key = self.busy[obj][0]
                     try:
                         reply = obj.recv()
                     except (EOFError, OSError):
                         raise WorkerDied(f"a pwactl worker process (pid {w.proc.pid}) ended "
                                          f"unexpectedly") from None
-                    del self.busy[obj]
+                    self.busy[obj].popleft()
+                    self._dispatch()  # the worker's next batch before its result is used
                     if key in self.dropped:
                         self.dropped.discard(key)
                         continue
                     if not reply[0]:
                         raise reply[1]
                     self.done.append((key, reply[1]))
-                elif obj in owner and owner[obj].conn in self.busy:
+                elif obj in owner and self.busy.get(owner[obj].conn):
                     w = owner[obj]
                     raise WorkerDied(f"a pwactl worker process (pid {w.proc.pid}) ended "
                                      f"unexpectedly (exit code {w.proc.exitcode})")
@@ -269,7 +295,7 @@ class _ProcessQueue(_Queue):
 
     def abort(self):
         # abandoned batches: kill their workers at once (never wait for a running task)
-        self.ex._discard([w for w, _ in self.busy.values()])
+        self.ex._discard([sent[0][0] for sent in self.busy.values() if sent])
         self.busy.clear()
         self.dropped.clear()
         self.todo.clear()
@@ -297,7 +323,7 @@ class ProcessExecutor:
         self._ctx = mp.get_context("forkserver")
         # imported once by the forkserver (when this process starts it), inherited by
         # every worker forked from it
-        self._ctx.set_forkserver_preload(["pwactl.reach.tasks", *preload])
+        self._ctx.set_forkserver_preload([*WORKER_PRELOAD, *preload])
         self._pool = []
         self._starter = None
         self._closed = False

@@ -38,14 +38,31 @@ class VolumeEstimator:
         else:
             rng = np.random.default_rng(seed)
             pts = lo + (hi - lo) * rng.random((samples, X.dim))
-            self.points = pts[X.contains_points(pts)]
+            pts = pts[X.contains_points(pts)]
+            # sorted by the first coordinate: a piece's samples are searched in a slice
+            self.points = pts[np.argsort(pts[:, 0], kind="stable")] if X.dim else pts
         self.inside = np.zeros(self.points.shape[0], dtype=bool)
 
-    def add(self, polytopes):
-        for P in polytopes:
-            if self.points.shape[0]:
-                todo = ~self.inside
-                self.inside[todo] |= P.contains_points(self.points[todo])
+    def add(self, pieces):
+        """Count the samples in ``pieces`` (each with ``polytope`` and its bounding box
+        ``lo``, ``hi``); only the samples not yet inside and in a piece's box (widened by
+        ``VOLUME_BOX_MARGIN``) are tested against its rows."""
+        from pwactl.geometry.tolerances import VOLUME_BOX_MARGIN
+
+        if self.points.shape[0] == 0 or self.points.shape[1] == 0:
+            return
+        first = self.points[:, 0]
+        for p in pieces:
+            i0, i1 = np.searchsorted(first, [p.lo[0] - VOLUME_BOX_MARGIN,
+                                             p.hi[0] + VOLUME_BOX_MARGIN])
+            if i1 <= i0:
+                continue
+            pts = self.points[i0:i1]
+            near = ~self.inside[i0:i1] & np.all((pts >= p.lo - VOLUME_BOX_MARGIN)
+                                                & (pts <= p.hi + VOLUME_BOX_MARGIN), axis=1)
+            idx = i0 + np.flatnonzero(near)
+            if idx.size:
+                self.inside[idx] = p.polytope.contains_points(self.points[idx])
 
     @property
     def fraction(self) -> float:

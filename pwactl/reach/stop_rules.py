@@ -31,7 +31,8 @@ import numpy as np
 from pwactl.geometry.polytope import Polytope
 from pwactl.geometry.tolerances import MIN_RADIUS
 
-__all__ = ["PhaseRules", "phase_rules", "covered", "uncovered_witness", "covers_reached",
+__all__ = ["PhaseRules", "phase_rules", "covered", "covered_by", "cover_candidates",
+           "uncovered_witness", "covers_reached",
            "boxes_meet", "drop_slivers", "meets_cover"]
 
 
@@ -93,16 +94,25 @@ def _candidates(P, pieces):
 
 def covered(P, pieces) -> bool:
     """``P ⊆ ∪ pieces`` (pieces carry ``polytope``, ``lo``, ``hi``)."""
+    return covered_by(P, cover_candidates(P, pieces))
+
+
+def cover_candidates(P, pieces):
+    """The polytopes of ``pieces`` whose boxes meet ``P``'s (what :func:`covered_by` needs)."""
+    return _candidates(P, pieces)
+
+
+def covered_by(P, polytopes) -> bool:
+    """``P ⊆ ∪ polytopes``: a sampled witness outside them first, then the exact test."""
     from pwactl.geometry.operations import chebyshev_ball
     from pwactl.geometry.setdiff import covers
 
     from .sampling import has_uncovered_sample
 
-    cands = _candidates(P, pieces)
     centre, r = chebyshev_ball(P)
-    if np.isfinite(r) and r > MIN_RADIUS and has_uncovered_sample(P.A, P.b, centre, cands):
+    if np.isfinite(r) and r > MIN_RADIUS and has_uncovered_sample(P.A, P.b, centre, polytopes):
         return False
-    return covers(P, cands)
+    return covers(P, polytopes)
 
 
 def uncovered_witness(P, pieces):

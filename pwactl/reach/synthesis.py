@@ -45,10 +45,10 @@ from .scaling import Scaling
 from .simplify import default_max_rows
 from .state import (PhaseState, ZPiece, layer_from_arrays, layer_to_arrays, partial_from_arrays,
                     partial_to_arrays, row_from_dict, row_to_dict)
-from .stop_rules import (boxes_meet, covered, covers_reached, drop_slivers, phase_rules,
-                         uncovered_witness)
+from .stop_rules import (boxes_meet, cover_candidates, covered, covers_reached, drop_slivers,
+                         phase_rules, uncovered_witness)
 from .tasks import (COVER_ABSORBED, COVER_KEPT, COVER_PRUNED, PRESET_OK, ModeData, StepGeometry,
-                    run_cover_batch, run_preset_batch)
+                    run_cover_batch, run_covers_check, run_preset_batch)
 
 __all__ = ["synthesize", "resume", "phase_order"]
 
@@ -156,6 +156,8 @@ class _Synthesis:
         self.side_work = side_work
         self.final_elapsed = None
         self._layers = {}  # (phase, j) -> the layer in state coordinates (tuple of Piece)
+        #: (phase, layers) -> (cover set, covered?) of the phase's until_covers tests
+        self._covers_known = {}
 
     # -- time and stop --------------------------------------------------------------------
     def elapsed(self):
@@ -264,7 +266,7 @@ class _Synthesis:
                 layer.append(ZPiece(Polytope(res[1], res[2], normalise=False), md.index,
                                     tasks[t][1], res[4], res[5], res[3]))
         st.layers.append(layer)
-        self.volumes[st.name].add([p.polytope for p in layer])
+        self.volumes[st.name].add(layer)
         lps = sum(v[1] for v in r1.values()) + sum(v[1] for v in r2.values())
         row = StepRow(step=j, generated=len(cands),
                       pruned=slivers + sum(1 for t in order if r2[t][0] == COVER_PRUNED),
@@ -321,24 +323,53 @@ class _Synthesis:
                                                   self._layer(phase.name, j - 1))
                 if tasks:
                     yield _SideTasks(phase.name, list(tasks))
-            reason = self._check_rules(st, rules, row)
+            try:
+                reason = yield from self._rules_after_step(st, rules, row, should_stop)
+            except StopRequested:
+                if self.signalled is not None:
+                    raise  # layer j is checkpointed; a resume repeats the check
+                reason = "time_limit"
         st.done, st.stop_reason = True, reason
         self._write_manifest()
         self.progress.phase_end(phase.name, reason)
 
-    def _check_rules(self, st, rules, row):
+    def _rules_after_step(self, st, rules, row, should_stop):
+        """Generator: the stop reason after a completed step (None: go on).  The covering
+        test of an ``until_covers`` *set* is a task of the executor: it can take a while,
+        and meanwhile this process keeps the workers fed with other batches."""
+        if row.pieces == 0 or rules.cover_points is not None or rules.cover_set is None:
+            return self._check_rules(st, rules, row)
+        P = rules.cover_set
+        polys = cover_candidates(P, st.all_pieces())
+        res = {}
+        yield from self._run_round(
+            run_covers_check, [(np.array(P.A), np.array(P.b), [(q.A, q.b) for q in polys])],
+            res, lambda it: it[1], should_stop, lambda: None)
+        self._covers_known[(st.name, len(st.layers))] = (P, bool(res[0]))
+        return "covers" if res[0] else self._check_rules(st, rules, row, covers=False)
+
+    def _covered(self, T, name):
+        """``T ⊆ K_N`` of phase ``name``; the answer of its last ``until_covers`` test when
+        that was about the same set (a hand-over to a phase that covers this one's target)."""
+        known = self._covers_known.get((name, len(self.states[name].layers)))
+        if known is not None and known[0].A.shape == T.A.shape \
+                and np.array_equal(known[0].A, T.A) and np.array_equal(known[0].b, T.b):
+            return known[1]
+        return covered(T, self.states[name].all_pieces())
+
+    def _check_rules(self, st, rules, row, covers=True):
         # the covering test runs in this process and may take a while: a signal stops it at
         # once (the step's layer is already checkpointed; a resume repeats the check)
         self.interruptible += 1
         try:
-            return self._first_rule(st, rules, row)
+            return self._first_rule(st, rules, row, covers)
         finally:
             self.interruptible -= 1
 
-    def _first_rule(self, st, rules, row):
+    def _first_rule(self, st, rules, row, covers=True):
         if row is not None and row.pieces == 0:
             return "converged"
-        if (rules.cover_points is not None or rules.cover_set is not None) \
+        if covers and (rules.cover_points is not None or rules.cover_set is not None) \
                 and covers_reached(rules, st.all_pieces()):
             return "covers"
         if rules.max_regions is not None and st.n_regions >= rules.max_regions:
@@ -452,7 +483,7 @@ class _Synthesis:
             Xz = self.sc.state_set(ph.X)
             lo, hi = bounding_box(Xz)
             self.volumes[ph.name] = VolumeEstimator(Xz, lo, hi)
-            self.volumes[ph.name].add([p.polytope for p in self.states[ph.name].all_pieces()[1:]])
+            self.volumes[ph.name].add(self.states[ph.name].all_pieces()[1:])
         index = {ph.name: k for k, ph in enumerate(self.problem.phases)}
         order = phase_order(self.problem)
         with _signals(self):
@@ -481,7 +512,7 @@ class _Synthesis:
                 self.interruptible += 1
                 T = sc.state_set(ph.target)
                 pieces = self.states[nxt].all_pieces()
-                holds = covered(T, pieces)
+                holds = self._covered(T, nxt)
                 wit = None
                 if not holds:
                     w = uncovered_witness(T, pieces)

@@ -34,8 +34,9 @@ from .layers import lifted_pre_set
 from .preset import segment_pre_set
 from .sampling import has_uncovered_sample
 from .simplify import inner_simplify
+from .stop_rules import covered_by
 
-__all__ = ["ModeData", "StepGeometry", "run_preset_batch", "run_cover_batch",
+__all__ = ["ModeData", "StepGeometry", "run_preset_batch", "run_cover_batch", "run_covers_check",
            "PRESET_OK", "PRESET_EMPTY", "PRESET_THIN", "COVER_KEPT", "COVER_PRUNED",
            "COVER_ABSORBED"]
 
@@ -183,3 +184,15 @@ def run_cover_batch(tasks):
         status = cover_task(A, b, old, earlier, seed=cand_id)
         out.append((cand_id, status, _lps() - before))
     return out
+
+
+def run_covers_check(payload):
+    """The ``until_covers`` stop rule's test as a task: is ``{z : A z <= b}`` covered by the
+    pieces ``[(A_i, b_i)]`` (those whose boxes meet it)?  ``payload`` is ``(A, b, pieces)``;
+    returns ``[(0, covered, lps)]``."""
+    A, b, pieces = payload
+    clear_box_cache()
+    before = _lps()
+    ok = covered_by(Polytope(A, b, normalise=False),
+                    [Polytope(a, c, normalise=False) for a, c in pieces])
+    return [(0, bool(ok), _lps() - before)]

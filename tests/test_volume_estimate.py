@@ -1,0 +1,40 @@
+"""The synthesis' Monte Carlo volume fraction against a brute-force count of the same samples."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+
+from pwactl.geometry.polytope import Polytope
+from pwactl.reach.progress import VolumeEstimator
+
+from strategies import bounded_polytopes, geometry_settings, qhull_vertices
+
+
+def _piece(P):
+    V = qhull_vertices(P)  # the box from the vertices (qhull), not from pwactl's LPs
+    return SimpleNamespace(polytope=P, lo=V.min(axis=0), hi=V.max(axis=0))
+
+
+@geometry_settings(40)
+@given(st.integers(2, 4).flatmap(
+    lambda n: st.lists(bounded_polytopes(dims=(n, n), scale=0.6), min_size=1, max_size=6)))
+def test_fraction_equals_counting_every_sample_in_every_piece(polys):
+    n = polys[0].dim
+    X = Polytope(np.vstack([np.eye(n), -np.eye(n)]), np.full(2 * n, 2.0))
+    lo, hi = np.full(n, -2.0), np.full(n, 2.0)
+    est = VolumeEstimator(X, lo, hi, samples=4000, seed=3)
+    half = len(polys) // 2  # added in two layers, as a synthesis does
+    est.add([_piece(P) for P in polys[:half]])
+    est.add([_piece(P) for P in polys[half:]])
+    # brute force: the same seeded samples, every one against every piece
+    rng = np.random.default_rng(3)
+    pts = lo + (hi - lo) * rng.random((4000, n))
+    pts = pts[X.contains_points(pts)]
+    inside = np.zeros(len(pts), dtype=bool)
+    for P in polys:
+        inside |= P.contains_points(pts)
+    assert est.fraction == inside.mean()
