@@ -118,6 +118,19 @@ class _Round:
     should_stop: object
     save: object
     left: int = 0
+    #: one function per payload instead of ``fn`` (a round of mixed tasks)
+    fns: list | None = None
+    #: true once the rest of the round is not wanted (its batches are withdrawn)
+    enough: object = None
+
+
+class _CoversReached(Exception):
+    """The ``until_covers`` test of the last layer, run beside the next step's first
+    batches, found the set covered: that step is abandoned and the phase stops."""
+
+
+#: key of the ``until_covers`` test's result among a step's pre-set results
+_COVERS_KEY = -1
 
 
 @dataclasses.dataclass
@@ -205,6 +218,7 @@ class _Synthesis:
     def _save_partial(self, k, name, j, r1, r2, seconds):
         if self.rundir is None:
             return
+        r1 = {t: v for t, v in r1.items() if t != _COVERS_KEY}
         fname = self.rundir.write_arrays(f"partial-p{k}-{{digest}}.npz",
                                          partial_to_arrays(r1, r2, self.problem.n))
         self.partials[name] = {"phase": name, "step": j, "seconds": seconds, "file": fname}
@@ -212,12 +226,14 @@ class _Synthesis:
 
     # -- one step ---------------------------------------------------------------------------
     @staticmethod
-    def _run_round(fn, payloads, results, unpack, should_stop, save):
-        """Hand a round of batches to the driver (:meth:`_drive`); resumes when all are in."""
+    def _run_round(fn, payloads, results, unpack, should_stop, save, fns=None, enough=None):
+        """Hand a round of batches to the driver (:meth:`_drive`); resumes when all are in
+        (or ``enough()`` turns true)."""
         if payloads:
-            yield _Round(fn, payloads, results, unpack, should_stop, save)
+            yield _Round(fn, payloads, results, unpack, should_stop, save, fns=fns,
+                         enough=enough)
 
-    def _step(self, k, st, geom, j, should_stop, r1, r2, seconds0, rules):
+    def _step(self, k, st, geom, j, should_stop, r1, r2, seconds0, rules, check=None):
         n = self.problem.n
         t0 = time.monotonic()
         seconds = lambda: seconds0 + time.monotonic() - t0  # noqa: E731
@@ -229,8 +245,19 @@ class _Synthesis:
                  prev[s].hi) for t, s, slot in tasks if t not in r1]
         try:
             payloads = [(geom, b) for b in batches(todo, self.executor.workers)]
+            fns = enough = None
+            if check is not None:  # the last layer's until_covers test goes first
+                payloads = [check] + payloads
+                fns = [run_covers_check] + [run_preset_batch] * (len(payloads) - 1)
+                enough = lambda: r1.get(_COVERS_KEY, (False,))[0]  # noqa: E731
             yield from self._run_round(run_preset_batch, payloads, r1,
-                                       lambda it: (it[1], it[2]), should_stop, save)
+                                       lambda it: (it[1], it[2]), should_stop, save, fns,
+                                       enough)
+            if check is not None:
+                covered_now = bool(r1.pop(_COVERS_KEY)[0])
+                self._covers_known[(st.name, len(st.layers))] = (rules.cover_set, covered_now)
+                if covered_now:
+                    raise _CoversReached
             self.interruptible += 1  # main-process work between the rounds
             cands = [t for t, _, _ in tasks if r1[t][0][0] == PRESET_OK]
             order = sorted(cands, key=lambda t: (-r1[t][0][3], t))
@@ -300,6 +327,7 @@ class _Synthesis:
             return self.signalled is not None or self._time_up(st, rules, phase_t0, phase_e0)
 
         reason = self._check_rules(st, rules, None)
+        check = None  # an until_covers test to run with the next step's first batches
         while reason is None:
             j = len(st.layers)
             r1, r2, sec0 = {}, {}, 0.0
@@ -307,12 +335,16 @@ class _Synthesis:
             if resumed is not None and resumed[0] == j:
                 _, r1, r2, sec0 = resumed
             try:
-                row = yield from self._step(k, st, geom, j, should_stop, r1, r2, sec0, rules)
+                row = yield from self._step(k, st, geom, j, should_stop, r1, r2, sec0, rules,
+                                            check)
+            except _CoversReached:
+                reason = "covers"
+                break
             except StopRequested:
                 st.elapsed = phase_e0 + time.monotonic() - phase_t0
                 if self.signalled is not None:
                     raise
-                reason = "time_limit"
+                reason = "covers" if r1.get(_COVERS_KEY, (False,))[0] else "time_limit"
                 break
             st.elapsed = phase_e0 + time.monotonic() - phase_t0
             self._save_layer(k, st, j)
@@ -324,29 +356,36 @@ class _Synthesis:
                 if tasks:
                     yield _SideTasks(phase.name, list(tasks))
             try:
-                reason = yield from self._rules_after_step(st, rules, row, should_stop)
+                reason, check = yield from self._rules_after_step(st, rules, row, should_stop)
             except StopRequested:
                 if self.signalled is not None:
                     raise  # layer j is checkpointed; a resume repeats the check
                 reason = "time_limit"
         st.done, st.stop_reason = True, reason
+        self.partials.pop(phase.name, None)  # e.g. of a step abandoned when it was covered
         self._write_manifest()
         self.progress.phase_end(phase.name, reason)
 
     def _rules_after_step(self, st, rules, row, should_stop):
-        """Generator: the stop reason after a completed step (None: go on).  The covering
-        test of an ``until_covers`` *set* is a task of the executor: it can take a while,
-        and meanwhile this process keeps the workers fed with other batches."""
+        """Generator: ``(stop reason, None)`` after a completed step, or ``(None, check)``:
+        go on, and run ``check``, the covering test of an ``until_covers`` *set*, as the
+        first task of the next step's pre-set round (the step is abandoned if it finds
+        the set covered).  The test can take a while: as a task, it runs beside the next
+        step's batches and this process keeps feeding the workers.  When another rule
+        fires too, the test runs alone first (``covers`` is the reason named first)."""
         if row.pieces == 0 or rules.cover_points is not None or rules.cover_set is None:
-            return self._check_rules(st, rules, row)
+            return self._check_rules(st, rules, row), None
         P = rules.cover_set
         polys = cover_candidates(P, st.all_pieces())
+        check = (_COVERS_KEY, np.array(P.A), np.array(P.b), [(q.A, q.b) for q in polys])
+        other = self._check_rules(st, rules, row, covers=False)
+        if other is None:
+            return None, check
         res = {}
-        yield from self._run_round(
-            run_covers_check, [(np.array(P.A), np.array(P.b), [(q.A, q.b) for q in polys])],
-            res, lambda it: it[1], should_stop, lambda: None)
-        self._covers_known[(st.name, len(st.layers))] = (P, bool(res[0]))
-        return "covers" if res[0] else self._check_rules(st, rules, row, covers=False)
+        yield from self._run_round(run_covers_check, [check], res, lambda it: it[1],
+                                   should_stop, lambda: None)
+        self._covers_known[(st.name, len(st.layers))] = (P, bool(res[_COVERS_KEY]))
+        return ("covers" if res[_COVERS_KEY] else other), None
 
     def _covered(self, T, name):
         """``T ⊆ K_N`` of phase ``name``; the answer of its last ``until_covers`` test when
@@ -431,7 +470,8 @@ class _Synthesis:
                 rnd.left = len(rnd.payloads)
                 rounds[name] = (rnd, count[0])
                 for i, payload in enumerate(rnd.payloads):
-                    q.submit(("round", name, count[0], i), rnd.fn, payload)
+                    q.submit(("round", name, count[0], i),
+                             rnd.fn if rnd.fns is None else rnd.fns[i], payload)
                 return
 
         def any_stop():
@@ -464,6 +504,9 @@ class _Synthesis:
                     if ck is not None and time.monotonic() - self.last_ckpt >= ck:
                         for r, _ in rounds.values():
                             r.save()
+                    if rnd.left and rnd.enough is not None and rnd.enough():
+                        q.discard([("round", name, num, i) for i in range(len(rnd.payloads))])
+                        rnd.left = 0
                     if rnd.left == 0:
                         advance(name)
             except StopRequested:

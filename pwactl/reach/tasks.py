@@ -188,11 +188,11 @@ def run_cover_batch(tasks):
 
 def run_covers_check(payload):
     """The ``until_covers`` stop rule's test as a task: is ``{z : A z <= b}`` covered by the
-    pieces ``[(A_i, b_i)]`` (those whose boxes meet it)?  ``payload`` is ``(A, b, pieces)``;
-    returns ``[(0, covered, lps)]``."""
-    A, b, pieces = payload
+    pieces ``[(A_i, b_i)]`` (those whose boxes meet it)?  ``payload`` is
+    ``(key, A, b, pieces)``; returns ``[(key, covered, lps)]``."""
+    key, A, b, pieces = payload
     clear_box_cache()
     before = _lps()
     ok = covered_by(Polytope(A, b, normalise=False),
                     [Polytope(a, c, normalise=False) for a, c in pieces])
-    return [(0, bool(ok), _lps() - before)]
+    return [(key, bool(ok), _lps() - before)]
