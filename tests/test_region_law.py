@@ -159,11 +159,23 @@ def test_law_on_two_worker_processes_equals_the_serial_law():
     finally:
         ex.close()
     assert len(par) == len(serial) > 0
+    # the regions' Chebyshev balls and boxes, computed with the law on the workers, are what
+    # the writer computes from the regions themselves
+    from pwactl.store.writer import law_geometry
+
+    in_writer = law_geometry(dataclasses.replace(serial, geometry=None))
     for law in (par, together):
         for name in ("F", "G", "layer", "mode", "piece", "successor"):
             np.testing.assert_array_equal(getattr(law, name), getattr(serial, name), err_msg=name)
         for attr in ("rows", "b", "offsets"):
             np.testing.assert_array_equal(getattr(law.regions, attr), getattr(serial.regions, attr))
+        for got, want in zip(law_geometry(law), in_writer):
+            np.testing.assert_array_equal(got, want)
+    centre, radius, lo, hi = in_writer
+    for r, P in enumerate(serial.regions):  # each box holds its region's ball
+        assert radius[r] > 0 and P.contains_points(centre[r][None, :])[0]
+        assert np.all(lo[r] <= centre[r] - radius[r] + 1e-9)
+        assert np.all(centre[r] + radius[r] <= hi[r] + 1e-9)
 
 
 @pytest.mark.parametrize("workers", [1, 2])

@@ -39,7 +39,7 @@ import numpy as np
 from pwactl.geometry.operations import chebyshev_ball, inset_rhs, intersect
 from pwactl.geometry.polytope import Polytope, PolytopeStack
 from pwactl.geometry.tolerances import MIN_RADIUS, ZERO_ROW_TOL
-from pwactl.law.table import PiecewiseAffineLaw
+from pwactl.law.table import PiecewiseAffineLaw, region_geometry
 from pwactl.scaling import Scaling
 
 __all__ = ["explicit_law", "explicit_laws", "one_step_mpqp", "scaled_one_step_mpqp"]
@@ -130,7 +130,9 @@ def _law_to_units(sc: Scaling, K, k):
 
 
 def _piece_regions(problem, phase, sc, piece, succ, solve):
-    """The law regions of one piece: list of ``(Polytope in x, F, G)``."""
+    """The law regions of one piece: list of ``(Polytope in x, F, G, centre, radius, lo,
+    hi)`` (the last four: :func:`~pwactl.law.table.region_geometry` of the polytope, which
+    the result file stores; computed here, where the pieces are solved in parallel)."""
     n, m = problem.n, problem.m
     H, f, F, A, b, B, theta = scaled_one_step_mpqp(problem, phase, piece.mode, succ,
                                                    piece.polytope, sc)
@@ -142,7 +144,8 @@ def _piece_regions(problem, phase, sc, piece, succ, solve):
             continue  # lower-dimensional or empty (scaled units): not a region of the law
         Fr, Gr = _law_to_units(sc, np.asarray(cr.K, dtype=np.float64).reshape(m, n),
                                np.asarray(cr.k, dtype=np.float64).reshape(m))
-        out.append((sc.unscale_set(cr.polytope), Fr, Gr))
+        P = sc.unscale_set(cr.polytope)
+        out.append((P, Fr, Gr, *region_geometry(P)))
     return out
 
 
@@ -170,22 +173,25 @@ def _phase_items(phase_layers):
 
 def _assemble(problem, phase, items, per_piece) -> PiecewiseAffineLaw:
     n, m = problem.n, problem.m
-    polys, Fs, Gs, meta = [], [], [], []
+    polys, Fs, Gs, meta, geo = [], [], [], [], []
     for (j, p_idx), piece, _ in items:  # task order, not completion order
-        for P, Fr, Gr in per_piece[(j, p_idx)]:
+        for P, Fr, Gr, *g in per_piece[(j, p_idx)]:
             polys.append(P)
             Fs.append(Fr)
             Gs.append(Gr)
+            geo.append(g)
             meta.append((piece.layer, piece.mode, p_idx, piece.successor))
     meta = np.array(meta, dtype=np.int64).reshape(-1, 4)
     order = np.argsort(meta[:, 0], kind="stable")  # pieces are already by layer; keep it so
+    geometry = tuple(np.array([geo[k][i] for k in order], dtype=np.float64).reshape(
+        (len(order),) + ((n,) if i != 1 else ())) for i in range(4))
     return PiecewiseAffineLaw(
         phase=phase.name,
         regions=PolytopeStack.from_list([polys[k] for k in order], dim=n),
         F=np.array([Fs[k] for k in order]).reshape(-1, m, n),
         G=np.array([Gs[k] for k in order]).reshape(-1, m),
         layer=meta[order, 0].copy(), mode=meta[order, 1].copy(), piece=meta[order, 2].copy(),
-        successor=meta[order, 3].copy())
+        successor=meta[order, 3].copy(), geometry=geometry)
 
 
 def _size(item):

@@ -15,7 +15,17 @@ import numpy as np
 
 from pwactl.geometry.polytope import PolytopeStack
 
-__all__ = ["PiecewiseAffineLaw"]
+__all__ = ["PiecewiseAffineLaw", "region_geometry"]
+
+
+def region_geometry(P):
+    """``(centre, radius, lo, hi)`` of a region: its Chebyshev ball and bounding box
+    (±inf where unbounded), as the result file stores them."""
+    from pwactl.geometry.operations import bounding_box, chebyshev_ball
+
+    centre, radius = chebyshev_ball(P)
+    lo, hi = bounding_box(P)
+    return centre, float(radius), lo, hi
 
 
 @dataclass(frozen=True, eq=False)
@@ -38,6 +48,10 @@ class PiecewiseAffineLaw:
         (flat index in the phase's list of pieces of that layer).
     successor : numpy.ndarray of int64, shape (R,)
         Index (within layer ``layer - 1``) of the piece the region maps into.
+    geometry : tuple, optional
+        ``(centre (R, n), radius (R,), lo (R, n), hi (R, n))``: the regions' Chebyshev
+        balls and bounding boxes (:func:`region_geometry`), when they were computed with
+        the law (on its workers); None: computed when the law is written.
     """
 
     phase: str
@@ -48,6 +62,7 @@ class PiecewiseAffineLaw:
     mode: np.ndarray
     piece: np.ndarray
     successor: np.ndarray
+    geometry: tuple | None = None
 
     def __len__(self):
         return len(self.regions)

@@ -19,7 +19,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from pwactl.geometry.operations import bounding_box, chebyshev_ball
+from pwactl.law.table import region_geometry
 from pwactl.store.schema import (CHUNK_MIN_ROWS, CHUNK_ROWS, FORMAT_MARKER, GZIP_LEVEL,
                                  SCHEMA_VERSION, STEP_DTYPE, STEP_FIELDS, encode_str,
                                  encode_str_array, group_name)
@@ -185,13 +185,18 @@ def law_geometry(law):
         Bounding boxes (±inf where a region is unbounded).
     """
     R, n = len(law.regions), law.regions.dim
+    if law.geometry is not None:  # computed with the law, on its workers
+        centre, radius, lo, hi = law.geometry
+        return (np.asarray(centre, dtype=np.float64).reshape(R, n),
+                np.asarray(radius, dtype=np.float64).reshape(R),
+                np.asarray(lo, dtype=np.float64).reshape(R, n),
+                np.asarray(hi, dtype=np.float64).reshape(R, n))
     centre = np.zeros((R, n))
     radius = np.zeros(R)
     lo = np.zeros((R, n))
     hi = np.zeros((R, n))
     for r, P in enumerate(law.regions):
-        centre[r], radius[r] = chebyshev_ball(P)
-        lo[r], hi[r] = bounding_box(P)
+        centre[r], radius[r], lo[r], hi[r] = region_geometry(P)
     return centre, radius, lo, hi
 
 
