@@ -11,7 +11,8 @@
   best and median.  Alternating with them, the machine's own 2-process ceiling: two
   independent 1-worker runs started together (on a 2-core virtual machine two busy
   processes each run slower than one alone; the ratio is what perfect parallelism would
-  give here).
+  give here).  Then the same comparison for the whole ``pwactl synth`` command (start-up,
+  spec, synthesis, law, result file), ``--skip-cli`` to leave it out.
 - the baseline of the same run: the powertrain with *exact* pieces (``sliver_ratio = 0``,
   the default row budget), synthesis + law; printed as ratios (regions, seconds) against the
   spec's settings (``--skip-exact`` to leave it out; it takes a few minutes).
@@ -29,6 +30,7 @@ import pstats
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -58,6 +60,7 @@ def main():
     ap.add_argument("--profile", default=None)
     ap.add_argument("--skip-full", action="store_true")
     ap.add_argument("--skip-exact", action="store_true")
+    ap.add_argument("--skip-cli", action="store_true", help="no timed `pwactl synth` runs")
     ap.add_argument("--repeat", type=int, default=3, help="1 vs 2 worker runs of each")
     ap.add_argument("--one", type=int, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -87,6 +90,23 @@ def main():
     print(f"== powertrain synthesis + law, fresh processes: best 1 worker {b1:.2f} s, 2 workers "
           f"{b2:.2f} s, speed-up {b1 / b2:.2f}x; median {m1:.2f} vs {m2:.2f} s, "
           f"{m1 / m2:.2f}x")
+    if not args.skip_cli:
+        cli = {1: [], 2: []}
+        with tempfile.TemporaryDirectory() as tmp:
+            for _ in range(args.repeat):
+                for w in (1, 2):
+                    cmd = [sys.executable, "-c", "from pwactl.cli import main; main()", "synth",
+                           str(ROOT / "specs" / "powertrain.toml"), "-o", f"{tmp}/pt{w}.h5",
+                           "--workers", str(w), "--time-limit", str(args.time_limit)]
+                    t = time.perf_counter()
+                    subprocess.run(cmd, check=True, capture_output=True)
+                    cli[w].append(time.perf_counter() - t)
+        c1, c2 = statistics.median(cli[1]), statistics.median(cli[2])
+        for w in (1, 2):
+            print(f"   pwactl synth --workers {w}: " + ", ".join(f"{t:.2f}" for t in cli[w]) + " s")
+        print(f"== pwactl synth (the whole command: start-up, spec, synthesis, law, file): "
+              f"median 1 worker {c1:.2f} s, 2 workers {c2:.2f} s, {c1 / c2:.2f}x; best "
+              f"{min(cli[1]) / min(cli[2]):.2f}x")
     print(f"== this machine's 2-process throughput (two independent 1-worker runs at once, "
           f"median {mp_:.2f} s against {m1:.2f} s alone): {2 * m1 / mp_:.2f}x; the 2-worker "
           f"median speed-up is {100 * (m1 / m2) / (2 * m1 / mp_):.0f} % of it")
