@@ -10,6 +10,7 @@ import pwactl
 from pwactl.controller import Controller
 from pwactl.geometry.operations import chebyshev_ball, intersect, minimal
 from pwactl.geometry.polytope import Polytope
+from pwactl.geometry.tolerances import CONTAIN_TOL
 from pwactl.law.region_law import explicit_law
 from pwactl.model import Mode, Phase
 from pwactl.reach.layers import PhaseLayers, Piece, StepRow, pre_set
@@ -161,9 +162,11 @@ def test_law_on_two_worker_processes_equals_the_serial_law():
     assert len(par) == len(serial) > 0
     # the regions' Chebyshev balls and boxes, computed with the law on the workers, are what
     # the writer computes from the regions themselves
+    from pwactl.scaling import Scaling
     from pwactl.store.writer import law_geometry
 
-    in_writer = law_geometry(dataclasses.replace(serial, geometry=None))
+    in_writer = law_geometry(dataclasses.replace(serial, geometry=None),
+                             Scaling.from_problem(problem))
     for law in (par, together):
         for name in ("F", "G", "layer", "mode", "piece", "successor"):
             np.testing.assert_array_equal(getattr(law, name), getattr(serial, name), err_msg=name)
@@ -174,8 +177,9 @@ def test_law_on_two_worker_processes_equals_the_serial_law():
     centre, radius, lo, hi = in_writer
     for r, P in enumerate(serial.regions):  # each box holds its region's ball
         assert radius[r] > 0 and P.contains_points(centre[r][None, :])[0]
-        assert np.all(lo[r] <= centre[r] - radius[r] + 1e-9)
-        assert np.all(centre[r] + radius[r] <= hi[r] + 1e-9)
+        tol = CONTAIN_TOL * (1.0 + np.abs(centre[r]))  # the LPs' accuracy
+        assert np.all(lo[r] <= centre[r] - radius[r] + tol)
+        assert np.all(centre[r] + radius[r] <= hi[r] + tol)
 
 
 @pytest.mark.parametrize("workers", [1, 2])
@@ -203,3 +207,45 @@ def test_law_solved_during_the_synthesis_equals_the_law_solved_after_it(workers)
             for attr in ("rows", "b", "offsets"):
                 np.testing.assert_array_equal(getattr(law.regions, attr),
                                               getattr(after[name].regions, attr))
+
+
+# a thin law region of the powertrain (approach, layer 8) in state units: the axes' ranges
+# differ by four orders of magnitude, and the Chebyshev/box LPs solved there called it empty
+_THIN_A = np.array([
+    [-1.6633761967514858e-03, 1.9952528694946774e-02, -9.9979954433137852e-01, -3.0546247444158867e-05],
+    [1.1577966896503843e-03, -1.3892884187794465e-02, 9.9990281881123011e-01, 1.4461199710934255e-05],
+    [-1.0908740760583306e-03, 1.3088697377368612e-02, -9.9991374418802137e-01, -1.3364360014726712e-05],
+    [0.0, 1.0, 0.0, 0.0],
+    [1.5240380218546792e-03, -1.8282508325070255e-02, 9.9983169857450271e-01, 4.1509954230607398e-05],
+    [0.0, 0.0, 1.0, 0.0]])
+_THIN_B = np.array([-3.0072838984987919e-02, 2.9746372034249447e-02, -2.9812932383853560e-02,
+                    4.9999999999999993e+01, 3.0314183125164602e-02, 3.0000000000000002e-02])
+_CX = np.array([360.0, 30.0, 0.03, 65.0])
+_SX = np.array([360.0, 30.0, 0.11, 85.0])
+
+
+def test_region_geometry_of_a_badly_scaled_region_matches_highs():
+    from scipy.optimize import linprog
+
+    from pwactl.law.table import region_geometry
+
+    # the powertrain's state box, as the problem's constraints bound every region
+    box_A = np.vstack([np.eye(4), -np.eye(4)])
+    box_b = np.concatenate([_CX + _SX, -(_CX - _SX)])
+    P = Polytope(np.vstack([_THIN_A, box_A]), np.concatenate([_THIN_B, box_b]))
+    centre, radius, lo, hi = region_geometry(P, _CX, _SX)
+    # HiGHS in state units, with its own presolve and scaling
+    ref_lo, ref_hi = np.empty(4), np.empty(4)
+    for j in range(4):
+        e = np.zeros(4)
+        e[j] = 1.0
+        ref_lo[j] = linprog(e, A_ub=P.A, b_ub=P.b, bounds=(None, None), method="highs").fun
+        ref_hi[j] = -linprog(-e, A_ub=P.A, b_ub=P.b, bounds=(None, None), method="highs").fun
+    norms = np.linalg.norm(P.A, axis=1)
+    ch = linprog(np.r_[np.zeros(4), -1.0], A_ub=np.hstack([P.A, norms[:, None]]), b_ub=P.b,
+                 bounds=(None, None), method="highs")
+    assert ch.status == 0 and -ch.fun > 0  # a full-dimensional region
+    np.testing.assert_allclose(lo, ref_lo, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(hi, ref_hi, rtol=1e-7, atol=1e-9)
+    assert radius == pytest.approx(-ch.fun, rel=1e-5, abs=1e-10)
+    assert P.contains_points(centre[None, :], 0.0)[0]

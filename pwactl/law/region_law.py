@@ -145,7 +145,7 @@ def _piece_regions(problem, phase, sc, piece, succ, solve):
         Fr, Gr = _law_to_units(sc, np.asarray(cr.K, dtype=np.float64).reshape(m, n),
                                np.asarray(cr.k, dtype=np.float64).reshape(m))
         P = sc.unscale_set(cr.polytope)
-        out.append((P, Fr, Gr, *region_geometry(P)))
+        out.append((P, Fr, Gr, *region_geometry(P, sc.cx, sc.sx)))
     return out
 
 

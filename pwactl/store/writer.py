@@ -20,6 +20,7 @@ import h5py
 import numpy as np
 
 from pwactl.law.table import region_geometry
+from pwactl.scaling import Scaling
 from pwactl.store.schema import (CHUNK_MIN_ROWS, CHUNK_ROWS, FORMAT_MARKER, GZIP_LEVEL,
                                  SCHEMA_VERSION, STEP_DTYPE, STEP_FIELDS, encode_str,
                                  encode_str_array, group_name)
@@ -174,8 +175,11 @@ def _write_layers(g, pl, n):
     _put(g, "successor", [p.successor for p in pieces], "<i8")
 
 
-def law_geometry(law):
-    """Chebyshev centre/radius and bounding box of every region of ``law``.
+def law_geometry(law, scaling=None):
+    """Chebyshev centre/radius and bounding box of every region of ``law``: the law's own
+    :attr:`~pwactl.law.table.PiecewiseAffineLaw.geometry` when it carries it, else
+    :func:`~pwactl.law.table.region_geometry` of each region (solved in the problem's
+    scaled coordinates when ``scaling``, a :class:`pwactl.scaling.Scaling`, is given).
 
     Returns
     -------
@@ -196,18 +200,19 @@ def law_geometry(law):
     lo = np.zeros((R, n))
     hi = np.zeros((R, n))
     for r, P in enumerate(law.regions):
-        centre[r], radius[r], lo[r], hi[r] = region_geometry(P)
+        centre[r], radius[r], lo[r], hi[r] = region_geometry(
+            P, *((scaling.cx, scaling.sx) if scaling is not None else ()))
     return centre, radius, lo, hi
 
 
-def _write_law(g, law, n, m):
+def _write_law(g, law, n, m, scaling=None):
     R = len(law)
     _put_stack(g, law.regions.rows, law.regions.b, law.regions.offsets)
     _put(g, "F", np.asarray(law.F).reshape(R, m, n), "<f8")
     _put(g, "G", np.asarray(law.G).reshape(R, m), "<f8")
     for key in ("layer", "mode", "piece", "successor"):
         _put(g, key, getattr(law, key), "<i8")
-    centre, radius, lo, hi = law_geometry(law)
+    centre, radius, lo, hi = law_geometry(law, scaling)
     _put(g, "chebyshev_centre", centre, "<f8")
     _put(g, "chebyshev_radius", radius, "<f8")
     _put(g, "bbox_lo", lo, "<f8")
@@ -223,7 +228,7 @@ def _write_diagnostics(g, rows):
     g.create_dataset("diagnostics", data=table, dtype=STEP_DTYPE)
 
 
-def _write_phase_result(g, pl, law, n, m):
+def _write_phase_result(g, pl, law, n, m, scaling=None):
     g.attrs["name"] = encode_str(pl.phase)
     g.attrs["stop_reason"] = encode_str(pl.stop_reason)
     ho = pl.handover
@@ -238,7 +243,7 @@ def _write_phase_result(g, pl, law, n, m):
     _write_layers(g.create_group("layers"), pl, n)
     g.attrs["has_law"] = np.int8(law is not None)
     if law is not None:
-        _write_law(g.create_group("law"), law, n, m)
+        _write_law(g.create_group("law"), law, n, m, scaling)
     _write_diagnostics(g, pl.diagnostics)
 
 
@@ -310,7 +315,7 @@ def write_result(path, synthesis_result, laws, checks=None):
         phases.attrs["count"] = np.int64(len(synthesis_result.phases))
         for i, pl in enumerate(synthesis_result.phases):
             _write_phase_result(phases.create_group(group_name(i)), pl, laws.get(pl.phase),
-                                problem.n, problem.m)
+                                problem.n, problem.m, Scaling.from_problem(problem))
         _write_checks_group(h, checks)
     return path
 
