@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from pwactl.law.mpqp_lp_kernel import (KERNEL_OPTIMAL, TOLS, box_of, facet_cuts, lp_max,
+from pwactl.law.mpqp_lp_kernel import (KERNEL_OPTIMAL, TOLS, box_of, box_sides, facet_cuts, lp_max,
                                        redundancy_pass)
 from pwactl.law.mpqp_region_kernel import (coincidence, first_containing, gap_along, has_opposite,
                                            ray_facets, violates)
@@ -111,6 +111,33 @@ def test_box_of_equals_highs():
             e[j] = 1.0
             assert hi[j] == pytest.approx(_highs_max(e, A, b), abs=1e-8)
             assert lo[j] == pytest.approx(-_highs_max(-e, A, b), abs=1e-8)
+
+
+def test_box_sides_certified_sides_equal_highs():
+    """Every side box_sides certifies equals HiGHS' bound; on a polytope with a degenerate vertex
+    (many nearly parallel rows through it) some sides may be uncertified, never wrong."""
+    rng = np.random.default_rng(11)
+    certified = 0
+    for t in range(40):
+        n = int(rng.integers(2, 6))
+        A, b = _random_polytope(rng, n, int(rng.integers(n + 1, 15)))
+        if t % 2:                      # rows nearly parallel to the first, through one vertex
+            extra = A[0] + 1e-6 * rng.standard_normal((6, n))
+            extra /= np.linalg.norm(extra, axis=1)[:, None]
+            A, b = np.vstack([A, extra]), np.concatenate([b, extra @ (b[0] * A[0])])
+        ok_lo, ok_hi, lo, hi = box_sides(A, b, np.zeros(n), TOLS)
+        for j in range(n):
+            e = np.zeros(n)
+            e[j] = 1.0
+            if ok_hi[j]:
+                certified += 1
+                assert hi[j] == pytest.approx(_highs_max(e, A, b), abs=1e-8)
+            if ok_lo[j]:
+                certified += 1
+                assert lo[j] == pytest.approx(-_highs_max(-e, A, b), abs=1e-8)
+        ok, lo2, hi2 = box_of(A, b, np.zeros(n), TOLS)
+        assert ok == bool(ok_lo.all() and ok_hi.all())
+    assert certified > 100
 
 
 def test_facet_cuts_equal_highs():
@@ -315,3 +342,102 @@ def test_facet_chebyshev_lp_is_the_frame_lp():
         assert -res.fun == pytest.approx(ref, abs=1e-6)
         done += 1
     assert done >= 80
+
+
+def test_licq_bracket_agrees_with_eigenvalues():
+    """licq_bracket says 1 only when the Gram matrix's smallest eigenvalue exceeds tol, 0 only
+    when it is below tol, and decides (not -1) whenever that eigenvalue is clear of [tol/2, 2 tol];
+    nearly dependent sets (a row plus a tiny perturbation of it) are included."""
+    from pwactl.law.mpqp_region_kernel import licq_bracket
+
+    rng = np.random.default_rng(13)
+    tol = 1e-9
+    seen = set()
+    for t in range(400):
+        nz = int(rng.integers(2, 7))
+        A = rng.standard_normal((8, nz))
+        if t % 2:
+            A[1] = A[0] + 10.0 ** rng.uniform(-7, -2) * rng.standard_normal(nz)
+        if t % 5 == 0:
+            A[2] = A[0] + A[1]                       # exactly dependent
+        A /= np.linalg.norm(A, axis=1)[:, None]
+        s = int(rng.integers(1, nz + 2))
+        act = np.sort(rng.choice(8, size=min(s, 8), replace=False)).astype(np.int64)
+        U = A[act]
+        ev = np.linalg.eigvalsh(U @ U.T)[0]
+        v = licq_bracket(A, act, tol)
+        seen.add(v)
+        if v == 1:
+            assert ev > tol
+        elif v == 0:
+            assert ev < tol
+        else:
+            assert v == -1 and 0.4 * tol <= ev <= 2.1 * tol
+        if ev > 2.1 * tol or ev < 0.4 * tol:
+            assert v != -1
+    assert {0, 1} <= seen
+
+
+def test_region_rows_is_the_composed_pipeline():
+    """The fused region_rows equals assemble_region, numpy normalisation, the far-row filter and
+    the parallel-row filter done step by step (on critical regions of a random mp-QP)."""
+    from pwactl.law.mpqp_region_kernel import assemble_region, region_rows
+    from pwactl.law.mpqp_regions import MPQPData, active_set_law, licq_holds
+
+    rng = np.random.default_rng(17)
+    nz, nth, m = 3, 3, 9
+    M = rng.standard_normal((nz, nz))
+    A = rng.standard_normal((m, nz))
+    A /= np.linalg.norm(A, axis=1)[:, None]
+    d = MPQPData(M @ M.T + np.eye(nz), rng.standard_normal(nz), rng.standard_normal((nz, nth)), A,
+                 rng.uniform(0.5, 2.0, m), rng.standard_normal((m, nth)),
+                 np.vstack([np.eye(nth), -np.eye(nth)]), np.ones(2 * nth))
+    lo, hi = -np.ones(nth), np.ones(nth)
+    compared = 0
+    for act in [()] + [(i,) for i in range(m)] + [(i, j) for i in range(m) for j in range(i + 1, m)]:
+        if not licq_holds(d, act):
+            continue
+        K, k, L, l, P, p = active_set_law(d, act)
+        a = np.asarray(act, dtype=np.int64)
+        args = (a, L, l, P, p, d.theta_A, d.theta_b, d.scale_row, d.rscale_row, d.absG, 1e-9)
+        empty, deg, rows, rhs, kind, index = assemble_region(*args)
+        out = region_rows(*args, lo, hi, True, 1e-9)
+        assert out[0] == empty
+        if empty:
+            continue
+        nr = np.linalg.norm(rows, axis=1)
+        rows, rhs = rows / nr[:, None], rhs / nr
+        far = (np.maximum(rows * hi, rows * lo).sum(axis=1) < rhs - 1e-9) & (kind != 2)
+        rows, rhs, kind, index = rows[~far], rhs[~far], kind[~far], index[~far]
+        coinc, keep = coincidence(rows, rhs, np.argsort(rhs, kind="stable"), lo, hi, 1e-9, 1e-9)
+        rows, rhs, kind, index, coinc = rows[keep], rhs[keep], kind[keep], index[keep], coinc[keep]
+        np.testing.assert_allclose(out[2], rows, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(out[3], rhs, rtol=0, atol=1e-14)
+        assert np.array_equal(out[4], kind) and np.array_equal(out[5], index)
+        assert np.array_equal(out[6], coinc) and out[1] == deg
+        compared += 1
+    assert compared > 10
+
+
+def test_point_accepted_is_the_numpy_acceptance_test():
+    """point_accepted equals solve_lp_ineq's numpy test of a DAQP point, on points just inside,
+    just outside (absolute and relative violations) and with non-finite entries."""
+    from pwactl.law.mpqp_lp_kernel import point_accepted
+
+    rng = np.random.default_rng(19)
+    fast, tol = 1e-6, 1e-6
+    outcomes = set()
+    for t in range(600):
+        n, m = int(rng.integers(1, 6)), int(rng.integers(1, 12))
+        A = rng.standard_normal((m, n))
+        x = rng.standard_normal(n) * 10.0 ** rng.uniform(-2, 4)
+        b = A @ x + rng.choice([-1.0, 1.0]) * 10.0 ** rng.uniform(-9, -3, m) * (1 + abs(A @ x))
+        if t % 17 == 0:
+            x[0] = rng.choice([np.nan, np.inf, -np.inf])
+        d = A.dot(x) - b
+        ref = bool(d.max() <= fast or (np.all(np.isfinite(x)) and np.all(
+            d <= tol * (1.0 + np.abs(b)) * (1.0 + np.abs(x).max()))))
+        got = point_accepted(A, x, b, fast, tol)
+        assert got == ref
+        outcomes.add(ref)
+    assert outcomes == {True, False}

@@ -66,7 +66,12 @@ near a threshold is the one the DAQP path takes.  (A region's Chebyshev centre
 from the kernel may differ from DAQP's where the optimal centre is not unique;
 on the benchmark problems and the powertrain law the regions, their order and
 their laws are those of the DAQP-only solver up to round-off, and the order of
-a few regions' rows.)  Once one of the two facets on a hyperplane is found to
+a few regions' rows.)  A region's rows are assembled, normalised, filtered and
+given their Chebyshev ball in one compiled call
+(:func:`~pwactl.law.mpqp_region_kernel.region_rows`); a facet step tests Θ and
+looks the point up among the regions found in one call
+(:func:`~pwactl.law.mpqp_region_kernel.probe_step`); the DAQP LPs skip the
+generic wrapper's result object.  Once one of the two facets on a hyperplane is found to
 contain the other and vice versa, the second one is not explored again
 (``mirrored_facets``).
 

@@ -8,6 +8,7 @@ costs ~50 µs of Python overhead per call) with ``solve_qp`` as the fallback.
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from itertools import combinations
 
@@ -19,8 +20,8 @@ from pwactl.geometry.tolerances import (ACTIVE_TOL, BIG, CONTAIN_TOL, FEAS_TOL, 
                                         REL_TOL)
 
 from .mpqp_lp_kernel import TOLS, facet_cuts
-from .mpqp_region_kernel import (facets_to_skip, first_containing, gap_along, has_opposite,
-                                 law_matches, qp_point_feasible, violates)
+from .mpqp_region_kernel import (facets_to_skip, first_containing, law_matches, probe_step,
+                                 qp_point_feasible, touch)
 from .mpqp_regions import (KIND_CUT, KIND_LAMBDA, KIND_PRIMAL, MPQPData, Region,
                            FacetFrame, active_set_law, build_region, chebyshev, facet_point, frame_chebyshev,
                            licq_holds, reduce_rows, region_box)
@@ -33,6 +34,7 @@ _MAX_SUBSETS = 512               # degenerate active-set enumeration cap per poi
 _MAX_START_TRIES = 64
 _FACET_RETRIES = 3               # other facet points tried when no neighbour is found at the first
 _INFEASIBLE = -2
+_OUTSIDE = -3                    # a facet step left Θ
 _NOT_FOUND = -1
 
 
@@ -179,6 +181,30 @@ class Explorer:
         known = self._known_at(theta)
         if known >= 0:
             return known
+        return self._solved_at(theta)
+
+    def _step(self, p, a, eps):
+        """:meth:`region_at` for ``θ = p + eps a`` with the test against Θ in the same compiled
+        call as the look-up among the regions found: ``(id, θ)``, id ``_OUTSIDE`` when θ is not
+        in Θ."""
+        n = len(self.regions)
+        if n and self._stack_n != n:
+            self._restack(n)
+        d = self.d
+        if n:
+            rows, rhs, start = self._stack_rows, self._stack_rhs, self._stack_start
+        else:                                   # nothing found yet: only the test against Θ
+            rows, rhs, start = d.theta_A, d.theta_b, np.zeros(1, dtype=np.int64)
+        hit, th = probe_step(p, a, eps, d.theta_A, d.theta_b, rows, rhs, start, n, CONTAIN_TOL)
+        if hit == -3:
+            return _OUTSIDE, th
+        if hit >= 0:
+            self.c["known_region_hits"] += 1
+            return int(hit), th
+        return self._solved_at(th), th
+
+    def _solved_at(self, theta):
+        """:meth:`region_at` for a θ in no region found so far: the QP there."""
         status, z, lam = self.qp_at(theta)
         if status != OPTIMAL:
             return _INFEASIBLE
@@ -430,35 +456,31 @@ class Explorer:
         ``2 MIN_RADIUS`` (a lower-dimensional region, dropped): its facet is then
         ``gap`` beyond ``p``.
         """
-        d = self.d
         infeasible = 0
         fallback = None
         for eps in _STEPS:
-            th = p + eps * a
             self.c["facet_steps"] += 1
-            if violates(d.theta_A, d.theta_b, th, CONTAIN_TOL):
-                infeasible += 1
-                continue
-            nid = self.region_at(th)
-            if nid == _INFEASIBLE:
+            nid, th = self._step(p, a, eps)
+            if nid == _OUTSIDE or nid == _INFEASIBLE:
                 infeasible += 1
                 continue
             if nid < 0 or nid == rid:
                 continue
             N = self.regions[nid]
-            gap = self._gap(N, p, a)
+            gap, opp, opp_gap = touch(N.rows, N.rhs, p, a, float(beta), CONTAIN_TOL, REL_TOL)
             if gap <= CONTAIN_TOL:
-                if self._has_opposite(N, a, beta, CONTAIN_TOL):
+                if opp:
                     return nid, False, 0.0
                 continue                      # N touches the facet only in a lower-dim face
             if gap < eps:                     # something thinner than the step lies between
                 mid = self.region_at(p + 0.5 * gap * a)
                 self.c["facet_steps"] += 1
-                if mid >= 0 and mid != rid and self._gap(self.regions[mid], p, a) <= CONTAIN_TOL \
-                        and self._has_opposite(self.regions[mid], a, beta, CONTAIN_TOL):
-                    return mid, False, 0.0
-                if gap <= 2.0 * MIN_RADIUS and fallback is None \
-                        and self._has_opposite(N, a, beta + gap, CONTAIN_TOL):
+                if mid >= 0 and mid != rid:
+                    M = self.regions[mid]
+                    g2, opp2, _ = touch(M.rows, M.rhs, p, a, float(beta), CONTAIN_TOL, REL_TOL)
+                    if g2 <= CONTAIN_TOL and opp2:
+                        return mid, False, 0.0
+                if gap <= 2.0 * MIN_RADIUS and fallback is None and opp_gap:
                     fallback = (nid, gap)
         if fallback is not None:
             self.c["sliver_facets"] += 1
@@ -480,7 +502,7 @@ class Explorer:
         for _ in range(_FACET_RETRIES):
             v = self.rng.standard_normal(self.d.nth)
             v -= (v @ a) * a
-            nv = np.linalg.norm(v)
+            nv = math.sqrt(v @ v)        # what np.linalg.norm computes for a vector, less overhead
             if not nv > 0:
                 continue
             q = p + reach * self.rng.uniform(0.1, 0.9) * v / nv
@@ -489,15 +511,6 @@ class Explorer:
             if out[0] >= 0 or out[1]:
                 return out
         return out
-
-    @staticmethod
-    def _gap(N, p, a):
-        """How far beyond ``p`` along ``a`` the closure of ``N`` starts (0 if it contains p)."""
-        return float(gap_along(N.rows, N.rhs, p, a, CONTAIN_TOL))
-
-    @staticmethod
-    def _has_opposite(N, a, beta, tol):
-        return bool(has_opposite(N.rows, N.rhs, a, float(beta), tol, REL_TOL))
 
     def _certified(self, R, r, N):
         """Facet ``r`` of ``R`` provably equals a facet of ``N`` (see module doc of mpqp)."""

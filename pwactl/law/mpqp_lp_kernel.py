@@ -31,7 +31,7 @@ from pwactl.geometry.tolerances import (FEAS_TOL, LICQ_TOL, MPQP_KERNEL_DUAL_TOL
                                         MPQP_KERNEL_REDUNDANT_MARGIN, RAY_PARALLEL_TOL)
 
 __all__ = ["KERNEL_OPTIMAL", "KERNEL_UNDECIDED", "TOLS", "lp_max", "redundancy_pass",
-           "facet_cuts", "box_of", "chebyshev_ball", "facet_frame"]
+           "facet_cuts", "box_of", "box_sides", "point_accepted", "chebyshev_ball", "facet_frame"]
 
 KERNEL_OPTIMAL = 0     #: optimal, certificate checked
 KERNEL_UNDECIDED = 1   #: no certificate: ask the status-checked DAQP/HiGHS path
@@ -232,24 +232,33 @@ def redundancy_pass(rows, rhs, keep, order, start, centre, relax, tol, tols):
 def box_of(rows, rhs, centre, tols):
     """Bounding box ``(ok, lo, hi)`` of ``rows θ <= rhs`` by 2n certified LPs from ``centre``
     (``ok`` False when one has no certificate)."""
+    ok_lo, ok_hi, lo, hi = box_sides(rows, rhs, centre, tols)
+    return bool(np.all(ok_lo) and np.all(ok_hi)), lo, hi
+
+
+@njit(cache=True, nogil=True)
+def box_sides(rows, rhs, centre, tols):
+    """The 2n certified LPs of :func:`box_of`, each side on its own: ``(ok_lo, ok_hi, lo, hi)``
+    with ``ok_lo[j]`` / ``ok_hi[j]`` telling whether ``lo[j]`` / ``hi[j]`` has a certificate (the
+    caller solves only the others on the status-checked path)."""
     m, n = rows.shape
     skip = np.zeros(m, np.bool_)
     lo = np.empty(n)
     hi = np.empty(n)
+    ok_lo = np.zeros(n, np.bool_)
+    ok_hi = np.zeros(n, np.bool_)
     e = np.zeros(n)
     for j in range(n):
         e[j] = 1.0
         st, v, _ = lp_max(e, rows, rhs, skip, centre, -1, tols)
-        if st != KERNEL_OPTIMAL:
-            return False, lo, hi
         hi[j] = v
+        ok_hi[j] = st == KERNEL_OPTIMAL
         e[j] = -1.0
         st, v, _ = lp_max(e, rows, rhs, skip, centre, -1, tols)
-        if st != KERNEL_OPTIMAL:
-            return False, lo, hi
         lo[j] = -v
+        ok_lo[j] = st == KERNEL_OPTIMAL
         e[j] = 0.0
-    return True, lo, hi
+    return ok_lo, ok_hi, lo, hi
 
 
 @njit(cache=True, nogil=True)
@@ -415,3 +424,37 @@ def facet_chebyshev_lp(rows, rhs, r, rel_tol, big):
     b[k] = big
     c[n - 1] = -1.0
     return True, p0, V, c, A, b
+
+
+@njit(cache=True, nogil=True)
+def point_accepted(A, x, b, fast_tol, tol):
+    """The acceptance test of an optimal DAQP point in :func:`pwactl.geometry.lp.solve_lp_ineq`,
+    operation for operation on non-finite values too: ``max(A x - b) <= fast_tol`` (a NaN
+    anywhere fails), or ``x`` finite and every ``A x - b <= tol (1 + |b|)(1 + max|x|)``."""
+    m, n = A.shape
+    finite = True
+    xm = 0.0
+    for t in range(n):
+        if not np.isfinite(x[t]):
+            finite = False
+        elif abs(x[t]) > xm:
+            xm = abs(x[t])
+    d = np.empty(m)
+    viol = -np.inf
+    for i in range(m):
+        v = 0.0
+        for t in range(n):
+            v += A[i, t] * x[t]
+        d[i] = v - b[i]
+        if np.isnan(d[i]):
+            return False
+        if d[i] > viol:
+            viol = d[i]
+    if viol <= fast_tol:
+        return True
+    if not finite:
+        return False
+    for i in range(m):
+        if not d[i] <= tol * (1.0 + abs(b[i])) * (1.0 + xm):
+            return False
+    return True

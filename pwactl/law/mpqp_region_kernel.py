@@ -15,7 +15,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["polygon_facets", "first_containing"]
+__all__ = ["polygon_facets", "first_containing", "region_rows", "licq_bracket", "probe_step",
+           "touch"]
 
 
 @njit(cache=True, nogil=True)
@@ -572,3 +573,116 @@ def law_matches(K, k, L, l, theta, z, zscale):
         if not abs(v - z[i]) <= zscale:
             return False
     return True
+
+
+@njit(cache=True, nogil=True)
+def region_rows(act, L, l, P, p, theta_A, theta_b, scale_row, rscale_row, absG, rel_tol, lo, hi,
+                drop_far, red_tol):
+    """The first part of :func:`pwactl.law.mpqp_regions.build_region` in one call: the rows of
+    :func:`assemble_region` scaled to unit norm; when ``drop_far``, rows (not of Θ) that no point
+    of the box ``[lo, hi]`` reaches (``max_box row θ < rhs - red_tol``) dropped; the parallel-row
+    filter and coincidence counts of :func:`coincidence` (rows sorted by ``rhs``, stable).
+    (The Chebyshev ball stays a separate call: a cached kernel of another module called from
+    here breaks numba's cache when the callee is also called directly.)
+
+    Returns ``(empty, degenerate, rows, rhs, kind, index, coinc)`` (``empty``: a violated
+    constant row, nothing else meaningful).
+    """
+    empty, degenerate, rows, rhs, kind, index = assemble_region(
+        act, L, l, P, p, theta_A, theta_b, scale_row, rscale_row, absG, rel_tol)
+    m, n = rows.shape
+    coinc = np.zeros(0, np.int64)
+    if empty:
+        return True, False, rows, rhs, kind, index, coinc
+    keep = np.ones(m, np.bool_)
+    for i in range(m):
+        s = 0.0
+        for t in range(n):
+            s += rows[i, t] * rows[i, t]
+        nrm = np.sqrt(s)
+        for t in range(n):
+            rows[i, t] /= nrm
+        rhs[i] /= nrm
+        if drop_far and kind[i] != 2:
+            top = 0.0
+            for t in range(n):
+                top += max(rows[i, t] * hi[t], rows[i, t] * lo[t])
+            if top < rhs[i] - red_tol:
+                keep[i] = False
+    sel = np.flatnonzero(keep)
+    rows, rhs, kind, index = rows[sel], rhs[sel], kind[sel], index[sel]
+    order = np.argsort(rhs, kind="mergesort")
+    coinc, keep = coincidence(rows, rhs, order, lo, hi, rel_tol, red_tol)
+    sel = np.flatnonzero(keep)
+    rows, rhs, kind, index, coinc = rows[sel], rhs[sel], kind[sel], index[sel], coinc[sel]
+    return False, degenerate, rows, rhs, kind, index, coinc
+
+
+@njit(cache=True, nogil=True)
+def _shifted_cholesky_ok(M, shift):
+    """Whether the Cholesky factorisation of ``M - shift I`` (symmetric) has only positive pivots."""
+    s = M.shape[0]
+    C = np.zeros((s, s))
+    for i in range(s):
+        for j in range(i + 1):
+            v = M[i, j] - (shift if i == j else 0.0)
+            for t in range(j):
+                v -= C[i, t] * C[j, t]
+            if i == j:
+                if not v > 0.0:
+                    return False
+                C[i, i] = np.sqrt(v)
+            else:
+                C[i, j] = v / C[j, j]
+    return True
+
+
+@njit(cache=True, nogil=True)
+def licq_bracket(A_unit, act, tol):
+    """The LICQ test of :func:`pwactl.law.mpqp_regions.licq_holds` (smallest eigenvalue of the
+    Gram matrix ``U U'`` of the unit rows ``U = A_unit[act]`` above ``tol``) where it is clear:
+    1 when ``U U' - 2 tol I`` has a Cholesky factor (smallest eigenvalue > 2 tol), 0 when
+    ``U U' - tol/2 I`` has none (< tol/2), -1 in between (the caller asks ``eigvalsh``).  The
+    round-off of both factorisations (~1e-15 for unit rows) is far below ``tol/2``."""
+    s = act.shape[0]
+    nz = A_unit.shape[1]
+    M = np.empty((s, s))
+    for i in range(s):
+        for j in range(i + 1):
+            v = 0.0
+            for t in range(nz):
+                v += A_unit[act[i], t] * A_unit[act[j], t]
+            M[i, j] = v
+            M[j, i] = v
+    if _shifted_cholesky_ok(M, 2.0 * tol):
+        return 1
+    if not _shifted_cholesky_ok(M, 0.5 * tol):
+        return 0
+    return -1
+
+
+@njit(cache=True, nogil=True)
+def probe_step(p, a, eps, theta_A, theta_b, rows, rhs, start, nreg, tol):
+    """A facet step of the explorer's ``_neighbour``: ``θ = p + eps a``; returns ``(hit, θ)`` with
+    ``hit = -3`` when θ violates Θ (``theta_A θ <= theta_b + tol``), else the first of the ``nreg``
+    stacked regions containing it (:func:`first_containing`), or -1 (none: a QP decides)."""
+    n = p.shape[0]
+    th = np.empty(n)
+    for t in range(n):
+        th[t] = p[t] + eps * a[t]
+    if violates(theta_A, theta_b, th, tol):
+        return -3, th
+    if nreg == 0:
+        return -1, th
+    return first_containing(rows, rhs, start, nreg, th, tol), th
+
+
+@njit(cache=True, nogil=True)
+def touch(rows, rhs, p, a, beta, tol, rel_tol):
+    """How a region ``rows θ <= rhs`` found across the facet ``a θ = beta`` at ``p`` meets it:
+    ``(gap, opposite, opposite_at_gap)`` -- :func:`gap_along` from ``p`` along ``a``, and
+    :func:`has_opposite` for the hyperplane ``beta`` and for ``beta + gap``."""
+    g = gap_along(rows, rhs, p, a, tol)
+    opp = has_opposite(rows, rhs, a, beta, tol, rel_tol)
+    opp_g = has_opposite(rows, rhs, a, beta + g, tol, rel_tol) if np.isfinite(g) else False
+    return g, opp, opp_g

@@ -21,7 +21,9 @@ set is the compiled Cholesky solve of
 region comes from a half-plane intersection sweep instead
 (:func:`~pwactl.law.mpqp_region_kernel.polygon_facets`, verified on its vertices, LPs when
 the check fails) and the LPs over a facet (a segment) are
-closed-form.
+closed-form.  The DAQP LPs go through :func:`_solve_lp`, the fast path of
+``solve_lp_ineq`` (same call, same acceptance test, compiled) without its
+result object; what it does not accept is handed to ``solve_lp_ineq`` itself.
 """
 
 from __future__ import annotations
@@ -30,15 +32,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pwactl.geometry import lp as _lp
 from pwactl.geometry.lp import OPTIMAL, solve_lp_ineq
 from pwactl.geometry.tolerances import (BIG, LICQ_TOL, MIN_RADIUS, MPQP_KERNEL_RADIUS_MARGIN,
-                                        MPQP_KERNEL_REDUNDANT_MARGIN,
-                                        REDUNDANT_TOL, REL_TOL)
+                                        MPQP_KERNEL_REDUNDANT_MARGIN, REDUNDANT_TOL, REL_TOL)
 
-from .mpqp_lp_kernel import (KERNEL_OPTIMAL, TOLS, box_of, chebyshev_ball, facet_chebyshev_lp,
-                             facet_frame, redundancy_pass)
-from .mpqp_region_kernel import (active_set_law_kernel, assemble_region, chebyshev_lp, coincidence,
-                                 polygon_facets, ray_facets, ray_hit, violates)
+from .mpqp_lp_kernel import (KERNEL_OPTIMAL, TOLS, box_sides, chebyshev_ball, facet_chebyshev_lp,
+                             facet_frame, point_accepted, redundancy_pass)
+from .mpqp_region_kernel import (active_set_law_kernel, chebyshev_lp, coincidence, licq_bracket,
+                                 polygon_facets, ray_facets, ray_hit, region_rows, violates)
 
 __all__ = ["MPQPData", "Region", "active_set_law", "build_region", "reduce_rows", "region_box",
            "KIND_LAMBDA", "KIND_PRIMAL", "KIND_THETA", "KIND_CUT"]
@@ -47,6 +49,35 @@ KIND_LAMBDA = 0  #: row says λ_j(θ) >= 0 for constraint j of the active set
 KIND_PRIMAL = 1  #: row says constraint i (not active) holds at z(θ)
 KIND_THETA = 2   #: row of the parameter set Θ
 KIND_CUT = 3     #: row added when an overlapping region was cut away
+
+
+_ZERO_H: dict = {}
+_LOWER: dict = {}
+
+
+def _solve_lp(c, A, b):
+    """``(status, x, fun)`` of ``min c'x  s.t.  A x <= b`` (``A`` float64, m >= 1 rows): the
+    DAQP solve of :func:`~pwactl.geometry.lp.solve_lp_ineq` with its acceptance test, without
+    building its result object (a few µs per LP, thousands of LPs per solve); whatever that
+    fast path does not accept goes through :func:`solve_lp_ineq` itself (certificates of
+    infeasibility, HiGHS)."""
+    m, n = A.shape
+    if m == 0:
+        res = solve_lp_ineq(c, A, b)
+        return res.status, res.x, res.fun
+    H = _ZERO_H.get(n)
+    if H is None:
+        H = _ZERO_H[n] = np.zeros((n, n))
+    bs = _LOWER.get(m)
+    if bs is None:
+        bs = _LOWER[m] = (np.full(m, -1e30), np.zeros(m, dtype=np.int32))
+    x, _, flag, _info = _lp._daqp_call(H, c, A, b, bs[0], bs[1])
+    _lp._COUNTS["daqp"] += 1
+    # the acceptance thresholds of solve_lp_ineq (both 1e3 FEAS_TOL there)
+    if (flag == 1 or flag == 2) and point_accepted(A, x, b, _lp._FAST_FEAS, _lp._FAST_FEAS):
+        return OPTIMAL, x, float(c.dot(x))
+    res = solve_lp_ineq(c, A, b)
+    return res.status, res.x, res.fun
 
 
 class MPQPData:
@@ -146,7 +177,11 @@ def _licq(d: MPQPData, act) -> bool:
         return False
     if s == 1:
         return bool(d.A_norm[act[0]] > 0)
-    U = d.A_unit[list(act)]
+    a = np.asarray(act, dtype=np.int64)
+    verdict = licq_bracket(d.A_unit, a, LICQ_TOL)   # Cholesky of the Gram matrix shifted by 2τ, τ/2
+    if verdict >= 0:
+        return bool(verdict)
+    U = d.A_unit[a]
     return bool(np.linalg.eigvalsh(U @ U.T)[0] > LICQ_TOL)
 
 
@@ -201,12 +236,6 @@ def region_box(d: MPQPData):
     return np.full(d.nth, -BIG), np.full(d.nth, BIG)
 
 
-def _box_max(rows, box):
-    """``max rows θ`` over the box ``(lo, hi)`` (one value per row)."""
-    lo, hi = box
-    return np.maximum(rows * hi, rows * lo).sum(axis=1)
-
-
 def _coincidence(rows, rhs, box):
     """For each row the number of rows on (numerically) the same hyperplane (itself
     included), and a mask that drops a row only when another kept row implies it
@@ -229,18 +258,29 @@ def chebyshev(rows, rhs, kernel=True):
     within ``MPQP_KERNEL_RADIUS_MARGIN`` of ``MIN_RADIUS`` is re-solved), else by the
     status-checked :func:`solve_lp_ineq` (DAQP, HiGHS fallback).  Where the optimal centre is
     not unique the two may return different centres."""
-    n = rows.shape[1]
     rows = np.ascontiguousarray(rows, dtype=np.float64)
     rhs = np.ascontiguousarray(rhs, dtype=np.float64)
     if kernel:
         st, centre, radius = chebyshev_ball(rows, rhs, BIG, TOLS)
-        if st == KERNEL_OPTIMAL and abs(radius - MIN_RADIUS) > MPQP_KERNEL_RADIUS_MARGIN:
-            return centre, float(radius)
+        return _chebyshev_checked(rows, rhs, st, centre, radius)
+    return _chebyshev_daqp(rows, rhs)
+
+
+def _chebyshev_checked(rows, rhs, st, centre, radius):
+    """The kernel's ball ``(st, centre, radius)`` when certified and its radius is away from
+    ``MIN_RADIUS``, else the status-checked LP's."""
+    if st == KERNEL_OPTIMAL and abs(radius - MIN_RADIUS) > MPQP_KERNEL_RADIUS_MARGIN:
+        return centre, float(radius)
+    return _chebyshev_daqp(rows, rhs)
+
+
+def _chebyshev_daqp(rows, rhs):
+    n = rows.shape[1]
     c, Ab, bb = chebyshev_lp(rows, rhs, BIG)
-    res = solve_lp_ineq(c, Ab, bb)
-    if res.status != OPTIMAL:
+    st, x, _ = _solve_lp(c, Ab, bb)
+    if st != OPTIMAL:
         return None, -np.inf
-    return res.x[:n], float(res.x[n])
+    return x[:n], float(x[n])
 
 
 def reduce_rows(rows, rhs, kind, index, counters, box):
@@ -259,6 +299,11 @@ def reduce_rows(rows, rhs, kind, index, counters, box):
     coinc, keep = _coincidence(rows, rhs, box)
     rows, rhs, kind, index, coinc = rows[keep], rhs[keep], kind[keep], index[keep], coinc[keep]
     centre, radius = chebyshev(rows, rhs)
+    return _reduce_filtered(rows, rhs, kind, index, coinc, centre, radius, counters)
+
+
+def _reduce_filtered(rows, rhs, kind, index, coinc, centre, radius, counters):
+    """:func:`reduce_rows` after the parallel-row filter and the Chebyshev ball."""
     counters["lps"] += 1
     if not radius > MIN_RADIUS:
         return None
@@ -273,13 +318,13 @@ def reduce_rows(rows, rhs, kind, index, counters, box):
     keep = np.ones(m, dtype=bool)
     undecided = np.flatnonzero(~facet)
     if undecided.size > 3 * n:                 # a bounding box (2n LPs) settles most of them
-        ok, lo, hi = box_of(rows, rhs, centre, TOLS)   # compiled and certified LPs
+        ok_lo, ok_hi, lo, hi = box_sides(rows, rhs, centre, TOLS)   # compiled, certified LPs
         counters["lps"] += 2 * n
         counters["kernel_lps"] += 2 * n
         margin = MPQP_KERNEL_REDUNDANT_MARGIN         # rows nearer the threshold: the LP rule
-        if not ok:
-            lo, hi = _box(rows, rhs, counters)
-            margin = 0.0
+        if not (ok_lo.all() and ok_hi.all()):         # only the uncertified sides by DAQP
+            # (the margin stays: a row the box no longer drops is decided by the LP rule)
+            lo, hi = _box_sides(rows, rhs, ok_lo, ok_hi, lo, hi, counters)
         if lo is not None:
             u = rows[undecided]
             boxmax = np.maximum(u * hi, u * lo).sum(axis=1)
@@ -310,10 +355,10 @@ def _redundancy_lps(rows, rhs, keep, undecided, centre, counters):
         sel = np.flatnonzero(keep)
         bi = rhs[sel].copy()
         bi[np.searchsorted(sel, i)] += 1.0
-        res = solve_lp_ineq(-rows[i], rows[sel], bi)
+        st, _, fun = _solve_lp(-rows[i], rows[sel], bi)
         counters["lps"] += 1
         counters["kernel_fallbacks"] += 1
-        if res.status == OPTIMAL and -res.fun <= rhs[i] + REDUNDANT_TOL:
+        if st == OPTIMAL and -fun <= rhs[i] + REDUNDANT_TOL:
             keep[i] = False
         pos = stop + 1
 
@@ -338,20 +383,28 @@ def _polygon_facets(rows, rhs):
     return keep if ok else None
 
 
-def _box(rows, rhs, counters):
-    """Bounding box of ``rows θ <= rhs`` (bounded, non-empty): 2n LPs."""
+def _box_sides(rows, rhs, ok_lo, ok_hi, lo, hi, counters):
+    """The sides of a bounding box of ``rows θ <= rhs`` (bounded, non-empty) the kernel could
+    not certify (``ok_lo``/``ok_hi`` False), by the status-checked LP (one each); returns
+    ``(lo, hi)``, or ``(None, None)`` when one of those LPs is not optimal."""
     n = rows.shape[1]
-    lo, hi = np.empty(n), np.empty(n)
+    lo, hi = lo.copy(), hi.copy()
     A = np.ascontiguousarray(rows)
     for j in range(n):
-        e = np.zeros(n)
-        e[j] = 1.0
-        r1 = solve_lp_ineq(e, A, rhs)
-        r2 = solve_lp_ineq(-e, A, rhs)
-        counters["lps"] += 2
-        if r1.status != OPTIMAL or r2.status != OPTIMAL:
-            return None, None
-        lo[j], hi[j] = r1.fun, -r2.fun
+        for sign, ok in ((1.0, ok_lo[j]), (-1.0, ok_hi[j])):
+            if ok:
+                continue
+            e = np.zeros(n)
+            e[j] = sign
+            st, _, fun = _solve_lp(e, A, rhs)
+            counters["lps"] += 1
+            counters["kernel_fallbacks"] += 1
+            if st != OPTIMAL:
+                return None, None
+            if sign > 0:
+                lo[j] = fun
+            else:
+                hi[j] = -fun
     return lo, hi
 
 
@@ -365,21 +418,15 @@ def build_region(d: MPQPData, act, counters):
         counters["licq_rejected"] += 1
         return None
     K, k, L, l, P, p = active_set_law(d, act)
-    box = region_box(d)
-    empty, degenerate, rows, rhs, kind, index = assemble_region(
-        np.asarray(act, dtype=np.int64), L, l, P, p, d.theta_A, d.theta_b, d.scale_row, d.rscale_row,
-        d.absG, REL_TOL)
+    lo, hi = region_box(d)
+    empty, degenerate, rows, rhs, kind, index, coinc = region_rows(
+        np.asarray(act, dtype=np.int64), L, l, P, p, d.theta_A, d.theta_b, d.scale_row,
+        d.rscale_row, d.absG, REL_TOL, lo, hi, d.theta_box is not None, REDUNDANT_TOL)
     if empty:
         counters["empty"] += 1
         return None            # a constant constraint that is violated: empty region
-    norms = np.sqrt(np.einsum("ij,ij->i", rows, rows))
-    rows /= norms[:, None]
-    rhs /= norms
-    if d.theta_box is not None:               # rows no point of Θ's box reaches: redundant
-        far = (_box_max(rows, box) < rhs - REDUNDANT_TOL) & (kind != KIND_THETA)
-        if np.any(far):
-            rows, rhs, kind, index = rows[~far], rhs[~far], kind[~far], index[~far]
-    red = reduce_rows(rows, rhs, kind, index, counters, box)
+    centre, radius = chebyshev(rows, rhs)
+    red = _reduce_filtered(rows, rhs, kind, index, coinc, centre, radius, counters)
     if red is None:
         counters["lower_dim"] += 1
         return None
@@ -404,11 +451,11 @@ def facet_point(region: Region, r, step):
         return p, float(low), 0
     ok, p0, V, c, A, b = facet_chebyshev_lp(rows, rhs, r, REL_TOL, BIG)   # one compiled call
     if ok:
-        res = solve_lp_ineq(c, A, b)
-        if res.status != OPTIMAL:
+        st, x, _ = _solve_lp(c, A, b)
+        if st != OPTIMAL:
             return None, -np.inf, 1
         n1 = V.shape[1]
-        return p0 + V @ res.x[:n1], float(res.x[n1]), 1
+        return p0 + V @ x[:n1], float(x[n1]), 1
     keep = np.ones(rows.shape[0], dtype=bool)
     keep[r] = False
     c, rad = frame_chebyshev(FacetFrame(rows[keep], rhs[keep], a, rhs[r]))
@@ -451,11 +498,11 @@ class FacetFrame:
             if not np.isfinite(top):
                 return None
             return float(c @ self.p0 + top)
-        res = solve_lp_ineq(-cy, self.Ry, self.by)
+        st, _, fun = _solve_lp(-cy, self.Ry, self.by)
         counters["lps"] += 1
-        if res.status != OPTIMAL:
+        if st != OPTIMAL:
             return None
-        return float(c @ self.p0 - res.fun)
+        return float(c @ self.p0 - fun)
 
 
 def frame_chebyshev(fr: FacetFrame):
