@@ -308,8 +308,9 @@ class ProcessExecutor:
 
     Not a ``concurrent.futures`` pool: its shutdown waits for running tasks
     and, after a worker was killed, could block on its internal queues. Here
-    the parent sends a batch to an idle worker, waits on the pipes and the
-    process sentinels with a timeout, and on a stop kills the busy workers.
+    the parent sends a batch to an idle worker (and, while no normal batch
+    waits, one low-priority batch behind a running one), waits on the pipes and
+    the process sentinels with a timeout, and on a stop kills the busy workers.
     """
 
     #: True while a batch runs in this process (while the workers start)
