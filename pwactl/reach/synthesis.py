@@ -338,6 +338,7 @@ class _Synthesis:
                 row = yield from self._step(k, st, geom, j, should_stop, r1, r2, sec0, rules,
                                             check)
             except _CoversReached:
+                st.elapsed = phase_e0 + time.monotonic() - phase_t0
                 reason = "covers"
                 break
             except StopRequested:
