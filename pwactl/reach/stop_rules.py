@@ -82,7 +82,8 @@ def boxes_meet(lo, hi, los, his):
     return np.all(los <= hi + MIN_RADIUS, axis=1) & np.all(his >= lo - MIN_RADIUS, axis=1)
 
 
-def _candidates(P, pieces):
+def cover_candidates(P, pieces):
+    """The polytopes of ``pieces`` whose boxes meet ``P``'s (what :func:`covered_by` needs)."""
     from pwactl.geometry.operations import bounding_box
 
     lo, hi = bounding_box(P)
@@ -95,11 +96,6 @@ def _candidates(P, pieces):
 def covered(P, pieces) -> bool:
     """``P ⊆ ∪ pieces`` (pieces carry ``polytope``, ``lo``, ``hi``)."""
     return covered_by(P, cover_candidates(P, pieces))
-
-
-def cover_candidates(P, pieces):
-    """The polytopes of ``pieces`` whose boxes meet ``P``'s (what :func:`covered_by` needs)."""
-    return _candidates(P, pieces)
 
 
 def covered_by(P, polytopes) -> bool:
@@ -119,7 +115,7 @@ def uncovered_witness(P, pieces):
     """A point of ``P`` outside ``∪ pieces``, or None."""
     from pwactl.geometry.setdiff import uncovered_point
 
-    return uncovered_point(P, _candidates(P, pieces))
+    return uncovered_point(P, cover_candidates(P, pieces))
 
 
 def covers_reached(rules: PhaseRules, pieces) -> bool:
