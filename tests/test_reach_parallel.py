@@ -39,6 +39,22 @@ def test_two_processes_equal_serial(serial):
     assert _flat(par) == _flat(serial)
 
 
+def test_a_given_executor_runs_the_batches_and_stays_open(serial):
+    """``synthesize(executor=...)``: the caller's workers run the synthesis (the same
+    layers as serial) and are still there, for the next run, when it returns."""
+    from pwactl.reach.executor import ProcessExecutor
+
+    ex = ProcessExecutor(2)
+    try:
+        first = synthesize(sincos(StopRules(max_steps=5)), executor=ex)
+        pids = ex.pids()
+        again = synthesize(sincos(StopRules(max_steps=5)), executor=ex)
+        assert ex.pids() == pids and len(pids) == 2
+    finally:
+        ex.close()
+    assert _flat(first) == _flat(serial) and _flat(again) == _flat(serial)
+
+
 def test_dask_local_cluster_equals_serial(serial):
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,

@@ -9,7 +9,21 @@ from pwactl.errors import PwactlError, SolverError
 
 
 class _Group(click.Group):
-    """Maps pwactl's errors to exit codes: bad input 2, runtime failure 1. No tracebacks."""
+    """Maps pwactl's errors to exit codes: bad input 2, runtime failure 1. No tracebacks.
+
+    Subcommands are imported when they are looked up (``list_commands`` names them all,
+    ``get_command`` imports one): ``pwactl synth`` does not pay for the imports of
+    ``mpqp`` or ``simulate``, and can start its worker processes sooner."""
+
+    def list_commands(self, ctx):
+        return sorted(_COMMANDS)
+
+    def get_command(self, ctx, name):
+        if name not in _COMMANDS:
+            return None
+        from importlib import import_module
+
+        return import_module(f"pwactl.cli.{name}").command
 
     def invoke(self, ctx):
         try:
@@ -22,24 +36,15 @@ class _Group(click.Group):
             ctx.exit(1)
 
 
+#: One module per subcommand, each exposing ``command`` (a click.Command) of that name.
+_COMMANDS = ("check", "verify", "simulate", "eval", "synth", "resume", "inspect", "export", "mpqp")
+
+
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="pwactl")
 def main():
     """Explicit minimum-time controllers for piecewise-affine systems."""
 
-
-# One module per subcommand, each exposing ``command`` (a click.Command).
-_COMMANDS = ("check", "verify", "simulate", "eval", "synth", "resume", "inspect", "export", "mpqp")
-
-
-def _register():
-    from importlib import import_module
-
-    for name in _COMMANDS:
-        main.add_command(import_module(f"pwactl.cli.{name}").command)
-
-
-_register()
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import sys
 import threading
@@ -12,38 +13,46 @@ import click
 EXIT_INTERRUPTED = 75
 
 
-def finish(result, out, echo_table=True, workers=None, scheduler=None, law_work=None):
-    """Compute the explicit law of every phase (on the run's workers; the pieces that
+@contextlib.contextmanager
+def run_executor(workers, scheduler):
+    """The executor of a ``synth`` or ``resume`` run, made before anything else: the local
+    workers' forkserver imports numpy, scipy and the mp-QP kernels (about a second) while
+    this process imports the library and loads the spec, instead of after.  Closed at the
+    end (running workers killed when the block is left by an exception or an exit)."""
+    from pwactl.law.region_law import LawDuringSynthesis
+    from pwactl.reach.executor import make_executor
+
+    executor = make_executor(workers, scheduler, LawDuringSynthesis.preload)
+    ok = False
+    try:
+        yield executor
+        ok = True
+    finally:
+        executor.close(kill=not ok)
+
+
+def finish(result, out, executor, echo_table=True, law_work=None):
+    """Compute the explicit law of every phase (on the run's ``executor``; the pieces that
     ``law_work``, a :class:`~pwactl.law.region_law.LawDuringSynthesis`, solved during the
     synthesis are taken from it), write ``out`` and print the diagnostics table."""
     import time
 
     from pwactl.law.region_law import explicit_laws, unsolved_pieces
     from pwactl.reach import format_table
-    from pwactl.reach.executor import make_executor
     from pwactl.store.writer import write_result
 
-    laws = {}
     solved = law_work.solved if law_work is not None else None
     left = unsolved_pieces(result, solved)
-    executor = make_executor(workers, scheduler) if left else None
-    killed = False
-    try:
-        pieces = ", ".join(f"{ph.phase} {ph.n_regions}" for ph in result.phases)
-        done = sum(ph.n_regions for ph in result.phases) - left
-        click.echo(f"law: mp-QPs of the pieces ({pieces}"
-                   + (f"; {done} solved during the synthesis" if done else "") + ") ...",
-                   err=True)
-        t0 = time.monotonic()
-        laws = explicit_laws(result.problem, result, executor=executor, solved=solved)
-        sizes = ", ".join(f"{name} {len(law)}" for name, law in laws.items())
-        click.echo(f"law: {sizes} regions ({time.monotonic() - t0:.1f} s)", err=True)
-    except BaseException:
-        killed = True
-        raise
-    finally:
-        if executor is not None:
-            executor.close(kill=killed)
+    pieces = ", ".join(f"{ph.phase} {ph.n_regions}" for ph in result.phases)
+    done = sum(ph.n_regions for ph in result.phases) - left
+    click.echo(f"law: mp-QPs of the pieces ({pieces}"
+               + (f"; {done} solved during the synthesis" if done else "") + ") ...",
+               err=True)
+    t0 = time.monotonic()
+    laws = explicit_laws(result.problem, result, executor=executor if left else None,
+                         solved=solved)
+    sizes = ", ".join(f"{name} {len(law)}" for name, law in laws.items())
+    click.echo(f"law: {sizes} regions ({time.monotonic() - t0:.1f} s)", err=True)
     write_result(out, result, laws)
     if echo_table:
         click.echo(format_table(result))
@@ -111,21 +120,22 @@ def run_or_exit(ctx, fn):
 def command(ctx, spec, out, run_dir, max_steps, max_regions, time_limit, checkpoint_every,
             workers, scheduler):
     """Synthesize the minimum-time layers of every phase of SPEC, then the explicit law."""
-    from pwactl import load_spec
-    from pwactl.law.region_law import LawDuringSynthesis
-    from pwactl.reach import synthesize
+    with run_executor(workers, scheduler) as executor:
+        from pwactl import load_spec
+        from pwactl.law.region_law import LawDuringSynthesis
+        from pwactl.reach import synthesize
 
-    problem = load_spec(spec)
-    run_dir = run_dir or f"{out}.run"
-    law_work = LawDuringSynthesis()
-    result = run_or_exit(ctx, lambda: synthesize(
-        problem, max_steps=max_steps, max_regions=max_regions, time_limit=time_limit,
-        workers=workers, scheduler=scheduler, run_dir=run_dir,
-        checkpoint_every=checkpoint_every, progress=True, out=out, side_work=law_work))
-    run_or_exit(ctx, lambda: finish_interruptible(result, out, run_dir, workers, scheduler,
-                                                  law_work))
+        problem = load_spec(spec)
+        run_dir = run_dir or f"{out}.run"
+        law_work = LawDuringSynthesis()
+        result = run_or_exit(ctx, lambda: synthesize(
+            problem, max_steps=max_steps, max_regions=max_regions, time_limit=time_limit,
+            run_dir=run_dir, checkpoint_every=checkpoint_every, progress=True, out=out,
+            side_work=law_work, executor=executor))
+        run_or_exit(ctx, lambda: finish_interruptible(result, out, run_dir, executor,
+                                                      law_work))
 
 
-def finish_interruptible(result, out, run_dir, workers=None, scheduler=None, law_work=None):
+def finish_interruptible(result, out, run_dir, executor, law_work=None):
     with interrupt_to_resume(run_dir):
-        finish(result, out, workers=workers, scheduler=scheduler, law_work=law_work)
+        finish(result, out, executor, law_work=law_work)

@@ -38,10 +38,10 @@ __all__ = ["StopRequested", "WorkerDied", "SerialExecutor", "ProcessExecutor", "
 
 #: Modules the local workers' forkserver imports before it forks them: the synthesis'
 #: tasks, and the parts of scipy they import lazily (qhull in the pre-sets, nnls in the
-#: inner approximations).  A worker forked without them paid about 0.6 s of imports on its
-#: first tasks, every worker again; the forkserver pays it once, while the main process
-#: runs the first batches itself.
-WORKER_PRELOAD = ("pwactl.reach.tasks", "scipy.spatial", "scipy.optimize")
+#: inner approximations; threadpoolctl, which every worker uses first).  A worker forked
+#: without them paid about 0.6 s of imports on its first tasks, every worker again; the
+#: forkserver pays it once, while the main process runs the first batches itself.
+WORKER_PRELOAD = ("pwactl.reach.tasks", "scipy.spatial", "scipy.optimize", "threadpoolctl")
 
 #: Largest number of tasks in one batch (bounds the granularity of time-based checkpoints).
 MAX_BATCH = 16

@@ -606,7 +606,7 @@ def _settings(max_steps, max_regions, time_limit, checkpoint_every, out):
 
 def synthesize(problem, *, max_steps=None, max_regions=None, time_limit=None, workers=None,
                scheduler=None, run_dir=None, checkpoint_every=300.0, progress=False, out=None,
-               side_work=None):
+               side_work=None, executor=None):
     """Minimum-time layers of every phase of ``problem``.
 
     Parameters
@@ -637,6 +637,11 @@ def synthesize(problem, *, max_steps=None, max_regions=None, time_limit=None, wo
         modules the local workers import once, before they start.  Its batches start only
         when no batch of the synthesis waits; they are finished before this returns
         (and lost on an interruption).
+    executor : optional
+        An executor of :func:`pwactl.reach.executor.make_executor` to run the batches on
+        (``workers`` and ``scheduler`` are then not used; the caller closes it).  Made
+        before the problem is loaded, its worker processes start while that happens; its
+        ``preload`` should name ``side_work.preload``.
 
     Returns
     -------
@@ -661,13 +666,15 @@ def synthesize(problem, *, max_steps=None, max_regions=None, time_limit=None, wo
             "phase_order": phase_order(problem), "finished": False})
     states = {ph.name: PhaseState(ph.name) for ph in problem.phases}
     return _run(problem, settings, rundir, sc, states, 0.0, {}, workers, scheduler, progress,
-                side_work)
+                side_work, executor)
 
 
 def _run(problem, settings, rundir, sc, states, elapsed, partials, workers, scheduler, progress,
-         side_work=None):
+         side_work=None, executor=None):
     prog = progress if isinstance(progress, Progress) else Progress(bool(progress))
-    executor = make_executor(workers, scheduler, getattr(side_work, "preload", ()))
+    own = executor is None
+    if own:
+        executor = make_executor(workers, scheduler, getattr(side_work, "preload", ()))
     killed = False
     try:
         blas = single_threaded_blas()
@@ -681,7 +688,8 @@ def _run(problem, settings, rundir, sc, states, elapsed, partials, workers, sche
         killed = True
         raise
     finally:
-        executor.close(kill=killed)
+        if own:
+            executor.close(kill=killed)
 
 
 def _partial_entries(rundir):
@@ -690,13 +698,14 @@ def _partial_entries(rundir):
     return {e["phase"]: e for e in ([entries] if isinstance(entries, dict) else entries)}
 
 
-def resume(run_dir, *, workers=None, scheduler=None, progress=False, side_work=None):
+def resume(run_dir, *, workers=None, scheduler=None, progress=False, side_work=None,
+           executor=None):
     """Continue the run in ``run_dir``; returns ``(SynthesisResult, manifest)``.
 
     Refuses (:class:`~pwactl.errors.CheckpointError`) a run directory whose
     spec copy or original spec changed, that another pwactl major version
-    wrote, or whose files are damaged.  ``side_work`` as for
-    :func:`synthesize` (for the layers computed in this session).
+    wrote, or whose files are damaged.  ``side_work`` and ``executor`` as for
+    :func:`synthesize` (``side_work`` for the layers computed in this session).
     """
     from pwactl import __version__, load_spec
 
@@ -721,5 +730,5 @@ def resume(run_dir, *, workers=None, scheduler=None, progress=False, side_work=N
         r1, r2 = partial_from_arrays(rd.read_arrays(p["file"]))
         partials[name] = (int(p["step"]), r1, r2, float(p["seconds"]))
     result = _run(problem, m["settings"], rd, sc, states, float(m.get("elapsed", 0.0)), partials,
-                  workers, scheduler, progress, side_work)
+                  workers, scheduler, progress, side_work, executor)
     return result, rd.manifest
