@@ -290,3 +290,34 @@ def minimal_reference(P: Polytope) -> Polytope:
         if status == "optimal" and val <= b[i] + 1e-9:
             keep[i] = False
     return Polytope(A[keep], b[keep], normalise=False)
+
+
+# --- appended by the geometry engineer, round 3 (tests/test_geometry_scaling.py) ------------
+from hypothesis import assume  # noqa: E402
+
+
+@st.composite
+def scaled_polytopes(draw, dims=(2, 4)):
+    """``(P, V)``: a well-conditioned :func:`bounded_polytopes` ``Q`` (half of them cut to a slab
+    of width 1e-6..1e-2 through an interior point) mapped by ``x = t + S z``
+    (``S`` diagonal with entries ``10**u``, ``u`` in [-2, 2]: axis ratios up to 1e4;
+    ``|t_j| <= 1e3``), and ``P``'s vertices ``t + S v`` from qhull's vertices ``v`` of ``Q``."""
+    Q = draw(bounded_polytopes(dims=dims))
+    n = Q.dim
+    if draw(st.booleans()):  # cut to a slab |a (z - z0)| <= w / 2, w in [1e-6, 1e-2] (a thin region)
+        a = draw(_normals(1, n))[0]
+        a /= np.linalg.norm(a)
+        z0 = _interior_point(Q.A, Q.b)
+        w = 10.0 ** draw(st.floats(-6.0, -2.0, width=64))
+        Q = Polytope(np.vstack([Q.A, a, -a]),
+                     np.concatenate([Q.b, [a @ z0 + 0.5 * w, -(a @ z0) + 0.5 * w]]))
+    u = np.array(draw(st.lists(st.floats(-2.0, 2.0, width=64), min_size=n, max_size=n)))
+    t = np.array(draw(st.lists(st.floats(-1e3, 1e3, width=64), min_size=n, max_size=n)))
+    S = 10.0 ** u
+    AS = Q.A / S[None, :]
+    P = Polytope(AS, Q.b + AS @ t)
+    try:
+        V = qhull_vertices(Q)
+    except AssertionError:  # the HiGHS oracle's rare "unknown" status on a degenerate Q
+        assume(False)
+    return P, t + V * S[None, :]

@@ -1,5 +1,6 @@
-"""Basic operations on single polytopes: emptiness, Chebyshev ball, minimal form,
-intersection, containment, bounding box, affine maps, overlap.
+"""Basic operations on single polytopes: minimal form, intersection, containment, affine
+maps, overlap; emptiness, the Chebyshev ball and the bounding box come from
+:mod:`pwactl.geometry.ball_box` (re-exported here).
 
 All functions take and return :class:`~pwactl.geometry.polytope.Polytope`
 and never modify their arguments.  Tolerance semantics are stated in each
@@ -10,11 +11,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from .ball_box import (_has_false_zero_row, bounding_box, chebyshev_ball, clear_box_cache,
+                       is_empty, is_full_dim)
 from .errors import GeometryError
-from .lp import INFEASIBLE, OPTIMAL, UNBOUNDED, solve_lp, solve_lp_ineq
+from .lp import INFEASIBLE, OPTIMAL, UNBOUNDED, solve_lp_ineq
 from .polytope import Polytope
-from .tolerances import (BIG, CONTAIN_TOL, DUPLICATE_TOL, EMPTY_TOL, MIN_RADIUS, REDUNDANT_TOL,
-                         VERTEX_TOL)
+from .tolerances import CONTAIN_TOL, DUPLICATE_TOL, EMPTY_TOL, MIN_RADIUS, REDUNDANT_TOL, VERTEX_TOL
 
 # minimal(): qhull vertex filter for the rows the rays left undecided (when that many, this low-D)
 _VERTEX_FILTER_MIN = 24
@@ -25,71 +27,12 @@ _RAY_RANDOM = 64  # ... plus min(2m, this) random directions (half that above _R
 
 __all__ = ["chebyshev_ball", "is_empty", "is_full_dim", "minimal", "intersect", "contains",
            "bounding_box", "affine_image", "preimage", "overlaps", "empty_polytope",
-           "remove_duplicate_rows"]
+           "remove_duplicate_rows", "clear_box_cache", "inset_rhs"]
 
 
 def empty_polytope(n: int) -> Polytope:
     """The canonical empty set in R^n: ``0 x <= -1``."""
     return Polytope(np.zeros((1, n)), np.array([-1.0]), normalise=False)
-
-
-def _has_false_zero_row(P: Polytope) -> bool:
-    return bool(np.any((np.abs(P.A).max(axis=1, initial=0.0) == 0.0) & (P.b < 0)))
-
-
-def chebyshev_ball(P: Polytope):
-    """Centre and radius of the largest ball inside ``P``.
-
-    Solves ``max r  s.t.  A x + r <= b,  r <= BIG`` (rows have unit norm).
-    The radius is negative when ``P`` is empty (it is then the largest ``r``
-    such that shrinking by ``r`` ... i.e. minus the infeasibility depth),
-    ~0 for a lower-dimensional set, and ``inf`` when the ball is unbounded
-    (the LP hits ``BIG``).
-
-    Returns
-    -------
-    centre : numpy.ndarray, shape (n,)
-    radius : float
-    """
-    n = P.dim
-    if _has_false_zero_row(P):
-        return np.full(n, np.nan), -np.inf
-    m = P.n_rows
-    if m == 0:
-        return np.zeros(n), np.inf
-    # max r  s.t.  A x + r <= b,  r <= BIG  (always feasible and bounded)
-    A = np.empty((m + 1, n + 1))
-    A[:m, :n] = P.A
-    A[:m, n] = 1.0
-    A[m, :n] = 0.0
-    A[m, n] = 1.0
-    b = np.empty(m + 1)
-    b[:m] = P.b
-    b[m] = BIG
-    c = np.zeros(n + 1)
-    c[n] = -1.0
-    res = solve_lp_ineq(c, A, b)
-    if res.status != OPTIMAL:  # bounded LP, always feasible: anything else is a solver fault
-        res = solve_lp(c, A, b, backend="highs")
-        if res.status != OPTIMAL:
-            raise GeometryError(f"Chebyshev LP returned {res.status} (bounded LP, cannot happen)")
-    r = float(res.x[-1])
-    if r >= 0.5 * BIG or np.any(np.abs(res.x[:-1]) >= 0.5 * BIG):
-        return res.x[:-1], np.inf
-    return res.x[:-1], r
-
-
-def is_empty(P: Polytope) -> bool:
-    """True when ``P`` has no point: the Chebyshev radius is below ``-EMPTY_TOL``.
-
-    Lower-dimensional sets (radius ~ 0) count as non-empty.
-    """
-    return chebyshev_ball(P)[1] < -EMPTY_TOL
-
-
-def is_full_dim(P: Polytope) -> bool:
-    """True when ``P`` contains a ball of radius greater than ``MIN_RADIUS``."""
-    return chebyshev_ball(P)[1] > MIN_RADIUS
 
 
 def intersect(*polys: Polytope) -> Polytope:
@@ -353,27 +296,6 @@ def contains(P: Polytope, Q: Polytope, tol: float = CONTAIN_TOL) -> bool:
     return True
 
 
-_BOX_CACHE: dict = {}  # id(P) -> (P, lo, hi); holds P so that its id cannot be reused
-_BOX_CACHE_SIZE = 1024
-
-
-def _axis_box(P: Polytope):
-    """``(lo, hi)`` read off the rows when every row of ``P`` is ``±e_j`` (else None)."""
-    A = P.A
-    absA = np.abs(A)
-    if not (np.all((absA == 0.0) | (absA == 1.0)) and np.all(np.count_nonzero(A, axis=1) == 1)):
-        return None
-    n = P.dim
-    j = np.argmax(absA, axis=1)
-    sign = A[np.arange(A.shape[0]), j]
-    hi = np.full(n, np.inf)
-    lo = np.full(n, -np.inf)
-    up = sign > 0
-    np.minimum.at(hi, j[up], P.b[up])
-    np.maximum.at(lo, j[~up], -P.b[~up])
-    return lo, hi
-
-
 def inset_rhs(A, b, distance, scale=None):
     """Right-hand sides of ``{x : A x <= b}`` moved in by ``distance``: every facet shifted
     inwards by that Euclidean distance, measured in the coordinates ``z`` with
@@ -383,59 +305,6 @@ def inset_rhs(A, b, distance, scale=None):
         return np.asarray(b, dtype=np.float64)
     rows = A if scale is None else A * np.asarray(scale, dtype=np.float64)[None, :]
     return np.asarray(b, dtype=np.float64) - distance * np.linalg.norm(rows, axis=1)
-
-
-def clear_box_cache():
-    """Forget the cached bounding boxes (call at the start of a unit of work whose LP count
-    must not depend on what ran before in the same process)."""
-    _BOX_CACHE.clear()
-
-
-def bounding_box(P: Polytope):
-    """Tightest axis-aligned box ``(lo, hi)`` around ``P`` (entries ±inf where unbounded).
-
-    An empty ``P`` (Chebyshev radius below ``-EMPTY_TOL``) gives
-    ``lo = +inf, hi = -inf``.  A box (every row ``±e_j``) with ``lo <= hi``
-    is read off its rows (exact, no LP); otherwise ``2n`` LPs.  Results are
-    cached per polytope object (polytopes are immutable), so repeated calls
-    on the same pieces — e.g. the covering tests of synthesis — are free;
-    fresh arrays are returned each time.
-    """
-    key = id(P)
-    hit = _BOX_CACHE.get(key)
-    if hit is not None and hit[0] is P:
-        return hit[1].copy(), hit[2].copy()
-    lo, hi = _bounding_box(P)
-    if len(_BOX_CACHE) >= _BOX_CACHE_SIZE:
-        _BOX_CACHE.clear()
-    _BOX_CACHE[key] = (P, lo.copy(), hi.copy())
-    return lo, hi
-
-
-def _bounding_box(P: Polytope):
-    n = P.dim
-    if P.n_rows:
-        box = _axis_box(P)
-        if box is not None and np.all(box[0] <= box[1]):
-            return box
-    if is_empty(P):
-        return np.full(n, np.inf), np.full(n, -np.inf)
-    lo = np.empty(n)
-    hi = np.empty(n)
-    if P.n_rows == 0:
-        return np.full(n, -np.inf), np.full(n, np.inf)
-    A = np.array(P.A)
-    b = np.array(P.b)
-    e = np.zeros(n)
-    for j in range(n):
-        e[j] = 1.0
-        r = solve_lp_ineq(e, A, b)
-        lo[j] = r.fun if r.status == OPTIMAL else -np.inf
-        e[j] = -1.0
-        r = solve_lp_ineq(e, A, b)
-        hi[j] = -r.fun if r.status == OPTIMAL else np.inf
-        e[j] = 0.0
-    return lo, hi
 
 
 def preimage(P: Polytope, M, t=None) -> Polytope:

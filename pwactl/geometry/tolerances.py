@@ -204,3 +204,24 @@ MPQP_BOUNDARY_TOL = 1e-9
 #: status-checked DAQP path, whose answer (to ``LP_PRIMAL_TOL``) decides whether the set counts as
 #: lower-dimensional, as it did before the kernel existed.
 MPQP_KERNEL_RADIUS_MARGIN = 1e-5
+
+# --- appended by the geometry engineer, round 3 (operations.py: badly scaled polytopes) --
+#: DAQP solves an LP as proximal-regularised QPs and reports "optimal" with a stationarity
+#: residual ``g = c + A' lam`` of about 1e-6 |x|; by weak duality its optimum is then only known to
+#: a band ``|g|_1 E`` (``E`` ~ the largest |x| over the set).  :func:`chebyshev_ball` re-solves
+#: (preconditioned, HiGHS) when ``E > CHEB_FRAME_SCALE`` and that band exceeds this times ``|r|``
+#: (relative; the radius, e.g. its sign, is not known to this accuracy at the set's scale).
+CHEB_BAND_REL = 1e-5
+#: :func:`pwactl.geometry.operations.chebyshev_ball`: a re-solved radius replaces DAQP's only when
+#: the two differ by more than this (absolute, state units); otherwise DAQP's answer is kept bit for
+#: bit, so results change only where DAQP was measurably wrong.
+CHEB_RESOLVE_TOL = 1e-9
+#: :func:`pwactl.geometry.operations.chebyshev_ball` and :func:`bounding_box` trust DAQP as it stands
+#: when the scale ``E`` of the set (Chebyshev: ``max(1, |x|, axis-row bounds)``; box: ``max(1, |lo|,
+#: |hi|)``) is at most this: at ``E ~ 1`` its band is its accuracy in any frame (the powertrain
+#: synthesis, in its scaled coordinates, has ``E <= 1.002`` at every Chebyshev call).
+CHEB_FRAME_SCALE = 2.0
+#: :func:`pwactl.geometry.operations.bounding_box` at a scale ``E > CHEB_FRAME_SCALE``: DAQP's sides
+#: are kept only when every side's band ``|g|_1 E`` is below this times ``1 + |side|`` (relative),
+#: else all sides are re-solved by HiGHS in the translated and scaled frame.
+BOX_SCALED_TRUST_TOL = 1e-8

@@ -1,0 +1,94 @@
+"""chebyshev_ball / bounding_box on badly scaled polytopes (state units), against HiGHS and
+vertex enumeration computed independently here."""
+
+import numpy as np
+from hypothesis import given, settings, HealthCheck
+
+import test_region_law as T
+from pwactl.geometry.lp import OPTIMAL, solve_lp
+from pwactl.geometry.operations import bounding_box, chebyshev_ball, is_empty
+from pwactl.geometry.polytope import Polytope
+from pwactl.geometry.tolerances import CHEB_FRAME_SCALE, LP_PRIMAL_TOL
+from strategies import scaled_polytopes
+
+
+def _highs_ball(P):
+    m, n = P.A.shape
+    A = np.hstack([P.A, np.linalg.norm(P.A, axis=1)[:, None]])
+    c = np.zeros(n + 1)
+    c[n] = -1.0
+    res = solve_lp(c, A, P.b, backend="highs")
+    assert res.status == OPTIMAL
+    return res.x[:n], res.x[n]
+
+
+def _best_highs_ball(P, V):
+    """The better (larger realized radius ``min(b - A x)``) of two HiGHS balls: on ``P`` as given
+    and on ``P`` translated and scaled to the box of its vertices ``V`` (HiGHS alone was seen
+    2% short on a 5e-6 slab at a scale of 600)."""
+    x1, _ = _highs_ball(P)
+    x0 = 0.5 * (V.max(axis=0) + V.min(axis=0))
+    D = 0.5 * (V.max(axis=0) - V.min(axis=0))
+    m, n = P.A.shape  # rows renormalised in y; the coefficient 1 / |a_i D| keeps r in x units
+    w = np.linalg.norm(P.A * D[None, :], axis=1)
+    A = np.hstack([P.A * D[None, :] / w[:, None], 1.0 / w[:, None]])
+    c = np.zeros(n + 1)
+    c[n] = -1.0
+    res = solve_lp(c, A, (P.b - P.A @ x0) / w, backend="highs")
+    assert res.status == OPTIMAL
+    x2 = x0 + D * res.x[:n]
+    x = max((x1, x2), key=lambda x: float(np.min(P.b - P.A @ x)))
+    return x, float(np.min(P.b - P.A @ x))
+
+
+def _highs_box(P):
+    n = P.dim
+    lo, hi = np.empty(n), np.empty(n)
+    for j in range(n):
+        e = np.zeros(n)
+        e[j] = 1.0
+        lo[j] = solve_lp(e, P.A, P.b, backend="highs").fun
+        hi[j] = -solve_lp(-e, P.A, P.b, backend="highs").fun
+    return lo, hi
+
+
+def _powertrain_region():
+    box_A = np.vstack([np.eye(4), -np.eye(4)])
+    box_b = np.concatenate([T._CX + T._SX, -(T._CX - T._SX)])
+    return Polytope(np.vstack([T._THIN_A, box_A]), np.concatenate([T._THIN_B, box_b]))
+
+
+def test_powertrain_thin_region_ball_and_box_match_highs():
+    P = _powertrain_region()
+    xc, r = chebyshev_ball(P)
+    _, r_ref = _highs_ball(P)
+    assert r_ref > 0
+    assert abs(r - r_ref) <= 1e-5 * r_ref
+    assert np.all(P.A @ xc <= P.b - r + 1e-12 * (1 + np.abs(P.b)))  # centre inside, ball inside
+    assert not is_empty(P)
+    lo, hi = bounding_box(P)
+    lo_ref, hi_ref = _highs_box(P)
+    np.testing.assert_allclose(lo, lo_ref, rtol=1e-7, atol=1e-12)
+    np.testing.assert_allclose(hi, hi_ref, rtol=1e-7, atol=1e-12)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(scaled_polytopes())
+def test_scaled_polytope_ball_and_box(case):
+    """Badly scaled (|x| up to ~1e3, axis ratios up to 1e4, half of them thin slabs): radius to
+    1e-5 relative against HiGHS (the better of two formulations), box to 1e-7 of the scale
+    against the vertices mapped from the well-conditioned polytope.  Sets that came out well scaled
+    (|V| <= 4 CHEB_FRAME_SCALE) are left to DAQP by design: only its accuracy (LP_PRIMAL_TOL)
+    is asked of them."""
+    P, V = case  # P = {x = t + S z : z in Q}, V = its vertices mapped from Q's (exact up to round-off)
+    slack = 0.0 if np.abs(V).max() > 4 * CHEB_FRAME_SCALE else 2 * LP_PRIMAL_TOL
+    xc, r = chebyshev_ball(P)
+    _, r_ref = _best_highs_ball(P, V)
+    assert abs(r - r_ref) <= 1e-5 * abs(r_ref) + 1e-9 + slack
+    tol = 1e-9 * (1.0 + np.abs(P.b).max()) + slack
+    assert np.all(P.A @ xc <= P.b + tol)  # the centre is in P ...
+    assert np.min(P.b - P.A @ xc) >= r - 1e-5 * abs(r_ref) - tol  # ... with the ball claimed
+    lo, hi = bounding_box(P)
+    scale = np.abs(V).max(axis=0) + (V.max(axis=0) - V.min(axis=0))
+    np.testing.assert_allclose(lo, V.min(axis=0), rtol=0, atol=1e-7 * scale.max() + slack)
+    np.testing.assert_allclose(hi, V.max(axis=0), rtol=0, atol=1e-7 * scale.max() + slack)
