@@ -11,7 +11,9 @@
   best and median.  Alternating with them, the machine's own 2-process ceiling: two
   independent 1-worker runs started together (on a 2-core virtual machine two busy
   processes each run slower than one alone; the ratio is what perfect parallelism would
-  give here).  Then the same comparison for the whole ``pwactl synth`` command (start-up,
+  give here).  The runs alternate in ABBA order (1, 2, pair, then pair, 2, 1), so that a
+  drift of the machine's speed does not favour either.  Then the same comparison for the
+  whole ``pwactl synth`` command (start-up,
   spec, synthesis, law, result file), ``--skip-cli`` to leave it out.
 - the baseline of the same run: the powertrain with *exact* pieces (``sliver_ratio = 0``,
   the default row budget), synthesis + law; printed as ratios (regions, seconds) against the
@@ -77,8 +79,8 @@ def main():
 
     pt = pwactl.load_spec(ROOT / "specs" / "powertrain.toml")
     times = {1: [], 2: [], "pair": []}
-    for _ in range(args.repeat):
-        for w in (1, 2, "pair"):
+    for k in range(args.repeat):  # ABBA order: a drift of the machine's speed cancels out
+        for w in ((1, 2, "pair") if k % 2 == 0 else ("pair", 2, 1)):
             times[w].append(_fresh_runs(w, args.time_limit))
     for w in (1, 2):
         print(f"   {w} worker(s): " + ", ".join(f"{t:.2f}" for t in times[w]) + " s")
@@ -93,8 +95,8 @@ def main():
     if not args.skip_cli:
         cli = {1: [], 2: []}
         with tempfile.TemporaryDirectory() as tmp:
-            for _ in range(args.repeat):
-                for w in (1, 2):
+            for k in range(args.repeat):
+                for w in ((1, 2) if k % 2 == 0 else (2, 1)):
                     cmd = [sys.executable, "-c", "from pwactl.cli import main; main()", "synth",
                            str(ROOT / "specs" / "powertrain.toml"), "-o", f"{tmp}/pt{w}.h5",
                            "--workers", str(w), "--time-limit", str(args.time_limit)]

@@ -187,8 +187,6 @@ def is_full_dim(P: Polytope) -> bool:
 
 
 _BOX_CACHE: dict = {}  # id(P) -> (P, lo, hi); holds P so that its id cannot be reused
-
-
 _BOX_CACHE_SIZE = 1024
 
 
