@@ -15,8 +15,7 @@ _WHERE = {"Piece": "layers", "StepRow": "layers", "PhaseLayers": "layers",
           "Progress": "progress", "format_table": "progress", "synthesize": "synthesis",
           "resume": "synthesis", "phase_order": "synthesis"}
 
-__all__ = ["Piece", "StepRow", "PhaseLayers", "SynthesisResult", "pre_set", "synthesize",
-           "resume", "phase_order", "Progress", "format_table", "STEP_COLUMNS"]
+__all__ = list(_WHERE)
 
 
 def __getattr__(name):
