@@ -190,42 +190,35 @@ _BOX_CACHE: dict = {}  # id(P) -> (P, lo, hi); holds P so that its id cannot be 
 _BOX_CACHE_SIZE = 1024
 
 
+def _axis_rows(A):
+    """Mask of the rows of ``A`` that are ``±e_j``."""
+    return (np.abs(A).max(axis=1, initial=0.0) == 1.0) & (np.count_nonzero(A, axis=1) == 1)
+
+
+def _axis_bounds(P: Polytope, rows=None):
+    """``(lo, hi)`` from the rows of ``P`` that are ``±e_j`` (``rows``, their mask; ±inf where
+    there is no such row)."""
+    n = P.dim
+    hi = np.full(n, np.inf)
+    lo = np.full(n, -np.inf)
+    if rows is None:
+        rows = _axis_rows(P.A)
+    if not rows.any():
+        return lo, hi
+    A, b = P.A[rows], P.b[rows]
+    j = np.argmax(np.abs(A), axis=1)
+    up = A[np.arange(A.shape[0]), j] > 0
+    np.minimum.at(hi, j[up], b[up])
+    np.maximum.at(lo, j[~up], -b[~up])
+    return lo, hi
+
+
 def _axis_box(P: Polytope):
     """``(lo, hi)`` read off the rows when every row of ``P`` is ``±e_j`` (else None)."""
-    A = P.A
-    absA = np.abs(A)
-    if not (np.all((absA == 0.0) | (absA == 1.0)) and np.all(np.count_nonzero(A, axis=1) == 1)):
+    absA = np.abs(P.A)  # the cheap test first: most polytopes fail it at once
+    if not (np.all((absA == 0.0) | (absA == 1.0)) and np.all(np.count_nonzero(P.A, axis=1) == 1)):
         return None
-    n = P.dim
-    j = np.argmax(absA, axis=1)
-    sign = A[np.arange(A.shape[0]), j]
-    hi = np.full(n, np.inf)
-    lo = np.full(n, -np.inf)
-    up = sign > 0
-    np.minimum.at(hi, j[up], P.b[up])
-    np.maximum.at(lo, j[~up], -P.b[~up])
-    return lo, hi
-
-
-def _axis_bounds(P: Polytope):
-    """``(lo, hi)`` from the rows of ``P`` that are ``±e_j`` (±inf where no such row)."""
-    A = P.A
-    n = P.dim
-    hi = np.full(n, np.inf)
-    lo = np.full(n, -np.inf)
-    if A.shape[0] == 0:
-        return lo, hi
-    absA = np.abs(A)
-    rows = np.flatnonzero((absA.max(axis=1) == 1.0) & (absA.sum(axis=1) == 1.0))
-    if rows.size == 0:
-        return lo, hi
-    b = P.b
-    for i, j in zip(rows.tolist(), absA[rows].argmax(axis=1).tolist()):
-        if A[i, j] > 0.0:
-            hi[j] = min(hi[j], b[i])
-        else:
-            lo[j] = max(lo[j], -b[i])
-    return lo, hi
+    return _axis_bounds(P, np.ones(P.n_rows, dtype=bool))
 
 
 def clear_box_cache():
