@@ -112,6 +112,12 @@ def main():
     print(f"== this machine's 2-process throughput (two independent 1-worker runs at once, "
           f"median {mp_:.2f} s against {m1:.2f} s alone): {2 * m1 / mp_:.2f}x; the 2-worker "
           f"median speed-up is {100 * (m1 / m2) / (2 * m1 / mp_):.0f} % of it")
+    # per repetition, against the ceiling measured next to it (the machine's speed drifts
+    # between repetitions; within one, the three measurements are adjacent in time)
+    eff = [pair / (2 * t2) for t2, pair in zip(times[2], times["pair"])]
+    print("   per repetition, 2-worker speed-up / that repetition's ceiling: "
+          + ", ".join(f"{100 * e:.0f} %" for e in eff)
+          + f"; median {100 * statistics.median(eff):.0f} %")
 
     if not args.skip_full:
         prof = cProfile.Profile() if args.profile else None
