@@ -18,20 +18,22 @@ from .polytope import Polytope
 from .tolerances import (BIG, BOX_SCALED_TRUST_TOL, CHEB_BAND_REL, CHEB_FRAME_SCALE,
                          CHEB_RESOLVE_TOL, EMPTY_TOL, MIN_RADIUS)
 
-__all__ = ["chebyshev_ball", "is_empty", "is_full_dim", "bounding_box", "clear_box_cache"]
+__all__ = ["chebyshev_ball", "is_empty", "is_full_dim", "bounding_box", "clear_box_cache",
+           "ball_and_box_in_frame"]
 
 
 def _has_false_zero_row(P: Polytope) -> bool:
     return bool(np.any((np.abs(P.A).max(axis=1, initial=0.0) == 0.0) & (P.b < 0)))
 
 
-def _cheb_lp(A, b):
-    """The Chebyshev LP ``max r  s.t.  A x + w r <= b,  r <= BIG`` with ``w = 1``, as
-    ``(c, M, rhs)`` for :func:`solve_lp_ineq` (variables ``(x, r)``)."""
+def _cheb_lp(A, b, w=1.0):
+    """The Chebyshev LP ``max r  s.t.  A x + w r <= b,  r <= BIG`` (``w``: the rows' norms in
+    the metric of the ball, a vector or 1 for unit rows), as ``(c, M, rhs)`` for
+    :func:`solve_lp_ineq` (variables ``(x, r)``)."""
     m, n = A.shape
     M = np.empty((m + 1, n + 1))
     M[:m, :n] = A
-    M[:m, n] = 1.0
+    M[:m, n] = w
     M[m, :n] = 0.0
     M[m, n] = 1.0
     rhs = np.empty(m + 1)
@@ -103,10 +105,8 @@ def _cheb_in_frame(P: Polytope, x0, D):
     ``r`` becomes ``1 / |a_i D|``), so the LP HiGHS sees has unit rows and ``|y| <~ 1``.
     Returns ``(centre, radius)`` in ``x``."""
     Ay, by, w = _framed(P, x0, D)
-    m, n = Ay.shape
-    c, M, rhs = _cheb_lp(Ay, by)
-    M[:m, n] = 1.0 / w
-    res = solve_lp(c, M, rhs, backend="highs")
+    n = Ay.shape[1]
+    res = solve_lp(*_cheb_lp(Ay, by, 1.0 / w), backend="highs")
     if res.status != OPTIMAL:
         raise GeometryError(f"Chebyshev LP returned {res.status} (bounded LP, cannot happen)")
     return x0 + D * res.x[:n], float(res.x[n])
@@ -349,3 +349,24 @@ def _bounding_box(P: Polytope):
         hi[j] = x0[j] - D[j] * r.fun if r.status == OPTIMAL else np.inf
         e[j] = 0.0
     return lo, hi
+
+
+def ball_and_box_in_frame(P: Polytope, x0, D):
+    """``(centre, radius, lo, hi)``: the Chebyshev ball of ``P`` (in the ORIGINAL metric) and
+    its bounding box, solved in ``y`` with ``x = x0 + D y`` (``D > 0``), a frame the caller
+    knows to be well scaled (a problem's own scaling): there DAQP's answers are certified
+    as they stand, and a polytope of a badly scaled problem costs no HiGHS re-solve.  An
+    unbounded ball, an empty region or a solver fault falls back to :func:`chebyshev_ball`
+    (which certifies at the set's own scale)."""
+    x0 = np.asarray(x0, dtype=np.float64)
+    D = np.asarray(D, dtype=np.float64)
+    A, b = P.A, P.b
+    Py = Polytope(A * D, b - A @ x0, normalise=False)
+    lo_y, hi_y = bounding_box(Py)
+    n = P.dim
+    res = solve_lp_ineq(*_cheb_lp(Py.A, Py.b, np.linalg.norm(A, axis=1)))
+    if res.status == OPTIMAL and np.all(np.isfinite(res.x)) and res.x[n] < 0.5 * BIG:
+        centre, radius = x0 + D * res.x[:n], float(res.x[n])
+    else:
+        centre, radius = chebyshev_ball(P)
+    return centre, float(radius), x0 + D * lo_y, x0 + D * hi_y

@@ -20,36 +20,18 @@ __all__ = ["PiecewiseAffineLaw", "region_geometry"]
 
 def region_geometry(P, cx=None, sx=None):
     """``(centre, radius, lo, hi)`` of a region: its Chebyshev ball and bounding box
-    (±inf where unbounded), as the result file stores them.
-
-    With the problem's scaling ``x = cx + sx z`` (``sx > 0``) the LPs are solved in ``z``,
-    where the state axes have comparable ranges: the same ball (radius in state units) and
-    box, but in state units the powertrain's axes differ by four orders of magnitude and
-    DAQP's answers there were wrong for some regions (a negative radius, an "empty" box).
-    """
-    from pwactl.geometry.lp import OPTIMAL, solve_lp_ineq
+    (±inf where unbounded), as the result file stores them; with the problem's scaling
+    ``x = cx + sx z`` solved in ``z``, where the state axes have comparable ranges
+    (:func:`~pwactl.geometry.ball_box.ball_and_box_in_frame`; the same ball, radius in
+    state units, and box)."""
+    from pwactl.geometry.ball_box import ball_and_box_in_frame
     from pwactl.geometry.operations import bounding_box, chebyshev_ball
 
     if cx is None or sx is None or P.n_rows == 0:
         centre, radius = chebyshev_ball(P)
         lo, hi = bounding_box(P)
         return centre, float(radius), lo, hi
-    from pwactl.geometry.polytope import Polytope
-
-    A, b = P.A, P.b
-    Az, bz = A * sx, b - A @ cx
-    lo_z, hi_z = bounding_box(Polytope(Az, bz, normalise=False))
-    # max r  s.t.  A (cx + sx z) + r |a_i| <= b: the state-units ball, solved in z
-    n = P.dim
-    M = np.hstack([Az, np.linalg.norm(A, axis=1)[:, None]])
-    c = np.zeros(n + 1)
-    c[n] = -1.0
-    res = solve_lp_ineq(c, M, bz)
-    if res.status == OPTIMAL and np.all(np.isfinite(res.x)):
-        centre, radius = cx + sx * res.x[:n], float(res.x[n])
-    else:  # unbounded ball, empty region or a solver fault: the plain LP decides
-        centre, radius = chebyshev_ball(P)
-    return centre, float(radius), cx + sx * lo_z, cx + sx * hi_z
+    return ball_and_box_in_frame(P, cx, sx)
 
 
 @dataclass(frozen=True, eq=False)
