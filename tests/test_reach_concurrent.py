@@ -110,3 +110,32 @@ def test_progress_bars_of_phases_running_together():
         assert f"phase {name}:" in text
     assert text.count("stopped (covers)") == 2 and "stopped (max_steps)" in text
     assert "1/4" in text and "1/5" in text
+
+
+def test_every_manifest_names_only_written_layers(problem, serial, tmp_path, monkeypatch):
+    """A completed step's checkpoint is written after its phase's next round is queued:
+    still, at every manifest write, each layer the manifest counts is on disk and every
+    diagnostics row has its volume (a kill -9 between any two writes leaves a valid run)."""
+    from pwactl.reach.checkpoint import RunDirectory
+
+    seen = []
+    original = RunDirectory.write_manifest
+
+    names = [ph.name for ph in problem.phases]
+
+    def checked(self):
+        for name, info in self.manifest["phases"].items():
+            k = names.index(name)
+            for j in range(info["steps"] + 1):
+                assert (self.path / f"p{k}_layer{j:05d}.npz").is_file(), (name, j)
+            assert len(info["diagnostics"]) == max(info["steps"], 0)
+            assert all(np.isfinite(r["volume_fraction"]) for r in info["diagnostics"])
+        seen.append(sum(max(i["steps"], 0) for i in self.manifest["phases"].values()))
+        original(self)
+
+    monkeypatch.setattr(RunDirectory, "write_manifest", checked)
+    res = synthesize(problem, max_steps=STEPS, workers=2, run_dir=tmp_path / "run")
+    assert seen[-1] == 2 * STEPS and sorted(seen) == seen  # every step was checkpointed
+    assert _flat(res) == _flat(serial)
+    np.testing.assert_array_equal([r.volume_fraction for ph in res.phases for r in ph.diagnostics],
+                                  [r.volume_fraction for ph in serial.phases for r in ph.diagnostics])

@@ -5,7 +5,7 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 import numpy as np
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from pwactl.geometry.polytope import Polytope
@@ -34,6 +34,37 @@ def test_fraction_equals_counting_every_sample_in_every_piece(polys):
     rng = np.random.default_rng(3)
     pts = lo + (hi - lo) * rng.random((4000, n))
     pts = pts[X.contains_points(pts)]
+    inside = np.zeros(len(pts), dtype=bool)
+    for P in polys:
+        inside |= P.contains_points(pts)
+    assert est.fraction == inside.mean()
+
+
+@st.composite
+def _slabs(draw, n):
+    """A bounded polytope cut to a slab ``|a x - c| <= w/2`` of width 0.02..0.3 along a
+    random direction: a thin piece whose box holds many more samples than it does."""
+    Q = draw(bounded_polytopes(dims=(n, n), scale=0.8))
+    a = np.array(draw(st.lists(st.floats(-1.0, 1.0, width=64), min_size=n, max_size=n)))
+    assume(np.linalg.norm(a) > 0.3)
+    a /= np.linalg.norm(a)
+    h = qhull_vertices(Q) @ a
+    c = h.min() + draw(st.floats(0.2, 0.8)) * (h.max() - h.min())
+    w = draw(st.floats(0.02, 0.3))
+    return Polytope(np.vstack([Q.A, a, -a]), np.concatenate([Q.b, [c + w / 2, -c + w / 2]]))
+
+
+@geometry_settings(40)
+@given(st.integers(2, 4).flatmap(lambda n: st.lists(_slabs(n), min_size=1, max_size=5)))
+def test_fraction_of_thin_pieces_equals_counting_every_sample(polys):
+    """The row-by-row elimination of the candidates keeps every sample a piece holds."""
+    n = polys[0].dim
+    X = Polytope(np.vstack([np.eye(n), -np.eye(n)]), np.full(2 * n, 2.0))
+    lo, hi = np.full(n, -2.0), np.full(n, 2.0)
+    est = VolumeEstimator(X, lo, hi, samples=8000, seed=5)
+    est.add([_piece(P) for P in polys])
+    rng = np.random.default_rng(5)
+    pts = lo + (hi - lo) * rng.random((8000, n))
     inside = np.zeros(len(pts), dtype=bool)
     for P in polys:
         inside |= P.contains_points(pts)

@@ -215,6 +215,15 @@ class _ProcessQueue(_Queue):
         self.done = deque(d for d in self.done if d[0] not in keys)
         self.dropped |= {k for sent in self.busy.values() for _, k in sent if k in keys}
 
+    def submit(self, key, fn, payload, low=False):
+        """Queue a batch; a normal one goes to an idle worker at once (not at the next
+        :meth:`next_done`: this process may have other work before that).  Low ones wait
+        for :meth:`next_done`, so that the normal batches submitted after them start
+        first."""
+        super().submit(key, fn, payload, low)
+        if not low:
+            self._dispatch()
+
     def _send(self, w):
         (key, fn, p), _ = self._pop()
         # recorded before sending: a stop during the send kills this worker too

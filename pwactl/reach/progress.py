@@ -18,6 +18,8 @@ __all__ = ["Progress", "VolumeEstimator", "format_table", "VOLUME_SAMPLES", "VOL
 #: Monte Carlo samples for the volume fraction of K_j (seeded: deterministic).
 VOLUME_SAMPLES = 20000
 VOLUME_SEED = 0
+#: Candidate samples of a piece at or below which its rows are tested all at once.
+VOLUME_FINAL_TEST = 64
 
 
 class VolumeEstimator:
@@ -38,31 +40,41 @@ class VolumeEstimator:
         else:
             rng = np.random.default_rng(seed)
             pts = lo + (hi - lo) * rng.random((samples, X.dim))
-            pts = pts[X.contains_points(pts)]
-            # sorted by the first coordinate: a piece's samples are searched in a slice
-            self.points = pts[np.argsort(pts[:, 0], kind="stable")] if X.dim else pts
+            self.points = pts[X.contains_points(pts)]
+        # per coordinate, the samples in increasing order of it: a piece's candidates are
+        # the samples in the slab of its box along the coordinate where that slab holds fewest
+        self._order = np.argsort(self.points, axis=0, kind="stable").T
+        self._sorted = np.take_along_axis(self.points, self._order.T, axis=0).T
         self.inside = np.zeros(self.points.shape[0], dtype=bool)
 
     def add(self, pieces):
         """Count the samples in ``pieces`` (each with ``polytope`` and its bounding box
-        ``lo``, ``hi``); only the samples not yet inside and in a piece's box (widened by
-        ``VOLUME_BOX_MARGIN``) are tested against its rows."""
-        from pwactl.geometry.tolerances import VOLUME_BOX_MARGIN
+        ``lo``, ``hi``).  Only the samples not yet inside and in the slab of a piece's box
+        (widened by ``VOLUME_BOX_MARGIN``) along one coordinate are candidates; its rows,
+        those that cut most of its box first, drop most of them one row at a time (the
+        pieces are thin: their boxes hold many samples, they few), and the rest is decided
+        by :meth:`~pwactl.geometry.polytope.Polytope.contains_points`."""
+        from pwactl.geometry.tolerances import CONTAIN_TOL, VOLUME_BOX_MARGIN
 
         if self.points.shape[0] == 0 or self.points.shape[1] == 0:
             return
-        first = self.points[:, 0]
         for p in pieces:
-            i0, i1 = np.searchsorted(first, [p.lo[0] - VOLUME_BOX_MARGIN,
-                                             p.hi[0] + VOLUME_BOX_MARGIN])
-            if i1 <= i0:
-                continue
-            pts = self.points[i0:i1]
-            near = ~self.inside[i0:i1] & np.all((pts >= p.lo - VOLUME_BOX_MARGIN)
-                                                & (pts <= p.hi + VOLUME_BOX_MARGIN), axis=1)
-            idx = i0 + np.flatnonzero(near)
+            lo, hi = p.lo - VOLUME_BOX_MARGIN, p.hi + VOLUME_BOX_MARGIN
+            slabs = [np.searchsorted(col, (a, b)) for col, a, b in zip(self._sorted, lo, hi)]
+            d = min(range(len(slabs)), key=lambda k: slabs[k][1] - slabs[k][0])
+            idx = self._order[d][slabs[d][0]:slabs[d][1]]
+            idx = idx[~self.inside[idx]]
+            A, b = p.polytope.A, p.polytope.b
+            pts = self.points[idx]
+            # a looser test than contains_points' (by VOLUME_BOX_MARGIN): no sample that
+            # test accepts is dropped here
+            for r in _cutting_order(A, b, lo, hi):
+                if idx.size <= VOLUME_FINAL_TEST:
+                    break
+                keep = pts @ A[r] <= b[r] + (CONTAIN_TOL + VOLUME_BOX_MARGIN)
+                idx, pts = idx[keep], pts[keep]
             if idx.size:
-                self.inside[idx] = p.polytope.contains_points(self.points[idx])
+                self.inside[idx] = p.polytope.contains_points(pts)
 
     @property
     def fraction(self) -> float:
@@ -70,6 +82,14 @@ class VolumeEstimator:
             return float("nan")
         return float(self.inside.mean())
 
+
+def _cutting_order(A, b, lo, hi):
+    """Rows of ``A x <= b`` ordered by the part of the box ``[lo, hi]``'s range of
+    ``a_i x`` they keep, smallest first (the rows that cut most of the box)."""
+    c, r = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    span = np.abs(A) @ r
+    kept = (b - A @ c + span) / np.maximum(2.0 * span, np.finfo(float).tiny)
+    return np.argsort(kept, kind="stable")
 
 def _stamp():
     return time.strftime("%Y-%m-%d %H:%M:%S")

@@ -171,6 +171,9 @@ class _Synthesis:
         self._layers = {}  # (phase, j) -> the layer in state coordinates (tuple of Piece)
         #: (phase, layers) -> (cover set, covered?) of the phase's until_covers tests
         self._covers_known = {}
+        #: the bookkeeping of completed steps (volume, checkpoint, progress line), run by
+        #: the driver once the phase's next round is queued (:meth:`_finish_steps`)
+        self._unfinished = []
 
     # -- time and stop --------------------------------------------------------------------
     def elapsed(self):
@@ -195,6 +198,7 @@ class _Synthesis:
                 for st in self.states.values()}
 
     def _write_manifest(self):
+        self._finish_steps()  # the manifest never names a layer whose file is not written
         if self.rundir is None:
             return
         m = self.rundir.manifest
@@ -209,13 +213,35 @@ class _Synthesis:
         self.last_ckpt = time.monotonic()
 
     def _save_layer(self, k, st, j):
+        self._write_layer(k, st, j)
+        self._write_manifest()
+
+    def _write_layer(self, k, st, j):
         if self.rundir is None:
             return
         self.rundir.write_arrays(f"p{k}_layer{j:05d}.npz", layer_to_arrays(st.layers[j], self.problem.n))
         self.partials.pop(st.name, None)
+
+    def _finish_steps(self):
+        """Finish the completed steps: the volume estimate into their rows, their layer
+        checkpoint, their progress line.  The driver calls this once the phase's next
+        round is queued, so that the workers do not wait for this process's bookkeeping
+        (a checkpoint's fsyncs may take long on a batch server's disk); any manifest write
+        calls it first."""
+        if not self._unfinished:
+            return
+        done, self._unfinished = self._unfinished, []
+        for k, st, j, i in done:
+            vol = self.volumes[st.name]
+            vol.add(st.layers[j])
+            st.rows[i] = dataclasses.replace(st.rows[i], volume_fraction=vol.fraction)
+            self._write_layer(k, st, j)
         self._write_manifest()
+        for _, st, _, i in done:
+            self.progress.step_done(st.name, st.rows[i])
 
     def _save_partial(self, k, name, j, r1, r2, seconds):
+        self._finish_steps()
         if self.rundir is None:
             return
         r1 = {t: v for t, v in r1.items() if t != _COVERS_KEY}
@@ -293,13 +319,12 @@ class _Synthesis:
                 layer.append(ZPiece(Polytope(res[1], res[2], normalise=False), md.index,
                                     tasks[t][1], res[4], res[5], res[3]))
         st.layers.append(layer)
-        self.volumes[st.name].add(layer)
         lps = sum(v[1] for v in r1.values()) + sum(v[1] for v in r2.values())
         row = StepRow(step=j, generated=len(cands),
                       pruned=slivers + sum(1 for t in order if r2[t][0] == COVER_PRUNED),
                       merged=sum(1 for t in order if r2[t][0] == COVER_ABSORBED),
                       pieces=len(layer), total_regions=st.n_regions,
-                      volume_fraction=self.volumes[st.name].fraction,
+                      volume_fraction=float("nan"),
                       volume_method=self.volumes[st.name].method, lps=int(lps),
                       seconds=float(seconds()),
                       approx_loss=max((float(r1[t][0][6]) for t in order
@@ -348,8 +373,7 @@ class _Synthesis:
                 reason = "covers" if r1.get(_COVERS_KEY, (False,))[0] else "time_limit"
                 break
             st.elapsed = phase_e0 + time.monotonic() - phase_t0
-            self._save_layer(k, st, j)
-            self.progress.step_done(phase.name, row)
+            self._unfinished.append((k, st, j, len(st.rows) - 1))
             if self.side_work is not None:
                 tasks = self.side_work.layer_done(self.problem, phase.name, j,
                                                   self._layer(phase.name, j),
@@ -454,6 +478,12 @@ class _Synthesis:
                     self.progress.note(f"synthesis done; {side[0]} {label} still running")
 
         def advance(name, exc=None):
+            try:
+                resume_phase(name, exc)
+            finally:
+                self._finish_steps()  # the phase's next round is queued: the workers are busy
+
+        def resume_phase(name, exc):
             rounds.pop(name, None)
             while True:
                 try:
