@@ -72,7 +72,8 @@ class VolumeEstimator:
                 if idx.size <= VOLUME_FINAL_TEST:
                     break
                 keep = pts @ A[r] <= b[r] + (CONTAIN_TOL + VOLUME_BOX_MARGIN)
-                idx, pts = idx[keep], pts[keep]
+                if not keep.all():
+                    idx, pts = idx[keep], pts[keep]
             if idx.size:
                 self.inside[idx] = p.polytope.contains_points(pts)
 
