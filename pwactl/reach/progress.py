@@ -92,6 +92,7 @@ def _cutting_order(A, b, lo, hi):
     kept = (b - A @ c + span) / np.maximum(2.0 * span, np.finfo(float).tiny)
     return np.argsort(kept, kind="stable")
 
+
 def _stamp():
     return time.strftime("%Y-%m-%d %H:%M:%S")
 
