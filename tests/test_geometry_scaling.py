@@ -92,3 +92,34 @@ def test_scaled_polytope_ball_and_box(case):
     scale = np.abs(V).max(axis=0) + (V.max(axis=0) - V.min(axis=0))
     np.testing.assert_allclose(lo, V.min(axis=0), rtol=0, atol=1e-7 * scale.max() + slack)
     np.testing.assert_allclose(hi, V.max(axis=0), rtol=0, atol=1e-7 * scale.max() + slack)
+
+
+def test_set_flat_to_round_off_in_one_coordinate():
+    """A set flat up to round-off in z (z in [0, 1.6e-209]) at a scale above CHEB_FRAME_SCALE:
+    the re-solve's frame keeps D_z = 1 (dividing by the half-width 8e-210 gave HiGHS
+    coefficients of 4e124, a "model error" the Chebyshev LP reported as infeasible); found by
+    the set-difference property test, whose failing family is checked too."""
+    from pwactl.geometry.setdiff import covers, uncovered_point
+
+    I3 = np.eye(3)
+    box = np.vstack([I3, -I3])
+    tiny = 2.58344229e-125
+    P = Polytope(np.vstack([box, I3[[0, 0, 0]], [[0.0, tiny, 1.0]]]),
+                 np.array([1.0, 3, 1, 1, 1, 1, 1, 1, 1, 1]))
+    Qs = [Polytope(box, np.ones(6)),
+          Polytope(box, np.array([1.0, 2, 1, 0, 0, -1.60469074e-209])),
+          Polytope(box, np.array([1.0, 3, 1, 0, 0, 0]))]
+    # the piece of P \ Q_1 (y >= 1) inside Q_2's complement side z <= 1.6e-209, cut by Q_3
+    cut = np.array([[-1.0, 0, 0], [0, -1, 0], [0, 0, -1], [0, 0, 1], [0, -1, 0], [-1, 0, 0],
+                    [0, -1, 0], [0, 0, 1]])
+    flat = Polytope(np.vstack([P.A, cut, box]),
+                    np.concatenate([P.b, [1.0, 1, 1, 1, -1, 0, 0, 1.60469074e-209],
+                                    [1.0, 3, 1, 0, 0, 0]]))
+    _, r = chebyshev_ball(flat)
+    assert abs(r) <= 1e-9
+    lo, hi = bounding_box(flat)
+    np.testing.assert_allclose(lo, [0.0, 1.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(hi, [1.0, 3.0, 0.0], atol=1e-9)
+    assert not covers(P, Qs)
+    w = uncovered_point(P, Qs)
+    assert P.contains_point(w) and all(np.any(Q.A @ w > Q.b) for Q in Qs)

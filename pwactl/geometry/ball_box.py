@@ -15,7 +15,7 @@ import numpy as np
 from .errors import GeometryError
 from .lp import OPTIMAL, solve_lp, solve_lp_ineq
 from .polytope import Polytope
-from .tolerances import (BIG, BOX_SCALED_TRUST_TOL, CHEB_BAND_REL, CHEB_FRAME_SCALE,
+from .tolerances import (BIG, BOX_SCALED_TRUST_TOL, CHEB_BAND_REL, CHEB_FRAME_SCALE, FRAME_FLAT_REL,
                          CHEB_RESOLVE_TOL, EMPTY_TOL, MIN_RADIUS)
 
 __all__ = ["chebyshev_ball", "is_empty", "is_full_dim", "bounding_box", "clear_box_cache",
@@ -73,19 +73,29 @@ def _cheb_unit(A, res):
 
 def _scaling_frame(P: Polytope, lo, hi):
     """``(x0, D)`` with ``x = x0 + D y`` putting ``P`` roughly into ``[-1, 1]^n``, from an axis box
-    when every coordinate is bounded by ``±e_j`` rows, else from DAQP's (approximate) box LPs;
-    a coordinate with no finite, positive extent keeps ``x0_j = 0, D_j = 1``."""
-    n = P.dim
+    when every coordinate is bounded by ``±e_j`` rows, else from DAQP's (approximate) box LPs
+    (:func:`_frame_of_box`)."""
     if not np.all(np.isfinite(lo) & np.isfinite(hi)):  # (lo, hi): the axis rows' bounds
         lo, hi = _box_lps(np.array(P.A), np.array(P.b))[:2]
+    return _frame_of_box(lo, hi)
+
+
+def _frame_of_box(lo, hi):
+    """``(x0, D)``: the centre and half-widths of the box ``[lo, hi]``.  A coordinate with no
+    finite extent keeps ``x0_j = 0, D_j = 1``; a flat one (half-width at most
+    ``FRAME_FLAT_REL`` times the box's scale) keeps ``x0_j`` and ``D_j = 1``."""
+    n = len(lo)
     x0 = np.zeros(n)
     D = np.ones(n)
     with np.errstate(all="ignore"):
-        half = 0.5 * (hi - lo)
+        half = 0.5 * np.abs(hi - lo)
         mid = 0.5 * (hi + lo)
-    ok = np.isfinite(half) & np.isfinite(mid) & (half > 0.0)
-    x0[ok] = mid[ok]
-    D[ok] = half[ok]
+    fin = np.isfinite(half) & np.isfinite(mid)
+    x0[fin] = mid[fin]
+    scale = max(1.0, float(np.abs(mid[fin]).max(initial=0.0)),
+                float(half[fin].max(initial=0.0)))
+    wide = fin & (half > FRAME_FLAT_REL * scale)
+    D[wide] = half[wide]
     return x0, D
 
 
@@ -107,8 +117,11 @@ def _cheb_in_frame(P: Polytope, x0, D):
     Ay, by, w = _framed(P, x0, D)
     n = Ay.shape[1]
     res = solve_lp(*_cheb_lp(Ay, by, 1.0 / w), backend="highs")
-    if res.status != OPTIMAL:
-        raise GeometryError(f"Chebyshev LP returned {res.status} (bounded LP, cannot happen)")
+    if res.status != OPTIMAL:  # the frame did not help: HiGHS in the original coordinates
+        res = solve_lp(*_cheb_lp(P.A, P.b), backend="highs")
+        if res.status != OPTIMAL:
+            raise GeometryError(f"Chebyshev LP returned {res.status} (bounded LP, cannot happen)")
+        return res.x[:n], float(res.x[n])
     return x0 + D * res.x[:n], float(res.x[n])
 
 
@@ -328,16 +341,8 @@ def _bounding_box(P: Polytope):
     if np.all(lo <= hi) and q <= BOX_SCALED_TRUST_TOL:  # q = 0 when E <= CHEB_FRAME_SCALE
         return lo, hi
     alo, ahi = _axis_bounds(P)
-    lo0 = np.where(np.isfinite(alo) & np.isfinite(ahi), alo, lo)
-    hi0 = np.where(np.isfinite(alo) & np.isfinite(ahi), ahi, hi)
-    x0 = np.zeros(n)
-    D = np.ones(n)
-    with np.errstate(all="ignore"):
-        half = 0.5 * np.abs(hi0 - lo0)
-        mid = 0.5 * (hi0 + lo0)
-    ok = np.isfinite(half) & np.isfinite(mid) & (half > 0.0)
-    x0[ok] = mid[ok]
-    D[ok] = half[ok]
+    axis = np.isfinite(alo) & np.isfinite(ahi)
+    x0, D = _frame_of_box(np.where(axis, alo, lo), np.where(axis, ahi, hi))
     Ay, by, _ = _framed(P, x0, D)
     e = np.zeros(n)
     for j in range(n):

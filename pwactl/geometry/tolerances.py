@@ -225,3 +225,9 @@ CHEB_FRAME_SCALE = 2.0
 #: are kept only when every side's band ``|g|_1 E`` is below this times ``1 + |side|`` (relative),
 #: else all sides are re-solved by HiGHS in the translated and scaled frame.
 BOX_SCALED_TRUST_TOL = 1e-8
+#: The translated and scaled frame ``x = x0 + D y`` of :func:`chebyshev_ball` and :func:`bounding_box`
+#: (ball_box.py) takes a coordinate whose half-width is at most this times the set's scale
+#: ``max(1, |centre|, largest half-width)`` as flat: it keeps ``D_j = 1`` there.  Dividing by a
+#: half-width of, say, 1e-210 (a set lower-dimensional in that coordinate, up to round-off) would
+#: turn unit rows into coefficients of 1e124, which HiGHS refuses as a model error.
+FRAME_FLAT_REL = 1e-9
