@@ -15,8 +15,8 @@ import numpy as np
 from .errors import GeometryError
 from .lp import OPTIMAL, solve_lp, solve_lp_ineq
 from .polytope import Polytope
-from .tolerances import (BIG, BOX_SCALED_TRUST_TOL, CHEB_BAND_REL, CHEB_FRAME_SCALE, FRAME_FLAT_REL,
-                         CHEB_RESOLVE_TOL, EMPTY_TOL, MIN_RADIUS)
+from .tolerances import (BIG, BOX_SCALED_TRUST_TOL, CHEB_BAND_REL, CHEB_FRAME_SCALE,
+                         CHEB_RESOLVE_TOL, EMPTY_TOL, FRAME_FLAT_REL, MIN_RADIUS)
 
 __all__ = ["chebyshev_ball", "is_empty", "is_full_dim", "bounding_box", "clear_box_cache",
            "ball_and_box_in_frame"]
