@@ -5,6 +5,7 @@ import numpy as np
 from hypothesis import given, settings, HealthCheck
 
 import test_region_law as T
+from pwactl.errors import SolverError
 from pwactl.geometry.lp import OPTIMAL, solve_lp
 from pwactl.geometry.operations import bounding_box, chebyshev_ball, is_empty
 from pwactl.geometry.polytope import Polytope
@@ -34,10 +35,15 @@ def _best_highs_ball(P, V):
     A = np.hstack([P.A * D[None, :] / w[:, None], 1.0 / w[:, None]])
     c = np.zeros(n + 1)
     c[n] = -1.0
-    res = solve_lp(c, A, (P.b - P.A @ x0) / w, backend="highs")
-    assert res.status == OPTIMAL
-    x2 = x0 + D * res.x[:n]
-    x = max((x1, x2), key=lambda x: float(np.min(P.b - P.A @ x)))
+    try:
+        res = solve_lp(c, A, (P.b - P.A @ x0) / w, backend="highs")
+    except SolverError:  # HiGHS gave up on this formulation (seen on a 6e-7 slab): the other one
+        res = None
+    xs = [x1]
+    if res is not None:
+        assert res.status == OPTIMAL
+        xs.append(x0 + D * res.x[:n])
+    x = max(xs, key=lambda x: float(np.min(P.b - P.A @ x)))
     return x, float(np.min(P.b - P.A @ x))
 
 
