@@ -22,7 +22,7 @@ from __future__ import annotations
 import os
 
 import numpy as np
-from hypothesis import HealthCheck, settings
+from hypothesis import HealthCheck, reject, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog
 from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
@@ -31,9 +31,13 @@ from pwactl.geometry.polytope import Polytope
 
 
 def geometry_settings(max_examples: int):
-    """Hypothesis settings for the geometry property tests (derandomized when ``CI`` is set)."""
+    """Hypothesis settings for the geometry property tests.
+
+    Derandomized (the examples are a function of the test's source, the same in every run,
+    so the test command's verdict is reproducible) unless ``PWACTL_HYPOTHESIS_RANDOM`` is set:
+    then each run draws new examples, to explore (``--hypothesis-seed=N`` reproduces one)."""
     return settings(max_examples=max_examples, deadline=None,
-                    derandomize=bool(os.environ.get("CI")),
+                    derandomize=not os.environ.get("PWACTL_HYPOTHESIS_RANDOM"),
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 
 
@@ -157,8 +161,13 @@ def highs_chebyshev(A, b, big=1e6):
 def highs_max(a, A, b):
     """max a x over {A x <= b} by HiGHS: (value, status) — value inf when unbounded."""
     n = A.shape[1]
-    res = linprog(-np.asarray(a, float), A_ub=A, b_ub=b, bounds=[(None, None)] * n,
-                  method="highs")
+    for method in ("highs", "highs-ds", "highs-ipm"):  # another HiGHS method when one gives up
+        res = linprog(-np.asarray(a, float), A_ub=A, b_ub=b, bounds=[(None, None)] * n,
+                      method=method)
+        if res.status in (0, 2, 3):
+            break
+    else:  # the oracle cannot decide this LP (seen: coefficients of 1e-9 beside 1): no reference
+        reject()
     if res.status == 3:
         return np.inf, "unbounded"
     if res.status == 2:  # HiGHS' presolve may say "infeasible" for "infeasible or unbounded"

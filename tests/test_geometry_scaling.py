@@ -2,7 +2,7 @@
 vertex enumeration computed independently here."""
 
 import numpy as np
-from hypothesis import given, settings, HealthCheck
+from hypothesis import given
 
 import test_region_law as T
 from pwactl.errors import SolverError
@@ -10,7 +10,7 @@ from pwactl.geometry.lp import OPTIMAL, solve_lp
 from pwactl.geometry.operations import bounding_box, chebyshev_ball, is_empty
 from pwactl.geometry.polytope import Polytope
 from pwactl.geometry.tolerances import CHEB_FRAME_SCALE, LP_PRIMAL_TOL
-from strategies import scaled_polytopes
+from strategies import geometry_settings, scaled_polytopes
 
 
 def _highs_ball(P):
@@ -78,7 +78,7 @@ def test_powertrain_thin_region_ball_and_box_match_highs():
     np.testing.assert_allclose(hi, hi_ref, rtol=1e-7, atol=1e-12)
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@geometry_settings(60)
 @given(scaled_polytopes())
 def test_scaled_polytope_ball_and_box(case):
     """Badly scaled (|x| up to ~1e3, axis ratios up to 1e4, half of them thin slabs): radius to
