@@ -33,6 +33,10 @@ REDUNDANT_TOL : float
 MERGE_TOL : float
     Slack allowed when deciding that a union of polytopes is convex
     (the envelope candidate may exceed the union by at most this distance).
+    Equal to ``MIN_RADIUS``: the minimal forms the envelope test rests on come
+    from DAQP's redundancy LPs, accurate to about 1e-6 where rows are nearly
+    parallel (a row non-redundant by 1e-6 was seen dropped), so a finer
+    tolerance made the test answer "not convex" for convex unions.
 ZERO_ROW_TOL : float
     A row of ``A`` with Euclidean norm below this is considered zero and
     replaced by the trivial statement ``0 <= b``.
@@ -74,7 +78,7 @@ CONTAIN_TOL = 1e-7
 MIN_RADIUS = 1e-6
 EMPTY_TOL = 1e-9
 REDUNDANT_TOL = 1e-9
-MERGE_TOL = 1e-7
+MERGE_TOL = 1e-6
 ZERO_ROW_TOL = 1e-12
 DUPLICATE_TOL = 1e-10
 BIG = 1e7
