@@ -46,10 +46,15 @@ def _cheb_lp(A, b, w=1.0):
 
 def _solve_cheb(A, b):
     res = solve_lp_ineq(*_cheb_lp(A, b))
-    if res.status != OPTIMAL:  # bounded LP, always feasible: anything else is a solver fault
-        res = solve_lp(*_cheb_lp(A, b), backend="highs")
-        if res.status != OPTIMAL:
-            raise GeometryError(f"Chebyshev LP returned {res.status} (bounded LP, cannot happen)")
+    return res if res.status == OPTIMAL else _highs_cheb(A, b)
+
+
+def _highs_cheb(A, b, w=1.0):
+    """The Chebyshev LP by HiGHS; bounded and always feasible: anything but optimal is a
+    solver fault."""
+    res = solve_lp(*_cheb_lp(A, b, w), backend="highs")
+    if res.status != OPTIMAL:
+        raise GeometryError(f"Chebyshev LP returned {res.status} (bounded LP, cannot happen)")
     return res
 
 
@@ -118,9 +123,7 @@ def _cheb_in_frame(P: Polytope, x0, D):
     n = Ay.shape[1]
     res = solve_lp(*_cheb_lp(Ay, by, 1.0 / w), backend="highs")
     if res.status != OPTIMAL:  # the frame did not help: HiGHS in the original coordinates
-        res = solve_lp(*_cheb_lp(P.A, P.b), backend="highs")
-        if res.status != OPTIMAL:
-            raise GeometryError(f"Chebyshev LP returned {res.status} (bounded LP, cannot happen)")
+        res = _highs_cheb(P.A, P.b)
         return res.x[:n], float(res.x[n])
     return x0 + D * res.x[:n], float(res.x[n])
 
