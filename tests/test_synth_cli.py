@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from click.testing import CliRunner
 
 import pwactl
@@ -67,3 +68,33 @@ def test_a_subcommand_imports_only_what_it_needs():
     for name in ("check", "eval", "export", "inspect", "mpqp", "resume", "simulate", "synth",
                  "verify"):
         assert f"  {name} " in r.output
+
+
+def _openblas_threads(env_value):
+    """OpenBLAS threads of a fresh process that imports the command (numpy and scipy's BLAS
+    loaded after it), with OPENBLAS_NUM_THREADS unset or set to ``env_value``."""
+    import json
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    if env_value is not None:
+        env["OPENBLAS_NUM_THREADS"] = env_value
+    code = ("import json, pwactl.cli, scipy.linalg, threadpoolctl; print(json.dumps("
+            "[i['num_threads'] for i in threadpoolctl.threadpool_info() "
+            "if i['internal_api'] == 'openblas']))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                       env=env)
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def test_the_command_runs_one_openblas_thread_unless_the_environment_asks_for_more():
+    """``pwactl`` sets OPENBLAS_NUM_THREADS=1 before numpy loads (pool threads spin after
+    calls, taking CPU from the workers); a value in the environment is kept."""
+    import os
+
+    threads = _openblas_threads(None)
+    if not threads:
+        pytest.skip("numpy/scipy do not use OpenBLAS here")
+    assert threads == [1] * len(threads)
+    if (os.cpu_count() or 1) >= 2:
+        assert _openblas_threads("2") == [2] * len(threads)

@@ -1,10 +1,17 @@
 """The ``pwactl`` command: a thin click group; one module per subcommand."""
 
+import os
 import sys
 
-import click
+# Before numpy and scipy load (``import pwactl`` loads numpy): one OpenBLAS thread unless the
+# environment asks for more.  The command's matrices are small, and OpenBLAS pool threads
+# spin after calls (in `pwactl synth`, about 0.15 s of CPU while the spec was loaded, taken
+# from the starting workers).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from pwactl import __version__
+import click  # noqa: E402
+
+from pwactl import __version__  # noqa: E402
 from pwactl.errors import PwactlError, SolverError
 
 
