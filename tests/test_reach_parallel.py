@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import signal
 import time
+from pathlib import Path
 
 import pytest
 
@@ -147,3 +148,70 @@ def test_low_batches_queue_behind_running_ones_while_the_parent_is_busy():
         assert starts[3] < t0 + 1.5  # all four started before the parent came back
     finally:
         ex.close()
+
+
+def _pid_after(seconds):
+    time.sleep(seconds)
+    return os.getpid(), time.monotonic()
+
+
+def test_a_worker_that_starts_while_the_parent_runs_a_batch_gets_work_at_once():
+    """Until a worker is ready the parent runs batches itself; a worker that becomes ready
+    (or finishes a batch) meanwhile gets the next batch then, not when the parent's ends."""
+    from pwactl.reach.executor import ProcessExecutor
+
+    ex = ProcessExecutor(1)
+    try:
+        with ex.queue() as q:
+            q.submit("long", _pid_after, 8.0)  # no worker is ready yet: run by the parent
+            for i in range(3):
+                q.submit(i, _pid_after, 0.05)
+            out = dict(q.next_done(lambda: False) for _ in range(4))
+    finally:
+        ex.close()
+    assert out["long"][0] == os.getpid()
+    for i in range(3):  # each short batch ran in the worker, before the parent's batch ended
+        assert out[i][0] != os.getpid()
+        assert out[i][1] < out["long"][1] - 1.0
+
+
+def test_the_workers_forkserver_runs_one_blas_thread():
+    """The forkserver sets OPENBLAS_NUM_THREADS=1 before it loads numpy: numpy's and scipy's
+    OpenBLAS had a pool thread per further core there, spinning after the warm-up's calls
+    beside the starting run; the workers forked from it have none either."""
+    from pwactl.reach.executor import ProcessExecutor
+
+    if not os.path.isdir("/proc/self/task"):
+        pytest.skip("needs /proc")
+    ex = ProcessExecutor(2)
+    try:
+        pids = ex.pids()
+        (server,) = {int(Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()[1])
+                     for p in pids}
+        assert len(os.listdir(f"/proc/{server}/task")) == 1
+        for p in pids:  # the worker's own thread and its parent watch
+            assert len(os.listdir(f"/proc/{p}/task")) == 2
+    finally:
+        ex.close()
+
+
+def test_the_forkserver_lets_go_of_the_runs_output_before_its_teardown():
+    """The forkserver's preload detaches stdout/stderr when its interpreter begins to exit, so
+    a pipe the run writes into (a batch log, ``| tee``) is not held open by its teardown
+    (about 0.3 s with numba loaded).  Here the teardown is a 5 s atexit handler registered
+    before the preload: the pipe reaches EOF while the process still runs it."""
+    import subprocess
+    import sys
+
+    code = ("import atexit, time; atexit.register(time.sleep, 5.0); "
+            "import pwactl.reach.worker_preload; print('loaded', flush=True)")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT)
+    try:
+        with proc.stdout:
+            out = proc.stdout.read()  # returns at EOF
+        assert b"loaded" in out
+        assert proc.poll() is None  # still in its teardown
+    finally:
+        proc.wait()
+    assert proc.returncode == 0

@@ -36,17 +36,20 @@ from .local_workers import POLL_SECONDS, LocalWorker, WorkerDied
 __all__ = ["StopRequested", "WorkerDied", "SerialExecutor", "ProcessExecutor", "DaskExecutor",
            "make_executor", "batches", "POLL_SECONDS", "MAX_BATCH"]
 
-#: Modules the local workers' forkserver imports before it forks them: the synthesis'
-#: tasks, and the parts of scipy they import lazily (qhull in the pre-sets, nnls in the
-#: inner approximations; threadpoolctl, which every worker uses first).  A worker forked
-#: without them paid about 0.6 s of imports on its first tasks, every worker again; the
-#: forkserver pays it once, while the main process runs the first batches itself.
-WORKER_PRELOAD = ("pwactl.reach.tasks", "scipy.spatial", "scipy.optimize", "threadpoolctl")
+#: Modules the local workers' forkserver imports before it forks them, before a side
+#: work's own (the law's warm-up): the synthesis' tasks and the parts of scipy they import
+#: lazily, then BLAS limited to one thread (see :mod:`pwactl.reach.worker_preload`).
+WORKER_PRELOAD = ("pwactl.reach.worker_preload",)
 
 #: Largest number of tasks in one batch (bounds the granularity of time-based checkpoints).
 MAX_BATCH = 16
 #: Batches per worker aimed at in a round (load balance vs. per-batch overhead).
 BATCHES_PER_WORKER = 4
+#: While the workers start and this process runs a batch itself, how often it looks for a
+#: worker that has become ready or finished a batch, to hand it the next one at once [s].
+#: (Before, a ready worker waited for the rest of this process's batch: about 0.1 s each
+#: in the powertrain run.)
+START_POLL_SECONDS = 0.01
 #: Seconds a worker gets to exit after the end-of-work message before it is killed.
 EXIT_GRACE = 2.0
 
@@ -109,13 +112,14 @@ def map_unordered(executor, fn, payloads, should_stop):
             yield q.next_done(should_stop)
 
 
-def _run_here(queue, should_stop):
-    """Run the queue's first batch in this process (SIGALRM polling ``should_stop``);
-    on any exception the batch stays queued."""
+def _run_here(queue, should_stop, interval=POLL_SECONDS, on_tick=None):
+    """Run the queue's first batch in this process (SIGALRM polling ``should_stop``
+    every ``interval`` seconds, after calling ``on_tick()`` if given); on any exception
+    the batch stays queued."""
     task, put_back = queue._pop()
     key, fn, p = task
     try:
-        with _polling_timer(should_stop):
+        with _polling_timer(should_stop, interval, on_tick):
             queue.ex.running = True
             try:
                 out = fn(p)
@@ -170,14 +174,24 @@ class SerialExecutor:
 
 
 class _polling_timer:
-    """SIGALRM every POLL_SECONDS calling ``should_stop`` (main thread only; else a no-op)."""
+    """SIGALRM every ``interval`` seconds calling ``on_tick()`` (if given), then
+    ``should_stop`` (main thread only; else a no-op)."""
 
-    def __init__(self, should_stop):
+    def __init__(self, should_stop, interval=POLL_SECONDS, on_tick=None):
         self.should_stop = should_stop
+        self.interval = interval
+        self.on_tick = on_tick
+        self.ticking = False
         self.active = threading.current_thread() is threading.main_thread() \
             and hasattr(signal, "setitimer")
 
     def _tick(self, signum, frame):
+        if self.on_tick is not None and not self.ticking:
+            self.ticking = True  # a tick during a slow on_tick (a pipe read) does not nest it
+            try:
+                self.on_tick()
+            finally:
+                self.ticking = False
         if self.should_stop():
             signal.setitimer(signal.ITIMER_REAL, 0.0)
             raise StopRequested
@@ -185,7 +199,7 @@ class _polling_timer:
     def __enter__(self):
         if self.active:
             self.old = signal.signal(signal.SIGALRM, self._tick)
-            signal.setitimer(signal.ITIMER_REAL, POLL_SECONDS, POLL_SECONDS)
+            signal.setitimer(signal.ITIMER_REAL, self.interval, self.interval)
         return self
 
     def __exit__(self, *exc):
@@ -247,6 +261,39 @@ class _ProcessQueue(_Queue):
             if len(self.busy.get(w.conn, ())) == 1:
                 self._send(w)
 
+    def _hand_out_while_here(self):
+        """While this process runs a batch (the workers starting): read the hellos and the
+        results that arrived, and give the ready workers their next batches (a worker that
+        died starting is left to :meth:`_check_starting`)."""
+        for w in self.ex._pool:
+            if not w.ready and w.started.is_set():
+                try:
+                    w.check_ready()
+                except WorkerDied:
+                    pass
+        for conn, sent in list(self.busy.items()):
+            if sent and conn.poll(0):
+                self._receive(conn)
+        self._dispatch()
+
+    def _receive(self, conn):
+        """Read the reply to the oldest batch sent on ``conn``; the worker gets its next
+        batch before the result is used (kept in ``done``, or dropped if discarded)."""
+        w, key = self.busy[conn][0]
+        try:
+            reply = conn.recv()
+        except (EOFError, OSError):
+            raise WorkerDied(f"a pwactl worker process (pid {w.proc.pid}) ended "
+                             f"unexpectedly") from None
+        self.busy[conn].popleft()
+        self._dispatch()
+        if key in self.dropped:
+            self.dropped.discard(key)
+            return
+        if not reply[0]:
+            raise reply[1]
+        self.done.append((key, reply[1]))
+
     def _check_starting(self, should_stop):
         for w in self.ex._pool:
             if w.ready or not w.started.is_set():
@@ -272,7 +319,10 @@ class _ProcessQueue(_Queue):
             self._check_starting(should_stop)
             self._dispatch()
             if self.todo and not self._in_flight() and not any(w.ready for w in self.ex._pool):
-                self.done.append(_run_here(self, should_stop))  # workers still starting
+                # workers still starting: this process runs a batch; a worker that becomes
+                # ready, or finishes a batch, meanwhile gets its next one at once
+                self.done.append(_run_here(self, should_stop, START_POLL_SECONDS,
+                                           self._hand_out_while_here))
                 continue
             waitables, owner = [c for c, sent in self.busy.items() if sent], {}
             for w in self.ex._pool:
@@ -282,20 +332,7 @@ class _ProcessQueue(_Queue):
                     waitables += [sen] if w.ready else [sen, w.conn]
             for obj in wait(waitables, timeout=POLL_SECONDS):
                 if self.busy.get(obj):
-                    w, key = self.busy[obj][0]
-                    try:
-                        reply = obj.recv()
-                    except (EOFError, OSError):
-                        raise WorkerDied(f"a pwactl worker process (pid {w.proc.pid}) ended "
-                                         f"unexpectedly") from None
-                    self.busy[obj].popleft()
-                    self._dispatch()  # the worker's next batch before its result is used
-                    if key in self.dropped:
-                        self.dropped.discard(key)
-                        continue
-                    if not reply[0]:
-                        raise reply[1]
-                    self.done.append((key, reply[1]))
+                    self._receive(obj)
                 elif obj in owner and self.busy.get(owner[obj].conn):
                     w = owner[obj]
                     raise WorkerDied(f"a pwactl worker process (pid {w.proc.pid}) ended "
@@ -334,6 +371,11 @@ class ProcessExecutor:
         # imported once by the forkserver (when this process starts it), inherited by
         # every worker forked from it
         self._ctx.set_forkserver_preload([*WORKER_PRELOAD, *preload])
+        # launched here, not by the first worker start in the background thread: that thread
+        # waits for the interpreter lock while this one imports (~0.1 s later in `pwactl synth`)
+        from multiprocessing import forkserver
+
+        forkserver.ensure_running()
         self._pool = []
         self._starter = None
         self._closed = False
