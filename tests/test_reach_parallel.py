@@ -215,3 +215,31 @@ def test_the_forkserver_lets_go_of_the_runs_output_before_its_teardown():
     finally:
         proc.wait()
     assert proc.returncode == 0
+
+
+def _swallowing_value_errors(seconds):
+    """A batch whose own ``except ValueError`` would take an error raised into it."""
+    t_end, caught = time.monotonic() + seconds, 0
+    while time.monotonic() < t_end:
+        try:
+            time.sleep(0.01)
+        except ValueError:
+            caught += 1
+    return caught
+
+
+def test_a_workers_error_met_while_the_parent_runs_a_batch_is_raised_by_next_done():
+    """A worker's error that arrives while the parent runs a batch itself is raised by
+    ``next_done``, not into the parent's batch (whose ``except`` could swallow it)."""
+    from pwactl.reach.executor import ProcessExecutor
+
+    ex = ProcessExecutor(1)
+    try:
+        with ex.queue() as q:
+            q.submit("long", _swallowing_value_errors, 6.0)  # run by the parent
+            q.submit(0, int, "not a number")  # ValueError in the worker
+            with pytest.raises(ValueError, match="not a number"):
+                for _ in range(2):
+                    q.next_done(lambda: False)
+    finally:
+        ex.close()

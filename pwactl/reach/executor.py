@@ -216,6 +216,7 @@ class _ProcessQueue(_Queue):
         self.busy = {}  # conn -> deque of (worker, key) sent to it, in order (oldest runs)
         self.done = deque()  # (key, result) received, not yet returned
         self.dropped = set()  # keys of running batches whose results are not wanted
+        self.failed = []  # errors met while this process ran a batch, raised by next_done
 
     def __len__(self):
         return self._waiting() + self._in_flight() - len(self.dropped) + len(self.done)
@@ -262,19 +263,28 @@ class _ProcessQueue(_Queue):
                 self._send(w)
 
     def _hand_out_while_here(self):
-        """While this process runs a batch (the workers starting): read the hellos and the
-        results that arrived, and give the ready workers their next batches (a worker that
-        died starting is left to :meth:`_check_starting`)."""
-        for w in self.ex._pool:
-            if not w.ready and w.started.is_set():
-                try:
-                    w.check_ready()
-                except WorkerDied:
-                    pass
-        for conn, sent in list(self.busy.items()):
-            if sent and conn.poll(0):
-                self._receive(conn)
-        self._dispatch()
+        """While this process runs a batch (the workers starting; called from the interval
+        timer): read the hellos and the results that arrived, and give the ready workers
+        their next batches (a worker that died starting is left to :meth:`_check_starting`).
+
+        Nothing is raised into the batch running here, where a task's own ``except`` could
+        take a worker's error for its own: an error (a task's, a dead worker, a batch that
+        does not pickle) is kept for :meth:`next_done` to raise, and the ticks stop."""
+        if self.failed:
+            return
+        try:
+            for w in self.ex._pool:
+                if not w.ready and w.started.is_set():
+                    try:
+                        w.check_ready()
+                    except WorkerDied:
+                        pass
+            for conn, sent in list(self.busy.items()):
+                if sent and conn.poll(0):
+                    self._receive(conn)
+            self._dispatch()
+        except Exception as exc:  # noqa: BLE001 - raised by next_done
+            self.failed.append(exc)
 
     def _receive(self, conn):
         """Read the reply to the oldest batch sent on ``conn``; the worker gets its next
@@ -311,6 +321,8 @@ class _ProcessQueue(_Queue):
         from multiprocessing.connection import wait
 
         while not self.done:
+            if self.failed:
+                raise self.failed[0]
             if not (self._waiting() or self._in_flight() > len(self.dropped)):
                 raise LookupError("next_done on an empty task queue")
             if should_stop():
@@ -323,6 +335,8 @@ class _ProcessQueue(_Queue):
                 # ready, or finishes a batch, meanwhile gets its next one at once
                 self.done.append(_run_here(self, should_stop, START_POLL_SECONDS,
                                            self._hand_out_while_here))
+                if self.failed:
+                    raise self.failed[0]
                 continue
             waitables, owner = [c for c, sent in self.busy.items() if sent], {}
             for w in self.ex._pool:
@@ -344,6 +358,7 @@ class _ProcessQueue(_Queue):
         self.ex._discard([sent[0][0] for sent in self.busy.values() if sent])
         self.busy.clear()
         self.dropped.clear()
+        self.failed.clear()
         self.todo.clear()
         self.low.clear()
         self.done.clear()
