@@ -2,8 +2,9 @@
 
 Imported by the forkserver of the local workers (the ``preload`` of
 :class:`pwactl.law.region_law.LawDuringSynthesis`): it solves one tiny
-explicit MPC (a triple integrator), so that the solver's numba kernels are loaded from numba's
-cache (or compiled) and its lazy imports are done once, in the forkserver.
+explicit MPC (a triple integrator), so that the solver's numba kernels are
+loaded from numba's cache (or compiled) and its lazy imports are done once,
+in the forkserver.
 Every worker forked from it starts with them; without it each worker pays
 the same fraction of a second again on its first piece.
 """
