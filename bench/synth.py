@@ -28,6 +28,7 @@ import argparse
 import cProfile
 import dataclasses
 import json
+import os
 import pstats
 import statistics
 import subprocess
@@ -143,13 +144,18 @@ def main():
                   f"{secs_x:.1f} s ({secs_x / secs:.1f}x faster)")
 
 
+#: The fresh runs' environment: one OpenBLAS thread, as ``pwactl synth`` sets it (unless the
+#: environment says otherwise), for the 1-worker, 2-worker and paired runs alike.
+_RUN_ENV = {**os.environ, "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS", "1")}
+
+
 def _fresh_runs(workers, time_limit):
     """Seconds of one whole run in a fresh process (``workers`` 1 or 2), or, for
     ``"pair"``, of the slower of two 1-worker runs started at the same time (what the
     machine's two cores give two independent processes: the ceiling of a 2-worker run)."""
     cmd = [sys.executable, __file__, "--one", "1" if workers == "pair" else str(workers),
            "--time-limit", str(time_limit)]
-    procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=_RUN_ENV)
              for _ in range(2 if workers == "pair" else 1)]
     secs = []
     for p in procs:

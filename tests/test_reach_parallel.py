@@ -175,24 +175,49 @@ def test_a_worker_that_starts_while_the_parent_runs_a_batch_gets_work_at_once():
         assert out[i][1] < out["long"][1] - 1.0
 
 
-def test_the_workers_forkserver_runs_one_blas_thread():
-    """The forkserver sets OPENBLAS_NUM_THREADS=1 before it loads numpy: numpy's and scipy's
-    OpenBLAS had a pool thread per further core there, spinning after the warm-up's calls
-    beside the starting run; the workers forked from it have none either."""
-    from pwactl.reach.executor import ProcessExecutor
+_THREADED_PARENT = """
+import json, threading, time
+from pwactl.reach.executor import ProcessExecutor
+from multiprocessing import forkserver
+if __name__ == "__main__":
+    threading.Thread(target=time.sleep, args=(60,), daemon=True).start()
+    ex = ProcessExecutor(2)
+    print(json.dumps({"pids": ex.pids(), "forked": getattr(forkserver._forkserver,
+                                                          "_pwactl_forked", False)}), flush=True)
+    input()
+    ex.close()
+"""
+
+
+def test_the_workers_forkserver_runs_one_blas_thread(tmp_path):
+    """multiprocessing's own forkserver (a parent with threads: no fork of it) sets
+    OPENBLAS_NUM_THREADS=1 before it loads numpy: numpy's and scipy's OpenBLAS had a pool
+    thread per further core there, spinning after the warm-up's calls beside the starting
+    run; the workers forked from it have none either."""
+    import json
+    import subprocess
+    import sys
 
     if not os.path.isdir("/proc/self/task"):
         pytest.skip("needs /proc")
-    ex = ProcessExecutor(2)
-    try:
-        pids = ex.pids()
-        (server,) = {int(Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()[1])
-                     for p in pids}
-        assert len(os.listdir(f"/proc/{server}/task")) == 1
-        for p in pids:  # the worker's own thread and its parent watch
-            assert len(os.listdir(f"/proc/{p}/task")) == 2
-    finally:
-        ex.close()
+    (tmp_path / "run.py").write_text(_THREADED_PARENT)
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    with subprocess.Popen([sys.executable, "run.py"], cwd=tmp_path, env=env, text=True,
+                          stdin=subprocess.PIPE, stdout=subprocess.PIPE) as proc:
+        try:
+            out = json.loads(proc.stdout.readline())
+            assert out["forked"] is False
+            pids = out["pids"]
+            (server,) = {int(Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()[1])
+                         for p in pids}
+            assert len(os.listdir(f"/proc/{server}/task")) == 1
+            for p in pids:  # the worker's own thread and its parent watch
+                assert len(os.listdir(f"/proc/{p}/task")) == 2
+            proc.stdin.write("\n")
+            proc.stdin.flush()
+            assert proc.wait(30) == 0
+        finally:
+            proc.kill()
 
 
 def test_the_forkserver_lets_go_of_the_runs_output_before_its_teardown():

@@ -390,7 +390,10 @@ class ProcessExecutor:
         # waits for the interpreter lock while this one imports (~0.1 s later in `pwactl synth`)
         from multiprocessing import forkserver
 
-        forkserver.ensure_running()
+        from .forked_forkserver import start as start_forked
+
+        if not start_forked():  # a fork of this process when that is safe, else a fresh one
+            forkserver.ensure_running()
         self._pool = []
         self._starter = None
         self._closed = False
