@@ -36,6 +36,10 @@ if __name__ == "__main__":
     sys._pwactl_test_mark = os.getpid()
     if "--thread" in sys.argv:
         threading.Thread(target=time.sleep, args=(30,), daemon=True).start()
+    if "--fork-fails" in sys.argv:
+        def fork():
+            raise BlockingIOError(11, "Resource temporarily unavailable")
+        os.fork = fork
     held = open("held.txt", "w")
     from multiprocessing import forkserver
     from pwactl.law.region_law import LawDuringSynthesis
@@ -94,6 +98,15 @@ def test_a_parent_with_another_thread_gets_a_fresh_forkserver(script):
     fresh interpreter, runs the workers (which do not have the parent's mark)."""
     out = _run(script, "--thread")
     assert out["forked"] is False
+    for s in out["seen"]:
+        assert s["mark"] is None and s["numba"]
+
+
+def test_a_fork_that_fails_leaves_multiprocessings_own_forkserver(script):
+    """No process left to fork (EAGAIN): the executor starts the stock forkserver instead."""
+    out = _run(script, "--fork-fails")
+    assert out["forked"] is False
+    assert {s["server"] for s in out["seen"]} == {out["server"]}
     for s in out["seen"]:
         assert s["mark"] is None and s["numba"]
 

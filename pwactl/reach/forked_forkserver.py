@@ -11,7 +11,9 @@ Forking is safe only in a process with one thread (a lock another thread
 holds at the fork stays held in the child for ever; ``pwactl synth`` once
 deadlocked that way).  :func:`start` therefore forks only when this process
 has exactly one thread, on Linux, on a Python whose forkserver has the
-layout used here (3.8 to 3.13; 3.14 adds an authentication key).  Otherwise
+layout used here (checked when it runs: the signature of
+``multiprocessing.forkserver.main`` and the attributes set; 3.11's, and
+not 3.14's, which adds an authentication key).  Otherwise
 it does nothing and multiprocessing starts its own forkserver as before.
 ``pwactl synth`` and ``pwactl resume`` are single-threaded (one OpenBLAS
 thread); a notebook kernel, which runs threads, gets the stock forkserver.
@@ -99,7 +101,12 @@ def start() -> bool:
                     stream.flush()
                 except (AttributeError, OSError, ValueError):
                     pass
-            pid = os.fork()
+            try:
+                pid = os.fork()
+            except OSError:  # no memory or no process left: multiprocessing's own then
+                os.close(alive_r)
+                os.close(alive_w)
+                return False
             if pid == 0:  # pragma: no cover - the child (tested through its workers)
                 _child(listener.fileno(), alive_r, preload)
             os.close(alive_r)
