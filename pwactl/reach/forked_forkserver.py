@@ -78,9 +78,12 @@ def start() -> bool:
         if server._forkserver_pid is not None:
             if not getattr(server, "_pwactl_forked", False):
                 return False  # multiprocessing's own, started before
-            if os.waitpid(server._forkserver_pid, os.WNOHANG)[0] == 0:
-                return True  # ours, running
-            # ours, dead (reaped just now): forget it as multiprocessing would
+            try:
+                if os.waitpid(server._forkserver_pid, os.WNOHANG)[0] == 0:
+                    return True  # ours, running
+            except ChildProcessError:  # reaped by someone else's handler
+                pass
+            # ours, dead (reaped): forget it as multiprocessing would
             os.close(server._forkserver_alive_fd)
             server._forkserver_address = server._forkserver_alive_fd = None
             server._forkserver_pid = None
