@@ -6,8 +6,9 @@
   ``--time-limit`` seconds; per phase steps, pieces per layer, LPs, seconds, regions,
   the stop reason and the hand-over check.
 - 1 vs 2 workers on the whole powertrain run (synthesis + law, the law solved on the
-  synthesis' workers as a ``pwactl synth`` does), each run in a fresh process (so the
-  2-worker runs include starting their worker processes), ``--repeat`` times alternating;
+  synthesis' workers as a ``pwactl synth`` does), each run in a fresh process with one
+  OpenBLAS thread as ``pwactl synth`` has (so the 2-worker runs include starting their
+  worker processes), ``--repeat`` times alternating;
   best and median.  Alternating with them, the machine's own 2-process ceiling: two
   independent 1-worker runs started together (on a 2-core virtual machine two busy
   processes each run slower than one alone; the ratio is what perfect parallelism would
