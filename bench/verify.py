@@ -26,7 +26,7 @@ def cut_layers(src, dst, K):
     """Write ``dst``: ``src`` with only layers 0..K of every phase."""
     from pwactl.geometry.polytope import PolytopeStack
     from pwactl.law.table import PiecewiseAffineLaw
-    from pwactl.reach.layers import SynthesisResult
+    from pwactl.results import SynthesisResult
     from pwactl.store.reader import read_result
     from pwactl.store.writer import write_result
 

@@ -1,52 +1,40 @@
 """pwactl: explicit minimum-time controllers for piecewise-affine systems.
 
-Library entry points (the CLI is a thin layer over these):
+The library calls the command line is a thin layer over (each imported on first use):
 
-- :func:`load_spec` — read and compile a TOML spec into a :class:`~pwactl.model.Problem`.
+- :func:`load_spec` — read and compile a TOML spec into a :class:`~pwactl.model.Problem`;
+- :func:`synthesize` — the minimum-time layers of every phase;
+- :func:`build` — what ``pwactl synth`` does: synthesis, law, result file
+  (:func:`resume_build`: what ``pwactl resume`` does);
+- :func:`load` — a stored controller, whose ``evaluate(X)`` is the law at states;
+- :func:`verify`, :func:`simulate`, :func:`export` — prove, simulate, export as C.
 """
 
-from importlib.metadata import PackageNotFoundError, version as _version
+from importlib import import_module
 
-try:
-    __version__ = _version("pwactl")
-except PackageNotFoundError:  # running from a source tree that is not installed
-    __version__ = "0.1.0"
+from pwactl.version import __version__
 
+#: public name -> (module, attribute)
+_WHERE = {"load_spec": ("pwactl.spec", "load_spec"),
+          "synthesize": ("pwactl.reach.synthesis", "synthesize"),
+          "build": ("pwactl.build", "build"),
+          "resume_build": ("pwactl.build", "resume_build"),
+          "load": ("pwactl.controller", "load"),
+          "verify": ("pwactl.verify", "verify"),
+          "simulate": ("pwactl.sim", "simulate"),
+          "export": ("pwactl.export", "export_c")}
 
-def load_spec(path):
-    """Read, validate and compile the spec at ``path``; see :mod:`pwactl.spec`."""
-    from pwactl.spec import load_spec as _load
-
-    return _load(path)
-
-
-def synthesize(problem, **kw):
-    """Minimum-time layers of every phase of ``problem``; see :func:`pwactl.reach.synthesize`."""
-    from pwactl.reach import synthesize as _synthesize
-
-    return _synthesize(problem, **kw)
+__all__ = ["__version__", *_WHERE]
 
 
-def verify(path, **kw):
-    """Verify the result file at ``path``; returns a report; see :func:`pwactl.verify.verify`."""
-    from pwactl.verify import verify as _verify
-
-    return _verify(path, **kw)
-
-
-def load(path):
-    """Open the result file at ``path``; returns a :class:`~pwactl.controller.Controller`."""
-    from pwactl.controller import load as _load
-
-    return _load(path)
+def __getattr__(name):
+    if name not in _WHERE:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    module, attr = _WHERE[name]
+    value = getattr(import_module(module), attr)
+    globals()[name] = value
+    return value
 
 
-def simulate(path_or_controller, **kw):
-    """Closed loop of a stored controller on the continuous-time plant; returns a
-    :class:`~pwactl.sim.SimulationResult`; see :func:`pwactl.sim.simulate`."""
-    from pwactl.sim import simulate as _simulate
-
-    return _simulate(path_or_controller, **kw)
-
-
-__all__ = ["__version__", "load_spec", "load", "verify", "synthesize", "simulate"]
+def __dir__():
+    return sorted([*globals(), *__all__])

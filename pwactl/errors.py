@@ -1,14 +1,15 @@
 """All exceptions pwactl raises, in one module.
 
-The CLI maps them to exit codes: :class:`SpecError`, :class:`ResultFileError`
-and :class:`CheckpointError` are bad input (exit 2); :class:`SolverError` is a
-runtime failure (exit 1).  Library code never calls ``sys.exit``.
+:data:`EXIT_CODES` maps each to the command line's exit code: bad input 2 (a spec, a
+result file, a run directory, a geometry request that is not defined), a runtime failure 1
+(a solver, a worker process), an interrupted run 75.  Library code never calls
+``sys.exit``.
 """
 
 from pwactl.geometry.errors import GeometryError, SolverError
 
 __all__ = ["PwactlError", "SpecError", "ResultFileError", "CheckpointError",
-           "GeometryError", "SolverError", "Interrupted", "SimulationError"]
+           "GeometryError", "SolverError", "Interrupted", "SimulationError", "WorkerDied", "EXIT_CODES", "exit_code"]
 
 
 class PwactlError(Exception):
@@ -57,3 +58,21 @@ class Interrupted(PwactlError, RuntimeError):
 class SimulationError(PwactlError, ValueError):
     """A closed-loop simulation cannot run: no continuous model, a state outside every
     mode's domain, chattering between modes, or an unusable simulation section."""
+
+
+class WorkerDied(RuntimeError):
+    """A worker process ended in the middle of a batch (killed, out of memory): a runtime
+    failure (exit 1).  The run directory holds the last checkpoint."""
+
+
+#: (class, exit code, what the one-line message starts with); the first match wins.
+EXIT_CODES = ((Interrupted, 75, ""), (PwactlError, 2, "error: "), (GeometryError, 2, "error: "),
+              (SolverError, 1, "solver failure: "), (WorkerDied, 1, "failure: "))
+
+
+def exit_code(exc):
+    """``(exit code, message prefix)`` of an exception, or None for one that is a bug."""
+    for cls, code, prefix in EXIT_CODES:
+        if isinstance(exc, cls):
+            return code, prefix
+    return None

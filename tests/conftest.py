@@ -2,10 +2,7 @@
 
 import os
 
-# One OpenBLAS thread, as `pwactl synth` sets it, before anything loads numpy: the test
-# process is then single-threaded like the command, and its local workers run from a
-# forkserver forked from it (pwactl.reach.forked_forkserver), the command's path.  Tests of
-# multiprocessing's own forkserver start a thread in a process of their own.
+# One OpenBLAS thread, as `pwactl synth` sets it, before anything loads numpy.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import pytest  # noqa: E402
@@ -16,3 +13,21 @@ from click.testing import CliRunner  # noqa: E402
 def runner():
     """A click CliRunner; ``runner.invoke(main, [...])`` runs pwactl in-process."""
     return CliRunner()
+
+
+@pytest.fixture
+def live_workers():
+    """``live_workers(timeout=5)``: pwactl's local worker processes still alive below
+    this process after up to ``timeout`` seconds (a finished pool's exit takes a moment)."""
+    return _live_workers
+
+
+def _live_workers(timeout=5.0):
+    import psutil
+
+    def workers():
+        return [p for p in psutil.Process().children(recursive=True)
+                if "popen_loky" in " ".join(p.cmdline()) and p.status() != psutil.STATUS_ZOMBIE]
+
+    _, alive = psutil.wait_procs(workers(), timeout=timeout)
+    return [p for p in alive if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]

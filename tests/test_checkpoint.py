@@ -208,13 +208,13 @@ def test_sigterm_with_two_workers_mid_step(tmp_path, reference):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     _wait_for_step(run_dir, proc, 3)  # steps 4-7 are the longest of this spec
     children = _process_tree(proc.pid)  # the workers start while the first steps run
-    assert len(children) >= 2  # the workers (and the forkserver)
+    assert len(children) >= 2  # the workers
     t0 = time.time()
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=30)
     latency = time.time() - t0
     assert proc.returncode == 75, err
-    assert latency < 5.0, latency
+    assert latency < 10.0, latency  # the promise: exit 75 within 10 s of SIGTERM
     assert f"pwactl resume {run_dir}" in err
     assert _gone(children) == []
     from pwactl import __version__

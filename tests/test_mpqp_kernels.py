@@ -441,22 +441,3 @@ def test_point_accepted_is_the_numpy_acceptance_test():
         assert got == ref
         outcomes.add(ref)
     assert outcomes == {True, False}
-
-
-def test_the_workers_warm_up_loads_the_kernels_of_the_general_case():
-    """The forkserver's warm-up (a tiny explicit MPC) must reach the kernels a law piece uses,
-    so that workers inherit them loaded: a 2-D problem took the polygon path and left them
-    to each worker's first piece.  Checked in a fresh process (this one has run them)."""
-    import json
-    import subprocess
-    import sys
-
-    names = ("ray_facets", "box_sides", "redundancy_pass", "facet_chebyshev_lp", "facet_cuts",
-             "facet_frame", "first_containing")
-    code = ("import json, pwactl.law.worker_warmup, pwactl.law.mpqp_lp_kernel as L, "
-            "pwactl.law.mpqp_region_kernel as R; "
-            "kernel = lambda n: getattr(L, n, None) or getattr(R, n); "
-            f"print(json.dumps({{n: len(kernel(n).signatures) for n in {names!r}}}))")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    loaded = json.loads(r.stdout.strip().splitlines()[-1])
-    assert all(loaded[n] >= 1 for n in names), loaded

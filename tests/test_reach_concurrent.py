@@ -1,5 +1,5 @@
-"""Phases computed at the same time on local processes: the same layers as one after the
-other in-process, and a signal while both are in flight checkpoints both partial steps."""
+"""Both powertrain phases on local processes: the same layers as in-process, and a signal
+in the middle of the second phase checkpoints its partial step; the resume equals."""
 
 from __future__ import annotations
 
@@ -15,10 +15,10 @@ import pytest
 from pwactl import load_spec
 from pwactl.errors import Interrupted
 from pwactl.reach import resume, synthesize
-from pwactl.reach.layers import StepRow
+from pwactl.results import StepRow
 from pwactl.reach.progress import Progress
 
-from test_reach_parallel import _flat
+from problems import layers_signature as _flat
 
 ROOT = Path(__file__).resolve().parent.parent
 POWERTRAIN = ROOT / "specs" / "powertrain.toml"
@@ -35,7 +35,7 @@ def serial(problem):
     return synthesize(problem, max_steps=STEPS, workers=1)
 
 
-def test_two_phases_at_once_equal_one_after_the_other(problem, serial):
+def test_two_processes_equal_in_process(problem, serial):
     assert [ph.phase for ph in serial.phases] == ["approach", "contact"]
     par = synthesize(problem, max_steps=STEPS, workers=2)
     assert _flat(par) == _flat(serial)
@@ -54,8 +54,8 @@ def test_handover_not_reached_names_a_point_outside_every_piece(problem, serial)
     assert not any(p.polytope.contains_points(w)[0] for L in contact.layers for p in L)
 
 
-class _SigtermWhenBothRunning(Progress):
-    """Sends SIGTERM to this process once both phases have finished a few steps."""
+class _SigtermInSecondPhase(Progress):
+    """Sends SIGTERM to this process once the second phase has finished a few steps."""
 
     def __init__(self):
         super().__init__(enabled=False)
@@ -69,9 +69,9 @@ class _SigtermWhenBothRunning(Progress):
             os.kill(os.getpid(), signal.SIGTERM)
 
 
-def test_sigterm_with_both_phases_in_flight_then_resume(problem, serial, tmp_path):
+def test_sigterm_in_the_second_phase_then_resume(problem, serial, tmp_path):
     run_dir = tmp_path / "run"
-    prog = _SigtermWhenBothRunning()
+    prog = _SigtermInSecondPhase()
     with pytest.raises(Interrupted, match="pwactl resume"):
         synthesize(problem, max_steps=STEPS, workers=2, run_dir=run_dir, checkpoint_every=0,
                    progress=prog)
@@ -79,7 +79,7 @@ def test_sigterm_with_both_phases_in_flight_then_resume(problem, serial, tmp_pat
     man = json.loads((run_dir / "manifest.json").read_text())
     assert not man["finished"]
     steps = {name: info["steps"] for name, info in man["phases"].items()}
-    assert min(steps.values()) >= 3 and max(steps.values()) < STEPS, steps
+    assert max(steps.values()) == STEPS and 3 <= min(steps.values()) < STEPS, steps
     # one partial-step entry per phase that had finished batches of its running step
     partial = man["partial"] or []
     assert isinstance(partial, list)
@@ -113,7 +113,7 @@ def test_progress_bars_of_phases_running_together():
 
 
 def test_every_manifest_names_only_written_layers(problem, serial, tmp_path, monkeypatch):
-    """A completed step's checkpoint is written after its phase's next round is queued:
+    """A completed step's checkpoint is written after the next round is queued:
     still, at every manifest write, each layer the manifest counts is on disk and every
     diagnostics row has its volume (a kill -9 between any two writes leaves a valid run)."""
     from pwactl.reach.checkpoint import RunDirectory

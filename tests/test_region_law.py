@@ -13,7 +13,8 @@ from pwactl.geometry.polytope import Polytope
 from pwactl.geometry.tolerances import CONTAIN_TOL
 from pwactl.law.region_law import explicit_law
 from pwactl.model import Mode, Phase
-from pwactl.reach.layers import PhaseLayers, Piece, StepRow, pre_set
+from pwactl.reach.preset import pre_set
+from pwactl.results import PhaseLayers, Piece, StepRow
 
 from test_store import SPECS, hand_layers
 
@@ -144,7 +145,7 @@ def test_piece_with_no_full_dimensional_region_is_skipped():
 
 
 def test_law_on_two_worker_processes_equals_the_serial_law():
-    from pwactl.reach.executor import make_executor
+    from pwactl.parallel import make_executor
 
     problem = pwactl.load_spec(SPECS / "pwa_sincos.toml")
     pl = multi_mode_layers(problem, "steer", 3)
@@ -154,7 +155,7 @@ def test_law_on_two_worker_processes_equals_the_serial_law():
         par = explicit_law(problem, pl, executor=ex)
         # all phases in one run, largest pieces first (a one-phase result here)
         from pwactl.law.region_law import explicit_laws
-        from pwactl.reach.layers import SynthesisResult
+        from pwactl.results import SynthesisResult
 
         together = explicit_laws(problem, SynthesisResult(problem, (pl,)), executor=ex)["steer"]
     finally:
@@ -163,7 +164,7 @@ def test_law_on_two_worker_processes_equals_the_serial_law():
     # the regions' Chebyshev balls and boxes, computed with the law on the workers, are what
     # the writer computes from the regions themselves
     from pwactl.scaling import Scaling
-    from pwactl.store.writer import law_geometry
+    from pwactl.law.table import law_geometry
 
     in_writer = law_geometry(dataclasses.replace(serial, geometry=None),
                              Scaling.from_problem(problem))

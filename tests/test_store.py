@@ -16,7 +16,8 @@ from pwactl.errors import ResultFileError
 from pwactl.geometry.operations import intersect, minimal
 from pwactl.geometry.polytope import Polytope, PolytopeStack
 from pwactl.law.table import PiecewiseAffineLaw
-from pwactl.reach.layers import PhaseLayers, Piece, StepRow, SynthesisResult, pre_set
+from pwactl.reach.preset import pre_set
+from pwactl.results import PhaseLayers, Piece, StepRow, SynthesisResult
 from pwactl.store import SCHEMA_VERSION, read_result, write_checks, write_result
 
 ROOT = Path(__file__).resolve().parents[1]

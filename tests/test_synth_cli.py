@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import multiprocessing
 import subprocess
 import sys
 from pathlib import Path
@@ -39,7 +38,8 @@ def test_synth_bad_input_exit_2(tmp_path):
     assert r.exit_code == 2 and "not a pwactl run directory" in r.output
 
 
-def test_synth_starts_workers_first_yet_a_bad_spec_is_one_line_and_leaves_no_worker(tmp_path):
+def test_synth_starts_workers_first_yet_a_bad_spec_is_one_line_and_leaves_no_worker(tmp_path,
+                                                                                   live_workers):
     """``pwactl synth`` starts its worker processes before it reads the spec (they import
     while the spec loads): a bad spec still exits 2 with one line, writes nothing and
     leaves no worker process behind."""
@@ -49,21 +49,17 @@ def test_synth_starts_workers_first_yet_a_bad_spec_is_one_line_and_leaves_no_wor
     r = CliRunner().invoke(main, ["synth", str(bad), "-o", str(out), "--workers", "2"])
     assert r.exit_code == 2 and r.output.count("\n") == 1 and "pwactl: error:" in r.output
     assert not out.exists() and not (tmp_path / "x.h5.run").exists()
-    assert [p for p in multiprocessing.active_children() if p.name == "pwactl-worker"] == []
+    assert live_workers() == []
 
 
 def test_a_subcommand_imports_only_what_it_needs():
     """Subcommands load lazily: ``pwactl synth`` does not import the mp-QP kernels (numba),
-    the result file (h5py) or the simulator before it runs; the executor module imports
-    neither numpy nor the geometry (``synth`` starts its workers with it first)."""
+    the result file (h5py) or the simulator before it runs."""
     heavy = ("numba", "h5py", "pwactl.law.mpqp", "pwactl.sim", "pwactl.verify")
     code = ("import sys; from pwactl.cli import main; main.get_command(None, 'synth'); "
             f"print([m for m in {heavy!r} if m in sys.modules])")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert r.stdout.strip() == "[]"
-    code = "import sys, pwactl.reach.executor; print('numpy' in sys.modules)"
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert r.stdout.strip() == "False"
     r = CliRunner().invoke(main, ["--help"])
     for name in ("check", "eval", "export", "inspect", "mpqp", "resume", "simulate", "synth",
                  "verify"):

@@ -11,7 +11,7 @@ from pwactl import load_spec
 from pwactl.geometry.operations import intersect, minimal, preimage
 from pwactl.geometry.polytope import Polytope, PolytopeStack
 from pwactl.law.table import PiecewiseAffineLaw
-from pwactl.reach.layers import PhaseLayers, Piece, StepRow
+from pwactl.results import PhaseLayers, Piece, StepRow
 from pwactl.verify import verify_objects
 
 SPEC = "specs/double_integrator.toml"

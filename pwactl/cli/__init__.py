@@ -3,20 +3,18 @@
 import os
 import sys
 
-# Before numpy and scipy load (``import pwactl`` loads numpy): one OpenBLAS thread unless the
-# environment asks for more.  The command's matrices are small, and OpenBLAS pool threads
-# spin after calls (in `pwactl synth`, about 0.15 s of CPU while the spec was loaded, taken
-# from the starting workers).
+# Before numpy loads: one OpenBLAS thread unless the environment asks for more (the
+# command's matrices are small; pool threads only spin beside the worker processes).
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import click  # noqa: E402
 
 from pwactl import __version__  # noqa: E402
-from pwactl.errors import PwactlError, SolverError
+from pwactl.errors import exit_code  # noqa: E402
 
 
 class _Group(click.Group):
-    """Maps pwactl's errors to exit codes: bad input 2, runtime failure 1. No tracebacks.
+    """Maps pwactl's errors to exit codes (:data:`pwactl.errors.EXIT_CODES`); no tracebacks.
 
     Subcommands are imported when they are looked up (``list_commands`` names them all,
     ``get_command`` imports one): ``pwactl synth`` does not pay for the imports of
@@ -35,12 +33,12 @@ class _Group(click.Group):
     def invoke(self, ctx):
         try:
             return super().invoke(ctx)
-        except PwactlError as exc:
-            click.echo(f"pwactl: error: {exc}", err=True)
-            ctx.exit(2)
-        except SolverError as exc:
-            click.echo(f"pwactl: solver failure: {exc}", err=True)
-            ctx.exit(1)
+        except Exception as exc:
+            mapped = exit_code(exc)
+            if mapped is None:
+                raise
+            click.echo(f"pwactl: {mapped[1]}{exc}", err=True)
+            ctx.exit(mapped[0])
 
 
 #: One module per subcommand, each exposing ``command`` (a click.Command) of that name.

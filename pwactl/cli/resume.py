@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from .synth import finish_interruptible, run_executor, run_or_exit
+from .synth import report, run_or_exit
 
 
 @click.command("resume")
@@ -15,16 +15,7 @@ from .synth import finish_interruptible, run_executor, run_or_exit
 @click.pass_context
 def command(ctx, run_dir, workers, scheduler):
     """Continue the run in RUN_DIR (same spec, same settings) and write its result file."""
-    with run_executor(workers, scheduler) as executor:
-        from pwactl.errors import CheckpointError
-        from pwactl.law.region_law import LawDuringSynthesis
-        from pwactl.reach import resume
+    from pwactl.build import resume_build
 
-        law_work = LawDuringSynthesis()  # the law of the layers this session computes
-        result, manifest = run_or_exit(ctx, lambda: resume(run_dir, progress=True,
-                                                           side_work=law_work,
-                                                           executor=executor))
-        out = manifest.get("settings", {}).get("out")
-        if not out:
-            raise CheckpointError(f"{run_dir}: the manifest names no result file")
-        run_or_exit(ctx, lambda: finish_interruptible(result, out, run_dir, executor, law_work))
+    report(run_or_exit(ctx, lambda: resume_build(run_dir, workers=workers, scheduler=scheduler,
+                                                 progress=True)))

@@ -2,90 +2,12 @@
 
 from __future__ import annotations
 
-import contextlib
-import signal
 import sys
-import threading
 
 import click
 
 #: Exit code of a run stopped by SIGTERM/SIGINT with a valid checkpoint (EX_TEMPFAIL).
 EXIT_INTERRUPTED = 75
-
-
-@contextlib.contextmanager
-def run_executor(workers, scheduler):
-    """The executor of a ``synth`` or ``resume`` run, made before anything else: the local
-    workers' forkserver imports numpy, scipy and the mp-QP kernels (about a second) while
-    this process imports the library and loads the spec, instead of after.  Closed at the
-    end (running workers killed when the block is left by an exception or an exit)."""
-    from pwactl.law.region_law import LawDuringSynthesis
-    from pwactl.reach.executor import make_executor
-
-    executor = make_executor(workers, scheduler, LawDuringSynthesis.preload)
-    ok = False
-    try:
-        yield executor
-        ok = True
-    finally:
-        executor.close(kill=not ok)
-
-
-def finish(result, out, executor, echo_table=True, law_work=None):
-    """Compute the explicit law of every phase (on the run's ``executor``; the pieces that
-    ``law_work``, a :class:`~pwactl.law.region_law.LawDuringSynthesis`, solved during the
-    synthesis are taken from it), write ``out`` and print the diagnostics table."""
-    import time
-
-    from pwactl.law.region_law import explicit_laws, unsolved_pieces
-    from pwactl.reach import format_table
-    from pwactl.store.writer import write_result
-
-    solved = law_work.solved if law_work is not None else None
-    left = unsolved_pieces(result, solved)
-    pieces = ", ".join(f"{ph.phase} {ph.n_regions}" for ph in result.phases)
-    done = sum(ph.n_regions for ph in result.phases) - left
-    click.echo(f"law: mp-QPs of the pieces ({pieces}"
-               + (f"; {done} solved during the synthesis" if done else "") + ") ...",
-               err=True)
-    t0 = time.monotonic()
-    laws = explicit_laws(result.problem, result, executor=executor if left else None,
-                         solved=solved)
-    sizes = ", ".join(f"{name} {len(law)}" for name, law in laws.items())
-    click.echo(f"law: {sizes} regions ({time.monotonic() - t0:.1f} s)", err=True)
-    write_result(out, result, laws)
-    if echo_table:
-        click.echo(format_table(result))
-    click.echo(f"wrote {out}")
-
-
-class interrupt_to_resume:
-    """While the law is computed and written: SIGTERM/SIGINT raise
-    :class:`~pwactl.errors.Interrupted` naming the resume command (the run directory
-    already holds every layer; ``pwactl resume`` recomputes the law and writes the file)."""
-
-    def __init__(self, run_dir):
-        self.run_dir = run_dir
-        self.old = {}
-
-    def _handler(self, signum, frame):
-        from pwactl.errors import Interrupted
-
-        for sig, h in self.old.items():  # a second signal is not turned into a second raise
-            signal.signal(sig, h if sig != signum else signal.SIG_IGN)
-        raise Interrupted(f"interrupted by {signal.Signals(signum).name} while computing the law; "
-                          f"checkpoint in {self.run_dir}; resume with: pwactl resume {self.run_dir}")
-
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGTERM, signal.SIGINT):
-                self.old[sig] = signal.signal(sig, self._handler)
-        return self
-
-    def __exit__(self, *exc):
-        for sig, h in self.old.items():
-            signal.signal(sig, h)
-        return False
 
 
 def run_or_exit(ctx, fn):
@@ -100,6 +22,14 @@ def run_or_exit(ctx, fn):
         ctx.exit(EXIT_INTERRUPTED)
 
 
+def report(built):
+    """The per-step table and the file written."""
+    from pwactl.reach import format_table
+
+    click.echo(format_table(built.result))
+    click.echo(f"wrote {built.out}")
+
+
 @click.command("synth")
 @click.argument("spec", type=click.Path(dir_okay=False))
 @click.option("-o", "--output", "out", required=True, type=click.Path(dir_okay=False),
@@ -108,7 +38,7 @@ def run_or_exit(ctx, fn):
               help="Checkpoint directory (default: OUT + '.run').")
 @click.option("--max-steps", type=click.IntRange(min=0), help="Override every phase's max_steps.")
 @click.option("--max-regions", type=click.IntRange(min=1),
-              help="Override every phase's max_regions (regions per phase).")
+              help="Override every phase's max_regions (pieces per phase).")
 @click.option("--time-limit", type=click.FloatRange(min=0),
               help="Wall-time budget of the whole run in seconds (counted across resumes).")
 @click.option("--checkpoint-every", type=click.FloatRange(min=0), default=300.0,
@@ -120,22 +50,9 @@ def run_or_exit(ctx, fn):
 def command(ctx, spec, out, run_dir, max_steps, max_regions, time_limit, checkpoint_every,
             workers, scheduler):
     """Synthesize the minimum-time layers of every phase of SPEC, then the explicit law."""
-    with run_executor(workers, scheduler) as executor:
-        from pwactl import load_spec
-        from pwactl.law.region_law import LawDuringSynthesis
-        from pwactl.reach import synthesize
+    from pwactl.build import build
 
-        problem = load_spec(spec)
-        run_dir = run_dir or f"{out}.run"
-        law_work = LawDuringSynthesis()
-        result = run_or_exit(ctx, lambda: synthesize(
-            problem, max_steps=max_steps, max_regions=max_regions, time_limit=time_limit,
-            run_dir=run_dir, checkpoint_every=checkpoint_every, progress=True, out=out,
-            side_work=law_work, executor=executor))
-        run_or_exit(ctx, lambda: finish_interruptible(result, out, run_dir, executor,
-                                                      law_work))
-
-
-def finish_interruptible(result, out, run_dir, executor, law_work=None):
-    with interrupt_to_resume(run_dir):
-        finish(result, out, executor, law_work=law_work)
+    report(run_or_exit(ctx, lambda: build(
+        spec, out, run_dir=run_dir, max_steps=max_steps, max_regions=max_regions,
+        time_limit=time_limit, checkpoint_every=checkpoint_every, workers=workers,
+        scheduler=scheduler, progress=True)))

@@ -199,17 +199,21 @@ def _size(item):
     return item[1].polytope.A.shape[0] + item[2].A.shape[0]
 
 
-def _solve_parallel(problem, items, executor):
+def _solve_parallel(problem, items, executor, should_stop):
     """``{phase: {key: regions}}`` for ``items`` (``{phase: [(key, piece, successor)]}``),
     solved on ``executor`` in batches of one phase each, the largest pieces first."""
-    from pwactl.reach.executor import batches
+    from pwactl.parallel import batches
 
     payloads = [(problem, name, b) for name, its in items.items()
                 for b in batches(sorted(its, key=_size, reverse=True), executor.workers)]
     payloads.sort(key=lambda p: -max(_size(x) for x in p[2]))
     per_piece = {name: {} for name in items}
-    for i, out in executor.map_unordered(run_piece_batch, payloads, lambda: False):
-        per_piece[payloads[i][1]].update(dict(out))
+    with executor.queue() as q:
+        for i, payload in enumerate(payloads):
+            q.submit(i, run_piece_batch, payload)
+        while len(q):
+            i, out = q.next_done(should_stop)
+            per_piece[payloads[i][1]].update(dict(out))
     return per_piece
 
 
@@ -224,7 +228,7 @@ def unsolved_pieces(result, solved=None) -> int:
     return sum(len(v) for v in _unsolved(result, solved).values())
 
 
-def explicit_laws(problem, result, executor=None, solved=None) -> dict:
+def explicit_laws(problem, result, executor=None, solved=None, should_stop=None) -> dict:
     """The explicit laws of every phase of a synthesis result, ``{phase: law}``.
 
     With a parallel ``executor`` the pieces of all phases are solved in one run,
@@ -232,13 +236,17 @@ def explicit_laws(problem, result, executor=None, solved=None) -> dict:
     worker idles at the end of a phase; the laws are the same arrays as
     :func:`explicit_law` gives phase by phase, whatever runs them.  ``solved``
     (``{phase: {key: regions}}``, e.g. :attr:`LawDuringSynthesis.solved`) holds
-    pieces already solved; only the others are.
+    pieces already solved; only the others are.  ``should_stop()`` is polled between
+    batches: when it turns true, :class:`pwactl.parallel.StopRequested` is raised.
     """
+    from pwactl.parallel import StopRequested
+
+    should_stop = should_stop or (lambda: False)
     items = {pl.phase: _phase_items(pl) for pl in result.phases}
     per_piece = {name: dict((solved or {}).get(name, {})) for name in items}
     todo = _unsolved(result, solved)
     if executor is not None and getattr(executor, "workers", 1) > 1:
-        for name, got in _solve_parallel(problem, todo, executor).items():
+        for name, got in _solve_parallel(problem, todo, executor, should_stop).items():
             per_piece[name].update(got)
     elif any(todo.values()):
         from pwactl.law.mpqp import solve_mpqp
@@ -247,6 +255,8 @@ def explicit_laws(problem, result, executor=None, solved=None) -> dict:
         for name, its in todo.items():
             phase = problem.phase(name)
             for key, piece, succ in its:
+                if should_stop():
+                    raise StopRequested
                 per_piece[name][key] = _piece_regions(problem, phase, sc, piece, succ,
                                                       solve_mpqp)
     return {name: _assemble(problem, problem.phase(name), items[name], per_piece[name])
@@ -266,9 +276,6 @@ class LawDuringSynthesis:
     same arrays.
     """
 
-    #: imported by the local workers' forkserver: this module (its tasks) and the warm-up,
-    #: so that the mp-QP's kernels load once there
-    preload = ("pwactl.law.region_law", "pwactl.law.worker_warmup")
     #: what its tasks are (for progress lines)
     label = "mp-QPs of the law's pieces"
 
@@ -292,13 +299,13 @@ def explicit_law(problem, phase_layers, solve=None, executor=None) -> PiecewiseA
     Parameters
     ----------
     problem : pwactl.model.Problem
-    phase_layers : pwactl.reach.layers.PhaseLayers
+    phase_layers : pwactl.results.PhaseLayers
     solve : callable, optional
         The mp-QP solver, ``solve(H, f, F, A, b, B, theta_set) -> MPQPSolution``;
         default :func:`pwactl.law.mpqp.solve_mpqp`.  It is handed the problem
         in scaled coordinates (:func:`scaled_one_step_mpqp`).
     executor : optional
-        An executor of :mod:`pwactl.reach.executor` (local processes or dask): the
+        An executor of :mod:`pwactl.parallel` (local processes or dask): the
         pieces' mp-QPs are solved there, in batches (default solver only).  The law
         is the same array for array, whatever runs it.
 
@@ -314,7 +321,8 @@ def explicit_law(problem, phase_layers, solve=None, executor=None) -> PiecewiseA
     items = _phase_items(phase_layers)
     per_piece = {}
     if executor is not None and solve is None and getattr(executor, "workers", 1) > 1:
-        per_piece = _solve_parallel(problem, {phase.name: items}, executor)[phase.name]
+        per_piece = _solve_parallel(problem, {phase.name: items}, executor,
+                                    lambda: False)[phase.name]
     else:
         if solve is None:
             from pwactl.law.mpqp import solve_mpqp as solve

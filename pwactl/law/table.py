@@ -15,7 +15,7 @@ import numpy as np
 
 from pwactl.geometry.polytope import PolytopeStack
 
-__all__ = ["PiecewiseAffineLaw", "region_geometry"]
+__all__ = ["PiecewiseAffineLaw", "region_geometry", "law_geometry"]
 
 
 def region_geometry(P, cx=None, sx=None):
@@ -72,3 +72,33 @@ class PiecewiseAffineLaw:
 
     def __len__(self):
         return len(self.regions)
+
+
+def law_geometry(law, scaling=None):
+    """Chebyshev centre/radius and bounding box of every region of ``law``: the law's own
+    :attr:`~pwactl.law.table.PiecewiseAffineLaw.geometry` when it carries it, else
+    :func:`region_geometry` of each region (solved in the problem's
+    scaled coordinates when ``scaling``, a :class:`pwactl.scaling.Scaling`, is given).
+
+    Returns
+    -------
+    centre : (R, n) ndarray
+    radius : (R,) ndarray
+    lo, hi : (R, n) ndarray
+        Bounding boxes (±inf where a region is unbounded).
+    """
+    R, n = len(law.regions), law.regions.dim
+    if law.geometry is not None:  # computed with the law, on its workers
+        centre, radius, lo, hi = law.geometry
+        return (np.asarray(centre, dtype=np.float64).reshape(R, n),
+                np.asarray(radius, dtype=np.float64).reshape(R),
+                np.asarray(lo, dtype=np.float64).reshape(R, n),
+                np.asarray(hi, dtype=np.float64).reshape(R, n))
+    centre = np.zeros((R, n))
+    radius = np.zeros(R)
+    lo = np.zeros((R, n))
+    hi = np.zeros((R, n))
+    for r, P in enumerate(law.regions):
+        centre[r], radius[r], lo[r], hi[r] = region_geometry(
+            P, *((scaling.cx, scaling.sx) if scaling is not None else ()))
+    return centre, radius, lo, hi

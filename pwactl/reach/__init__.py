@@ -1,30 +1,12 @@
-"""Backward reachable (minimum-time) layers of PWA systems: pre-sets, pruning,
-stop rules, checkpoints and resume, serial / process / dask execution.
+"""Backward reachable (minimum-time) layers of PWA systems: pre-sets (:mod:`.preset`), the
+layer step (:mod:`.step`), stop rules, the driver loop with checkpoints and resume
+(:mod:`.synthesis`).  See ``docs/reach.md``."""
 
-Library entry points: :func:`synthesize` (a new run) and :func:`resume`
-(continue a run directory).  See ``docs/reach.md``.
-"""
+from pwactl.results import STEP_COLUMNS, PhaseLayers, Piece, StepRow, SynthesisResult
 
-from importlib import import_module
+from .preset import pre_set
+from .progress import Progress, format_table
+from .synthesis import phase_order, resume, synthesize
 
-#: Public name -> the submodule that defines it.  Imported on first use (PEP 562), so that
-#: ``pwactl.reach.executor`` can be imported, and its worker processes started, before
-#: numpy, scipy and the geometry are (``pwactl synth`` starts its workers first).
-_WHERE = {"Piece": "layers", "StepRow": "layers", "PhaseLayers": "layers",
-          "SynthesisResult": "layers", "pre_set": "layers", "STEP_COLUMNS": "layers",
-          "Progress": "progress", "format_table": "progress", "synthesize": "synthesis",
-          "resume": "synthesis", "phase_order": "synthesis"}
-
-__all__ = list(_WHERE)
-
-
-def __getattr__(name):
-    if name not in _WHERE:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(import_module(f".{_WHERE[name]}", __name__), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted([*globals(), *__all__])
+__all__ = ["synthesize", "resume", "phase_order", "pre_set", "Progress", "format_table",
+           "Piece", "StepRow", "PhaseLayers", "SynthesisResult", "STEP_COLUMNS"]

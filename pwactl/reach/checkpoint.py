@@ -23,15 +23,15 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import os
 import time
 from pathlib import Path
 
 import numpy as np
 
 from pwactl.errors import CheckpointError
+from pwactl.files import atomic_write
 
-__all__ = ["RunDirectory", "FORMAT_VERSION", "MANIFEST", "SPEC_COPY", "atomic_write"]
+__all__ = ["RunDirectory", "FORMAT_VERSION", "MANIFEST", "SPEC_COPY"]
 
 #: Version of the run-directory layout (bumped on incompatible changes).
 FORMAT_VERSION = 1
@@ -41,25 +41,6 @@ SPEC_COPY = "spec.toml"
 
 def _sha256(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
-
-
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a fsynced temporary file and ``os.replace``."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-    try:
-        dfd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
-    except OSError:  # pragma: no cover - platforms without directory fsync
-        pass
 
 
 def _major(version: str) -> str:

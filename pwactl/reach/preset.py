@@ -32,11 +32,57 @@ from __future__ import annotations
 
 import numpy as np
 
-from pwactl.geometry.operations import empty_polytope, minimal
+from pwactl.geometry.operations import empty_polytope, intersect, minimal
 from pwactl.geometry.polytope import Polytope
+from pwactl.geometry.projection import project
 from pwactl.geometry.tolerances import EMPTY_TOL, MIN_RADIUS, ZERO_ROW_TOL
 
-__all__ = ["DecoupledInput", "decouple", "adjacent_pairs", "segment_pre_set", "INCIDENCE_SLACK"]
+__all__ = ["pre_set", "lifted_pre_set", "DecoupledInput", "decouple", "adjacent_pairs",
+           "segment_pre_set", "INCIDENCE_SLACK"]
+
+
+def lifted_pre_set(A, B, f, domain: Polytope, constraints: Polytope, target: Polytope) -> Polytope:
+    """The lifted polytope ``{(x, u) : x ∈ domain, (x, u) ∈ constraints, A x + B u + f ∈ target}``.
+
+    ``domain`` should already include the state constraints X.
+    """
+    n, m = np.asarray(B).reshape(len(f), -1).shape
+    B = np.asarray(B, dtype=np.float64).reshape(n, m)
+    rows_dom = np.hstack([domain.A, np.zeros((domain.n_rows, m))])
+    rows_tgt = np.hstack([target.A @ A, target.A @ B])
+    rhs_tgt = target.b - target.A @ f
+    lifted = Polytope(np.vstack([rows_dom, rows_tgt]), np.concatenate([domain.b, rhs_tgt]))
+    return intersect(lifted, constraints)
+
+
+def pre_set(problem, phase, mode_index: int, target_piece) -> Polytope:
+    """One-step pre-set of a target piece under one mode.
+
+    ``Pre_i(P) = {x ∈ D_i ∩ X : ∃u, (x, u) ∈ phase.constraints, A_i x + B_i u + f_i ∈ P}``,
+    the projection onto x of the lifted ``(x, u)`` polytope (Fourier–Motzkin
+    with Chernikov pruning for the m eliminated inputs, then redundancy removal).
+
+    Parameters
+    ----------
+    problem : pwactl.model.Problem
+    phase : pwactl.model.Phase or str
+    mode_index : int
+        Index into ``problem.modes``.
+    target_piece : Piece or Polytope
+
+    Returns
+    -------
+    Polytope
+        In minimal form; the canonical empty polytope when no state qualifies.
+    """
+    if isinstance(phase, str):
+        phase = problem.phase(phase)
+    P = target_piece.polytope if hasattr(target_piece, "polytope") else target_piece
+    md = problem.modes[mode_index]
+    dom = intersect(md.domain, phase.X)
+    lifted = lifted_pre_set(md.A, md.B, md.f, dom, phase.constraints, P)
+    return project(lifted, list(range(problem.n)))
+
 
 #: A facet counts as incident to a vertex when the vertex is within this distance of its
 #: hyperplane (generous on purpose: extra pairs cost a few redundant candidate rows, a

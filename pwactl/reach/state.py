@@ -1,6 +1,6 @@
 """In-memory state of a phase during synthesis, and its (de)serialisation to arrays.
 
-Pieces are kept in scaled coordinates (:mod:`pwactl.reach.scaling`) together
+Pieces are kept in scaled coordinates (:mod:`pwactl.scaling`) together
 with their bounding box and Chebyshev radius (used for the box filters of
 the covering tests and for the deterministic ordering of a layer).
 """
@@ -13,10 +13,12 @@ import numpy as np
 
 from pwactl.geometry.polytope import Polytope
 
-from .layers import StepRow
+from pwactl.results import StepRow
 
-__all__ = ["ZPiece", "PhaseState", "layer_to_arrays", "layer_from_arrays", "row_to_dict",
-           "row_from_dict", "partial_to_arrays", "partial_from_arrays"]
+from .tasks import PresetOutcome
+
+__all__ = ["ZPiece", "PhaseState", "StepWork", "layer_to_arrays", "layer_from_arrays",
+           "row_to_dict", "row_from_dict", "work_to_arrays", "work_from_arrays"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -48,6 +50,16 @@ class PhaseState:
 
     def all_pieces(self):
         return [p for L in self.layers for p in L]
+
+
+@dataclass(eq=False)
+class StepWork:
+    """The finished tasks of one step, each with its LP count: ``presets[task] =
+    (PresetOutcome, lps)`` and ``covers[candidate] = (status, lps)``.  A checkpoint of
+    a partial step stores it; the resumed step runs only the other tasks."""
+
+    presets: dict = field(default_factory=dict)
+    covers: dict = field(default_factory=dict)
 
 
 def _stack(polys, n):
@@ -87,36 +99,35 @@ def row_from_dict(d) -> StepRow:
     return StepRow(**d)
 
 
-def partial_to_arrays(r1: dict, r2: dict, n) -> dict:
-    """Finished tasks of a step: pre-set results ``r1[task] = (result, lps)`` and cover
-    results ``r2[cand] = (status, lps)``."""
-    ids = sorted(r1)
-    res = [r1[t][0] for t in ids]
-    polys = [Polytope(r[1], r[2], normalise=False) for r in res]
-    rows, b, offsets = _stack(polys, n)
-    ids2 = sorted(r2)
+def work_to_arrays(work: StepWork, n) -> dict:
+    """The finished tasks of a partial step, as arrays (keys ``r1_*`` for the pre-sets,
+    ``r2_*`` for the covers, the layout of earlier run directories)."""
+    ids = sorted(work.presets)
+    res = [work.presets[t][0] for t in ids]
+    rows, b, offsets = _stack([Polytope(r.A, r.b, normalise=False) for r in res], n)
+    ids2 = sorted(work.covers)
     return {"r1_ids": np.array(ids, dtype=np.int64),
-            "r1_status": np.array([r[0] for r in res], dtype=np.int64),
+            "r1_status": np.array([r.status for r in res], dtype=np.int64),
             "r1_rows": rows, "r1_b": b, "r1_offsets": offsets,
-            "r1_radius": np.array([r[3] for r in res], dtype=np.float64),
-            "r1_lo": np.array([r[4] for r in res]).reshape(-1, n),
-            "r1_hi": np.array([r[5] for r in res]).reshape(-1, n),
-            "r1_lps": np.array([r1[t][1] for t in ids], dtype=np.int64),
-            "r1_loss": np.array([r[6] if len(r) > 6 else 0.0 for r in res], dtype=np.float64),
+            "r1_radius": np.array([r.radius for r in res], dtype=np.float64),
+            "r1_lo": np.array([r.lo for r in res]).reshape(-1, n),
+            "r1_hi": np.array([r.hi for r in res]).reshape(-1, n),
+            "r1_lps": np.array([work.presets[t][1] for t in ids], dtype=np.int64),
+            "r1_loss": np.array([r.loss for r in res], dtype=np.float64),
             "r2_ids": np.array(ids2, dtype=np.int64),
-            "r2_status": np.array([r2[c][0] for c in ids2], dtype=np.int64),
-            "r2_lps": np.array([r2[c][1] for c in ids2], dtype=np.int64)}
+            "r2_status": np.array([work.covers[c][0] for c in ids2], dtype=np.int64),
+            "r2_lps": np.array([work.covers[c][1] for c in ids2], dtype=np.int64)}
 
 
-def partial_from_arrays(d):
-    r1 = {}
+def work_from_arrays(d) -> StepWork:
+    work = StepWork()
     polys = _unstack(d["r1_rows"], d["r1_b"], d["r1_offsets"])
     loss = d["r1_loss"] if "r1_loss" in d else np.zeros(len(d["r1_ids"]))
     for k, t in enumerate(d["r1_ids"]):
-        P = polys[k]
-        r1[int(t)] = ((int(d["r1_status"][k]), np.array(P.A), np.array(P.b),
-                       float(d["r1_radius"][k]), d["r1_lo"][k].copy(), d["r1_hi"][k].copy(),
-                       float(loss[k])),
-                      int(d["r1_lps"][k]))
-    r2 = {int(c): (int(s), int(lp)) for c, s, lp in zip(d["r2_ids"], d["r2_status"], d["r2_lps"])}
-    return r1, r2
+        out = PresetOutcome(int(d["r1_status"][k]), np.array(polys[k].A), np.array(polys[k].b),
+                            float(d["r1_radius"][k]), d["r1_lo"][k].copy(), d["r1_hi"][k].copy(),
+                            float(loss[k]))
+        work.presets[int(t)] = (out, int(d["r1_lps"][k]))
+    work.covers = {int(c): (int(s), int(lp))
+                   for c, s, lp in zip(d["r2_ids"], d["r2_status"], d["r2_lps"])}
+    return work

@@ -147,7 +147,7 @@ def drop_slivers(order, results, rules: PhaseRules, ratio: float):
     """Drop the step's thin candidates: ``(kept order, number dropped)``.
 
     ``order`` lists candidate ids by decreasing Chebyshev radius;
-    ``results[t][0]`` is the pre-set task's result ``(status, A, b, radius, ...)``.
+    ``results[t][0]`` is the pre-set task's :class:`~pwactl.reach.tasks.PresetOutcome`.
     A candidate whose radius is below ``ratio`` times the step's largest is
     dropped unless it meets the phase's ``until_covers`` set (those are what
     the stop rule needs).  Dropping only shrinks ``K_j``, so every kept piece
@@ -156,10 +156,10 @@ def drop_slivers(order, results, rules: PhaseRules, ratio: float):
     """
     if ratio <= 0.0 or not order:
         return list(order), 0
-    rmax = results[order[0]][0][3]
+    rmax = results[order[0]][0].radius
     kept = []
     for t in order:
         res = results[t][0]
-        if res[3] >= ratio * rmax or meets_cover(Polytope(res[1], res[2], normalise=False), rules):
+        if res.radius >= ratio * rmax or meets_cover(Polytope(res.A, res.b, normalise=False), rules):
             kept.append(t)
     return kept, len(order) - len(kept)

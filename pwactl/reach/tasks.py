@@ -5,7 +5,7 @@ A step has two rounds of tasks:
 1. **pre-set tasks**, one per (target piece, mode): a box test (interval
    image of the mode's domain box and the input box against the piece's
    box; disjoint means an empty pre-set, no LP), a lifted-emptiness LP, then
-   the projection (:func:`pwactl.reach.layers.lifted_pre_set` +
+   the projection (:func:`pwactl.results.lifted_pre_set` +
    :func:`pwactl.geometry.projection.project`), the Chebyshev radius and the
    bounding box of the result;
 2. **cover tasks**, one per new full-dimensional candidate: is it wholly
@@ -20,6 +20,7 @@ return plain picklable data (numpy arrays, tuples) and count their own LPs.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -30,13 +31,13 @@ from pwactl.geometry.polytope import Polytope
 from pwactl.geometry.projection import project
 from pwactl.geometry.tolerances import EMPTY_TOL, MIN_RADIUS
 
-from .layers import lifted_pre_set
+from .preset import lifted_pre_set
 from .preset import segment_pre_set
 from .sampling import has_uncovered_sample
 from .simplify import inner_simplify
 from .stop_rules import covered_by
 
-__all__ = ["ModeData", "StepGeometry", "run_preset_batch", "run_cover_batch", "run_covers_check",
+__all__ = ["ModeData", "StepGeometry", "PresetOutcome", "run_preset_batch", "run_cover_batch", "run_covers_check",
            "PRESET_OK", "PRESET_EMPTY", "PRESET_THIN", "COVER_KEPT", "COVER_PRUNED",
            "COVER_ABSORBED"]
 
@@ -79,6 +80,20 @@ class StepGeometry:
     margin: float = 0.0
 
 
+class PresetOutcome(NamedTuple):
+    """A pre-set task's result; the arrays are empty unless ``status`` is ``PRESET_OK``.
+    ``loss``: the estimated fraction of the exact pre-set given up by the inner
+    approximation (0.0: exact)."""
+
+    status: int
+    A: np.ndarray
+    b: np.ndarray
+    radius: float
+    lo: np.ndarray
+    hi: np.ndarray
+    loss: float = 0.0
+
+
 def _lps():
     return sum(lp_counts().values())
 
@@ -92,17 +107,15 @@ def preset_task(geom: StepGeometry, slot: int, A, b, lo, hi):
 
     Returns
     -------
-    tuple
-        ``(status, A, b, radius, lo, hi, loss)`` with status ``PRESET_OK``,
-        ``PRESET_EMPTY`` or ``PRESET_THIN`` (Chebyshev radius <= MIN_RADIUS);
-        arrays are empty unless OK; ``loss`` is the estimated fraction of the exact
-        pre-set given up by the inner approximation (0.0: exact).
+    PresetOutcome
+        With status ``PRESET_OK``, ``PRESET_EMPTY`` or ``PRESET_THIN`` (Chebyshev
+        radius <= MIN_RADIUS).
     """
     n = geom.n
     none = (np.zeros((0, n)), np.zeros(0), -np.inf, np.zeros(n), np.zeros(n), 0.0)
     md = geom.modes[slot]
     if _box_disjoint(md.img_lo, md.img_hi, lo, hi):
-        return (PRESET_EMPTY,) + none
+        return PresetOutcome(PRESET_EMPTY, *none)
     if geom.margin > 0.0:  # steer that deep into the piece (SynthesisOptions.margin)
         b = inset_rhs(A, b, geom.margin)
     target = Polytope(A, b, normalise=False)
@@ -112,20 +125,20 @@ def preset_task(geom: StepGeometry, slot: int, A, b, lo, hi):
     else:
         lifted = lifted_pre_set(md.A, md.B, md.f, md.domain, geom.constraints, target)
         if chebyshev_ball(lifted)[1] < -EMPTY_TOL:
-            return (PRESET_EMPTY,) + none
+            return PresetOutcome(PRESET_EMPTY, *none)
         Q = project(lifted, list(range(n)))
     centre, r = chebyshev_ball(Q)
     if not r > MIN_RADIUS:
-        return (PRESET_THIN if r > -EMPTY_TOL else PRESET_EMPTY,) + none
+        return PresetOutcome(PRESET_THIN if r > -EMPTY_TOL else PRESET_EMPTY, *none)
     loss = 0.0
     if geom.max_rows is not None and Q.n_rows > geom.max_rows:
         Q, loss = inner_simplify(Q, geom.max_rows, centre)
         if loss > 0.0:
             r = chebyshev_ball(Q)[1]
             if not r > MIN_RADIUS:
-                return (PRESET_THIN,) + none
+                return PresetOutcome(PRESET_THIN, *none)
     qlo, qhi = bounding_box(Q)
-    return (PRESET_OK, np.array(Q.A), np.array(Q.b), float(r), qlo, qhi, float(loss))
+    return PresetOutcome(PRESET_OK, np.array(Q.A), np.array(Q.b), float(r), qlo, qhi, float(loss))
 
 
 def run_preset_batch(payload):
@@ -139,7 +152,7 @@ def run_preset_batch(payload):
     Returns
     -------
     list of tuple
-        ``(task_id, result, lps)`` per task, ``result`` as :func:`preset_task`.
+        ``(task_id, outcome, lps)`` per task (a :class:`PresetOutcome`).
     """
     geom, tasks = payload
     out = []

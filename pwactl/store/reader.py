@@ -195,7 +195,7 @@ def _read_problem(h):
 
 # -- per phase --------------------------------------------------------------------------------
 def _read_layers(g, name, diagnostics_table, stop_reason, handover):
-    from pwactl.reach.layers import PhaseLayers, Piece, StepRow
+    from pwactl.results import PhaseLayers, Piece, StepRow
 
     lg = g["layers"]
     stack = _stack(lg)

@@ -26,7 +26,7 @@ FORMAT_MARKER = "pwactl-result"
 
 STEP_FIELDS = ("step", "generated", "pruned", "merged", "pieces", "total_regions",
                "volume_fraction", "volume_method", "lps", "seconds")
-"""Fields of one diagnostics row (:class:`pwactl.reach.layers.StepRow`), in order."""
+"""Fields of one diagnostics row (:class:`pwactl.results.StepRow`), in order."""
 
 STEP_DTYPE = np.dtype([
     ("step", "<i8"), ("generated", "<i8"), ("pruned", "<i8"), ("merged", "<i8"),

@@ -10,8 +10,6 @@ half-written result.
 from __future__ import annotations
 
 import json
-import os
-from contextlib import contextmanager
 import shutil
 from datetime import datetime, timezone
 from pathlib import Path
@@ -19,13 +17,14 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from pwactl.law.table import region_geometry
+from pwactl.files import atomic_path
+from pwactl.law.table import law_geometry
 from pwactl.scaling import Scaling
 from pwactl.store.schema import (CHUNK_MIN_ROWS, CHUNK_ROWS, FORMAT_MARKER, GZIP_LEVEL,
                                  SCHEMA_VERSION, STEP_DTYPE, STEP_FIELDS, encode_str,
                                  encode_str_array, group_name)
 
-__all__ = ["write_result", "write_checks", "law_geometry"]
+__all__ = ["write_result", "write_checks"]
 
 
 # -- low-level helpers ------------------------------------------------------------------------
@@ -175,36 +174,6 @@ def _write_layers(g, pl, n):
     _put(g, "successor", [p.successor for p in pieces], "<i8")
 
 
-def law_geometry(law, scaling=None):
-    """Chebyshev centre/radius and bounding box of every region of ``law``: the law's own
-    :attr:`~pwactl.law.table.PiecewiseAffineLaw.geometry` when it carries it, else
-    :func:`~pwactl.law.table.region_geometry` of each region (solved in the problem's
-    scaled coordinates when ``scaling``, a :class:`pwactl.scaling.Scaling`, is given).
-
-    Returns
-    -------
-    centre : (R, n) ndarray
-    radius : (R,) ndarray
-    lo, hi : (R, n) ndarray
-        Bounding boxes (±inf where a region is unbounded).
-    """
-    R, n = len(law.regions), law.regions.dim
-    if law.geometry is not None:  # computed with the law, on its workers
-        centre, radius, lo, hi = law.geometry
-        return (np.asarray(centre, dtype=np.float64).reshape(R, n),
-                np.asarray(radius, dtype=np.float64).reshape(R),
-                np.asarray(lo, dtype=np.float64).reshape(R, n),
-                np.asarray(hi, dtype=np.float64).reshape(R, n))
-    centre = np.zeros((R, n))
-    radius = np.zeros(R)
-    lo = np.zeros((R, n))
-    hi = np.zeros((R, n))
-    for r, P in enumerate(law.regions):
-        centre[r], radius[r], lo[r], hi[r] = region_geometry(
-            P, *((scaling.cx, scaling.sx) if scaling is not None else ()))
-    return centre, radius, lo, hi
-
-
 def _write_law(g, law, n, m, scaling=None):
     R = len(law)
     _put_stack(g, law.regions.rows, law.regions.b, law.regions.offsets)
@@ -258,25 +227,6 @@ def _write_checks_group(h, checks):
 
 
 # -- entry points -----------------------------------------------------------------------------
-def _tmp_name(path: Path) -> Path:
-    return path.with_name(f".{path.name}.{os.getpid()}.tmp")
-
-
-@contextmanager
-def _atomic(path: Path):
-    """Yield a temporary name next to ``path``; on success fsync it and ``os.replace`` it
-    into place; on any failure remove it, leaving ``path`` as it was."""
-    tmp = _tmp_name(path)
-    try:
-        yield tmp
-        with open(tmp, "rb") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
 def write_result(path, synthesis_result, laws, checks=None):
     """Write ``synthesis_result`` and its ``laws`` to the HDF5 file ``path``.
 
@@ -284,7 +234,7 @@ def write_result(path, synthesis_result, laws, checks=None):
     ----------
     path : str or os.PathLike
         Destination; replaced atomically (written to a temporary name first).
-    synthesis_result : pwactl.reach.layers.SynthesisResult
+    synthesis_result : pwactl.results.SynthesisResult
         The problem and, per phase, its layers, diagnostics, stop reason and hand-over result.
     laws : dict of str to PiecewiseAffineLaw
         Explicit law per phase name (phases without one are stored without a ``law`` group).
@@ -296,11 +246,11 @@ def write_result(path, synthesis_result, laws, checks=None):
     pathlib.Path
         The written file.
     """
-    from pwactl import __version__
+    from pwactl.version import __version__
 
     path = Path(path)
     problem = synthesis_result.problem
-    with _atomic(path) as tmp, h5py.File(tmp, "w", libver="earliest") as h:
+    with atomic_path(path) as tmp, h5py.File(tmp, "w", libver="earliest") as h:
         h.attrs["format"] = encode_str(FORMAT_MARKER)
         h.attrs["schema_version"] = encode_str(SCHEMA_VERSION)
         h.attrs["pwactl_version"] = encode_str(__version__)
@@ -336,7 +286,7 @@ def write_checks(path, checks):
 
     path = Path(path)
     open_result(path).close()  # refuses foreign / damaged files with ResultFileError
-    with _atomic(path) as tmp:
+    with atomic_path(path) as tmp:
         shutil.copyfile(path, tmp)
         with h5py.File(tmp, "r+") as h:
             _write_checks_group(h, checks)

@@ -102,7 +102,7 @@ class PhaseData:
     name : str
     phase : pwactl.model.Phase
     law : pwactl.law.table.PiecewiseAffineLaw
-    layers : pwactl.reach.layers.PhaseLayers or None
+    layers : pwactl.results.PhaseLayers or None
     polys : list of Polytope
         The law's regions.
     M, t : numpy.ndarray

@@ -1,25 +1,17 @@
-"""Minimum-time layers of a PWA system: the data classes and the one-step pre-set.
+"""The results of a synthesis, read by every later layer (law, store, verify, simulate).
 
-Layer ``L_0`` is the phase's target; layer ``L_j`` holds the states that reach
-the target in ``j`` steps and not fewer, stored as convex pieces, each with
-the mode applied in it and the index of the layer-``j-1`` piece it maps into.
-``K_j`` is the union of ``L_0 .. L_j``.  Pieces of layer ``j`` may overlap
-``K_{j-1}`` and each other; a first-hit search in layer order therefore gives
-minimum time (see ``docs/reach.md``).
+Layer ``L_0`` is a phase's target; layer ``L_j`` holds the states that reach the target in
+``j`` steps and not fewer, as convex pieces, each with the mode applied in it and the index
+of the layer-``j-1`` piece it maps into.  ``K_j`` is the union of ``L_0 .. L_j``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
-from pwactl.geometry.operations import intersect
 from pwactl.geometry.polytope import Polytope
-from pwactl.geometry.projection import project
 
-__all__ = ["Piece", "StepRow", "PhaseLayers", "SynthesisResult", "pre_set", "lifted_pre_set",
-           "STEP_COLUMNS"]
+__all__ = ["Piece", "StepRow", "PhaseLayers", "SynthesisResult", "STEP_COLUMNS"]
 
 #: Column names of the per-step diagnostics table, in order.
 STEP_COLUMNS = ("step", "generated", "pruned", "merged", "pieces", "total_regions",
@@ -141,46 +133,3 @@ class SynthesisResult:
             if ph.phase == name:
                 return ph
         raise KeyError(name)
-
-
-def lifted_pre_set(A, B, f, domain: Polytope, constraints: Polytope, target: Polytope) -> Polytope:
-    """The lifted polytope ``{(x, u) : x ∈ domain, (x, u) ∈ constraints, A x + B u + f ∈ target}``.
-
-    ``domain`` should already include the state constraints X.
-    """
-    n, m = np.asarray(B).reshape(len(f), -1).shape
-    B = np.asarray(B, dtype=np.float64).reshape(n, m)
-    rows_dom = np.hstack([domain.A, np.zeros((domain.n_rows, m))])
-    rows_tgt = np.hstack([target.A @ A, target.A @ B])
-    rhs_tgt = target.b - target.A @ f
-    lifted = Polytope(np.vstack([rows_dom, rows_tgt]), np.concatenate([domain.b, rhs_tgt]))
-    return intersect(lifted, constraints)
-
-
-def pre_set(problem, phase, mode_index: int, target_piece) -> Polytope:
-    """One-step pre-set of a target piece under one mode.
-
-    ``Pre_i(P) = {x ∈ D_i ∩ X : ∃u, (x, u) ∈ phase.constraints, A_i x + B_i u + f_i ∈ P}``,
-    the projection onto x of the lifted ``(x, u)`` polytope (Fourier–Motzkin
-    with Chernikov pruning for the m eliminated inputs, then redundancy removal).
-
-    Parameters
-    ----------
-    problem : pwactl.model.Problem
-    phase : pwactl.model.Phase or str
-    mode_index : int
-        Index into ``problem.modes``.
-    target_piece : Piece or Polytope
-
-    Returns
-    -------
-    Polytope
-        In minimal form; the canonical empty polytope when no state qualifies.
-    """
-    if isinstance(phase, str):
-        phase = problem.phase(phase)
-    P = target_piece.polytope if isinstance(target_piece, Piece) else target_piece
-    md = problem.modes[mode_index]
-    dom = intersect(md.domain, phase.X)
-    lifted = lifted_pre_set(md.A, md.B, md.f, dom, phase.constraints, P)
-    return project(lifted, list(range(problem.n)))

@@ -1,0 +1,138 @@
+"""The main job as one library call: synthesis, the explicit law, the result file.
+
+:func:`build` is what ``pwactl synth`` does and :func:`resume_build` what ``pwactl resume``
+does; the commands only parse options and print.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from pwactl.errors import CheckpointError, Interrupted
+from pwactl.parallel import StopFlag, StopRequested, make_executor
+
+__all__ = ["Build", "build", "resume_build"]
+
+
+@dataclass(frozen=True, eq=False)
+class Build:
+    """What a build produced: the layers, the law of every phase, the file written."""
+
+    result: object  # pwactl.results.SynthesisResult
+    laws: dict  # phase name -> pwactl.law.table.PiecewiseAffineLaw
+    out: Path
+
+
+def build(spec, out, *, run_dir=None, max_steps=None, max_regions=None, time_limit=None,
+          checkpoint_every=300.0, workers=None, scheduler=None, scheduler_file=None,
+          progress=False, executor=None) -> Build:
+    """Synthesize every phase of a spec, compute the explicit law, write the result file.
+
+    Parameters
+    ----------
+    spec : path or pwactl.model.Problem
+        The TOML spec (or a problem already loaded).
+    out : path
+        The HDF5 result file (written atomically).
+    run_dir : path, optional
+        Checkpoint directory (default ``OUT.run``); a killed run resumes from it.
+    max_steps, max_regions, time_limit, checkpoint_every
+        As for :func:`pwactl.reach.synthesize`.
+    workers : int, optional
+        Local worker processes (default: all cores; 1 = in-process).
+    scheduler, scheduler_file : optional
+        A dask.distributed scheduler address, or its scheduler file (HPC clusters).
+    progress : bool or pwactl.reach.Progress
+        Progress on stderr.
+    executor : optional
+        An executor of :func:`pwactl.parallel.make_executor` to use (the caller closes it).
+
+    Returns
+    -------
+    Build
+
+    Raises
+    ------
+    pwactl.errors.Interrupted
+        On SIGTERM/SIGINT, after a valid checkpoint (``pwactl resume`` continues).
+    """
+    from pwactl.law.region_law import LawDuringSynthesis
+    from pwactl.reach import synthesize
+    from pwactl.spec import load_spec
+
+    with _executor(executor, workers, scheduler, scheduler_file) as ex:
+        problem = load_spec(spec) if isinstance(spec, (str, Path)) else spec
+        run_dir = Path(run_dir or f"{out}.run")
+        law_work = LawDuringSynthesis()
+        result = synthesize(problem, max_steps=max_steps, max_regions=max_regions,
+                            time_limit=time_limit, run_dir=run_dir,
+                            checkpoint_every=checkpoint_every, progress=progress, out=out,
+                            side_work=law_work, executor=ex)
+        return _law_and_file(result, Path(out), run_dir, ex, law_work, progress)
+
+
+def resume_build(run_dir, *, workers=None, scheduler=None, scheduler_file=None, progress=False,
+                 executor=None) -> Build:
+    """Continue the interrupted build in ``run_dir`` and write the result file it names.
+
+    The same arrays as an uninterrupted :func:`build`.  Refuses
+    (:class:`~pwactl.errors.CheckpointError`) a changed spec, another major version or a
+    damaged checkpoint.
+    """
+    from pwactl.law.region_law import LawDuringSynthesis
+    from pwactl.reach import resume
+
+    with _executor(executor, workers, scheduler, scheduler_file) as ex:
+        law_work = LawDuringSynthesis()  # the law of the layers this session computes
+        result, manifest = resume(run_dir, progress=progress, side_work=law_work, executor=ex)
+        out = manifest.get("settings", {}).get("out")
+        if not out:
+            raise CheckpointError(f"{run_dir}: the manifest names no result file")
+        return _law_and_file(result, Path(out), Path(run_dir), ex, law_work, progress)
+
+
+class _executor:
+    """The given executor, or one made (and closed) here; made before anything else, so
+    that local workers start while the spec loads.  Killed when left by an exception."""
+
+    def __init__(self, given, workers, scheduler, scheduler_file):
+        self.given = given
+        self.ex = given or make_executor(workers, scheduler, scheduler_file)
+
+    def __enter__(self):
+        return self.ex
+
+    def __exit__(self, exc_type, exc, tb):
+        if self.given is None:
+            self.ex.close(kill=exc_type is not None)
+        return False
+
+
+def _law_and_file(result, out, run_dir, executor, law_work, progress):
+    """The law of every piece not solved during the synthesis, then the file."""
+    from pwactl.law.region_law import explicit_laws, unsolved_pieces
+    from pwactl.reach import Progress
+    from pwactl.store.writer import write_result
+
+    prog = progress if isinstance(progress, Progress) else Progress(bool(progress))
+    left = unsolved_pieces(result, law_work.solved)
+    pieces = ", ".join(f"{ph.phase} {ph.n_regions}" for ph in result.phases)
+    done = sum(ph.n_regions for ph in result.phases) - left
+    prog.note(f"law: mp-QPs of the pieces ({pieces}"
+              + (f"; {done} solved during the synthesis" if done else "") + ")")
+    t0 = time.monotonic()
+    with StopFlag() as stop:
+        try:
+            laws = explicit_laws(result.problem, result, executor=executor if left else None,
+                                 solved=law_work.solved,
+                                 should_stop=lambda: stop.signalled is not None)
+        except StopRequested:
+            raise Interrupted(f"interrupted by {stop.signalled} while computing the law; "
+                              f"checkpoint in {run_dir}; resume with: pwactl resume {run_dir}"
+                              ) from None
+        sizes = ", ".join(f"{name} {len(law)}" for name, law in laws.items())
+        prog.note(f"law: {sizes} law regions ({time.monotonic() - t0:.1f} s)")
+        write_result(out, result, laws)
+    return Build(result, laws, out)

@@ -1,0 +1,52 @@
+"""Crash-safe file writes: the one helper every output of pwactl goes through.
+
+A file is written complete under a temporary name in its own directory, fsynced,
+``os.replace``'d into place, and the directory is fsynced: a reader (or a killed writer's
+successor) sees the old file or the new one, never a half-written one.
+"""
+
+from __future__ import annotations
+
+import os
+from contextlib import contextmanager
+from pathlib import Path
+
+__all__ = ["atomic_path", "atomic_write"]
+
+
+@contextmanager
+def atomic_path(path):
+    """Yield a temporary path next to ``path`` to write to (by name: h5py, a compiler,
+    matplotlib); when the block ends normally it replaces ``path``, else it is removed."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        yield tmp
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    _fsync_dir(path.parent)
+
+
+def atomic_write(path, data) -> None:
+    """Write ``data`` (bytes, or str as UTF-8) to ``path`` atomically."""
+    if isinstance(data, str):
+        data = data.encode("utf-8")
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+
+
+def _fsync_dir(directory: Path) -> None:
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:  # pragma: no cover - platforms without directory fds
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # pragma: no cover - file systems that refuse it
+        pass
+    finally:
+        os.close(fd)

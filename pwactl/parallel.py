@@ -1,0 +1,287 @@
+"""Where batches of work run: in this process, on local worker processes (loky), or on dask.
+
+A :class:`TaskQueue` takes keyed batches, ``submit(key, fn, payload)``, and returns
+``(key, fn(payload))`` from ``next_done(should_stop)`` as they finish.  Results are keyed,
+so the order in which batches finish never changes what the caller computes.  Stopping is
+the caller's decision: ``next_done`` polls ``should_stop`` and raises
+:class:`StopRequested`; nothing is ever raised into running code.  Leaving a queue's
+``with`` block by an exception abandons its batches, killing local workers still running
+one (they are replaced on the next use).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import queue
+import signal
+import threading
+from collections import deque
+
+from pwactl.errors import WorkerDied
+
+__all__ = ["StopRequested", "StopFlag", "TaskQueue", "InProcess", "LocalProcesses", "DaskCluster",
+           "make_executor", "batches", "POLL_SECONDS"]
+
+#: How often a wait looks at ``should_stop`` [s].
+POLL_SECONDS = 0.2
+#: Largest number of tasks in one batch (bounds the granularity of time-based checkpoints).
+MAX_BATCH = 16
+#: Batches per worker aimed at in a round (load balance against per-batch overhead).
+BATCHES_PER_WORKER = 4
+#: How often a local worker checks that its parent is alive [s].
+PARENT_CHECK_SECONDS = 0.5
+
+
+class StopRequested(Exception):
+    """Raised by :meth:`TaskQueue.next_done` when ``should_stop()`` became true."""
+
+
+class StopFlag:
+    """While the block runs, SIGTERM and SIGINT only set :attr:`signalled` (the signal's
+    name), which the running code polls.  In a thread other than the main one it is
+    never set (Python delivers signals to the main thread)."""
+
+    def __init__(self):
+        self.signalled = None
+        self._old = {}
+
+    def _handler(self, signum, frame):
+        self.signalled = signal.Signals(signum).name
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                self._old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        for sig, handler in self._old.items():
+            signal.signal(sig, handler)
+        return False
+
+
+def batches(items, workers):
+    """Split ``items`` into consecutive batches: about BATCHES_PER_WORKER per worker,
+    at most MAX_BATCH tasks each."""
+    items = list(items)
+    if not items:
+        return []
+    size = max(1, min(MAX_BATCH, math.ceil(len(items) / (BATCHES_PER_WORKER * max(1, workers)))))
+    return [items[i:i + size] for i in range(0, len(items), size)]
+
+
+class TaskQueue:
+    """Keyed batches on an executor.  A ``low`` batch starts only when no other waits.
+
+    The pool is given at most two batches per worker at a time (one running, one ready
+    behind it, so that a worker does not wait for this process) and low ones only into
+    idle slots, so a batch submitted later is not stuck behind a row of low ones.
+    """
+
+    def __init__(self, executor):
+        self._ex = executor
+        self._waiting, self._low = deque(), deque()  # (key, fn, payload), not handed out
+        self._running = {}  # future -> key
+        self._finished = queue.SimpleQueue()  # futures, put by their done-callbacks
+
+    def __len__(self):
+        return len(self._waiting) + len(self._low) + len(self._running)
+
+    def submit(self, key, fn, payload, low=False):
+        (self._low if low else self._waiting).append((key, fn, payload))
+        self._hand_out()
+
+    def discard(self, keys):
+        """Withdraw the batches with these keys (a running one's result is dropped)."""
+        keys = set(keys)
+        self._waiting = deque(t for t in self._waiting if t[0] not in keys)
+        self._low = deque(t for t in self._low if t[0] not in keys)
+        for fut in [f for f, k in self._running.items() if k in keys]:
+            del self._running[fut]
+            fut.cancel()
+
+    def _hand_out(self):
+        ex = self._ex
+        if ex.in_process:
+            return
+        while self._waiting and len(self._running) < 2 * ex.workers \
+                or self._low and not self._waiting and len(self._running) < ex.workers:
+            low = not self._waiting
+            key, fn, payload = (self._low if low else self._waiting).popleft()
+            fut = ex.start(fn, payload, low)
+            self._running[fut] = key
+            fut.add_done_callback(self._finished.put)
+
+    def next_done(self, should_stop):
+        """Block until a batch has finished; ``(key, result)``.  A batch's exception is
+        raised here.  Raises :class:`StopRequested` when ``should_stop()`` turns true."""
+        while True:
+            if should_stop():
+                raise StopRequested
+            if self._ex.in_process:
+                if not (self._waiting or self._low):
+                    raise LookupError("next_done on an empty task queue")
+                key, fn, payload = (self._waiting or self._low).popleft()
+                return key, fn(payload)
+            if not self._running:
+                raise LookupError("next_done on an empty task queue")
+            try:
+                fut = self._finished.get(timeout=POLL_SECONDS)
+            except queue.Empty:
+                continue
+            key = self._running.pop(fut, None)
+            if key is None:
+                continue  # discarded
+            self._hand_out()
+            return key, self._ex.result(fut)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is not None and self._running:
+            self._ex.abandon(list(self._running))
+        self._waiting.clear()
+        self._low.clear()
+        self._running.clear()
+        return False
+
+
+class InProcess:
+    """Runs batches in this process, one per :meth:`TaskQueue.next_done`."""
+
+    workers = 1
+    in_process = True
+    description = "in-process"
+
+    def queue(self):
+        return TaskQueue(self)
+
+    def close(self, kill=False):
+        pass
+
+
+def _worker_start(parent_pid):
+    """Initializer of a local worker: the parent alone decides when to stop (a Ctrl-C or a
+    batch system's SIGTERM to the process group must not break a batch), one BLAS thread,
+    and exit when the parent is gone (killed outright, nothing else would end us)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
+
+    def watch():
+        while os.getppid() == parent_pid:
+            threading.Event().wait(PARENT_CHECK_SECONDS)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="pwactl-parent-watch", daemon=True).start()
+
+
+class LocalProcesses:
+    """A pool of local worker processes (loky: fresh interpreters, crash detection)."""
+
+    in_process = False
+
+    def __init__(self, workers):
+        self.workers = int(workers)
+        self.description = f"{self.workers} local processes"
+        self._pool = None
+        self._start_pool()
+
+    def _start_pool(self):
+        from loky import ProcessPoolExecutor
+
+        # each worker runs one BLAS thread; set before numpy loads there
+        env = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+        self._pool = ProcessPoolExecutor(self.workers, initializer=_worker_start,
+                                         initargs=(os.getpid(),), env=env)
+        self._pool.submit(os.getpid)  # start the processes now, while the caller goes on
+
+    def queue(self):
+        if self._pool is None:
+            self._start_pool()
+        return TaskQueue(self)
+
+    def start(self, fn, payload, low):
+        return self._pool.submit(fn, payload)
+
+    def result(self, fut):
+        from concurrent.futures.process import BrokenProcessPool
+
+        try:
+            return fut.result()
+        except BrokenProcessPool as exc:
+            self.abandon([])
+            raise WorkerDied(f"a pwactl worker process ended unexpectedly ({exc})") from None
+
+    def abandon(self, futures):
+        """Batches still running are not wanted: kill the workers (never wait for a task)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, kill_workers=True)
+            self._pool = None
+
+    def close(self, kill=False):
+        if self._pool is not None:
+            self._pool.shutdown(wait=not kill, kill_workers=kill)
+            self._pool = None
+
+
+class DaskCluster:
+    """Batches on a dask.distributed cluster: a scheduler address, a scheduler file
+    (``scheduler_file``), or an existing ``distributed.Client``.  On a stop the unfinished
+    futures are cancelled (a batch running in a dask worker finishes there, unused)."""
+
+    in_process = False
+
+    def __init__(self, scheduler=None, scheduler_file=None):
+        try:
+            from distributed import Client
+        except ImportError as exc:  # pragma: no cover - depends on the environment
+            raise RuntimeError("dask needs dask.distributed: pip install 'pwactl[dist]'") \
+                from exc
+        if isinstance(scheduler, Client):
+            self._client, self._own = scheduler, False
+        elif scheduler_file is not None:
+            self._client, self._own = Client(scheduler_file=str(scheduler_file)), True
+        else:
+            self._client, self._own = Client(scheduler), True
+        info = self._client.scheduler_info()
+        self.workers = max(1, sum(w.get("nthreads", 1) for w in info.get("workers", {}).values()))
+        self.description = f"dask at {self._client.scheduler.address} ({self.workers} threads)"
+
+    def queue(self):
+        return TaskQueue(self)
+
+    def start(self, fn, payload, low):
+        return self._client.submit(fn, payload, pure=False, priority=-1 if low else 0)
+
+    def result(self, fut):
+        return fut.result()
+
+    def abandon(self, futures):
+        try:
+            self._client.cancel(futures, asynchronous=False)
+        except Exception:  # noqa: BLE001 - a lost scheduler must not mask the stop
+            pass
+
+    def close(self, kill=False):
+        if self._own:
+            if kill:
+                self._client.close(timeout=5)
+            else:
+                self._client.close()
+
+
+def make_executor(workers=None, scheduler=None, scheduler_file=None):
+    """The executor for ``--workers N`` / ``--scheduler ADDRESS`` / ``--scheduler-file``
+    (a scheduler wins).  ``workers=None`` means ``os.cpu_count()``; one runs in-process."""
+    if scheduler is not None or scheduler_file is not None:
+        return DaskCluster(scheduler, scheduler_file)
+    if workers is None:
+        workers = os.cpu_count() or 1
+    if int(workers) < 1:
+        raise ValueError(f"workers must be at least 1, got {workers}")
+    return InProcess() if int(workers) == 1 else LocalProcesses(int(workers))
