@@ -116,6 +116,12 @@ class PhaseLayers:
     handover: dict | None = None
 
     @property
+    def unreachable(self) -> bool:
+        """No state of X reaches the target in one step under U (every mode's pre-set of
+        the target is empty): the phase converged with no piece, its law is empty."""
+        return self.stop_reason == "converged" and self.n_regions == 0
+
+    @property
     def n_regions(self) -> int:
         """Number of pieces in layers 1..N (the law's regions)."""
         return sum(len(layer) for layer in self.layers[1:])

@@ -28,6 +28,7 @@ CASES = {
     "nonlinear_constraint": ("constraints.mixed[1]", "x1*x2", "non-linear"),
     "unknown_parameter": ("modes.left.A[1][1]", '"gain"', "unknown name 'gain'"),
     "empty_target": ("phases.steer.target", "target =", "target is empty"),
+    "lower_dimensional_target": ("phases.steer.target", "target =", "lower-dimensional"),
     "target_outside_constraints": ("phases.steer.target", "target =", "outside"),
     "overlapping_domains": ("modes.right.domain", "x1 >= -1", "overlaps"),
     "hole_between_domains": ("modes", "[modes.", "hole"),

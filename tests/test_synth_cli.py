@@ -94,3 +94,18 @@ def test_the_command_runs_one_openblas_thread_unless_the_environment_asks_for_mo
     assert threads == [1] * len(threads)
     if (os.cpu_count() or 1) >= 2:
         assert _openblas_threads("2") == [2] * len(threads)
+
+
+def test_an_unreachable_target_is_a_warning_that_says_why(tmp_path):
+    """A target no state of X reaches under U: the file is written (an empty law), exit 0,
+    and stderr says so instead of silence."""
+    spec = Path(__file__).parent / "specs" / "unreachable_target.toml"
+    out = tmp_path / "u.h5"
+    r = subprocess.run([sys.executable, "-c", "from pwactl.cli import main; main()", "synth",
+                        str(spec), "-o", str(out), "--workers", "1"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "pwactl: warning: phase reach: the target is unreachable" in r.stderr
+    assert "under U" in r.stderr
+    ctrl = pwactl.load(out)
+    assert sum(len(L) for L in ctrl.layers["reach"].layers[1:]) == 0

@@ -23,11 +23,16 @@ def run_or_exit(ctx, fn):
 
 
 def report(built):
-    """The per-step table and the file written."""
+    """The per-step table and the file written; a warning for a phase whose target no
+    state reaches."""
     from pwactl.reach import format_table
+    from pwactl.reach.progress import unreachable_text
 
     click.echo(format_table(built.result))
     click.echo(f"wrote {built.out}")
+    for ph in built.result.phases:
+        if ph.unreachable:
+            click.echo(f"pwactl: warning: {unreachable_text(ph.phase)}", err=True)
 
 
 @click.command("synth")

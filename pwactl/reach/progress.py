@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-__all__ = ["Progress", "VolumeEstimator", "format_table", "VOLUME_SAMPLES", "VOLUME_SEED"]
+__all__ = ["Progress", "VolumeEstimator", "format_table", "unreachable_text", "VOLUME_SAMPLES", "VOLUME_SEED"]
 
 #: Monte Carlo samples for the volume fraction of K_j (seeded: deterministic).
 VOLUME_SAMPLES = 20000
@@ -169,6 +169,12 @@ class Progress:
         self._print(f"{_stamp()} phase {name}: stopped ({reason})")
 
 
+def unreachable_text(phase):
+    return (f"phase {phase}: the target is unreachable: no state of the phase's X reaches it "
+            "in one step under U (the pre-set of the target under every mode is empty); the "
+            "phase has no piece and its law is empty")
+
+
 def format_table(result) -> str:
     """The per-step diagnostics of every phase as a plain-text table."""
     head = ("step", "generated", "pruned", "merged", "pieces", "regions", "volume", "loss", "LPs",
@@ -179,6 +185,8 @@ def format_table(result) -> str:
         lines.append(f"phase {ph.phase}: {len(ph.layers) - 1} steps, {ph.n_regions} regions, "
                      f"stopped: {ph.stop_reason}"
                      + (f"; volume = fraction of X covered by K_j ({method})" if method else ""))
+        if ph.unreachable:
+            lines.append(f"  WARNING: {unreachable_text(ph.phase)}")
         if ph.handover is not None:
             h = ph.handover
             lines.append(f"  hand-over to {h['next']}: "

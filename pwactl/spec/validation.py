@@ -92,8 +92,10 @@ def build_phase(src, draft, modes, states, inputs, params):
     raw = Polytope(Gt, ht)
     _, r = chebyshev(raw)
     if r <= MIN_RADIUS:
-        raise src.error(f"{key}.target", f"the target is empty (largest inscribed ball radius "
-                        f"{r:.3g}; expected > {MIN_RADIUS:g})")
+        what = "empty" if r < -MIN_RADIUS or not np.isfinite(r) else \
+            "lower-dimensional (no interior)"
+        raise src.error(f"{key}.target", f"the target is {what} (largest inscribed ball radius "
+                        f"{r:.3g}; expected a full-dimensional set, radius > {MIN_RADIUS:g})")
     target = intersect(raw, X)
     lifted = Polytope(np.hstack([Gt, np.zeros((Gt.shape[0], len(inputs)))]), ht)
     _, r = chebyshev(intersect(lifted, joint))
