@@ -40,6 +40,15 @@ def quasi_steady_x0(p=P, omega_l=30.0, T_m=-20.0):
     return np.array([p["i"] * omega_l, omega_l, s - p["alpha"], T_m])
 
 
+def tip_in_options(p=P):
+    """``[simulation.options]`` of the powertrain: the Fig. 3 layout and tip-in metrics."""
+    return {"wheel_radius": p["r"], "figure": "tip_in", "metrics": "tip_in",
+            "tip_in": {"motor_speed": "omega_m", "load_speed": "omega_l",
+                       "displacement": "theta_d", "engine_torque": "T_m", "gap": p["alpha"],
+                       "gear_ratio": p["i"], "contact_mode": "co+", "load_inertia": p["J_l"],
+                       "load_damping": p["b_l"], "load_torque": p["T_l"]}}
+
+
 def _row(**coef):
     return np.array([coef.get(s, 0.0) for s in STATES])
 
@@ -83,6 +92,6 @@ def powertrain_problem(p=P, Ts=0.01, lq_Q=None, lq_R=None, lq_Qi=None, options=N
         lq_Q=(c_rel @ c_rel.T) * 10.0 if lq_Q is None else lq_Q,
         lq_R=np.eye(1) * 1e-5 if lq_R is None else lq_R,
         lq_Qi=1e2 if lq_Qi is None else lq_Qi,
-        options={} if options is None else options)
+        options=tip_in_options(p) if options is None else options)
     return Problem("powertrain-test", STATES, ("u",), {}, Ts, tuple(modes), tuple(phases), dict(p), sim,
                    "", "", "<test>")

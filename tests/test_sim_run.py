@@ -67,7 +67,7 @@ def test_summary_is_json_and_has_open_loop(result):
 
 
 def test_csv_and_figure(result, tmp_path):
-    from pwactl.sim.figure import plot_tip_in
+    from pwactl.plot import plot_tip_in
     path = tmp_path / "trace.csv"
     result.write_csv(path)
     with open(path, newline="") as fh:

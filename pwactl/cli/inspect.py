@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import click
 import numpy as np
 
@@ -79,69 +77,6 @@ def parse_slice(text, states):
     return fixed
 
 
-def _plot_growth(plt, ctrl, out_dir):
-    files = []
-    for name, pl in ctrl.layers.items():
-        rows = pl.diagnostics
-        if not rows:
-            continue
-        steps = [r.step for r in rows]
-        fig, axes = plt.subplots(1, 3, figsize=(12, 3.5))
-        axes[0].plot(steps, [r.total_regions for r in rows], "o-")
-        axes[0].set_ylabel("regions (layers 1..j)")
-        axes[1].plot(steps, [r.volume_fraction for r in rows], "o-")
-        axes[1].set_ylabel("volume fraction of X")
-        axes[2].plot(steps, [r.seconds for r in rows], "o-")
-        axes[2].set_ylabel("seconds per step")
-        for ax in axes:
-            ax.set_xlabel("step")
-            ax.grid(True, alpha=0.3)
-        fig.suptitle(f"phase {name}: growth")
-        fig.tight_layout()
-        path = out_dir / f"growth_{name}.png"
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
-        files.append(path)
-    return files
-
-
-def _plot_slices(plt, ctrl, out_dir, fixed, resolution=400):
-    prob = ctrl.problem
-    free = [i for i in range(prob.n) if i not in fixed]
-    files = []
-    for name in ctrl.phase_names:
-        X = prob.phase(name).X
-        geo = ctrl.law_geometry.get(name)
-        lo = geo["bbox_lo"].min(axis=0) if geo else np.full(prob.n, -1.0)
-        hi = geo["bbox_hi"].max(axis=0) if geo else np.full(prob.n, 1.0)
-        from pwactl.geometry.operations import bounding_box
-        xlo, xhi = bounding_box(X)
-        lo = np.where(np.isfinite(xlo), np.minimum(lo, xlo), lo)
-        hi = np.where(np.isfinite(xhi), np.maximum(hi, xhi), hi)
-        g0 = np.linspace(lo[free[0]], hi[free[0]], resolution)
-        g1 = np.linspace(lo[free[1]], hi[free[1]], resolution)
-        G0, G1 = np.meshgrid(g0, g1)
-        pts = np.empty((G0.size, prob.n))
-        for i, v in fixed.items():
-            pts[:, i] = v
-        pts[:, free[0]], pts[:, free[1]] = G0.ravel(), G1.ravel()
-        res = ctrl.evaluate(pts, phase=name)
-        layer = np.where(res.layer >= 0, res.layer, np.nan).reshape(G0.shape).astype(float)
-        fig, ax = plt.subplots(figsize=(6, 5))
-        mesh = ax.pcolormesh(G0, G1, np.ma.masked_invalid(layer), shading="auto", cmap="viridis")
-        fig.colorbar(mesh, ax=ax, label="layer (steps to target)")
-        ax.set_xlabel(prob.states[free[0]])
-        ax.set_ylabel(prob.states[free[1]])
-        where = ", ".join(f"{prob.states[i]}={v:g}" for i, v in sorted(fixed.items()))
-        ax.set_title(f"phase {name}: regions by layer" + (f" ({where})" if where else ""), fontsize=9)
-        fig.tight_layout()
-        path = out_dir / f"slice_{name}.png"
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
-        files.append(path)
-    return files
-
-
 @click.command("inspect")
 @click.argument("result", type=click.Path(dir_okay=False))
 @click.option("--plot", "plot_dir", default=None, metavar="DIR",
@@ -162,18 +97,7 @@ def command(result, plot_dir, slice_):
         if fixed is not None:
             raise _BadInput("--slice needs --plot DIR")
         return
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from pwactl.plot import plot_inspect
 
-    out_dir = Path(plot_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    if fixed is None:
-        fixed = {}
-        if ctrl.phase_names and len(states) > 2:
-            centre = ctrl.law_geometry[ctrl.phase_names[0]]["chebyshev_centre"][0] \
-                if ctrl.law_geometry.get(ctrl.phase_names[0]) else np.zeros(len(states))
-            fixed = {i: float(centre[i]) for i in range(2, len(states))}
-    files = _plot_growth(plt, ctrl, out_dir) + _plot_slices(plt, ctrl, out_dir, fixed)
-    for f in files:
+    for f in plot_inspect(ctrl, plot_dir, fixed):
         click.echo(f"wrote {f}")

@@ -4,6 +4,8 @@ At each sample ``t_k = k Ts`` the policy sees the sampled state ``x(t_k)`` and r
 ``u_k``; the plant integrates one sample with the input held (``input_delay`` samples
 late when asked).  The trace keeps the dense plant trajectory (several points per sample
 plus every mode-switch instant) with the applied input, the active controller and the phase.
+A policy that returns None ends the run at that sample (no law covers the state and there
+is no back-up, or every target was reached with nothing to run after); ``Trace.end`` says why.
 """
 
 from __future__ import annotations
@@ -33,10 +35,15 @@ class Trace:
         Index of the current phase (``len(phases)`` after the last target).
     sample_t, sample_x, sample_u : numpy.ndarray
         The same at the sample instants only (K+1 states, K inputs).
+    sample_phase : numpy.ndarray of int, shape (K,)
+        The phase index in each sample.
     mode_switches : list of (t, from_mode, to_mode, facet_rate)
     controller_switches : list of (t, from_label, to_label)
     targets_reached : dict
         phase name -> time its target was reached (sample instant at which it was seen).
+    end : dict
+        How the run ended: ``{"t", "reason"}`` with reason ``"duration"`` or the policy's
+        (``"outside K_N"`` with ``"phase"``, ``"targets reached"``).
     """
 
     t: np.ndarray
@@ -49,9 +56,11 @@ class Trace:
     sample_t: np.ndarray
     sample_x: np.ndarray
     sample_u: np.ndarray
+    sample_phase: np.ndarray
     mode_switches: list = field(default_factory=list)
     controller_switches: list = field(default_factory=list)
     targets_reached: dict = field(default_factory=dict)
+    end: dict = field(default_factory=dict)
 
 
 def run_closed_loop(plant, policy, x0, t_end, Ts, u_before, input_delay=0):
@@ -59,9 +68,11 @@ def run_closed_loop(plant, policy, x0, t_end, Ts, u_before, input_delay=0):
 
     Parameters
     ----------
-    plant : pwactl.sim.plant.HybridPlant
+    plant : pwactl.sim.plant.HybridPlant or pwactl.sim.plant.DiscretePlant
     policy : callable
-        ``policy(t, x) -> u``; may expose ``label``, ``phase_index``, ``switches`` and ``tracker``.
+        ``policy(t, x) -> u``, or None to end the run (then ``policy.end`` is a dict with
+        at least ``"reason"``); may expose ``label``, ``phase_index``, ``switches`` and
+        ``tracker``.
     x0 : array_like
     t_end, Ts : float
     u_before : array_like
@@ -75,13 +86,19 @@ def run_closed_loop(plant, policy, x0, t_end, Ts, u_before, input_delay=0):
     """
     K = int(round(t_end / Ts))
     x = np.asarray(x0, float).copy()
-    delay_line = [np.asarray(u_before, float).reshape(-1).copy() for _ in range(int(input_delay))]
+    u_before = np.asarray(u_before, float).reshape(-1)
+    delay_line = [u_before.copy() for _ in range(int(input_delay))]
     ts, xs, ms, us, ucs, labels, phases = [], [], [], [], [], [], []
-    sample_x, sample_u, mode_sw = [x.copy()], [], []
+    sample_x, sample_u, sample_phase, mode_sw = [x.copy()], [], [], []
     mode = None
+    end = {"t": K * Ts, "reason": "duration"}
     for k in range(K):
         tk = k * Ts
-        u_cmd = np.asarray(policy(tk, x), float).reshape(-1)
+        u_cmd = policy(tk, x)
+        if u_cmd is None:
+            end = {"t": tk, **dict(getattr(policy, "end", None) or {"reason": "stopped"})}
+            break
+        u_cmd = np.asarray(u_cmd, float).reshape(-1)
         delay_line.append(u_cmd)
         u = delay_line.pop(0)
         label = getattr(policy, "label", "") or ""
@@ -100,12 +117,31 @@ def run_closed_loop(plant, policy, x0, t_end, Ts, u_before, input_delay=0):
         mode_sw.extend(st.switches)
         sample_x.append(x.copy())
         sample_u.append(u)
+        sample_phase.append(ph)
     tracker = getattr(policy, "tracker", None)
-    if tracker is not None:  # the state after the last sample may still complete a target
-        tracker.update(K * Ts, x)
+    if tracker is not None and end["reason"] == "duration":
+        tracker.update(K * Ts, x)  # the state after the last sample may still complete a target
+    if not ts:  # ended before the first sample: the trace is x0 alone, no input applied
+        nan = np.full((1, u_before.size), np.nan)
+        ts, xs, us, ucs = [np.zeros(1)], [x[None, :]], [nan], [nan]
+        ms = [np.array([_mode_or_none(plant, x, u_before)], dtype=np.int64)]
+        labels, phases = [getattr(policy, "label", "") or ""], [int(getattr(policy, "phase_index", 0))]
+    n_samples = len(sample_u)
     return Trace(t=np.concatenate(ts), x=np.vstack(xs), mode=np.concatenate(ms),
                  u=np.vstack(us), u_cmd=np.vstack(ucs), controller=np.array(labels, dtype=object),
-                 phase=np.array(phases, dtype=np.int64), sample_t=np.arange(K + 1) * Ts,
-                 sample_x=np.array(sample_x), sample_u=np.array(sample_u),
+                 phase=np.array(phases, dtype=np.int64), sample_t=np.arange(n_samples + 1) * Ts,
+                 sample_x=np.array(sample_x),
+                 sample_u=np.array(sample_u).reshape(n_samples, u_before.size),
+                 sample_phase=np.array(sample_phase, dtype=np.int64),
                  mode_switches=mode_sw, controller_switches=list(getattr(policy, "switches", [])),
-                 targets_reached=dict(tracker.reached) if tracker is not None else {})
+                 targets_reached=dict(tracker.reached) if tracker is not None else {}, end=end)
+
+
+def _mode_or_none(plant, x, u):
+    """The mode at ``x``, or -1 where no mode's domain holds it."""
+    from pwactl.errors import SimulationError
+
+    try:
+        return plant.mode_at(x, u)
+    except SimulationError:
+        return -1

@@ -1,4 +1,8 @@
-"""The continuous-time hybrid plant: the PWA model ``dx/dt = Ac_i x + Bc_i u + fc_i`` on ``D_i``.
+"""The plants of ``pwactl simulate``: the continuous PWA model of a ``zoh`` spec, or the map.
+
+:class:`HybridPlant` integrates ``dx/dt = Ac_i x + Bc_i u + fc_i`` on ``D_i``;
+:class:`DiscretePlant` steps ``x+ = A_i x + B_i u + f_i`` (a ``discrete`` spec);
+:func:`plant_for` picks the one the spec describes.
 
 The plant is integrated with :func:`scipy.integrate.solve_ivp`; every facet of
 the active mode's domain is a terminal event, so a mode switch *inside* a
@@ -18,7 +22,8 @@ from scipy.integrate import solve_ivp
 from pwactl.errors import SimulationError
 from pwactl.geometry.tolerances import CONTAIN_TOL, ODE_ATOL, ODE_RTOL, REL_TOL
 
-__all__ = ["ContinuousMode", "HybridPlant", "SampleTrace", "MAX_SWITCHES_PER_SAMPLE"]
+__all__ = ["ContinuousMode", "HybridPlant", "DiscretePlant", "SampleTrace", "plant_for",
+           "MAX_SWITCHES_PER_SAMPLE"]
 
 #: More mode switches than this inside one sample is reported as chattering (a resource bound).
 MAX_SWITCHES_PER_SAMPLE = 50
@@ -46,8 +51,8 @@ class SampleTrace:
     and the switches that happened inside the sample as ``(t, from, to, facet_rate)``.
 
     ``facet_rate`` is the time derivative of the crossed facet's signed distance
-    at the switch (for the backlash edge ``theta_d = alpha`` it is the relative
-    speed ``omega_m/i - omega_l``).
+    at the switch (for the powertrain's backlash edge, the relative speed of the two
+    sides); None for the discrete map, whose switches happen at the samples.
     """
 
     t: np.ndarray
@@ -202,3 +207,47 @@ class HybridPlant:
         leave.terminal = True
         leave.direction = 1.0
         return leave
+
+
+class DiscretePlant:
+    """The discrete PWA map ``x+ = A_i x + B_i u + f_i`` of a ``discrete`` spec.
+
+    The mode of a state is the first mode, in spec order, whose closed domain holds it
+    (within ``CONTAIN_TOL``); the previous mode is kept while it still holds it, so a state
+    on a shared facet does not flip modes.  A mode switch is reported at the sample where
+    the new mode first applies.
+    """
+
+    def __init__(self, problem):
+        self.modes = tuple(problem.modes)
+        self.n = problem.n
+        self.m = problem.m
+
+    def mode_at(self, x, u=None, hint=None):
+        """Index of the mode whose dynamics apply at ``x`` (``u`` unused: no flow direction)."""
+        x = np.asarray(x, float)
+        order = range(len(self.modes)) if hint is None else [hint] + [
+            i for i in range(len(self.modes)) if i != hint]
+        for i in order:
+            if self.modes[i].domain.contains_point(x, CONTAIN_TOL):
+                return i
+        raise SimulationError(f"state {x.tolist()} lies in no mode's domain")
+
+    def step(self, x0, u, t0, Ts, mode_hint=None):
+        """One sample of the map from ``(t0, x0)``; same return as :meth:`HybridPlant.step`."""
+        x = np.asarray(x0, float)
+        u = np.asarray(u, float).reshape(-1)
+        mode = self.mode_at(x, hint=mode_hint)
+        md = self.modes[mode]
+        x1 = md.A @ x + md.B @ u + np.asarray(md.f, float).reshape(-1)
+        switches = () if mode_hint is None or mode_hint == mode else (
+            (float(t0), int(mode_hint), mode, None),)
+        return x1, SampleTrace(np.array([float(t0), float(t0) + float(Ts)]), np.array([x, x1]),
+                               np.array([mode, mode], dtype=np.int64), switches)
+
+
+def plant_for(problem):
+    """The plant ``problem`` describes: continuous for a ``zoh`` spec, the map otherwise."""
+    if problem.discretization == "discrete":
+        return DiscretePlant(problem)
+    return HybridPlant(problem)

@@ -1,4 +1,4 @@
-"""``pwactl.simulate``: one closed-loop run of a stored controller on the continuous plant."""
+"""``pwactl.simulate``: one closed-loop run of a stored controller on the spec's plant."""
 
 from __future__ import annotations
 
@@ -13,9 +13,9 @@ import numpy as np
 from pwactl.errors import SimulationError
 
 from .closed_loop import Trace, run_closed_loop
-from .metrics import closed_loop_metrics, vehicle_acceleration
+from .metrics import closed_loop_metrics, tracked_acceleration
 from .openloop import OpenLoopOptimum, minimum_time_open_loop
-from .plant import HybridPlant
+from .plant import plant_for
 from .scenario import InputSaturation, Scenario
 from .supervisor import ExistingStrategy, LQOnly, PhaseSupervisor
 
@@ -37,10 +37,13 @@ class SimulationResult:
     strategy : str
         ``"supervisor"``, ``"lq"`` or ``"existing"``.
     trace : pwactl.sim.closed_loop.Trace
-    acceleration : numpy.ndarray
-        Vehicle acceleration ``wheel_radius * d(x_acc)/dt`` at every trace point.
+    acceleration : numpy.ndarray or None
+        Tracked acceleration ``wheel_radius * d(x_acc)/dt`` at every trace point (None
+        without a tracked state or on the discrete map).
     events : list of dict
-        ``{"t", "kind": "controller"|"mode"|"target", ...}`` in time order.
+        ``{"t", "kind": "controller"|"mode"|"target"|"end", ...}`` in time order; the
+        last is the ``"end"`` event (``reason``: ``"duration"``, ``"outside K_N"`` with
+        ``phase`` and ``x``, or ``"targets reached"``).
     metrics : dict
         See :mod:`pwactl.sim.metrics`.
     open_loop : OpenLoopOptimum or None
@@ -66,7 +69,8 @@ class SimulationResult:
                   "verified": {p.phase: p.verified for p in self.open_loop.phases},
                   "u": self.open_loop.u[:, 0].tolist() if self.problem.m == 1
                   else self.open_loop.u.tolist()}
-        return {"strategy": self.strategy, "x0": self.scenario.x0.tolist(),
+        return {"strategy": self.strategy, "plant": _plant_kind(self.problem),
+                "x0": self.scenario.x0.tolist(),
                 "t_end": self.scenario.t_end, "Ts": self.scenario.Ts,
                 "acceleration_request": self.scenario.a_ref,
                 "input_delay": self.scenario.input_delay,
@@ -74,11 +78,14 @@ class SimulationResult:
                 "events": self.events, "metrics": self.metrics, "open_loop": ol}
 
     def write_csv(self, path):
-        """The dense trace as CSV (tmp name + ``os.replace``)."""
+        """The dense trace as CSV: time, every state and input, the tracked acceleration
+        (when there is one), controller, phase and mode (tmp name + ``os.replace``)."""
         pb, tr = self.problem, self.trace
         modes = [md.name for md in pb.modes]
         phases = list(self.scenario.phase_names) + ["done"]
-        head = ["t", *pb.states, *pb.inputs, "acceleration", "controller", "phase", "mode"]
+        acc = self.acceleration
+        head = ["t", *pb.states, *pb.inputs, *(["acceleration"] if acc is not None else []),
+                "controller", "phase", "mode"]
         d = os.path.dirname(os.path.abspath(path))
         fd, tmp = tempfile.mkstemp(dir=d, prefix=".simulate-", suffix=".csv")
         try:
@@ -87,8 +94,12 @@ class SimulationResult:
                 w.writerow(head)
                 for k in range(tr.t.size):
                     w.writerow([f"{tr.t[k]:.9g}", *(f"{v:.10g}" for v in tr.x[k]),
-                                *(f"{v:.10g}" for v in tr.u[k]), f"{self.acceleration[k]:.8g}",
-                                tr.controller[k], phases[tr.phase[k]], modes[tr.mode[k]]])
+                                *(f"{v:.10g}" for v in tr.u[k]),
+                                *([f"{acc[k]:.8g}"] if acc is not None else []),
+                                tr.controller[k], phases[tr.phase[k]],
+                                modes[tr.mode[k]] if tr.mode[k] >= 0 else ""])
+                fh.flush()
+                os.fsync(fh.fileno())
             os.replace(tmp, path)
         except BaseException:
             if os.path.exists(tmp):
@@ -96,19 +107,29 @@ class SimulationResult:
             raise
 
 
+def _plant_kind(problem):
+    return "discrete" if problem.discretization == "discrete" else "continuous"
+
+
 def _events(problem, trace):
     names = [md.name for md in problem.modes]
     ev = [{"t": float(t), "kind": "controller", "from": a, "to": b}
           for t, a, b in trace.controller_switches]
-    ev += [{"t": float(t), "kind": "mode", "from": names[a], "to": names[b], "facet_rate": float(r)}
-           for t, a, b, r in trace.mode_switches]
+    ev += [{"t": float(t), "kind": "mode", "from": names[a], "to": names[b],
+            "facet_rate": None if r is None else float(r)} for t, a, b, r in trace.mode_switches]
     ev += [{"t": float(t), "kind": "target", "phase": p} for p, t in trace.targets_reached.items()]
-    return sorted(ev, key=lambda e: (e["t"], e["kind"]))
+    order = {"controller": 0, "mode": 1, "target": 2}
+    ev.sort(key=lambda e: (e["t"], order[e["kind"]]))
+    return ev + [{"kind": "end", **trace.end, "t": float(trace.end["t"])}]
 
 
 def simulate_problem(problem, controller=None, *, strategy="supervisor", x0=None, t_end=None,
                      input_delay=None, plant_problem=None, open_loop=True):
     """Closed loop of ``problem`` (and its explicit ``controller`` for the supervisor).
+
+    The plant is the continuous PWA model for a ``zoh`` spec and the discrete map for a
+    ``discrete`` one.  Without ``[simulation.lq]`` the supervisor runs the phases' laws
+    alone and ends the run outside ``K_N`` (``"end"`` event) or after the last target.
 
     Parameters
     ----------
@@ -117,7 +138,8 @@ def simulate_problem(problem, controller=None, *, strategy="supervisor", x0=None
     controller : object, optional
         ``evaluate(X, phase=name)`` with ``.u``/``.region``; required for ``"supervisor"``.
     strategy : {"supervisor", "lq", "existing"}
-    x0, t_end, input_delay : optional overrides of the ``[simulation]`` section.
+    x0, t_end, input_delay : optional overrides of the ``[simulation]`` section (x0 and
+        t_end are required when the spec has none).
     plant_problem : pwactl.model.Problem, optional
         Problem whose continuous modes form the plant (a perturbed model); default ``problem``.
     open_loop : bool
@@ -132,8 +154,11 @@ def simulate_problem(problem, controller=None, *, strategy="supervisor", x0=None
     sc = Scenario.from_problem(problem, x0=x0, t_end=t_end, input_delay=input_delay)
     if not (sc.t_end > 0 and math.isfinite(sc.t_end)):
         raise SimulationError(f"t_end: expected a positive duration, got {sc.t_end}")
-    plant = HybridPlant(problem if plant_problem is None else plant_problem)
-    lq = sc.make_lq(problem)
+    if strategy != "supervisor" and not sc.has_lq:
+        raise SimulationError(f"{problem.source}: simulation.lq: strategy {strategy!r} runs the "
+                              "back-up LQ, and none is configured (give Q and R)")
+    plant = plant_for(problem if plant_problem is None else plant_problem)
+    lq = sc.make_lq(problem) if sc.has_lq else None
     sat = InputSaturation(problem.phases[-1].U)
     if strategy == "supervisor":
         if controller is None:
@@ -145,18 +170,19 @@ def simulate_problem(problem, controller=None, *, strategy="supervisor", x0=None
     else:
         policy = ExistingStrategy(problem, sc, lq, sat)
     trace = run_closed_loop(plant, policy, sc.x0, sc.t_end, sc.Ts, sc.u_before, sc.input_delay)
-    metrics = closed_loop_metrics(problem, plant, trace, sc)
+    acc = tracked_acceleration(plant, trace, sc)
+    metrics = closed_loop_metrics(problem, plant, trace, sc, acc)
     if strategy == "supervisor":  # samples a law ran just outside K_N (HOLD_DISTANCE)
         metrics["law_held_samples"] = int(policy.held)
     ol = minimum_time_open_loop(problem, sc.x0, sc.phase_names, sc.u_before) if open_loop else None
     params = {} if plant_problem is None else {
         k: v for k, v in plant_problem.parameters.items() if problem.parameters.get(k) != v}
-    return SimulationResult(problem, sc, strategy, trace, vehicle_acceleration(plant, trace, sc),
-                            _events(problem, trace), metrics, ol, params)
+    return SimulationResult(problem, sc, strategy, trace, acc, _events(problem, trace), metrics,
+                            ol, params)
 
 
 def simulate(path_or_controller, **kw):
-    """Simulate a stored controller in closed loop on the continuous-time plant.
+    """Simulate a stored controller in closed loop on the spec's plant.
 
     Parameters
     ----------

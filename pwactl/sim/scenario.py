@@ -1,25 +1,28 @@
-"""The simulation scenario resolved from a problem's ``[simulation]`` section.
+"""The simulation scenario resolved from a problem's ``[simulation]`` section (or overrides).
 
-Everything ``pwactl simulate`` needs beyond the compiled model, with the
-documented defaults (all numeric ``[simulation.options]`` keys are optional):
+Everything ``pwactl simulate`` needs beyond the compiled model.  A spec without
+``[simulation]`` simulates from a given ``x0`` over a given ``t_end``; without
+``[simulation.lq]`` there is no back-up controller and the closed loop runs the phases'
+laws alone.  The ``[simulation.options]`` keys read here (documented in docs/spec.md):
 
+``figure``, ``metrics``, ``tip_in``
+    The layout of ``--plot`` and the figures of merit: ``"states"``/``"basic"`` (default,
+    any spec) or ``"tip_in"`` (the paper's Fig. 3 and its metrics, reading the states and
+    parameters named in ``[simulation.options.tip_in]``).
 ``acceleration_state``
-    0-based index of the state whose derivative is the tracked acceleration;
-    default: the state named ``omega_l``.
+    The state whose derivative the back-up LQ tracks (name or 0-based index); default
+    ``tip_in.load_speed``.
 ``wheel_radius``
-    ``a = wheel_radius * d(x_acc)/dt`` and vehicle speed ``v = wheel_radius * x_acc``;
-    default: parameter ``r``, else 1.
-``gear_ratio``
-    Motor speed is shown as ``wheel_radius * omega_m / gear_ratio``; default: parameter ``i``, else 1.
+    Tracked acceleration ``a = wheel_radius * d(x_acc)/dt``; default 1.
 ``existing_strategy_torque``, ``existing_strategy_hold_time``
-    The paper's "existing strategy": hold this input [Nm] for this time [s], then
-    follow the request with the LQ; defaults 10 Nm and 0.25 s.
+    The paper's "existing strategy": hold this input for this time [s], then follow the
+    request with the LQ; defaults 10 and 0.25 s.
 ``input_delay``
     Whole samples of input delay in the plant; default 0.
 
 The acceleration request is ``setpoints["a_l"]`` (or ``"a_request"``, ``"acceleration"``,
-or the only setpoint).  The LQ design mode is ``[simulation.lq] mode``, else the mode that contains
-the last phase's target.
+or the only setpoint).  The LQ design mode is ``[simulation.lq] mode``, else the mode that
+contains the last phase's target.
 """
 
 from __future__ import annotations
@@ -78,75 +81,114 @@ def _setpoint(sim):
 
 @dataclass(frozen=True, eq=False)
 class Scenario:
-    """Resolved simulation settings (see the module docstring for the defaults)."""
+    """Resolved simulation settings (see the module docstring for the defaults).
+
+    ``a_ref`` and ``lq_mode`` are None without a back-up LQ; ``acc_index`` is None when no
+    tracked state is named; ``tip_in`` is the ``[simulation.options.tip_in]`` table or None.
+    """
 
     x0: np.ndarray
     t_end: float
     Ts: float
     u_before: np.ndarray
-    a_ref: float
-    acc_index: int
-    wheel_radius: float
-    gear_ratio: float
-    lq_mode: int
     phase_names: tuple
-    existing_torque: float
-    existing_hold_time: float
     input_delay: int
     options: dict
+    figure: str = "states"
+    metrics: str = "basic"
+    tip_in: dict | None = None
+    a_ref: float | None = None
+    acc_index: int | None = None
+    wheel_radius: float = 1.0
+    lq_mode: int | None = None
+    existing_torque: float = DEFAULT_EXISTING_TORQUE
+    existing_hold_time: float = DEFAULT_EXISTING_HOLD_TIME
+
+    @property
+    def has_lq(self):
+        """Whether a back-up LQ is configured (``[simulation.lq]`` with Q and R)."""
+        return self.lq_mode is not None
+
+    @property
+    def gear_ratio(self):
+        return float(self.tip_in["gear_ratio"]) if self.tip_in else 1.0
 
     @classmethod
     def from_problem(cls, problem, x0=None, t_end=None, input_delay=None):
         sim = problem.simulation
-        if sim is None:
+        if sim is None and (x0 is None or t_end is None):
             raise SimulationError(f"{problem.source}: simulation: the spec has no [simulation] "
-                                  "section (initial state, duration, setpoints, lq)")
-        if sim.lq_Q is None or sim.lq_R is None:
-            raise SimulationError(f"{problem.source}: simulation.lq: the back-up LQ needs Q and R")
-        opts = dict(sim.options)
-        par = problem.parameters
-        if "acceleration_state" in opts:
-            acc = int(opts["acceleration_state"])
-            if not 0 <= acc < problem.n:
-                raise SimulationError(f"simulation.options.acceleration_state: expected a state "
-                                      f"index 0..{problem.n - 1}, got {acc}")
-        elif "omega_l" in problem.states:
-            acc = problem.states.index("omega_l")
-        else:
-            raise SimulationError("simulation.options.acceleration_state: no state named omega_l; "
-                                  "give the index of the state whose derivative is tracked")
-        names = [md.name for md in problem.modes]
-        if getattr(sim, "lq_mode", None) is not None:
-            lq_mode = names.index(sim.lq_mode)
-        else:
-            lq_mode = _mode_of_set(problem, problem.phases[-1].target)
+                                  "section; give the initial state and the duration "
+                                  "(pwactl simulate --x0 ... --t-end ...)")
+        opts = dict(sim.options) if sim is not None else {}
+        tip_in = opts.get("tip_in")
+        acc = _tracked_state(problem, opts, tip_in)
+        has_lq = sim is not None and sim.lq_Q is not None and sim.lq_R is not None
+        lq_mode = a_ref = None
+        if has_lq:
+            if acc is None:
+                raise SimulationError(
+                    f"{problem.source}: simulation.options.acceleration_state: the back-up LQ "
+                    "tracks the acceleration of one state; name it (or give "
+                    "[simulation.options.tip_in] load_speed)")
+            names = [md.name for md in problem.modes]
+            lq_mode = names.index(sim.lq_mode) if sim.lq_mode is not None \
+                else _mode_of_set(problem, problem.phases[-1].target)
+        if has_lq or (sim is not None and sim.setpoints and opts.get("metrics") == "tip_in"):
+            a_ref = _setpoint(sim)  # the request the LQ follows / the overshoot is measured from
         given = x0 is not None
         x0 = np.asarray(sim.x0 if x0 is None else x0, float).reshape(-1)
         if x0.size != problem.n:
             raise SimulationError(f"x0: expected {problem.n} values ({', '.join(problem.states)}), "
                                   f"got {x0.size}")
-        u0 = None if given else getattr(sim, "u0", None)   # a new x0: the held input is its T_m
-        if u0 is None:
-            u0 = x0[[problem.states.index("T_m")]] if "T_m" in problem.states and problem.m == 1 \
+        u0 = None if given or sim is None else sim.u0
+        if u0 is None:  # a new x0: the held input is the engine torque state when named
+            tq = (tip_in or {}).get("engine_torque")
+            u0 = x0[[problem.states.index(tq)]] if tq is not None and problem.m == 1 \
                 else np.zeros(problem.m)
+        if t_end is None:
+            t_end = sim.t_end
         delay = int(opts.get("input_delay", 0)) if input_delay is None else int(input_delay)
-        return cls(x0=x0, t_end=float(sim.t_end if t_end is None else t_end), Ts=float(problem.Ts),
-                   u_before=np.asarray(u0, float).reshape(-1), a_ref=_setpoint(sim), acc_index=acc,
-                   wheel_radius=float(opts.get("wheel_radius", par.get("r", 1.0))),
-                   gear_ratio=float(opts.get("gear_ratio", par.get("i", 1.0))),
-                   lq_mode=lq_mode, phase_names=tuple(ph.name for ph in problem.phases),
-                   existing_torque=float(opts.get("existing_strategy_torque", DEFAULT_EXISTING_TORQUE)),
+        return cls(x0=x0, t_end=float(t_end), Ts=float(problem.Ts),
+                   u_before=np.asarray(u0, float).reshape(-1),
+                   phase_names=tuple(ph.name for ph in problem.phases), input_delay=delay,
+                   options=opts, figure=opts.get("figure", "states"),
+                   metrics=opts.get("metrics", "basic"), tip_in=tip_in, a_ref=a_ref,
+                   acc_index=acc, wheel_radius=float(opts.get("wheel_radius", 1.0)),
+                   lq_mode=lq_mode,
+                   existing_torque=float(opts.get("existing_strategy_torque",
+                                                  DEFAULT_EXISTING_TORQUE)),
                    existing_hold_time=float(opts.get("existing_strategy_hold_time",
-                                                     DEFAULT_EXISTING_HOLD_TIME)),
-                   input_delay=delay, options=opts)
+                                                     DEFAULT_EXISTING_HOLD_TIME)))
 
     def make_lq(self, problem):
         """A fresh :class:`AccelerationLQ` tracking the request."""
-        sim = problem.simulation
-        lq = AccelerationLQ(problem.modes[self.lq_mode], self.Ts, self.acc_index, self.wheel_radius,
+        if not self.has_lq:
+            raise SimulationError(f"{problem.source}: simulation.lq: no back-up LQ is configured "
+                                  "(give Q and R)")
+        sim, mode = problem.simulation, problem.modes[self.lq_mode]
+        if mode.Ac is None:
+            raise SimulationError(f"{problem.source}: simulation.lq: the back-up LQ tracks an "
+                                  "acceleration of the continuous model, and a \"discrete\" "
+                                  f"spec has none (mode {mode.name})")
+        lq = AccelerationLQ(mode, self.Ts, self.acc_index, self.wheel_radius,
                             sim.lq_Q, sim.lq_R, 0.0 if sim.lq_Qi is None else sim.lq_Qi)
         lq.a_ref = self.a_ref
         return lq
+
+
+def _tracked_state(problem, opts, tip_in):
+    """Index of the state whose derivative the LQ tracks, or None when none is named."""
+    if "acceleration_state" in opts:
+        acc = opts["acceleration_state"]
+        if not (float(acc).is_integer() and 0 <= int(acc) < problem.n):
+            raise SimulationError(f"{problem.source}: simulation.options.acceleration_state: "
+                                  f"expected a state name or an index 0..{problem.n - 1}, "
+                                  f"got {acc}")
+        return int(acc)
+    if tip_in is not None:
+        return problem.states.index(tip_in["load_speed"])
+    return None
 
 
 def _mode_of_set(problem, S):

@@ -3,7 +3,9 @@
 - :class:`PhaseSupervisor` — the paper's Section 4-6 sequence: the LQ as back-up until the
   state enters ``K_N`` of the current phase, that phase's explicit law until its target is
   reached, the next phase likewise, then the LQ.  Every hand-over *to* the LQ is bumpless:
-  its integrator is set so that its first output equals the last applied input.
+  its integrator is set so that its first output equals the last applied input.  Without a
+  back-up LQ the phases' laws run alone, and the run ends where the state is outside the
+  current phase's ``K_N`` or every target was reached.
 - :class:`LQOnly` — the acceleration controller alone (baseline).
 - :class:`ExistingStrategy` — the paper's "existing strategy": hold a low positive torque for
   a fixed time, then follow the request with the LQ (baseline).
@@ -86,8 +88,11 @@ class _Policy:
         self.u_prev = np.asarray(scenario.u_before, float).copy()
         self.label = None
         self.switches = []  # (t, from_label, to_label)
+        self.end = None  # why the policy ended the run (returned None), see run_closed_loop
 
     def _run_lq(self, t, x, label):
+        if self.lq is None:
+            return None
         if self.label is None or not self._is_lq(self.label):
             self.lq.reset_bumpless(x, self.u_prev)
         return self._commit(t, label, self.lq.control(x, self.saturate))
@@ -150,7 +155,8 @@ class PhaseSupervisor(_Policy):
     scenario : pwactl.sim.scenario.Scenario
     controller : object
         Anything with ``evaluate(X, phase=name) -> result`` with ``result.u`` and ``result.region``.
-    lq : pwactl.sim.lq.AccelerationLQ
+    lq : pwactl.sim.lq.AccelerationLQ or None
+        None: no back-up; the run ends outside ``K_N`` and after the last target.
     saturate : callable
         Input saturation of the LQ; ``phase_saturations`` (name -> callable) for the laws.
     hold_distance : float
@@ -187,6 +193,8 @@ class PhaseSupervisor(_Policy):
     def __call__(self, t, x):
         self.tracker.update(t, x)
         if self.tracker.done:
+            if self.lq is None:
+                self.end = {"reason": "targets reached"}
             return self._run_lq(t, x, LQ_LABEL)
         phase = self.tracker.phase
         res = self.controller.evaluate(np.asarray(x, float)[None, :], phase=phase)
@@ -195,6 +203,9 @@ class PhaseSupervisor(_Policy):
         if region < 0 or not np.all(np.isfinite(u)):
             u = self._hold(phase, x) if self.label == law_label(phase) else None
             if u is None:
+                if self.lq is None:
+                    self.end = {"reason": "outside K_N", "phase": phase,
+                                "x": np.asarray(x, float).tolist()}
                 return self._run_lq(t, x, backup_label(phase))
         sat = self.phase_saturations.get(phase, self.saturate)
         return self._commit(t, law_label(phase), sat(u))

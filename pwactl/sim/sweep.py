@@ -99,11 +99,11 @@ def run_sweep(problem, controller, strategies=("supervisor",), cases=None, t_end
             res = simulate_problem(problem, controller, strategy=strat, x0=x0, t_end=t_end,
                                    input_delay=delay, plant_problem=plant, open_loop=False)
             m = res.metrics
+            done = m["target_times"][res.scenario.phase_names[-1]]
             rows.append({"case": label if len(strategies) == 1 else f"{label} [{strat}]",
                          "strategy": strat, "overrides": dict(overrides), "input_delay": delay,
-                         "success": m["traverse_time"] is not None,
-                         "traverse_time": m["traverse_time"], "contact_time": m["contact_time"],
-                         "jerk_at_contact": m["jerk_at_contact"],
-                         "relative_speed_at_contact": m["relative_speed_at_contact"],
-                         "peak_shaft_torque": m["peak_shaft_torque"]})
+                         "success": done is not None, "traverse_time": done,
+                         **{k: m.get(k) for k in ("contact_time", "jerk_at_contact",
+                                                  "relative_speed_at_contact",
+                                                  "peak_shaft_torque")}})
     return rows

@@ -18,7 +18,7 @@ from pwactl.model import Simulation
 from .expressions import ExpressionError, affine_form
 from . import values as V
 
-__all__ = ["read_simulation", "quasi_steady"]
+__all__ = ["read_simulation", "quasi_steady", "FIGURE_LAYOUTS", "METRIC_SETS"]
 
 _SIM_KEYS = ("duration", "initial_state", "setpoints", "lq", "options")
 _LQ_KEYS = ("Q", "R", "Qi", "mode")
@@ -151,6 +151,71 @@ def _options(src, key, value, params):
     return V.number(src, key, value, params)
 
 
+#: ``[simulation.options] figure``: what ``pwactl simulate --plot`` draws.
+FIGURE_LAYOUTS = ("states", "tip_in")
+#: ``[simulation.options] metrics``: which figures of merit are computed.
+METRIC_SETS = ("basic", "tip_in")
+_TIP_IN_STATES = ("motor_speed", "load_speed", "displacement", "engine_torque")
+_TIP_IN_NUMBERS = ("gap", "gear_ratio", "load_inertia", "load_damping", "load_torque")
+_TIP_IN_KEYS = _TIP_IN_STATES + _TIP_IN_NUMBERS + ("contact_mode",)
+_TIP_IN_REQUIRED = ("motor_speed", "load_speed", "displacement", "gap", "gear_ratio",
+                    "contact_mode", "load_inertia", "load_damping")
+
+
+def _state_name(src, key, value, states):
+    name = V.string(src, key, value)
+    if name not in states:
+        raise src.error(key, f"unknown state {name!r}; states are {', '.join(states)}", name)
+    return name
+
+
+def _choice(src, key, value, allowed):
+    v = V.string(src, key, value)
+    if v not in allowed:
+        raise src.error(key, f"expected one of {', '.join(map(repr, allowed))}, got {v!r}", v)
+    return v
+
+
+def _tip_in(src, key, value, states, modes, params):
+    """``[simulation.options.tip_in]``: which states and parameters the tip-in layout reads."""
+    tbl = V.table(src, key, value)
+    V.check_keys(src, key, tbl, _TIP_IN_KEYS, required=_TIP_IN_REQUIRED)
+    out = {k: _state_name(src, f"{key}.{k}", tbl[k], states) for k in _TIP_IN_STATES if k in tbl}
+    out.update({k: V.number(src, f"{key}.{k}", tbl[k], params)
+                for k in _TIP_IN_NUMBERS if k in tbl})
+    out.setdefault("load_torque", 0.0)
+    names = [md.name for md in modes]
+    mode = V.string(src, f"{key}.contact_mode", tbl["contact_mode"])
+    if mode not in names:
+        raise src.error(f"{key}.contact_mode", f"unknown mode {mode!r}; modes are "
+                        f"{', '.join(names)}", mode)
+    out["contact_mode"] = mode
+    return out
+
+
+def _simulation_options(src, key, tbl, states, modes, params):
+    """``[simulation.options]``: the documented keys checked, the rest numbers (free-form)."""
+    out = {}
+    for k, v in tbl.items():
+        kk = f"{key}.{k}"
+        if k == "figure":
+            out[k] = _choice(src, kk, v, FIGURE_LAYOUTS)
+        elif k == "metrics":
+            out[k] = _choice(src, kk, v, METRIC_SETS)
+        elif k == "tip_in":
+            out[k] = _tip_in(src, kk, v, states, modes, params)
+        elif k == "acceleration_state" and isinstance(v, str) and v in states:
+            out[k] = states.index(v)
+        else:
+            out[k] = _options(src, kk, v, params)
+    for k in ("figure", "metrics"):
+        if out.get(k) == "tip_in" and "tip_in" not in out:
+            raise src.error(f"{key}.{k}", f"{k} = \"tip_in\" needs the table "
+                            f"[{key}.tip_in] (motor_speed, load_speed, displacement, gap, "
+                            "gear_ratio, contact_mode, load_inertia, load_damping)")
+    return out
+
+
 def read_simulation(src, data, states, inputs, modes, params):
     """``[simulation]`` -> :class:`~pwactl.model.Simulation` or None when absent."""
     if "simulation" not in data:
@@ -181,8 +246,9 @@ def read_simulation(src, data, states, inputs, modes, params):
             if lq_mode not in names:
                 raise src.error(f"{key}.lq.mode", f"unknown mode {lq_mode!r}; modes are "
                                 f"{', '.join(names)}", lq_mode)
-    opts = _options(src, f"{key}.options",
-                    V.table(src, f"{key}.options", tbl.get("options"), optional=True), params)
+    opts = _simulation_options(src, f"{key}.options",
+                               V.table(src, f"{key}.options", tbl.get("options"), optional=True),
+                               states, modes, params)
     return Simulation(x0=x0, t_end=t_end, setpoints=setpoints, lq_Q=lq_Q, lq_R=lq_R,
                       lq_Qi=lq_Qi, options=opts, u0=u0, initial_condition=label,
                       initial_mode=qs_mode, lq_mode=lq_mode)

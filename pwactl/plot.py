@@ -1,0 +1,330 @@
+"""Every figure pwactl draws (matplotlib, Agg): ``simulate --plot`` and ``inspect --plot``.
+
+matplotlib is the optional extra ``pwactl[plot]``; it is imported only when a figure is
+drawn.  Files are written under a temporary name, fsynced and renamed.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from pwactl.errors import PwactlError
+
+__all__ = ["plot_simulation", "plot_states", "plot_tip_in", "plot_sweep", "plot_growth",
+           "plot_slices", "plot_inspect"]
+
+
+def _pyplot():
+    try:
+        import matplotlib
+    except ImportError as exc:  # pragma: no cover - depends on the installation
+        raise PwactlError("--plot needs matplotlib: pip install 'pwactl[plot]'") from exc
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _save(fig, path, plt, dpi=130):
+    path = os.fspath(path)
+    d = os.path.dirname(os.path.abspath(path))
+    ext = os.path.splitext(path)[1] or ".png"
+    fd, tmp = tempfile.mkstemp(dir=d, prefix=".pwactl-plot-", suffix=ext)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fig.savefig(fh, dpi=dpi, format=ext.lstrip("."))
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+# -- simulate ---------------------------------------------------------------------------------
+def plot_simulation(result, path, baselines=()):
+    """The figure ``[simulation.options] figure`` selects: ``"states"`` or ``"tip_in"``."""
+    if result.scenario.figure == "tip_in":
+        return plot_tip_in(result, path, baselines)
+    return plot_states(result, path, baselines)
+
+
+def _phase_switches(axes, result):
+    """Dotted lines where a phase's target was reached, red dashed where the run left K_N."""
+    for p, t in result.trace.targets_reached.items():
+        for k, axis in enumerate(axes):
+            axis.axvline(t, ls=":", color="tab:green", lw=1.0)
+            if k == 0:
+                axis.annotate(f"{p} done", (t, 1.0), xycoords=("data", "axes fraction"),
+                              fontsize=7, color="tab:green", rotation=90, va="top", ha="right")
+    end = result.trace.end
+    if end.get("reason") == "outside K_N":
+        for axis in axes:
+            axis.axvline(end["t"], ls="--", color="tab:red", lw=1.0)
+
+
+def _end_text(result):
+    end = result.trace.end
+    if end.get("reason") == "outside K_N":
+        return f"ended at t = {end['t']:g}: outside K_N of {end['phase']}"
+    if end.get("reason") == "targets reached":
+        return f"ended at t = {end['t']:g}: every target reached"
+    return f"{end['t']:g} s"
+
+
+def _polygon(P):
+    """Vertices of a bounded 2-D polytope in angular order (closed), or None."""
+    from pwactl.geometry.errors import GeometryError
+    from pwactl.geometry.vertices import vertices
+
+    try:
+        V = vertices(P)
+    except GeometryError:
+        return None
+    if len(V) < 3:
+        return None
+    c = V.mean(axis=0)
+    V = V[np.argsort(np.arctan2(V[:, 1] - c[1], V[:, 0] - c[0]))]
+    return np.vstack([V, V[:1]])
+
+
+def plot_states(result, path, baselines=()):
+    """Every state and input over time, the phase switches marked; a phase plane for n = 2.
+
+    The input panels show the input applied in each sample (step), the input bounds of
+    the first phase (grey dashed) and the baselines' inputs (thin).  For a 2-D spec a
+    right-hand panel draws the trajectory in the plane with each phase's target and the
+    first phase's state constraints.
+    """
+    plt = _pyplot()
+    pb, tr = result.problem, result.trace
+    n, m = pb.n, pb.m
+    discrete = pb.discretization == "discrete"
+    rows = n + m
+    plane = n == 2
+    fig = plt.figure(figsize=(11.0 if plane else 7.0, max(4.0, 1.5 * rows + 1.0)))
+    gs = fig.add_gridspec(rows, 2 if plane else 1, width_ratios=[1.4, 1.0] if plane else None)
+    axes = []
+    for k in range(rows):
+        axes.append(fig.add_subplot(gs[k, 0], sharex=axes[0] if axes else None))
+    for j, name in enumerate(pb.states):
+        ax = axes[j]
+        if discrete:
+            ax.plot(tr.sample_t, tr.sample_x[:, j], ".-")
+        else:
+            ax.plot(tr.t, tr.x[:, j], "-")
+        unit = pb.units.get(name)
+        ax.set_ylabel(f"{name} [{unit}]" if unit else name)
+    from pwactl.geometry.operations import bounding_box
+    lo, hi = bounding_box(pb.phases[0].U)
+    for i, name in enumerate(pb.inputs):
+        ax = axes[n + i]
+        if tr.sample_u.shape[0]:
+            ax.step(np.append(tr.sample_t[:-1], tr.sample_t[-1]),
+                    np.append(tr.sample_u[:, i], tr.sample_u[-1, i]), where="post",
+                    label=f"{name} ({result.strategy})")
+        for b in baselines:
+            bu = b.trace.sample_u
+            if bu.shape[0]:
+                ax.step(b.trace.sample_t[:-1], bu[:, i], where="post", lw=0.7, alpha=0.6,
+                        label=f"{name} ({b.strategy})")
+        for v in (lo[i], hi[i]):
+            if np.isfinite(v):
+                ax.axhline(v, ls="--", color="0.5", lw=0.8)
+        unit = pb.units.get(name)
+        ax.set_ylabel(f"{name} [{unit}]" if unit else name)
+        if baselines:
+            ax.legend(loc="best", fontsize=7)
+    axes[-1].set_xlabel("t [s]")
+    for ax in axes[:-1]:
+        ax.tick_params(labelbottom=False)
+    _phase_switches(axes, result)
+    axes[0].set_title(f"{pb.name}: {result.strategy} ({_end_text(result)})", fontsize=9)
+    if plane:
+        ax = fig.add_subplot(gs[:, 1])
+        X = _polygon(pb.phases[0].X)
+        if X is not None:
+            ax.plot(X[:, 0], X[:, 1], "--", color="0.5", lw=0.8, label="X")
+        for k, ph in enumerate(pb.phases):
+            T = _polygon(ph.target)
+            if T is not None:
+                ax.fill(T[:, 0], T[:, 1], alpha=0.25, color=f"C{k + 1}",
+                        label=f"target of {ph.name}")
+        xs = tr.sample_x if discrete else tr.x
+        ax.plot(xs[:, 0], xs[:, 1], ".-" if discrete else "-", color="C0", label="trajectory")
+        ax.plot(*tr.sample_x[0], "o", color="C0")
+        ax.plot(*tr.sample_x[-1], "s", color="tab:red" if tr.end.get("reason") == "outside K_N"
+                else "C0")
+        ax.set_xlabel(pb.states[0])
+        ax.set_ylabel(pb.states[1])
+        ax.set_title("phase plane (o start, square end)", fontsize=9)
+        ax.legend(loc="best", fontsize=7)
+        ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    _save(fig, path, plt)
+
+
+def plot_tip_in(result, path, baselines=()):
+    """Three panels like the paper's Fig. 3, from the names in ``[simulation.options.tip_in]``.
+
+    Top: motor and load speed scaled to vehicle speed (``r*motor_speed/gear_ratio`` solid,
+    ``r*load_speed`` dashed); middle: the displacement with the ``±gap`` lines; bottom:
+    input ``u`` (solid), the engine torque state (dashed) and the open-loop optimum
+    (dash-dotted).  Dashed vertical lines mark the controller switches.  ``baselines``:
+    other results whose input is drawn thin.
+    """
+    plt = _pyplot()
+    pb, sc, tr = result.problem, result.scenario, result.trace
+    ti = sc.tip_in
+    st = list(pb.states)
+    fig, ax = plt.subplots(3, 1, figsize=(7.0, 8.0), sharex=True)
+    r, i = sc.wheel_radius, sc.gear_ratio
+    motor, load, disp = ti["motor_speed"], ti["load_speed"], ti["displacement"]
+    ax[0].plot(tr.t, r * tr.x[:, st.index(motor)] / i, "-", label=f"r {motor} / i")
+    ax[0].plot(tr.t, r * tr.x[:, st.index(load)], "--", label=f"r {load}")
+    ax[0].set_ylabel("speed [m/s]")
+    ax[0].legend(loc="best", fontsize=8)
+    ax[1].plot(tr.t, tr.x[:, st.index(disp)], "-")
+    for s in (ti["gap"], -ti["gap"]):
+        ax[1].axhline(s, ls="--", color="0.4", lw=0.8)
+    unit = pb.units.get(disp)
+    ax[1].set_ylabel(f"{disp} [{unit}]" if unit else disp)
+    if tr.sample_u.shape[0]:
+        ax[2].step(tr.sample_t[:-1], tr.sample_u[:, 0], where="post", label=pb.inputs[0])
+    tq = ti.get("engine_torque")
+    if tq is not None:
+        ax[2].plot(tr.t, tr.x[:, st.index(tq)], "--", label=tq)
+    ol = result.open_loop
+    if ol is not None and ol.u.size:
+        tt = np.append(ol.t, ol.t[-1] + sc.Ts)
+        ax[2].step(tt, np.append(ol.u[:, 0], ol.u[-1, 0]), "-.", where="post",
+                   label="open-loop optimum")
+    for b in baselines:
+        ax[2].step(b.trace.sample_t[:-1], b.trace.sample_u[:, 0], where="post", lw=0.7,
+                   alpha=0.6, label=f"{pb.inputs[0]} ({b.strategy})")
+    ax[2].set_ylabel("torque [Nm]")
+    ax[2].set_xlabel("t [s]")
+    ax[2].legend(loc="best", fontsize=8)
+    for t, a_, b_ in tr.controller_switches:
+        if a_ is not None:
+            for axis in ax:
+                axis.axvline(t, ls="--", color="0.6", lw=0.8)
+    times = ", ".join(f"{p} {t:.2f} s" for p, t in tr.targets_reached.items())
+    ax[0].set_title(f"{pb.name}: {result.strategy}" + (f" (targets: {times})" if times else ""),
+                    fontsize=9)
+    fig.tight_layout()
+    _save(fig, path, plt)
+
+
+def plot_sweep(rows, path):
+    """Traverse time and contact jerk per sweep case (bars; failed cases red)."""
+    plt = _pyplot()
+    labels = [r["case"] for r in rows]
+    x = np.arange(len(rows))
+    fig, ax = plt.subplots(2, 1, figsize=(max(6.0, 0.45 * len(rows)), 6.0), sharex=True)
+    tt = [r["traverse_time"] if r["traverse_time"] is not None else 0.0 for r in rows]
+    jk = [abs(r["jerk_at_contact"]) if r.get("jerk_at_contact") is not None else 0.0
+          for r in rows]
+    colors = ["tab:blue" if r["success"] else "tab:red" for r in rows]
+    ax[0].bar(x, tt, color=colors)
+    ax[0].set_ylabel("traverse time [s]")
+    ax[1].bar(x, jk, color=colors)
+    ax[1].set_ylabel("|jerk| at contact [m/s³]")
+    ax[1].set_xticks(x)
+    ax[1].set_xticklabels(labels, rotation=70, ha="right", fontsize=7)
+    ax[0].set_title("robustness sweep (red: last target not reached)", fontsize=9)
+    fig.tight_layout()
+    _save(fig, path, plt)
+
+
+# -- inspect ----------------------------------------------------------------------------------
+def plot_growth(ctrl, out_dir):
+    """``growth_<phase>.png`` per phase: regions, volume fraction and seconds per step."""
+    plt = _pyplot()
+    files = []
+    for name, pl in ctrl.layers.items():
+        rows = pl.diagnostics
+        if not rows:
+            continue
+        steps = [r.step for r in rows]
+        fig, axes = plt.subplots(1, 3, figsize=(12, 3.5))
+        axes[0].plot(steps, [r.total_regions for r in rows], "o-")
+        axes[0].set_ylabel("regions (layers 1..j)")
+        axes[1].plot(steps, [r.volume_fraction for r in rows], "o-")
+        axes[1].set_ylabel("volume fraction of X")
+        axes[2].plot(steps, [r.seconds for r in rows], "o-")
+        axes[2].set_ylabel("seconds per step")
+        for ax in axes:
+            ax.set_xlabel("step")
+            ax.grid(True, alpha=0.3)
+        fig.suptitle(f"phase {name}: growth")
+        fig.tight_layout()
+        path = Path(out_dir) / f"growth_{name}.png"
+        _save(fig, path, plt, dpi=100)
+        files.append(path)
+    return files
+
+
+def plot_slices(ctrl, out_dir, fixed, resolution=400):
+    """``slice_<phase>.png`` per phase: the layer of each state on a 2-D slice.
+
+    ``fixed``: state index -> value for all states but two.
+    """
+    from pwactl.geometry.operations import bounding_box
+
+    plt = _pyplot()
+    prob = ctrl.problem
+    free = [i for i in range(prob.n) if i not in fixed]
+    files = []
+    for name in ctrl.phase_names:
+        X = prob.phase(name).X
+        geo = ctrl.law_geometry.get(name)
+        lo = geo["bbox_lo"].min(axis=0) if geo else np.full(prob.n, -1.0)
+        hi = geo["bbox_hi"].max(axis=0) if geo else np.full(prob.n, 1.0)
+        xlo, xhi = bounding_box(X)
+        lo = np.where(np.isfinite(xlo), np.minimum(lo, xlo), lo)
+        hi = np.where(np.isfinite(xhi), np.maximum(hi, xhi), hi)
+        g0 = np.linspace(lo[free[0]], hi[free[0]], resolution)
+        g1 = np.linspace(lo[free[1]], hi[free[1]], resolution)
+        G0, G1 = np.meshgrid(g0, g1)
+        pts = np.empty((G0.size, prob.n))
+        for i, v in fixed.items():
+            pts[:, i] = v
+        pts[:, free[0]], pts[:, free[1]] = G0.ravel(), G1.ravel()
+        res = ctrl.evaluate(pts, phase=name)
+        layer = np.where(res.layer >= 0, res.layer, np.nan).reshape(G0.shape).astype(float)
+        fig, ax = plt.subplots(figsize=(6, 5))
+        mesh = ax.pcolormesh(G0, G1, np.ma.masked_invalid(layer), shading="auto", cmap="viridis")
+        fig.colorbar(mesh, ax=ax, label="layer (steps to target)")
+        ax.set_xlabel(prob.states[free[0]])
+        ax.set_ylabel(prob.states[free[1]])
+        where = ", ".join(f"{prob.states[i]}={v:g}" for i, v in sorted(fixed.items()))
+        ax.set_title(f"phase {name}: regions by layer" + (f" ({where})" if where else ""),
+                     fontsize=9)
+        fig.tight_layout()
+        path = Path(out_dir) / f"slice_{name}.png"
+        _save(fig, path, plt, dpi=100)
+        files.append(path)
+    return files
+
+
+def plot_inspect(ctrl, out_dir, fixed=None):
+    """The figures of ``pwactl inspect --plot DIR``: growth curves and slices; the paths.
+
+    ``fixed`` (state index -> value) defaults to the Chebyshev centre of the first phase's
+    first region for the states beyond the first two.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    n = ctrl.problem.n
+    if fixed is None:
+        fixed = {}
+        if ctrl.phase_names and n > 2:
+            geo = ctrl.law_geometry.get(ctrl.phase_names[0])
+            centre = geo["chebyshev_centre"][0] if geo else np.zeros(n)
+            fixed = {i: float(centre[i]) for i in range(2, n)}
+    return plot_growth(ctrl, out_dir) + plot_slices(ctrl, out_dir, fixed)
