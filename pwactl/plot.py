@@ -140,6 +140,7 @@ def plot_states(result, path, baselines=()):
         if baselines:
             ax.legend(loc="best", fontsize=7)
     axes[-1].set_xlabel("t [s]")
+    axes[-1].set_xlim(0.0, max(float(tr.end["t"]), float(pb.Ts)))
     for ax in axes[:-1]:
         ax.tick_params(labelbottom=False)
     _phase_switches(axes, result)

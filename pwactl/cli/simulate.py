@@ -43,7 +43,8 @@ def _event_line(e):
 def _print_run(res, baselines):
     pb, sc = res.problem, res.scenario
     request = "" if sc.a_ref is None else f", request {sc.a_ref:g}"
-    click.echo(f"{pb.name}: {res.strategy} on the {'discrete map' if pb.discretization == 'discrete' else 'continuous plant'} "
+    plant = "discrete map" if pb.discretization == "discrete" else "continuous plant"
+    click.echo(f"{pb.name}: {res.strategy} on the {plant} "
                f"from x0 = [{', '.join(f'{v:.6g}' for v in sc.x0)}]{request}, {sc.t_end:g} s")
     click.echo("events:")
     for e in res.events:
@@ -71,7 +72,8 @@ def _print_run(res, baselines):
 @click.command("simulate")
 @click.argument("result", type=click.Path(dir_okay=False))
 @click.option("--x0", "x0_text",
-              help="Initial state, comma-separated (default: the spec's; needed without [simulation]).")
+              help="Initial state, comma-separated (default: the spec's; needed without "
+                   "[simulation]).")
 @click.option("--t-end", type=float,
               help="Duration [s] (default: the spec's; needed without [simulation]).")
 @click.option("--strategy", type=click.Choice(["supervisor", "lq", "existing"]),
@@ -82,8 +84,8 @@ def _print_run(res, baselines):
                    "(and the phase plane of a 2-D spec), or the tip-in Fig. 3; with --sweep, "
                    "the sweep plot.")
 @click.option("--csv", "csv_path", type=click.Path(dir_okay=False),
-              help="Write the dense trace as CSV (time, every state and input, controller, "
-                   "phase, mode).")
+              help="Write the trace as CSV: time, every state and input, controller, phase, "
+                   "mode (dense on the continuous plant, one row per sample on the discrete map).")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 @click.option("--sweep", is_flag=True,
               help="Robustness sweep: k, J_l, alpha ±20 %, one-sample delay, initial speeds.")
@@ -103,7 +105,7 @@ def command(result, x0_text, t_end, strategy, plot_path, csv_path, as_json, swee
     x0 = _floats(x0_text, "--x0") if x0_text else None
     if sweep:
         from pwactl.plot import plot_sweep
-        rows = run_sweep(ctrl.problem, ctrl, t_end=t_end)
+        rows = run_sweep(ctrl.problem, ctrl, t_end=t_end, x0=x0)
         if plot_path:
             plot_sweep(rows, plot_path)
         if as_json:

@@ -35,8 +35,10 @@ class Trace:
         Index of the current phase (``len(phases)`` after the last target).
     sample_t, sample_x, sample_u : numpy.ndarray
         The same at the sample instants only (K+1 states, K inputs).
-    sample_phase : numpy.ndarray of int, shape (K,)
-        The phase index in each sample.
+    sample_phase, sample_mode : numpy.ndarray of int, shape (K,)
+        The phase index and the plant's mode at the start of each sample.
+    sample_controller : numpy.ndarray of str, shape (K,)
+        The controller label of each sample.
     mode_switches : list of (t, from_mode, to_mode, facet_rate)
     controller_switches : list of (t, from_label, to_label)
     targets_reached : dict
@@ -57,6 +59,8 @@ class Trace:
     sample_x: np.ndarray
     sample_u: np.ndarray
     sample_phase: np.ndarray
+    sample_mode: np.ndarray
+    sample_controller: np.ndarray
     mode_switches: list = field(default_factory=list)
     controller_switches: list = field(default_factory=list)
     targets_reached: dict = field(default_factory=dict)
@@ -89,7 +93,8 @@ def run_closed_loop(plant, policy, x0, t_end, Ts, u_before, input_delay=0):
     u_before = np.asarray(u_before, float).reshape(-1)
     delay_line = [u_before.copy() for _ in range(int(input_delay))]
     ts, xs, ms, us, ucs, labels, phases = [], [], [], [], [], [], []
-    sample_x, sample_u, sample_phase, mode_sw = [x.copy()], [], [], []
+    sample_x, sample_u, sample_phase, sample_mode, sample_label = [x.copy()], [], [], [], []
+    mode_sw = []
     mode = None
     end = {"t": K * Ts, "reason": "duration"}
     for k in range(K):
@@ -118,6 +123,8 @@ def run_closed_loop(plant, policy, x0, t_end, Ts, u_before, input_delay=0):
         sample_x.append(x.copy())
         sample_u.append(u)
         sample_phase.append(ph)
+        sample_mode.append(int(st.mode[0]))
+        sample_label.append(label)
     tracker = getattr(policy, "tracker", None)
     if tracker is not None and end["reason"] == "duration":
         tracker.update(K * Ts, x)  # the state after the last sample may still complete a target
@@ -125,7 +132,8 @@ def run_closed_loop(plant, policy, x0, t_end, Ts, u_before, input_delay=0):
         nan = np.full((1, u_before.size), np.nan)
         ts, xs, us, ucs = [np.zeros(1)], [x[None, :]], [nan], [nan]
         ms = [np.array([_mode_or_none(plant, x, u_before)], dtype=np.int64)]
-        labels, phases = [getattr(policy, "label", "") or ""], [int(getattr(policy, "phase_index", 0))]
+        labels = [getattr(policy, "label", "") or ""]
+        phases = [int(getattr(policy, "phase_index", 0))]
     n_samples = len(sample_u)
     return Trace(t=np.concatenate(ts), x=np.vstack(xs), mode=np.concatenate(ms),
                  u=np.vstack(us), u_cmd=np.vstack(ucs), controller=np.array(labels, dtype=object),
@@ -133,6 +141,8 @@ def run_closed_loop(plant, policy, x0, t_end, Ts, u_before, input_delay=0):
                  sample_x=np.array(sample_x),
                  sample_u=np.array(sample_u).reshape(n_samples, u_before.size),
                  sample_phase=np.array(sample_phase, dtype=np.int64),
+                 sample_mode=np.array(sample_mode, dtype=np.int64),
+                 sample_controller=np.array(sample_label, dtype=object),
                  mode_switches=mode_sw, controller_switches=list(getattr(policy, "switches", [])),
                  targets_reached=dict(tracker.reached) if tracker is not None else {}, end=end)
 

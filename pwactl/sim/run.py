@@ -78,26 +78,41 @@ class SimulationResult:
                 "events": self.events, "metrics": self.metrics, "open_loop": ol}
 
     def write_csv(self, path):
-        """The dense trace as CSV: time, every state and input, the tracked acceleration
-        (when there is one), controller, phase and mode (tmp name + ``os.replace``)."""
+        """The trace as CSV (tmp name, fsync, ``os.replace``).
+
+        Columns: ``t``, every state and input, ``acceleration`` (when a state is tracked),
+        ``controller``, ``phase``, ``mode``.  The continuous plant gives the dense trace (the
+        input held over the sample that ends at that point); the discrete map one row per
+        sample ``k``: ``x_k``, the input applied from it, its controller, phase and mode
+        (the last row, the final state, has no input).
+        """
         pb, tr = self.problem, self.trace
         modes = [md.name for md in pb.modes]
         phases = list(self.scenario.phase_names) + ["done"]
         acc = self.acceleration
         head = ["t", *pb.states, *pb.inputs, *(["acceleration"] if acc is not None else []),
                 "controller", "phase", "mode"]
+        if pb.discretization == "discrete":
+            K = tr.sample_u.shape[0]
+            last_phase = min(len(tr.targets_reached), len(phases) - 1)
+            rows = [[f"{tr.sample_t[k]:.9g}", *(f"{v:.10g}" for v in tr.sample_x[k]),
+                     *((f"{v:.10g}" for v in tr.sample_u[k]) if k < K else [""] * pb.m),
+                     tr.sample_controller[k] if k < K else "",
+                     phases[tr.sample_phase[k] if k < K else last_phase],
+                     modes[tr.sample_mode[k]] if k < K else ""] for k in range(K + 1)]
+        else:
+            rows = [[f"{tr.t[k]:.9g}", *(f"{v:.10g}" for v in tr.x[k]),
+                     *(f"{v:.10g}" for v in tr.u[k]),
+                     *([f"{acc[k]:.8g}"] if acc is not None else []),
+                     tr.controller[k], phases[tr.phase[k]],
+                     modes[tr.mode[k]] if tr.mode[k] >= 0 else ""] for k in range(tr.t.size)]
         d = os.path.dirname(os.path.abspath(path))
         fd, tmp = tempfile.mkstemp(dir=d, prefix=".simulate-", suffix=".csv")
         try:
             with os.fdopen(fd, "w", newline="") as fh:
                 w = csv.writer(fh)
                 w.writerow(head)
-                for k in range(tr.t.size):
-                    w.writerow([f"{tr.t[k]:.9g}", *(f"{v:.10g}" for v in tr.x[k]),
-                                *(f"{v:.10g}" for v in tr.u[k]),
-                                *([f"{acc[k]:.8g}"] if acc is not None else []),
-                                tr.controller[k], phases[tr.phase[k]],
-                                modes[tr.mode[k]] if tr.mode[k] >= 0 else ""])
+                w.writerows(rows)
                 fh.flush()
                 os.fsync(fh.fileno())
             os.replace(tmp, path)

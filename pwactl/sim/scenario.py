@@ -68,14 +68,16 @@ class InputSaturation:
         return np.asarray(res.x, float)
 
 
-def _setpoint(sim):
+def _setpoint(problem):
+    sim = problem.simulation
     sp = sim.setpoints
     for key in ("a_l", "a_request", "acceleration"):
         if key in sp:
             return float(sp[key])
     if len(sp) == 1:
         return float(next(iter(sp.values())))
-    raise SimulationError("simulation.setpoints: expected the acceleration request as 'a_l' "
+    raise SimulationError(f"{problem.source}: simulation.setpoints: expected the acceleration "
+                          "request as 'a_l' "
                           f"(or a single setpoint); got {sorted(sp) or 'none'}")
 
 
@@ -134,13 +136,17 @@ class Scenario:
             names = [md.name for md in problem.modes]
             lq_mode = names.index(sim.lq_mode) if sim.lq_mode is not None \
                 else _mode_of_set(problem, problem.phases[-1].target)
+            if problem.modes[lq_mode].Ac is None:
+                raise SimulationError(f"{problem.source}: simulation.lq: the back-up LQ tracks an "
+                                      "acceleration of the continuous model, and a \"discrete\" "
+                                      "spec has none; remove [simulation.lq]")
         if has_lq or (sim is not None and sim.setpoints and opts.get("metrics") == "tip_in"):
-            a_ref = _setpoint(sim)  # the request the LQ follows / the overshoot is measured from
+            a_ref = _setpoint(problem)  # the LQ follows it; the overshoot is measured from it
         given = x0 is not None
         x0 = np.asarray(sim.x0 if x0 is None else x0, float).reshape(-1)
-        if x0.size != problem.n:
-            raise SimulationError(f"x0: expected {problem.n} values ({', '.join(problem.states)}), "
-                                  f"got {x0.size}")
+        if x0.size != problem.n or not np.all(np.isfinite(x0)):
+            raise SimulationError(f"x0: expected {problem.n} finite values "
+                                  f"({', '.join(problem.states)}), got {x0.tolist()}")
         u0 = None if given or sim is None else sim.u0
         if u0 is None:  # a new x0: the held input is the engine torque state when named
             tq = (tip_in or {}).get("engine_torque")
@@ -167,10 +173,6 @@ class Scenario:
             raise SimulationError(f"{problem.source}: simulation.lq: no back-up LQ is configured "
                                   "(give Q and R)")
         sim, mode = problem.simulation, problem.modes[self.lq_mode]
-        if mode.Ac is None:
-            raise SimulationError(f"{problem.source}: simulation.lq: the back-up LQ tracks an "
-                                  "acceleration of the continuous model, and a \"discrete\" "
-                                  f"spec has none (mode {mode.name})")
         lq = AccelerationLQ(mode, self.Ts, self.acc_index, self.wheel_radius,
                             sim.lq_Q, sim.lq_R, 0.0 if sim.lq_Qi is None else sim.lq_Qi)
         lq.a_ref = self.a_ref

@@ -86,15 +86,18 @@ def default_cases(problem):
     return cases
 
 
-def run_sweep(problem, controller, strategies=("supervisor",), cases=None, t_end=None):
+def run_sweep(problem, controller, strategies=("supervisor",), cases=None, t_end=None, x0=None):
     """Run every case; returns a list of rows (dicts) for the table and the plot.
 
-    ``success`` means the last phase's target was reached within the run.
+    ``success`` means the last phase's target was reached within the run.  ``x0``: the
+    initial state of every case (default: each perturbed spec's own).
     """
     rows = []
+    given = x0
     for label, overrides, delay in (default_cases(problem) if cases is None else cases):
         plant = perturbed_problem(problem, overrides)
-        x0 = plant.simulation.x0 if plant.simulation is not None else None
+        x0 = given if given is not None else (
+            plant.simulation.x0 if plant.simulation is not None else None)
         for strat in strategies:
             res = simulate_problem(problem, controller, strategy=strat, x0=x0, t_end=t_end,
                                    input_delay=delay, plant_problem=plant, open_loop=False)

@@ -1,4 +1,5 @@
-"""Compiling ``[simulation]``: initial state (given or quasi-steady), setpoints, LQ back-up.
+"""Compiling ``[simulation]``: initial state (given or quasi-steady), setpoints, LQ back-up,
+and ``[simulation.options]`` (``figure``, ``metrics``, ``tip_in`` checked; the rest numbers).
 
 A *quasi-steady* initial state is found by one small linear solve: some
 states/inputs are fixed to values, and for each listed linear expression

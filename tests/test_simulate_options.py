@@ -1,0 +1,90 @@
+"""``[simulation.options]``: figure, metrics and tip_in are checked with key paths."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from pwactl.cli import main
+from pwactl.errors import SimulationError
+from pwactl.sim.run import simulate_problem
+from pwactl.spec import load_spec
+
+SPECS = Path(__file__).resolve().parent.parent / "specs"
+
+TIP_IN = """
+figure = "tip_in"
+metrics = "tip_in"
+[simulation.options.tip_in]
+motor_speed = "omega_m"
+load_speed = "omega_l"
+displacement = "theta_d"
+engine_torque = "T_m"
+gap = "alpha"
+gear_ratio = "i"
+contact_mode = "co+"
+load_inertia = "J_l"
+load_damping = "b_l"
+"""
+
+
+def powertrain_with(tmp_path, extra):
+    text = (SPECS / "powertrain.toml").read_text()
+    assert text.rstrip().splitlines()[-1].startswith("existing_strategy_hold_time")
+    path = tmp_path / "pt.toml"
+    path.write_text(text + extra)  # the spec ends inside [simulation.options]
+    return path
+
+
+def test_tip_in_options_compile(tmp_path):
+    pb = load_spec(powertrain_with(tmp_path, TIP_IN))
+    opts = pb.simulation.options
+    assert opts["figure"] == "tip_in" and opts["metrics"] == "tip_in"
+    ti = opts["tip_in"]
+    assert ti["gap"] == pytest.approx(pb.parameters["alpha"])
+    assert ti["gear_ratio"] == pytest.approx(pb.parameters["i"])
+    assert ti["load_torque"] == 0.0 and ti["contact_mode"] == "co+"
+    assert ti["motor_speed"] == "omega_m"
+
+
+@pytest.mark.parametrize("extra, key, message", [
+    ('figure = "fancy"\n', "simulation.options.figure", "expected one of 'states', 'tip_in'"),
+    ('metrics = 3\n', "simulation.options.metrics", "expected a string"),
+    ('figure = "tip_in"\n', "simulation.options.figure", "needs the table"),
+    (TIP_IN.replace('"omega_m"', '"omega"'), "simulation.options.tip_in.motor_speed",
+     "unknown state 'omega'"),
+    (TIP_IN.replace('contact_mode = "co+"\n', ""), "simulation.options.tip_in",
+     "missing required key 'contact_mode'"),
+    (TIP_IN.replace('"co+"', '"co"'), "simulation.options.tip_in.contact_mode", "unknown mode"),
+    (TIP_IN + "colour = 1\n", "simulation.options.tip_in.colour", "unknown key"),
+])
+def test_bad_options_name_the_key(tmp_path, extra, key, message):
+    res = CliRunner().invoke(main, ["check", str(powertrain_with(tmp_path, extra))])
+    assert res.exit_code == 2
+    assert key in res.output and message in res.output, res.output
+    assert "Traceback" not in res.output and len(res.output.strip().splitlines()) == 1
+
+
+def test_lq_on_a_discrete_spec_is_refused_in_one_line(tmp_path):
+    text = (SPECS / "double_integrator.toml").read_text()
+    path = tmp_path / "di.toml"
+    path.write_text(text + '\n[simulation.lq]\nQ = [1, 1]\nR = 1\n'
+                    '[simulation.options]\nacceleration_state = "v"\n')
+    pb = load_spec(path)
+    assert pb.simulation.options["acceleration_state"] == 1
+    with pytest.raises(SimulationError, match="discrete"):
+        simulate_problem(pb, strategy="lq", open_loop=False)
+
+
+def test_without_simulation_x0_and_t_end_are_required(tmp_path):
+    text = (SPECS / "double_integrator.toml").read_text()
+    text = text[:text.index("[simulation]")]
+    path = tmp_path / "di.toml"
+    path.write_text(text)
+    pb = load_spec(path)
+    assert pb.simulation is None
+    with pytest.raises(SimulationError, match="no \\[simulation\\] section"):
+        simulate_problem(pb, strategy="supervisor", controller=object(), x0=np.zeros(2))
