@@ -76,6 +76,11 @@ def _end_text(result):
     return f"{end['t']:g} s"
 
 
+def _label(problem, name):
+    unit = problem.units.get(name)
+    return f"{name} [{unit}]" if unit else name
+
+
 def _polygon(P):
     """Vertices of a bounded 2-D polytope in angular order (closed), or None."""
     from pwactl.geometry.errors import GeometryError
@@ -117,8 +122,7 @@ def plot_states(result, path, baselines=()):
             ax.plot(tr.sample_t, tr.sample_x[:, j], ".-")
         else:
             ax.plot(tr.t, tr.x[:, j], "-")
-        unit = pb.units.get(name)
-        ax.set_ylabel(f"{name} [{unit}]" if unit else name)
+        ax.set_ylabel(_label(pb, name))
     from pwactl.geometry.operations import bounding_box
     lo, hi = bounding_box(pb.phases[0].U)
     for i, name in enumerate(pb.inputs):
@@ -135,8 +139,7 @@ def plot_states(result, path, baselines=()):
         for v in (lo[i], hi[i]):
             if np.isfinite(v):
                 ax.axhline(v, ls="--", color="0.5", lw=0.8)
-        unit = pb.units.get(name)
-        ax.set_ylabel(f"{name} [{unit}]" if unit else name)
+        ax.set_ylabel(_label(pb, name))
         if baselines:
             ax.legend(loc="best", fontsize=7)
     axes[-1].set_xlabel("t [s]")
@@ -160,8 +163,8 @@ def plot_states(result, path, baselines=()):
         ax.plot(*tr.sample_x[0], "o", color="C0")
         ax.plot(*tr.sample_x[-1], "s", color="tab:red" if tr.end.get("reason") == "outside K_N"
                 else "C0")
-        ax.set_xlabel(pb.states[0])
-        ax.set_ylabel(pb.states[1])
+        ax.set_xlabel(_label(pb, pb.states[0]))
+        ax.set_ylabel(_label(pb, pb.states[1]))
         ax.set_title("phase plane (o start, square end)", fontsize=9)
         ax.legend(loc="best", fontsize=7)
         ax.grid(True, alpha=0.3)
@@ -192,8 +195,7 @@ def plot_tip_in(result, path, baselines=()):
     ax[1].plot(tr.t, tr.x[:, st.index(disp)], "-")
     for s in (ti["gap"], -ti["gap"]):
         ax[1].axhline(s, ls="--", color="0.4", lw=0.8)
-    unit = pb.units.get(disp)
-    ax[1].set_ylabel(f"{disp} [{unit}]" if unit else disp)
+    ax[1].set_ylabel(_label(pb, disp))
     if tr.sample_u.shape[0]:
         ax[2].step(tr.sample_t[:-1], tr.sample_u[:, 0], where="post", label=pb.inputs[0])
     tq = ti.get("engine_torque")

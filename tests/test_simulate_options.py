@@ -32,10 +32,12 @@ load_damping = "b_l"
 
 
 def powertrain_with(tmp_path, extra):
+    """The bundled powertrain cut after its plain [simulation.options] keys, plus ``extra``."""
     text = (SPECS / "powertrain.toml").read_text()
-    assert text.rstrip().splitlines()[-1].startswith("existing_strategy_hold_time")
+    cut = text.index("\n", text.index("existing_strategy_hold_time")) + 1
+    assert "\n[" not in text[text.index("[simulation.options]"):cut]  # no table in between
     path = tmp_path / "pt.toml"
-    path.write_text(text + extra)  # the spec ends inside [simulation.options]
+    path.write_text(text[:cut] + extra)
     return path
 
 
