@@ -7,7 +7,6 @@ drawn.  Files are written under a temporary name, fsynced and renamed.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -29,20 +28,14 @@ def _pyplot():
 
 
 def _save(fig, path, plt, dpi=130):
-    path = os.fspath(path)
-    d = os.path.dirname(os.path.abspath(path))
-    ext = os.path.splitext(path)[1] or ".png"
-    fd, tmp = tempfile.mkstemp(dir=d, prefix=".pwactl-plot-", suffix=ext)
+    from pwactl.files import atomic_path
+
+    ext = os.path.splitext(os.fspath(path))[1] or ".png"
     try:
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, dpi=dpi, format=ext.lstrip("."))
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=dpi, format=ext.lstrip("."))
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 # -- simulate ---------------------------------------------------------------------------------

@@ -5,12 +5,13 @@ from __future__ import annotations
 import csv
 import math
 import os
-import tempfile
+import io
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from pwactl.errors import SimulationError
+from pwactl.files import atomic_write
 
 from .closed_loop import Trace, run_closed_loop
 from .metrics import closed_loop_metrics, tracked_acceleration
@@ -106,20 +107,11 @@ class SimulationResult:
                      *([f"{acc[k]:.8g}"] if acc is not None else []),
                      tr.controller[k], phases[tr.phase[k]],
                      modes[tr.mode[k]] if tr.mode[k] >= 0 else ""] for k in range(tr.t.size)]
-        d = os.path.dirname(os.path.abspath(path))
-        fd, tmp = tempfile.mkstemp(dir=d, prefix=".simulate-", suffix=".csv")
-        try:
-            with os.fdopen(fd, "w", newline="") as fh:
-                w = csv.writer(fh)
-                w.writerow(head)
-                w.writerows(rows)
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        text = io.StringIO(newline="")
+        w = csv.writer(text)
+        w.writerow(head)
+        w.writerows(rows)
+        atomic_write(path, text.getvalue())
 
 
 def _plant_kind(problem):
@@ -214,8 +206,7 @@ def simulate(path_or_controller, **kw):
     """
     ctrl = path_or_controller
     if isinstance(ctrl, (str, os.PathLike)):
-        import pwactl
-        if not hasattr(pwactl, "load"):
-            raise SimulationError("pwactl.load (the result-file reader) is not available")
-        ctrl = pwactl.load(ctrl)
+        from pwactl.controller import load
+
+        ctrl = load(ctrl)
     return simulate_problem(ctrl.problem, ctrl, **kw)
