@@ -80,12 +80,20 @@ class Cost:
 
 @dataclass(frozen=True, eq=False)
 class CoverSet:
-    """What a phase's "until it covers" rule must cover: exactly one of
-    ``points`` (k x n), ``box`` (a Polytope) or ``phase`` (another phase's target)."""
+    """What a phase's "until it covers" rule must cover: exactly one of ``points``
+    (k x n), ``box`` (a Polytope), ``phase`` (another phase's target) or ``polytope`` (a
+    set of inequalities, or the convex hull of ``hull_points`` k x n, in H-representation)."""
 
     points: np.ndarray | None = None
     box: Polytope | None = None
     phase: str | None = None
+    polytope: Polytope | None = None
+    hull_points: np.ndarray | None = None
+
+    @property
+    def region(self):
+        """The set to cover when it is a polytope of this phase (box, set or hull)."""
+        return self.box if self.box is not None else self.polytope
 
 
 @dataclass(frozen=True, eq=False)

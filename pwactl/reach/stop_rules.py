@@ -8,9 +8,9 @@ fires names the stop reason):
     controllable set (always stops; nothing more can be found);
 ``covers``
     the phase's ``until_covers`` set lies in ``K_j`` — points: every point
-    in some piece; box: the box is covered; phase: the *other* phase's
-    target is covered (this is what the hand-over ``X_set,other ⊂ K_N,this``
-    needs);
+    in some piece; box, set or hull: the whole polytope is covered (exact
+    covering test); phase: the *other* phase's target is covered (this is
+    what the hand-over ``X_set,other ⊂ K_N,this`` needs);
 ``max_regions``
     the phase has at least this many regions (pieces of layers 1..j); the
     command line's ``--max-regions`` overrides the spec;
@@ -65,6 +65,10 @@ def phase_rules(problem, phase, scaling, max_steps=None, max_regions=None) -> Ph
             label = f"points ({pts.shape[0]})"
         elif cov.box is not None:
             box, label = scaling.state_set(cov.box), "box"
+        elif cov.polytope is not None:
+            box = scaling.state_set(cov.polytope)
+            label = "set" if cov.hull_points is None else \
+                f"hull of {len(cov.hull_points)} points"
         elif cov.phase is not None:
             box = scaling.state_set(problem.phase(cov.phase).target)
             label = f"target of phase {cov.phase}"

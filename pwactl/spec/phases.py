@@ -52,14 +52,47 @@ def split_rows(G, h, n):
     return joint, X, U
 
 
+def hull_polytope(src, key, points):
+    """The convex hull of ``points`` (k x n) as inequalities; a hull without interior
+    (fewer than n + 1 affinely independent points) is refused."""
+    n = points.shape[1]
+    centred = points - points.mean(axis=0)
+    rank = np.linalg.matrix_rank(centred, tol=1e-9 * max(1.0, float(np.abs(points).max())))
+    if rank < n:
+        raise src.error(key, f"the hull of these {len(points)} points is lower-dimensional "
+                        f"(they span {rank} of {n} dimensions); expected at least {n + 1} "
+                        "points not on one hyperplane")
+    if n == 1:
+        return Polytope.from_box(points.min(axis=0), points.max(axis=0))
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        eq = ConvexHull(points).equations  # rows [a, c] with a x + c <= 0 inside
+    except QhullError as exc:
+        raise src.error(key, f"the hull of these points cannot be computed ({exc})") from None
+    return Polytope(eq[:, :n], -eq[:, n])
+
+
 def _cover(src, key, value, states, params, phase_names):
     V.table(src, key, value)
-    if len(value) != 1 or next(iter(value)) not in ("points", "box", "phase"):
-        raise src.error(key, "expected exactly one of points = [...], box = {state = [lo, hi]} "
-                        f"or phase = \"NAME\"; got keys {', '.join(value) or '(none)'}")
+    if len(value) != 1 or next(iter(value)) not in ("points", "box", "phase", "set", "hull"):
+        raise src.error(key, "expected exactly one of points = [...], box = {state = [lo, hi]}, "
+                        "phase = \"NAME\", set = [inequalities] or hull = [[...], ...]; got "
+                        f"keys {', '.join(value) or '(none)'}")
     kind, v = next(iter(value.items()))
     kk = f"{key}.{kind}"
     n = len(states)
+    if kind == "set":
+        if not isinstance(v, list) or not v:
+            raise src.error(kk, f"expected a non-empty list of inequalities over the states, "
+                            f"got {V.describe(v)}")
+        G, h = rows_of(src, kk, v, list(states), params)
+        return CoverSet(polytope=Polytope(G, h)), []
+    if kind == "hull":
+        if not isinstance(v, list) or not v:
+            raise src.error(kk, f"expected a non-empty list of points, got {V.describe(v)}")
+        pts = np.array([V.vector(src, f"{kk}[{k}]", p, n, params) for k, p in enumerate(v)])
+        return CoverSet(polytope=hull_polytope(src, kk, pts), hull_points=pts), []
     if kind == "phase":
         name = V.string(src, kk, v)
         if name not in phase_names:

@@ -139,7 +139,15 @@ def check_covers(src, phases, symbolic, x0, states):
                     raise src.error(f"{key}.points[{k}]", f"point {_fmt(states, p)} is outside "
                                     "the phase's state constraints and can never be covered")
         elif cov is not None:
-            P = cov.box if cov.box is not None else by_name[cov.phase].target
+            P = cov.region if cov.region is not None else by_name[cov.phase].target
+            if cov.polytope is not None:
+                _, r = chebyshev(P)
+                if r <= MIN_RADIUS:
+                    what = "empty" if r < -MIN_RADIUS or not np.isfinite(r) else \
+                        "lower-dimensional (no interior)"
+                    raise src.error(f"{key}.{'hull' if cov.hull_points is not None else 'set'}",
+                                    f"the set to cover is {what} (largest inscribed ball radius "
+                                    f"{r:.3g}; expected > {MIN_RADIUS:g})")
             v = violated_row(P, ph.X)
             if v is not None:
                 k, w = v

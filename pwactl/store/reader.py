@@ -140,6 +140,9 @@ def _read_phase_def(pg):
         cover = CoverSet(box=_poly(st, "cover_box"))
     elif kind == "phase":
         cover = CoverSet(phase=decode_str(st.attrs["cover_phase"]))
+    elif kind in ("set", "hull"):
+        cover = CoverSet(polytope=_poly(st, "cover_set"),
+                         hull_points=_arr(st, "cover_hull_points") if kind == "hull" else None)
     stop = StopRules(max_steps=_opt_attr(st, "max_steps", int),
                      max_regions=_opt_attr(st, "max_regions", int),
                      time_limit=_opt_attr(st, "time_limit", float),

@@ -18,7 +18,7 @@ __all__ = ["SCHEMA_VERSION", "FORMAT_MARKER", "STEP_DTYPE", "STEP_FIELDS", "CHUN
            "GZIP_LEVEL", "CHUNK_MIN_ROWS", "major_of", "group_name", "encode_str",
            "decode_str", "encode_str_array", "decode_str_array"]
 
-SCHEMA_VERSION = "1.0"
+SCHEMA_VERSION = "1.1"
 """Version of the layout written by this pwactl."""
 
 FORMAT_MARKER = "pwactl-result"

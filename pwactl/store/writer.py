@@ -141,6 +141,11 @@ def _write_phase_def(pg, ph):
     elif cover.box is not None:
         sg.attrs["until_covers"] = encode_str("box")
         _put_polytope(sg, "cover_box", cover.box)
+    elif cover.polytope is not None:
+        sg.attrs["until_covers"] = encode_str("set" if cover.hull_points is None else "hull")
+        _put_polytope(sg, "cover_set", cover.polytope)
+        if cover.hull_points is not None:
+            _put(sg, "cover_hull_points", np.atleast_2d(cover.hull_points), "<f8")
     else:
         sg.attrs["until_covers"] = encode_str("phase")
         sg.attrs["cover_phase"] = encode_str(cover.phase)
