@@ -25,25 +25,6 @@ from pwactl.sim.openloop import minimum_time_open_loop
 SPECS = Path(__file__).resolve().parent.parent / "specs"
 PNG = b"\x89PNG\r\n\x1a\n"
 
-# The powertrain's Fig. 3 options (docs/spec.md); appended to a copy of the bundled spec
-# when the bundled spec does not carry them yet.
-TIP_IN_OPTIONS = """
-figure = "tip_in"
-metrics = "tip_in"
-
-[simulation.options.tip_in]
-motor_speed = "omega_m"
-load_speed = "omega_l"
-displacement = "theta_d"
-engine_torque = "T_m"
-gap = "alpha"
-gear_ratio = "i"
-contact_mode = "co+"
-load_inertia = "J_l"
-load_damping = "b_l"
-load_torque = "T_l"
-"""
-
 # The continuous double integrator, ZOH-discretized, with no [simulation] section.
 ZOH_SPEC = """
 name = "zoh_double_integrator"
@@ -264,12 +245,7 @@ def test_zoh_state_that_must_leave_x_is_outside_k_n(zoh):
 @pytest.fixture(scope="module")
 def powertrain(tmp_path_factory):
     d = tmp_path_factory.mktemp("pt")
-    text = (SPECS / "powertrain.toml").read_text()
-    if "[simulation.options.tip_in]" not in text:
-        text += TIP_IN_OPTIONS
-    spec = d / "powertrain.toml"
-    spec.write_text(text)
-    return synth(spec, d / "pt.h5", "--max-steps", "3")
+    return synth(SPECS / "powertrain.toml", d / "pt.h5", "--max-steps", "3")
 
 
 def test_powertrain_backup_lq_csv_and_tip_in_figure(powertrain, tmp_path):
