@@ -84,13 +84,13 @@ DUPLICATE_TOL = 1e-10
 BIG = 1e7
 LP_ITER_LIMIT = 2000
 
-# --- appended by the simulation engineer (pwactl/sim) ---------------------------------
+# -- simulation (pwactl/sim) ----------------------------------------------------------
 #: Relative tolerance of the ODE integrator (``solve_ivp``) in ``pwactl simulate``.
 ODE_RTOL = 1e-9
 #: Absolute tolerance of the ODE integrator in ``pwactl simulate`` (state units).
 ODE_ATOL = 1e-11
 
-# --- appended by the mp-QP engineer (pwactl/law/mpqp*.py) ------------------------------
+# -- the mp-QP solver (pwactl/mpqp) -----------------------------------------------------
 #: First facet-stepping distance of the mp-QP exploration (parameter units).
 MPQP_STEP = 1e-5
 #: Smallest facet-stepping distance tried (ten times CONTAIN_TOL).
@@ -100,7 +100,7 @@ LICQ_TOL = 1e-9
 #: Relative slack / multiplier threshold for "active" at a QP solution.
 ACTIVE_TOL = 1e-8
 
-# --- appended by the store/law engineer (pwactl/law/point_location.py) -------------------
+# -- point location, volume estimate, LQ (pwactl/law/point_location.py, reach, sim) -----
 #: Absolute margin (state units) by which point location widens each region's bounding box
 #: before bucketing, so that points accepted by the ``A x <= b + CONTAIN_TOL`` test just
 #: outside a region (near sharp vertices) are never lost by the bucketing.
@@ -117,7 +117,7 @@ VOLUME_BOX_MARGIN = 1e-6
 #: Riccati equation needs it moved inside the unit circle; the gain converges as the leak -> 0.
 LQ_INTEGRATOR_LEAK = 1e-6
 
-# --- appended by the verification engineer (pwactl/verify) -----------------------------
+# -- verification (pwactl/verify) -------------------------------------------------------
 #: ``pwactl verify --samples``: the law's u and a direct one-step QP solve (cvxpy + Clarabel)
 #: agree when ``max|u_law - u_qp| <= CROSSCHECK_TOL * (1 + max|u_qp|)``, or when the law's u
 #: attains the QP's optimal cost to the same relative tolerance (degenerate QPs).
@@ -134,14 +134,14 @@ SAMPLE_MARGIN = 1e-5
 #: scale of the powertrain rows stays below it).
 MILP_REPLAY_TOL = 1e-6
 
-# --- appended by the geometry engineer, round 2 (pwactl/geometry/operations.py) ---------
+# -- the vertex filter of minimal() (pwactl/geometry/operations.py) ---------------------
 #: qhull vertices of a polytope C = {A x <= b} are trusted by :func:`minimal`'s vertex filter only
 #: when every vertex satisfies ``A v <= b + VERTEX_TOL``; a row ``a x <= beta`` is then declared
 #: redundant without an LP when ``max_v a v <= beta + REDUNDANT_TOL - VERTEX_TOL`` (stricter than the
 #: LP rule, so vertex round-off can never drop a row the LP would keep).
 VERTEX_TOL = 1e-11
 
-# --- appended by the verification engineer, round 2 (pwactl/verify/exact.py) ----------
+# -- exact verification (pwactl/verify/exact.py) ----------------------------------------
 #: ``pwactl verify`` exact checks: a claim fails only when a point inside the region (every
 #: unit-norm row satisfied within ``VERIFY_TOL``) violates a *unit-normalised* tested row by more
 #: than ``VERIFY_TOL`` — a distance in verify's scaled coordinates (each state axis of the union
@@ -152,14 +152,14 @@ VERIFY_TOL = 1e-7
 #: row's hyperplane) when ``|a d| <= RAY_PARALLEL_TOL``; used by :func:`chord_limits`.
 RAY_PARALLEL_TOL = 1e-14
 
-# --- appended by the verification engineer, round 3 (pwactl/verify/facet_cover.py) ------
+# -- facet covering (pwactl/verify/facet_cover.py) --------------------------------------
 #: ``pwactl verify`` facet covering test: a constraint row ``c`` counts as parallel to a
 #: facet's hyperplane ``H`` when the part of ``c`` along ``H`` has norm below this (unit rows);
 #: its ``y`` part is then round-off and is not normalised — the row is bounded over the facet's
 #: extent instead (:func:`pwactl.verify.facet_cover.hyperplane_section`).
 SECTION_PARALLEL_TOL = 1e-6
 
-# --- appended by the lead (pwactl/export/tree_builder.py, tree_vertices.py) -------------
+# -- search trees (pwactl/locate) and the mp-QP kernels (pwactl/mpqp) -------------------
 #: Padding (scaled units, where the law's box is [-1, 1] per axis) of the sets whose vertices
 #: stand in for a region in the search-tree construction: each region's expanded set
 #: ``{A x <= b + CONTAIN_TOL}`` is enlarged by at least this and to a Chebyshev radius of at
@@ -209,7 +209,7 @@ MPQP_BOUNDARY_TOL = 1e-9
 #: lower-dimensional, as it did before the kernel existed.
 MPQP_KERNEL_RADIUS_MARGIN = 1e-5
 
-# --- appended by the geometry engineer, round 3 (operations.py: badly scaled polytopes) --
+# -- badly scaled polytopes (pwactl/geometry/ball_box.py) -------------------------------
 #: DAQP solves an LP as proximal-regularised QPs and reports "optimal" with a stationarity
 #: residual ``g = c + A' lam`` of about 1e-6 |x|; by weak duality its optimum is then only known to
 #: a band ``|g|_1 E`` (``E`` ~ the largest |x| over the set).  :func:`chebyshev_ball` re-solves
