@@ -34,7 +34,7 @@ import numpy as np
 
 from pwactl.geometry.polytope import Polytope
 from pwactl.law.linear_mpc import condensed_mpqp
-from pwactl.law.mpqp import solve_mpqp
+from pwactl.mpqp import solve_mpqp
 from pwactl.model import zoh_discretize
 
 PPOPT_ALGORITHMS = ("combinatorial", "graph", "geometric", "combinatorial_graph")

@@ -44,7 +44,7 @@ def main():
 
     from pwactl.geometry.operations import bounding_box, chebyshev_ball
     from pwactl.geometry.polytope import Polytope
-    from pwactl.law.mpqp import solve_mpqp
+    from pwactl.mpqp import solve_mpqp
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--horizons", default="2,3,4", help="drivetrain N values (default 2,3,4)")

@@ -12,8 +12,8 @@ import pytest
 from scipy.optimize import linprog
 
 from pwactl.geometry.polytope import Polytope
-from pwactl.law.mpqp import solve_mpqp
-from pwactl.store.mpqp_file import read_mpqp_solution, write_mpqp_solution
+from pwactl.mpqp import solve_mpqp
+from pwactl.mpqp.solution_file import read_mpqp_solution, write_mpqp_solution
 
 
 def random_problem(rng, nth, nz, m, box=1.0):
@@ -254,8 +254,8 @@ def test_overlapping_degenerate_regions_are_cut():
     Adding {0, 2} and then {0, 1} must leave {0, 1} minus {0, 2}: no overlap, same union."""
     from collections import Counter
 
-    from pwactl.law.mpqp_explore import Explorer
-    from pwactl.law.mpqp_regions import MPQPData, build_region
+    from pwactl.mpqp.explore import Explorer
+    from pwactl.mpqp.regions import MPQPData, build_region
 
     H, f, F, A, b, B, Th = _dependent_problem()
     d = MPQPData(H, f, F, A, b, B, Th.A, Th.b)
@@ -282,7 +282,7 @@ def test_nearly_parallel_rows_are_not_merged_unless_implied_on_the_box():
     reduction must keep it (merging 'parallel' rows by keeping the tightest lost it)."""
     from collections import Counter
 
-    from pwactl.law.mpqp_regions import KIND_PRIMAL, reduce_rows
+    from pwactl.mpqp.regions import KIND_PRIMAL, reduce_rows
 
     a2 = np.array([1.0, 2e-5]) / np.linalg.norm([1.0, 2e-5])
     rows = np.vstack([[1.0, 0.0], a2, -np.eye(2), [[0.0, 1.0]]])
@@ -310,7 +310,7 @@ def _lp_redundant(A, b, keep, i):
 def test_polygon_sweep_gives_the_minimal_form(seed):
     """The 2-D half-plane sweep keeps exactly the rows whose removal enlarges the polygon
     (checked row by row with HiGHS), with duplicate and concurrent rows thrown in."""
-    from pwactl.law.mpqp_regions import _polygon_facets
+    from pwactl.mpqp.regions import _polygon_facets
 
     rng = np.random.default_rng(seed)
     checked = 0
@@ -335,7 +335,7 @@ def test_polygon_sweep_gives_the_minimal_form(seed):
 
 def test_segment_facet_lps_are_closed_form():
     """max c'θ and the centre over a facet of a polygon (a segment) equal HiGHS' answers."""
-    from pwactl.law.mpqp_regions import FacetFrame, frame_chebyshev
+    from pwactl.mpqp.regions import FacetFrame, frame_chebyshev
 
     rng = np.random.default_rng(3)
     for _ in range(50):

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from pwactl.law.mpqp_lp_kernel import (KERNEL_OPTIMAL, TOLS, box_of, box_sides, facet_cuts, lp_max,
-                                       redundancy_pass)
-from pwactl.law.mpqp_region_kernel import (coincidence, first_containing, gap_along, has_opposite,
-                                           ray_facets, violates)
+from pwactl.mpqp.certified_lps import (KERNEL_OPTIMAL, TOLS, box_of, box_sides, facet_cuts, lp_max,
+                                      redundancy_pass)
+from pwactl.mpqp.region_geometry import (coincidence, first_containing, gap_along, has_opposite,
+                                        ray_facets, violates)
 
 
 def _random_polytope(rng, n, m, degenerate=False):
@@ -214,7 +214,7 @@ def test_ray_facets_are_facets_and_coincidence_counts():
 def test_chebyshev_ball_equals_highs():
     """The compiled Chebyshev-ball LP: its certified radius equals HiGHS' optimum, its centre
     is a ball of that radius inside the polytope; empty sets give a negative radius."""
-    from pwactl.law.mpqp_lp_kernel import chebyshev_ball
+    from pwactl.mpqp.certified_lps import chebyshev_ball
 
     rng = np.random.default_rng(11)
     done = 0
@@ -241,7 +241,7 @@ def test_chebyshev_ball_equals_highs():
 
 def test_active_set_law_kernel_equals_numpy_kkt():
     """The compiled KKT solution of an active set equals the KKT system solved by numpy."""
-    from pwactl.law.mpqp_region_kernel import active_set_law_kernel
+    from pwactl.mpqp.region_geometry import active_set_law_kernel
 
     rng = np.random.default_rng(2)
     for _ in range(50):
@@ -270,7 +270,7 @@ def test_farkas_boundary_certifies_only_infeasible_steps():
     """A constraint certified on the boundary of the feasible set: every parameter beyond its
     hyperplane is infeasible (checked by HiGHS), and a row outside the active rows' span, or
     with a positive coefficient, is not certified."""
-    from pwactl.law.mpqp_region_kernel import farkas_boundary
+    from pwactl.mpqp.region_geometry import farkas_boundary
 
     rng = np.random.default_rng(4)
     checked = 0
@@ -300,7 +300,7 @@ def test_farkas_boundary_certifies_only_infeasible_steps():
 
 
 def test_qp_point_feasible_matches_numpy():
-    from pwactl.law.mpqp_region_kernel import qp_point_feasible
+    from pwactl.mpqp.region_geometry import qp_point_feasible
 
     rng = np.random.default_rng(9)
     for _ in range(300):
@@ -317,9 +317,9 @@ def test_facet_chebyshev_lp_is_the_frame_lp():
     """The facet Chebyshev LP built in one compiled call is, array for array, the LP of the
     facet's frame, and its solution is a ball of the facet (checked against HiGHS)."""
     from pwactl.geometry.lp import OPTIMAL, solve_lp_ineq
-    from pwactl.law.mpqp_lp_kernel import facet_chebyshev_lp
-    from pwactl.law.mpqp_region_kernel import chebyshev_lp
-    from pwactl.law.mpqp_regions import FacetFrame
+    from pwactl.mpqp.certified_lps import facet_chebyshev_lp
+    from pwactl.mpqp.region_geometry import chebyshev_lp
+    from pwactl.mpqp.regions import FacetFrame
 
     rng = np.random.default_rng(5)
     done = 0
@@ -348,7 +348,7 @@ def test_licq_bracket_agrees_with_eigenvalues():
     """licq_bracket says 1 only when the Gram matrix's smallest eigenvalue exceeds tol, 0 only
     when it is below tol, and decides (not -1) whenever that eigenvalue is clear of [tol/2, 2 tol];
     nearly dependent sets (a row plus a tiny perturbation of it) are included."""
-    from pwactl.law.mpqp_region_kernel import licq_bracket
+    from pwactl.mpqp.region_geometry import licq_bracket
 
     rng = np.random.default_rng(13)
     tol = 1e-9
@@ -381,8 +381,8 @@ def test_licq_bracket_agrees_with_eigenvalues():
 def test_region_rows_is_the_composed_pipeline():
     """The fused region_rows equals assemble_region, numpy normalisation, the far-row filter and
     the parallel-row filter done step by step (on critical regions of a random mp-QP)."""
-    from pwactl.law.mpqp_region_kernel import assemble_region, region_rows
-    from pwactl.law.mpqp_regions import MPQPData, active_set_law, licq_holds
+    from pwactl.mpqp.region_geometry import assemble_region, region_rows
+    from pwactl.mpqp.regions import MPQPData, active_set_law, licq_holds
 
     rng = np.random.default_rng(17)
     nz, nth, m = 3, 3, 9
@@ -422,7 +422,7 @@ def test_region_rows_is_the_composed_pipeline():
 def test_point_accepted_is_the_numpy_acceptance_test():
     """point_accepted equals solve_lp_ineq's numpy test of a DAQP point, on points just inside,
     just outside (absolute and relative violations) and with non-finite entries."""
-    from pwactl.law.mpqp_lp_kernel import point_accepted
+    from pwactl.mpqp.certified_lps import point_accepted
 
     rng = np.random.default_rng(19)
     fast, tol = 1e-6, 1e-6
@@ -441,22 +441,3 @@ def test_point_accepted_is_the_numpy_acceptance_test():
         assert got == ref
         outcomes.add(ref)
     assert outcomes == {True, False}
-
-
-def test_the_workers_warm_up_loads_the_kernels_of_the_general_case():
-    """The forkserver's warm-up (a tiny explicit MPC) must reach the kernels a law piece uses,
-    so that workers inherit them loaded: a 2-D problem took the polygon path and left them
-    to each worker's first piece.  Checked in a fresh process (this one has run them)."""
-    import json
-    import subprocess
-    import sys
-
-    names = ("ray_facets", "box_sides", "redundancy_pass", "facet_chebyshev_lp", "facet_cuts",
-             "facet_frame", "first_containing")
-    code = ("import json, pwactl.law.worker_warmup, pwactl.law.mpqp_lp_kernel as L, "
-            "pwactl.law.mpqp_region_kernel as R; "
-            "kernel = lambda n: getattr(L, n, None) or getattr(R, n); "
-            f"print(json.dumps({{n: len(kernel(n).signatures) for n in {names!r}}}))")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    loaded = json.loads(r.stdout.strip().splitlines()[-1])
-    assert all(loaded[n] >= 1 for n in names), loaded

@@ -9,7 +9,7 @@ import scipy.linalg
 from scipy.optimize import linprog
 
 from pwactl.law.linear_mpc import condensed_mpqp, prediction_matrices
-from pwactl.law.mpqp import solve_mpqp
+from pwactl.mpqp import solve_mpqp
 
 A_DI = np.array([[1.0, 1.0], [0.0, 1.0]])
 B_DI = np.array([[0.5], [1.0]])

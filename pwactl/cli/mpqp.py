@@ -14,8 +14,8 @@ import numpy as np
 
 from pwactl.errors import SpecError
 from pwactl.geometry.polytope import Polytope
-from pwactl.law.mpqp import solve_mpqp, validate_mpqp
-from pwactl.store.mpqp_file import write_mpqp_solution
+from pwactl.mpqp import solve_mpqp, validate_mpqp
+from pwactl.mpqp.solution_file import write_mpqp_solution
 
 _REQUIRED = ("H", "f", "F", "A", "b", "B")
 

@@ -152,7 +152,7 @@ def _piece_regions(problem, phase, sc, piece, succ, solve):
 def run_piece_batch(payload):
     """Worker entry point: ``(problem, phase name, [(key, piece, successor polytope)])`` ->
     ``[(key, regions)]`` with the default mp-QP solver (pure: same input, same output)."""
-    from pwactl.law.mpqp import solve_mpqp
+    from pwactl.mpqp import solve_mpqp
 
     problem, name, items = payload
     phase = problem.phase(name)
@@ -241,7 +241,7 @@ def explicit_laws(problem, result, executor=None, solved=None) -> dict:
         for name, got in _solve_parallel(problem, todo, executor).items():
             per_piece[name].update(got)
     elif any(todo.values()):
-        from pwactl.law.mpqp import solve_mpqp
+        from pwactl.mpqp import solve_mpqp
 
         sc = Scaling.from_problem(problem)
         for name, its in todo.items():
@@ -317,7 +317,7 @@ def explicit_law(problem, phase_layers, solve=None, executor=None) -> PiecewiseA
         per_piece = _solve_parallel(problem, {phase.name: items}, executor)[phase.name]
     else:
         if solve is None:
-            from pwactl.law.mpqp import solve_mpqp as solve
+            from pwactl.mpqp import solve_mpqp as solve
         for key, piece, succ in items:
             per_piece[key] = _piece_regions(problem, phase, sc, piece, succ, solve)
     return _assemble(problem, phase, items, per_piece)

@@ -50,7 +50,7 @@ LPs are closed-form on its segment; the value functions of all regions are
 mapped back in a few stacked products at the end.
 
 The small per-region and per-facet work runs in compiled numba kernels
-(:mod:`pwactl.law.mpqp_lp_kernel`, :mod:`pwactl.law.mpqp_region_kernel`): the
+(:mod:`pwactl.mpqp.certified_lps`, :mod:`pwactl.mpqp.region_geometry`): the
 assembly of a region's rows and the law of an active set (Cholesky of the KKT
 system's Schur complement), the parallel-row filter, the ray and polygon tests,
 the point look-ups, the acceptance test of a point QP, and the small LPs
@@ -68,9 +68,9 @@ on the benchmark problems and the powertrain law the regions, their order and
 their laws are those of the DAQP-only solver up to round-off, and the order of
 a few regions' rows.)  A region's rows are assembled, normalised, filtered and
 given their Chebyshev ball in one compiled call
-(:func:`~pwactl.law.mpqp_region_kernel.region_rows`); a facet step tests Θ and
+(:func:`~pwactl.mpqp.region_geometry.region_rows`); a facet step tests Θ and
 looks the point up among the regions found in one call
-(:func:`~pwactl.law.mpqp_region_kernel.probe_step`); the DAQP LPs skip the
+(:func:`~pwactl.mpqp.region_geometry.probe_step`); the DAQP LPs skip the
 generic wrapper's result object.  Once one of the two facets on a hyperplane is found to
 contain the other and vice versa, the second one is not explored again
 (``mirrored_facets``).
@@ -78,7 +78,7 @@ contain the other and vice versa, the second one is not explored again
 Facets that need no step across them: rows of Θ; facets certified on the
 boundary of the feasible parameter set by a Farkas vector built from the
 region's own active set (``feasible_boundary_facets``, see
-:meth:`~pwactl.law.mpqp_explore.Explorer._skipped_facets`); and simple facets
+:meth:`~pwactl.mpqp.explore.Explorer._skipped_facets`); and simple facets
 whose neighbour across (active set ``𝒜 \\ {j}`` or ``𝒜 ∪ {i}``) has already been
 found with the matching simple facet on the same hyperplane
 (``certified_known``).
@@ -113,8 +113,8 @@ from pwactl.geometry.polytope import Polytope
 from pwactl.geometry.tolerances import CONTAIN_TOL
 from pwactl.geometry.operations import bounding_box
 
-from .mpqp_explore import Explorer
-from .mpqp_regions import MPQPData
+from .explore import Explorer
+from .regions import MPQPData
 
 __all__ = ["CriticalRegion", "MPQPSolution", "solve_mpqp", "validate_mpqp"]
 

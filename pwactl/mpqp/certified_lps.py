@@ -195,7 +195,7 @@ def _certify(c, A, b, skip, x, eq, W, k, lam, cn, feas_tol, dual_tol):
 
 @njit(cache=True, nogil=True)
 def redundancy_pass(rows, rhs, keep, order, start, centre, relax, tol, tols):
-    """Redundancy LPs of :func:`pwactl.law.mpqp_regions.reduce_rows` for the rows
+    """Redundancy LPs of :func:`pwactl.mpqp.regions.reduce_rows` for the rows
     ``order[start:]`` in turn: row ``i`` goes (``keep[i] = False``) when
     ``max rows[i] θ`` over the kept rows, with row ``i`` relaxed by ``relax``,
     is ``<= rhs[i] + tol``.  ``keep`` is updated in place.
@@ -339,7 +339,7 @@ def chebyshev_ball(rows, rhs, big, tols):
 
 @njit(cache=True, nogil=True)
 def facet_frame(rows, rhs, a, beta, rel_tol):
-    """Arrays of :class:`pwactl.law.mpqp_regions.FacetFrame`: the facet ``{rows θ <= rhs,
+    """Arrays of :class:`pwactl.mpqp.regions.FacetFrame`: the facet ``{rows θ <= rhs,
     a θ = beta}`` as ``θ = p0 + V y``, ``Ry y <= by`` (``V``: the Householder reflection taking
     e_0 to ±a without its first column).  Rows parallel to ``a`` (``|Ry| <= rel_tol``) are
     left out; ``empty`` tells whether one of them excludes the hyperplane.
@@ -389,8 +389,8 @@ def facet_frame(rows, rhs, a, beta, rel_tol):
 def facet_chebyshev_lp(rows, rhs, r, rel_tol, big):
     """The Chebyshev-ball LP of facet ``r`` of ``rows θ <= rhs`` in its hyperplane, built in one
     call: the frame of :func:`facet_frame` (the other rows), its rows scaled to unit norm, and the
-    LP of :func:`pwactl.law.mpqp_region_kernel.chebyshev_lp` — the same arrays, operation for
-    operation, that :func:`pwactl.law.mpqp_regions.frame_chebyshev` hands to the status-checked
+    LP of :func:`pwactl.mpqp.region_geometry.chebyshev_lp` — the same arrays, operation for
+    operation, that :func:`pwactl.mpqp.regions.frame_chebyshev` hands to the status-checked
     solver.  ``ok`` is False for the cases that function decides without this LP (an empty
     frame, one or two parameters, no rows in the frame).
 

@@ -10,16 +10,16 @@ the KKT conditions give (with ``S = A_𝒜 H⁻¹ A_𝒜'``)
 and the critical region is ``{θ ∈ Θ : λ(θ) >= 0, A_i z(θ) <= b_i + B_i θ (i ∉ 𝒜)}``.
 Every row of a region remembers where it came from (its *kind*: a multiplier,
 a primal constraint, a row of Θ, or a cut made when removing an overlap), so
-the explorer in :mod:`pwactl.law.mpqp` knows which active set lies across a
+the explorer in :mod:`pwactl.mpqp.solve` knows which active set lies across a
 facet.  The LPs (Chebyshev balls, redundancy, bounding boxes) are solved by the
-certified compiled kernel of :mod:`pwactl.law.mpqp_lp_kernel` first;
+certified compiled kernel of :mod:`pwactl.mpqp.certified_lps` first;
 :func:`pwactl.geometry.lp.solve_lp_ineq` (DAQP with a HiGHS fallback, counted)
 decides what it cannot certify or what lies near the threshold (a radius near
 ``MIN_RADIUS``, a redundancy margin near ``REDUNDANT_TOL``); the law of an active
 set is the compiled Cholesky solve of
-:func:`~pwactl.law.mpqp_region_kernel.active_set_law_kernel`; in two parameters the minimal form of a
+:func:`~pwactl.mpqp.region_geometry.active_set_law_kernel`; in two parameters the minimal form of a
 region comes from a half-plane intersection sweep instead
-(:func:`~pwactl.law.mpqp_region_kernel.polygon_facets`, verified on its vertices, LPs when
+(:func:`~pwactl.mpqp.region_geometry.polygon_facets`, verified on its vertices, LPs when
 the check fails) and the LPs over a facet (a segment) are
 closed-form.  The DAQP LPs go through :func:`_solve_lp`, the fast path of
 ``solve_lp_ineq`` (same call, same acceptance test, compiled) without its
@@ -37,10 +37,10 @@ from pwactl.geometry.lp import OPTIMAL, solve_lp_ineq
 from pwactl.geometry.tolerances import (BIG, LICQ_TOL, MIN_RADIUS, MPQP_KERNEL_RADIUS_MARGIN,
                                         MPQP_KERNEL_REDUNDANT_MARGIN, REDUNDANT_TOL, REL_TOL)
 
-from .mpqp_lp_kernel import (KERNEL_OPTIMAL, TOLS, box_sides, chebyshev_ball, facet_chebyshev_lp,
-                             facet_frame, point_accepted, redundancy_pass)
-from .mpqp_region_kernel import (active_set_law_kernel, chebyshev_lp, coincidence, licq_bracket,
-                                 polygon_facets, ray_facets, ray_hit, region_rows, violates)
+from .certified_lps import (KERNEL_OPTIMAL, TOLS, box_sides, chebyshev_ball, facet_chebyshev_lp,
+                            facet_frame, point_accepted, redundancy_pass)
+from .region_geometry import (active_set_law_kernel, chebyshev_lp, coincidence, licq_bracket,
+                              polygon_facets, ray_facets, ray_hit, region_rows, violates)
 
 __all__ = ["MPQPData", "Region", "active_set_law", "build_region", "reduce_rows", "region_box",
            "KIND_LAMBDA", "KIND_PRIMAL", "KIND_THETA", "KIND_CUT"]
@@ -86,7 +86,7 @@ class MPQPData:
     Parameters
     ----------
     H, f, F, A, b, B : numpy.ndarray
-        As in :func:`pwactl.law.mpqp.solve_mpqp` (already validated).
+        As in :func:`pwactl.mpqp.solve.solve_mpqp` (already validated).
     theta_A, theta_b : numpy.ndarray
         Θ in H-form with unit-norm rows.
 
@@ -254,7 +254,7 @@ def _coincidence(rows, rhs, box):
 
 def chebyshev(rows, rhs, kernel=True):
     """Centre and radius of the largest ball in ``rows θ <= rhs`` (unit rows); one LP, by the
-    certified compiled :func:`~pwactl.law.mpqp_lp_kernel.chebyshev_ball` (``kernel``; a radius
+    certified compiled :func:`~pwactl.mpqp.certified_lps.chebyshev_ball` (``kernel``; a radius
     within ``MPQP_KERNEL_RADIUS_MARGIN`` of ``MIN_RADIUS`` is re-solved), else by the
     status-checked :func:`solve_lp_ineq` (DAQP, HiGHS fallback).  Where the optimal centre is
     not unique the two may return different centres."""
@@ -374,7 +374,7 @@ def _polygon_facets(rows, rhs):
     accepted only if every input row holds at every vertex of the result (within
     ``REDUNDANT_TOL``: the dropped rows are implied) and every kept edge is longer
     than ``MIN_RADIUS`` (no weakly redundant row is kept).  The sweep itself is the
-    compiled :func:`~pwactl.law.mpqp_region_kernel.polygon_facets`.
+    compiled :func:`~pwactl.mpqp.region_geometry.polygon_facets`.
     """
     order = np.argsort(np.arctan2(rows[:, 1], rows[:, 0]), kind="stable")
     ok, keep = polygon_facets(np.ascontiguousarray(rows, dtype=np.float64),

@@ -1,6 +1,6 @@
 """The exploration loop of the mp-QP solver: start region, facet stepping, overlap cuts.
 
-See :mod:`pwactl.law.mpqp` for the algorithm; this module holds the state of
+See :mod:`pwactl.mpqp.solve` for the algorithm; this module holds the state of
 one solve (:class:`Explorer`).  QPs at single parameter points are solved by
 DAQP directly (a few microseconds; the general :func:`~pwactl.geometry.lp.solve_qp`
 costs ~50 µs of Python overhead per call) with ``solve_qp`` as the fallback.
@@ -19,12 +19,12 @@ from pwactl.geometry.tolerances import (ACTIVE_TOL, BIG, CONTAIN_TOL, FEAS_TOL, 
                                         MIN_RADIUS, MPQP_BOUNDARY_TOL, MPQP_MIN_STEP, MPQP_STEP,
                                         REL_TOL)
 
-from .mpqp_lp_kernel import TOLS, facet_cuts
-from .mpqp_region_kernel import (facets_to_skip, first_containing, law_matches, probe_step,
-                                 qp_point_feasible, touch)
-from .mpqp_regions import (KIND_CUT, KIND_LAMBDA, KIND_PRIMAL, MPQPData, Region,
-                           FacetFrame, active_set_law, build_region, chebyshev, facet_point, frame_chebyshev,
-                           licq_holds, reduce_rows, region_box)
+from .certified_lps import TOLS, facet_cuts
+from .region_geometry import (facets_to_skip, first_containing, law_matches, probe_step,
+                              qp_point_feasible, touch)
+from .regions import (KIND_CUT, KIND_LAMBDA, KIND_PRIMAL, FacetFrame, MPQPData, Region,
+                      active_set_law, build_region, chebyshev, facet_point, frame_chebyshev,
+                      licq_holds, reduce_rows, region_box)
 
 __all__ = ["Explorer"]
 
@@ -373,7 +373,7 @@ class Explorer:
         """Which facets of ``R`` need no exploration: those on a facet hyperplane of Θ, and
         those certified on the boundary of the feasible parameter set from the region's own
         data (no QP across them), both by the compiled
-        :func:`~pwactl.law.mpqp_region_kernel.facets_to_skip`.
+        :func:`~pwactl.mpqp.region_geometry.facets_to_skip`.
 
         A facet row from an inactive constraint ``i`` is ``A_i z(θ) <= b_i + B_i θ`` with
         ``z(θ)`` the law of the active set ``𝒜``.  When ``A_i = Σ_j c_j A_j`` over
@@ -430,7 +430,7 @@ class Explorer:
     def _mirror(self, R, r, N, p):
         """``N`` covers all of facet ``r`` of ``R``; when also ``N``'s facet on the same
         hyperplane lies in ``R``'s closure (no row of ``R`` cuts it: the compiled LPs of
-        :func:`~pwactl.law.mpqp_lp_kernel.facet_cuts`, certified), the two facets are the
+        :func:`~pwactl.mpqp.certified_lps.facet_cuts`, certified), the two facets are the
         same and ``N``'s needs no exploration: stepping across it would land in ``R``
         and find nothing uncovered."""
         if R.piece or N.piece:
@@ -539,7 +539,7 @@ class Explorer:
 
         Row ``j`` of ``N`` cuts the facet when its maximum over the facet exceeds
         ``N.rhs[j] + gap |n_j a| + CONTAIN_TOL``: decided by the compiled LPs of
-        :func:`~pwactl.law.mpqp_lp_kernel.facet_cuts` where certified away from the threshold, else by the
+        :func:`~pwactl.mpqp.certified_lps.facet_cuts` where certified away from the threshold, else by the
         status-checked LP of :meth:`FacetFrame.max_of`."""
         if piece is None:
             rows, rhs = R.rows, R.rhs

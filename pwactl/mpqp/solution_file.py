@@ -44,7 +44,7 @@ def _stack(solution):
 
 
 def write_mpqp_solution(path, solution, problem: dict) -> None:
-    """Write ``solution`` (an :class:`~pwactl.law.mpqp.MPQPSolution`) and its problem.
+    """Write ``solution`` (an :class:`~pwactl.mpqp.solve.MPQPSolution`) and its problem.
 
     Parameters
     ----------
@@ -98,7 +98,7 @@ def read_mpqp_solution(path):
     ResultFileError
         Not an mp-QP file, unknown major schema version, or damaged.
     """
-    from pwactl.law.mpqp import CriticalRegion, MPQPSolution
+    from .solve import CriticalRegion, MPQPSolution
 
     path = os.fspath(path)
     try:

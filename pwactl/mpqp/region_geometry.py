@@ -2,7 +2,7 @@
 
 * :func:`polygon_facets` — the half-plane intersection sweep giving the minimal
   rows of a bounded polygon (two parameters), the scalar loop of
-  :func:`pwactl.law.mpqp_regions.reduce_rows` for ``n = 2``;
+  :func:`pwactl.mpqp.regions.reduce_rows` for ``n = 2``;
 * :func:`first_containing` — the first region (of a stacked, growing list)
   whose closure contains a point, the look-up the explorer does before every QP.
 
@@ -42,7 +42,7 @@ def polygon_facets(rows, rhs, order, rel_tol, red_tol, min_radius):
     ``(ok, keep)``; ``ok`` is False when the sweep's result cannot be trusted
     (fewer than three edges, a parallel vertex pair, a row violated at a vertex
     by more than ``red_tol``, an edge not longer than ``min_radius``), and then
-    the caller decides by LPs.  See :func:`pwactl.law.mpqp_regions.reduce_rows`.
+    the caller decides by LPs.  See :func:`pwactl.mpqp.regions.reduce_rows`.
     """
     m = rows.shape[0]
     keep = np.zeros(m, np.bool_)
@@ -118,7 +118,7 @@ def first_containing(rows, rhs, start, nreg, theta, tol):
 @njit(cache=True, nogil=True)
 def assemble_region(act, L, l, P, p, theta_A, theta_b, scale_row, rscale_row, absG, rel_tol):
     """The unreduced rows of the critical region of active set ``act`` (see
-    :func:`pwactl.law.mpqp_regions.build_region`): ``λ = Lθ + l >= 0``, the inactive
+    :func:`pwactl.mpqp.regions.build_region`): ``λ = Lθ + l >= 0``, the inactive
     primal rows ``P θ <= p``, Θ's rows; numerically constant rows are dropped (a violated
     one makes the region empty, one at zero makes it degenerate).  The rows are not
     normalised here (the caller does, in numpy, so the rows are bit for bit those of
@@ -200,7 +200,7 @@ def assemble_region(act, L, l, P, p, theta_A, theta_b, scale_row, rscale_row, ab
 @njit(cache=True, nogil=True)
 def coincidence(rows, rhs, order, lo, hi, rel_tol, red_tol):
     """Coincident-row counts and the parallel-row filter of
-    :func:`pwactl.law.mpqp_regions._coincidence` (``order``: ``argsort(rhs)``, stable).
+    :func:`pwactl.mpqp.regions._coincidence` (``order``: ``argsort(rhs)``, stable).
 
     Returns ``(coinc, keep)``.
     """
@@ -362,7 +362,7 @@ def ray_hit(rows, rhs, centre, r):
 def farkas_boundary(A_unit, act, idx, tol):
     """For each constraint ``idx[q]`` (inactive), whether its unit row is a combination
     ``Σ_j c_j A_j`` of the active unit rows ``act`` (residual norm ``<= tol``) with every
-    ``c_j <= tol`` — the certificate of :meth:`pwactl.law.mpqp_explore.Explorer._skipped_facets`.
+    ``c_j <= tol`` — the certificate of :meth:`pwactl.mpqp.explore.Explorer._skipped_facets`.
     The active rows must be linearly independent (LICQ); they are orthonormalised by modified
     Gram-Schmidt (``A_act = T Q``) and ``c`` solves ``T' c = Q a``."""
     s = act.shape[0]
@@ -423,7 +423,7 @@ def farkas_boundary(A_unit, act, idx, tol):
 @njit(cache=True, nogil=True)
 def active_set_law_kernel(G, B, AHF, b, AHf, AHinv, z0K, z0k, act):
     """The KKT solution of the (LICQ) active set ``act`` of
-    :func:`pwactl.law.mpqp_regions.active_set_law`: ``S = G[act, act]`` (positive definite) is
+    :func:`pwactl.mpqp.regions.active_set_law`: ``S = G[act, act]`` (positive definite) is
     factored by Cholesky and ``S X = [B_act + AHF_act, b_act + AHf_act]`` solved, then
     ``L = -X[:, :-1]``, ``l = -X[:, -1]``, ``K = z0K - H⁻¹A_act' L``, ``k = z0k - H⁻¹A_act' l``,
     ``P = -AHF - G[:, act] L - B``, ``p = b + AHf + G[:, act] l``.
@@ -539,7 +539,7 @@ def facets_to_skip(rows, rhs, kind, index, done, theta_A, theta_b, A_unit, act, 
 @njit(cache=True, nogil=True)
 def qp_point_feasible(A, x, bu, tol):
     """Whether ``A x - bu <= tol (1 + |bu|)(1 + max|x|)`` in every row (the acceptance test of a
-    QP solution in :meth:`pwactl.law.mpqp_explore.Explorer.qp_at`)."""
+    QP solution in :meth:`pwactl.mpqp.explore.Explorer.qp_at`)."""
     m, n = A.shape
     xm = 0.0
     for t in range(n):
@@ -558,7 +558,7 @@ def qp_point_feasible(A, x, bu, tol):
 def law_matches(K, k, L, l, theta, z, zscale):
     """Whether the law of an active set reproduces the QP solution at θ: ``L θ + l >= -zscale``
     in every multiplier and ``|K θ + k - z| <= zscale`` in every variable (the cheap KKT filter of
-    :meth:`pwactl.law.mpqp_explore.Explorer._candidates`)."""
+    :meth:`pwactl.mpqp.explore.Explorer._candidates`)."""
     s, n = L.shape
     for i in range(s):
         v = l[i]
@@ -578,7 +578,7 @@ def law_matches(K, k, L, l, theta, z, zscale):
 @njit(cache=True, nogil=True)
 def region_rows(act, L, l, P, p, theta_A, theta_b, scale_row, rscale_row, absG, rel_tol, lo, hi,
                 drop_far, red_tol):
-    """The first part of :func:`pwactl.law.mpqp_regions.build_region` in one call: the rows of
+    """The first part of :func:`pwactl.mpqp.regions.build_region` in one call: the rows of
     :func:`assemble_region` scaled to unit norm; when ``drop_far``, rows (not of Θ) that no point
     of the box ``[lo, hi]`` reaches (``max_box row θ < rhs - red_tol``) dropped; the parallel-row
     filter and coincidence counts of :func:`coincidence` (rows sorted by ``rhs``, stable).
@@ -639,7 +639,7 @@ def _shifted_cholesky_ok(M, shift):
 
 @njit(cache=True, nogil=True)
 def licq_bracket(A_unit, act, tol):
-    """The LICQ test of :func:`pwactl.law.mpqp_regions.licq_holds` (smallest eigenvalue of the
+    """The LICQ test of :func:`pwactl.mpqp.regions.licq_holds` (smallest eigenvalue of the
     Gram matrix ``U U'`` of the unit rows ``U = A_unit[act]`` above ``tol``) where it is clear:
     1 when ``U U' - 2 tol I`` has a Cholesky factor (smallest eigenvalue > 2 tol), 0 when
     ``U U' - tol/2 I`` has none (< tol/2), -1 in between (the caller asks ``eigvalsh``).  The
