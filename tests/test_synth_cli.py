@@ -55,7 +55,7 @@ def test_synth_starts_workers_first_yet_a_bad_spec_is_one_line_and_leaves_no_wor
 def test_a_subcommand_imports_only_what_it_needs():
     """Subcommands load lazily: ``pwactl synth`` does not import the mp-QP kernels (numba),
     the result file (h5py) or the simulator before it runs."""
-    heavy = ("numba", "h5py", "pwactl.law.mpqp", "pwactl.sim", "pwactl.verify")
+    heavy = ("numba", "h5py", "pwactl.mpqp", "pwactl.sim", "pwactl.verify")
     code = ("import sys; from pwactl.cli import main; main.get_command(None, 'synth'); "
             f"print([m for m in {heavy!r} if m in sys.modules])")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -181,7 +181,7 @@ TREE_BAND = 2.0
 #: is at most this; the round-off of repeated clipping stays far below.
 TREE_CELL_TOL = 1e-12
 #: Multiplier and stationarity tolerance of the compiled small-LP kernel of the mp-QP solver
-#: (:mod:`pwactl.law.mpqp_lp_kernel`, unit rows): its optimum is accepted only when the working
+#: (:mod:`pwactl.mpqp.certified_lps`, unit rows): its optimum is accepted only when the working
 #: set's multipliers are ``>= -MPQP_KERNEL_DUAL_TOL`` and reproduce ``c`` to this, relative to ``|c|``.
 MPQP_KERNEL_DUAL_TOL = 1e-9
 #: The mp-QP solver's compiled LPs decide a comparison (redundant row, row cutting a facet) only
@@ -200,9 +200,9 @@ MPQP_KERNEL_REDUNDANT_MARGIN = 1e-5
 #: the boundary of the feasible parameter set (nothing to explore beyond it, no QP there) when
 #: ``A_i = Σ_j c_j A_j`` over the active rows (unit rows, residual norm at most this) with every
 #: ``c_j`` at most this: then ``y = (-c, 1) >= 0`` is a Farkas certificate of infeasibility for
-#: every θ beyond the facet (:meth:`pwactl.law.mpqp_explore.Explorer._skipped_facets`).
+#: every θ beyond the facet (:meth:`pwactl.mpqp.explore.Explorer._skipped_facets`).
 MPQP_BOUNDARY_TOL = 1e-9
-#: The mp-QP solver's compiled Chebyshev-ball LP (:func:`pwactl.law.mpqp_lp_kernel.chebyshev_ball`)
+#: The mp-QP solver's compiled Chebyshev-ball LP (:func:`pwactl.mpqp.certified_lps.chebyshev_ball`)
 #: decides alone only when its certified radius is farther than this (absolute, scaled units) from
 #: ``MIN_RADIUS``; nearer ones (slivers about as thin as ``MIN_RADIUS``) are re-solved by the
 #: status-checked DAQP path, whose answer (to ``LP_PRIMAL_TOL``) decides whether the set counts as

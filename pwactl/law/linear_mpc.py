@@ -7,7 +7,7 @@ Finite-horizon problem for ``x+ = A x + B u``::
 
 with θ = x_0 and z = (u_0, ..., u_{N-1}).  Eliminating the states gives the
 mp-QP ``min ½ z'Hz + (f + Fθ)'z  s.t.  A z <= b + Bθ`` of
-:func:`pwactl.law.mpqp.solve_mpqp` (the cost above is ``½ z'Hz + θ'F'z`` plus
+:func:`pwactl.mpqp.solve_mpqp` (the cost above is ``½ z'Hz + θ'F'z`` plus
 a term in θ alone).
 """
 
@@ -69,7 +69,7 @@ def condensed_mpqp(A, B, Q, R, P, N, xmin, xmax, umin, umax):
     Returns
     -------
     H, f, F, A, b, B, theta_set
-        The mp-QP of :func:`pwactl.law.mpqp.solve_mpqp`: ``H = 2 (Su'Q̄Su + R̄)``,
+        The mp-QP of :func:`pwactl.mpqp.solve_mpqp`: ``H = 2 (Su'Q̄Su + R̄)``,
         ``f = 0``, ``F = 2 Su'Q̄Sx``; rows: input bounds, then upper and lower
         state bounds for k = 1..N (rows with infinite bounds are left out);
         ``theta_set`` = the box ``xmin <= x_0 <= xmax``.

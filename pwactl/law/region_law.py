@@ -302,7 +302,7 @@ def explicit_law(problem, phase_layers, solve=None, executor=None) -> PiecewiseA
     phase_layers : pwactl.results.PhaseLayers
     solve : callable, optional
         The mp-QP solver, ``solve(H, f, F, A, b, B, theta_set) -> MPQPSolution``;
-        default :func:`pwactl.law.mpqp.solve_mpqp`.  It is handed the problem
+        default :func:`pwactl.mpqp.solve_mpqp`.  It is handed the problem
         in scaled coordinates (:func:`scaled_one_step_mpqp`).
     executor : optional
         An executor of :mod:`pwactl.parallel` (local processes or dask): the
