@@ -75,7 +75,7 @@ def _one(workers, out, spec_settings):
     seconds = time.perf_counter() - t
     regions = sum(len(law) for law in built.laws.values())
     print(json.dumps({"seconds": seconds, "law_regions": regions,
-                      "pieces": sum(ph.n_regions for ph in built.result.phases),
+                      "pieces": sum(ph.n_pieces for ph in built.result.phases),
                       "steps": {ph.phase: len(ph.layers) - 1 for ph in built.result.phases},
                       "digest": _digest(out)}))
 

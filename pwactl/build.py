@@ -118,8 +118,8 @@ def _law_and_file(result, out, run_dir, executor, law_work, progress):
 
     prog = progress if isinstance(progress, Progress) else Progress(bool(progress))
     left = unsolved_pieces(result, law_work.solved)
-    pieces = ", ".join(f"{ph.phase} {ph.n_regions}" for ph in result.phases)
-    done = sum(ph.n_regions for ph in result.phases) - left
+    pieces = ", ".join(f"{ph.phase} {ph.n_pieces}" for ph in result.phases)
+    done = sum(ph.n_pieces for ph in result.phases) - left
     prog.note(f"law: mp-QPs of the pieces ({pieces}"
               + (f"; {done} solved during the synthesis" if done else "") + ")")
     t0 = time.monotonic()

@@ -248,8 +248,8 @@ def plot_growth(ctrl, out_dir):
             continue
         steps = [r.step for r in rows]
         fig, axes = plt.subplots(1, 3, figsize=(12, 3.5))
-        axes[0].plot(steps, [r.total_regions for r in rows], "o-")
-        axes[0].set_ylabel("regions (layers 1..j)")
+        axes[0].plot(steps, [r.total_pieces for r in rows], "o-")
+        axes[0].set_ylabel("pieces (layers 1..j)")
         axes[1].plot(steps, [r.volume_fraction for r in rows], "o-")
         axes[1].set_ylabel("volume fraction of X")
         axes[2].plot(steps, [r.seconds for r in rows], "o-")

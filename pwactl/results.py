@@ -14,7 +14,7 @@ from pwactl.geometry.polytope import Polytope
 __all__ = ["Piece", "StepRow", "PhaseLayers", "SynthesisResult", "STEP_COLUMNS"]
 
 #: Column names of the per-step diagnostics table, in order.
-STEP_COLUMNS = ("step", "generated", "pruned", "merged", "pieces", "total_regions",
+STEP_COLUMNS = ("step", "generated", "pruned", "merged", "pieces", "total_pieces",
                 "volume_fraction", "volume_method", "lps", "seconds")
 
 
@@ -59,8 +59,8 @@ class StepRow:
         by ``K_{j-1}`` together with the layer's earlier pieces; dropped).
     pieces : int
         Pieces kept in layer j.
-    total_regions : int
-        Pieces in ``L_1 .. L_j`` (the regions the law will have).
+    total_pieces : int
+        Pieces in ``L_1 .. L_j`` (each becomes one or more regions of the law).
     volume_fraction : float
         Volume of ``K_j ∩ X`` relative to the constraint set X.
     volume_method : str
@@ -81,7 +81,7 @@ class StepRow:
     pruned: int
     merged: int
     pieces: int
-    total_regions: int
+    total_pieces: int
     volume_fraction: float
     volume_method: str
     lps: int
@@ -119,11 +119,11 @@ class PhaseLayers:
     def unreachable(self) -> bool:
         """No state of X reaches the target in one step under U (every mode's pre-set of
         the target is empty): the phase converged with no piece, its law is empty."""
-        return self.stop_reason == "converged" and self.n_regions == 0
+        return self.stop_reason == "converged" and self.n_pieces == 0
 
     @property
-    def n_regions(self) -> int:
-        """Number of pieces in layers 1..N (the law's regions)."""
+    def n_pieces(self) -> int:
+        """Number of pieces in layers 1..N (not law regions: a piece's law has several)."""
         return sum(len(layer) for layer in self.layers[1:])
 
 

@@ -25,9 +25,12 @@ def live_workers():
 def _live_workers(timeout=5.0):
     import psutil
 
-    def workers():
-        return [p for p in psutil.Process().children(recursive=True)
-                if "popen_loky" in " ".join(p.cmdline()) and p.status() != psutil.STATUS_ZOMBIE]
+    def is_live_worker(p):
+        try:
+            return "popen_loky" in " ".join(p.cmdline()) and p.status() != psutil.STATUS_ZOMBIE
+        except psutil.Error:  # gone, or a zombie, meanwhile
+            return False
 
-    _, alive = psutil.wait_procs(workers(), timeout=timeout)
-    return [p for p in alive if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+    workers = [p for p in psutil.Process().children(recursive=True) if is_live_worker(p)]
+    _, alive = psutil.wait_procs(workers, timeout=timeout)
+    return [p for p in alive if is_live_worker(p)]

@@ -66,6 +66,6 @@ def layers_signature(result, with_lps=True):
                 out.append((p.layer, p.mode, p.successor, p.polytope.A.tobytes(),
                             p.polytope.b.tobytes()))
         for r in ph.diagnostics:
-            out.append((r.step, r.generated, r.pruned, r.merged, r.pieces, r.total_regions,
+            out.append((r.step, r.generated, r.pruned, r.merged, r.pieces, r.total_pieces,
                         r.volume_fraction) + ((r.lps,) if with_lps else ()))
     return out

@@ -95,7 +95,7 @@ def test_sigterm_in_the_second_phase_then_resume(problem, serial, tmp_path):
 def test_progress_bars_of_phases_running_together():
     buf = io.StringIO()
     prog = Progress(True, stream=buf, tty=True)
-    row = StepRow(step=1, generated=1, pruned=0, merged=0, pieces=1, total_regions=1,
+    row = StepRow(step=1, generated=1, pruned=0, merged=0, pieces=1, total_pieces=1,
                   volume_fraction=0.25, volume_method="mc", lps=3, seconds=0.1)
     prog.phase_start("contact", 0, 5)
     prog.phase_start("approach", 0, 4)

@@ -178,7 +178,7 @@ def test_stop_reasons_and_diagnostics():
     assert not any(p.polytope.contains_point(pts[0]) for L in ph.layers[:-1] for p in L)
     # max_regions
     res = synthesize(sincos(StopRules(max_steps=30)), workers=1, max_regions=3)
-    assert res.phases[0].stop_reason == "max_regions" and res.phases[0].n_regions >= 3
+    assert res.phases[0].stop_reason == "max_regions" and res.phases[0].n_pieces >= 3
 
 
 def test_sliver_ratio_keeps_layers_sound_and_finds_the_cover_points():

@@ -197,7 +197,7 @@ def test_law_solved_during_the_synthesis_equals_the_law_solved_after_it(workers)
     # a part solved during the synthesis, the rest after it (e.g. layers from a checkpoint)
     partly = {name: {key: v for key, v in got.items() if key[0] % 2 == 0}
               for name, got in work.solved.items()}
-    assert 0 < unsolved_pieces(result, partly) < sum(ph.n_regions for ph in result.phases)
+    assert 0 < unsolved_pieces(result, partly) < sum(ph.n_pieces for ph in result.phases)
     mixed = explicit_laws(problem, result, solved=partly)
     assert during.keys() == after.keys() == {"approach", "contact"}
     for name in after:

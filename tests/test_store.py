@@ -33,7 +33,7 @@ def hand_layers(problem, phase_name, steps):
     for j in range(1, steps + 1):
         P = pre_set(problem, phase, 0, layers[-1][0])
         layers.append((Piece(P, j, 0, 0),))
-        rows.append(StepRow(step=j, generated=1, pruned=0, merged=0, pieces=1, total_regions=j,
+        rows.append(StepRow(step=j, generated=1, pruned=0, merged=0, pieces=1, total_pieces=j,
                             volume_fraction=0.1 * j, volume_method="mc:1000:seed=0", lps=10 * j,
                             seconds=0.01 * j))
     return PhaseLayers(phase=phase_name, layers=tuple(layers), diagnostics=tuple(rows),

@@ -7,12 +7,13 @@ import numpy as np
 
 from pwactl.cli.eval import _BadInput
 
-_STEP_COLUMNS = ("step", "generated", "pruned", "merged", "pieces", "total_regions",
+_STEP_COLUMNS = ("step", "generated", "pruned", "merged", "pieces", "total_pieces",
                  "volume_fraction", "volume_method", "lps", "seconds")
 
 
 def summary_lines(ctrl, path):
-    """The text summary: header, then per phase steps, regions per layer, stop, hand-over, table."""
+    """The text summary: header, then per phase steps, pieces and law regions per layer, stop,
+    hand-over, table."""
     a = ctrl.attrs
     prob = ctrl.problem
     yield (f"{path}: pwactl result, schema {a.get('schema_version')}, written by pwactl "
@@ -30,7 +31,7 @@ def summary_lines(ctrl, path):
         yield "  pieces per layer: " + " ".join(f"{j}:{c}" for j, c in enumerate(per_layer))
         if law is not None:
             counts = np.bincount(law.layer, minlength=steps + 1)[1:]
-            yield f"  law: {len(law)} regions; regions per layer: " + \
+            yield f"  law: {len(law)} law regions; law regions per layer: " + \
                   " ".join(f"{j + 1}:{c}" for j, c in enumerate(counts))
         else:
             yield "  law: none stored"
@@ -85,7 +86,8 @@ def parse_slice(text, states):
               help="States to fix for the 2-D slice (all but two); default: the Chebyshev centre "
                    "of the first region, for the states beyond the first two.")
 def command(result, plot_dir, slice_):
-    """Summarise RESULT: per phase steps, regions per layer, stop reason, hand-over, diagnostics."""
+    """Summarise RESULT: per phase steps, pieces and law regions per layer, stop reason,
+    hand-over, diagnostics."""
     from pwactl import load
 
     ctrl = load(result)

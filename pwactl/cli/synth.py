@@ -28,7 +28,7 @@ def report(built):
     from pwactl.reach import format_table
     from pwactl.reach.progress import unreachable_text
 
-    click.echo(format_table(built.result))
+    click.echo(format_table(built.result, built.laws))
     click.echo(f"wrote {built.out}")
     for ph in built.result.phases:
         if ph.unreachable:
@@ -43,7 +43,7 @@ def report(built):
               help="Checkpoint directory (default: OUT + '.run').")
 @click.option("--max-steps", type=click.IntRange(min=0), help="Override every phase's max_steps.")
 @click.option("--max-regions", type=click.IntRange(min=1),
-              help="Override every phase's max_regions (pieces per phase).")
+              help="Override every phase's max_regions (a cap on its pieces, not law regions).")
 @click.option("--time-limit", type=click.FloatRange(min=0),
               help="Wall-time budget of the whole run in seconds (counted across resumes).")
 @click.option("--checkpoint-every", type=click.FloatRange(min=0), default=300.0,

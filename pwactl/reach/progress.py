@@ -99,7 +99,7 @@ def _stamp():
 
 def _row_text(row):
     return (f"step {row.step}: generated {row.generated}, pruned {row.pruned}, "
-            f"merged {row.merged}, pieces {row.pieces}, regions {row.total_regions}, "
+            f"merged {row.merged}, pieces {row.pieces} (total {row.total_pieces}), "
             f"volume {row.volume_fraction:.4f}, approx. loss {row.approx_loss:.3f}, "
             f"LPs {row.lps}, {row.seconds:.2f} s")
 
@@ -154,7 +154,7 @@ class Progress:
             return
         bar = self._bars.get(name)
         if bar is not None:
-            bar.set_postfix(pieces=row.pieces, regions=row.total_regions,
+            bar.set_postfix(pieces=row.total_pieces,
                             vol=f"{row.volume_fraction:.3f}")
             bar.update(1)
         else:
@@ -175,15 +175,19 @@ def unreachable_text(phase):
             "phase has no piece and its law is empty")
 
 
-def format_table(result) -> str:
-    """The per-step diagnostics of every phase as a plain-text table."""
-    head = ("step", "generated", "pruned", "merged", "pieces", "regions", "volume", "loss", "LPs",
+def format_table(result, laws=None) -> str:
+    """The per-step diagnostics of every phase as a plain-text table; with ``laws``
+    (``{phase: law}``) the summary line also counts each phase's law regions.  Columns:
+    ``pieces`` new in the step, ``total`` pieces in layers 1..j."""
+    head = ("step", "generated", "pruned", "merged", "pieces", "total", "volume", "loss", "LPs",
             "seconds")
     lines = []
     for ph in result.phases:
         method = ph.diagnostics[0].volume_method if ph.diagnostics else ""
-        lines.append(f"phase {ph.phase}: {len(ph.layers) - 1} steps, {ph.n_regions} regions, "
-                     f"stopped: {ph.stop_reason}"
+        law = (laws or {}).get(ph.phase)
+        lines.append(f"phase {ph.phase}: {len(ph.layers) - 1} steps, {ph.n_pieces} pieces"
+                     + (f", {len(law)} law regions" if law is not None else "")
+                     + f", stopped: {ph.stop_reason}"
                      + (f"; volume = fraction of X covered by K_j ({method})" if method else ""))
         if ph.unreachable:
             lines.append(f"  WARNING: {unreachable_text(ph.phase)}")
@@ -193,7 +197,7 @@ def format_table(result) -> str:
                          + ("holds" if h["holds"] else f"FAILS (witness {h['witness']})"))
         lines.append("  " + " ".join(f"{h:>9}" for h in head))
         for r in ph.diagnostics:
-            vals = (r.step, r.generated, r.pruned, r.merged, r.pieces, r.total_regions,
+            vals = (r.step, r.generated, r.pruned, r.merged, r.pieces, r.total_pieces,
                     f"{r.volume_fraction:.4f}", f"{r.approx_loss:.3f}", r.lps, f"{r.seconds:.2f}")
             lines.append("  " + " ".join(f"{v:>9}" for v in vals))
     return "\n".join(lines)

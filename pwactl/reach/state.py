@@ -45,7 +45,7 @@ class PhaseState:
     elapsed: float = 0.0
 
     @property
-    def n_regions(self):
+    def n_pieces(self):
         return sum(len(L) for L in self.layers[1:])
 
     def all_pieces(self):
@@ -96,6 +96,9 @@ def row_to_dict(row: StepRow) -> dict:
 
 
 def row_from_dict(d) -> StepRow:
+    d = dict(d)
+    if "total_regions" in d:  # the key of run directories written before it was renamed
+        d["total_pieces"] = d.pop("total_regions")
     return StepRow(**d)
 
 

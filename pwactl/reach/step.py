@@ -132,7 +132,7 @@ def next_layer(geom: StepGeometry, layers, rules, run, work, workers=1):
                   pruned=slivers + sum(1 for t in order if status[t] == COVER_PRUNED),
                   merged=sum(1 for t in order if status[t] == COVER_ABSORBED),
                   pieces=len(layer),
-                  total_regions=sum(len(L) for L in layers[1:]) + len(layer),
+                  total_pieces=sum(len(L) for L in layers[1:]) + len(layer),
                   volume_fraction=float("nan"), volume_method="", lps=int(lps), seconds=0.0,
                   approx_loss=max((float(outcome[t].loss) for t in kept), default=0.0))
     return layer, row

@@ -12,8 +12,9 @@ fires names the stop reason):
     covering test); phase: the *other* phase's target is covered (this is
     what the hand-over ``X_set,other ⊂ K_N,this`` needs);
 ``max_regions``
-    the phase has at least this many regions (pieces of layers 1..j); the
-    command line's ``--max-regions`` overrides the spec;
+    the phase has at least this many pieces (layers 1..j; the key keeps its
+    historic name, it does not count law regions); the command line's
+    ``--max-regions`` overrides the spec;
 ``max_steps``
     j reached the limit (``--max-steps`` overrides the spec);
 ``time_limit``

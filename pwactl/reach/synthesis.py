@@ -247,7 +247,7 @@ class _Driver:
             if self.stop.signalled is not None:
                 raise  # the layers are complete; a resume repeats the check
             return "time_limit"
-        if rules.max_regions is not None and st.n_regions >= rules.max_regions:
+        if rules.max_regions is not None and st.n_pieces >= rules.max_regions:
             return "max_regions"
         if rules.max_steps is not None and len(st.layers) - 1 >= rules.max_steps:
             return "max_steps"

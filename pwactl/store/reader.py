@@ -20,7 +20,7 @@ from pwactl.geometry.polytope import Polytope, PolytopeStack
 from pwactl.law.table import PiecewiseAffineLaw
 from pwactl.model import (Cost, CoverSet, Mode, Phase, Problem, Simulation, StopRules,
                           SynthesisOptions)
-from pwactl.store.schema import (FORMAT_MARKER, SCHEMA_VERSION, STEP_FIELDS,
+from pwactl.store.schema import (FORMAT_MARKER, SCHEMA_VERSION, STEP_ATTRIBUTE, STEP_FIELDS,
                                  decode_str, decode_str_array, major_of)
 
 __all__ = ["StoredResult", "read_result", "open_result"]
@@ -218,7 +218,7 @@ def _read_layers(g, name, diagnostics_table, stop_reason, handover):
         for k in STEP_FIELDS:
             if k not in ("volume_method", "volume_fraction", "seconds"):
                 values[k] = int(values[k])
-        rows.append(StepRow(**values))
+        rows.append(StepRow(**{STEP_ATTRIBUTE.get(k, k): v for k, v in values.items()}))
     return PhaseLayers(phase=name, layers=layers, diagnostics=tuple(rows), stop_reason=stop_reason,
                        handover=handover)
 

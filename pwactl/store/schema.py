@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["SCHEMA_VERSION", "FORMAT_MARKER", "STEP_DTYPE", "STEP_FIELDS", "CHUNK_ROWS",
+__all__ = ["SCHEMA_VERSION", "FORMAT_MARKER", "STEP_DTYPE", "STEP_FIELDS", "STEP_ATTRIBUTE", "CHUNK_ROWS",
            "GZIP_LEVEL", "CHUNK_MIN_ROWS", "major_of", "group_name", "encode_str",
            "decode_str", "encode_str_array", "decode_str_array"]
 
@@ -26,7 +26,12 @@ FORMAT_MARKER = "pwactl-result"
 
 STEP_FIELDS = ("step", "generated", "pruned", "merged", "pieces", "total_regions",
                "volume_fraction", "volume_method", "lps", "seconds")
-"""Fields of one diagnostics row (:class:`pwactl.results.StepRow`), in order."""
+"""Fields of one diagnostics row (:class:`pwactl.results.StepRow`), in order.  The field
+``total_regions`` holds :attr:`StepRow.total_pieces` (pieces in layers 1..j, not law
+regions); it keeps its schema-1 name so that every 1.x reader finds it."""
+
+#: StepRow attribute of each stored field whose name differs
+STEP_ATTRIBUTE = {"total_regions": "total_pieces"}
 
 STEP_DTYPE = np.dtype([
     ("step", "<i8"), ("generated", "<i8"), ("pruned", "<i8"), ("merged", "<i8"),

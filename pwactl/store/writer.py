@@ -21,7 +21,7 @@ from pwactl.files import atomic_path
 from pwactl.law.table import law_geometry
 from pwactl.scaling import Scaling
 from pwactl.store.schema import (CHUNK_MIN_ROWS, CHUNK_ROWS, FORMAT_MARKER, GZIP_LEVEL,
-                                 SCHEMA_VERSION, STEP_DTYPE, STEP_FIELDS, encode_str,
+                                 SCHEMA_VERSION, STEP_ATTRIBUTE, STEP_DTYPE, STEP_FIELDS, encode_str,
                                  encode_str_array, group_name)
 
 __all__ = ["write_result", "write_checks"]
@@ -197,7 +197,7 @@ def _write_diagnostics(g, rows):
     table = np.zeros(len(rows), dtype=STEP_DTYPE)
     for i, row in enumerate(rows):
         for key in STEP_FIELDS:
-            value = getattr(row, key)
+            value = getattr(row, STEP_ATTRIBUTE.get(key, key))
             table[i][key] = str(value).encode("utf-8") if key == "volume_method" else value
     g.create_dataset("diagnostics", data=table, dtype=STEP_DTYPE)
 
