@@ -37,27 +37,41 @@ class StopRequested(Exception):
     """Raised by :meth:`TaskQueue.next_done` when ``should_stop()`` became true."""
 
 
+_STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT)
+
+
 class StopFlag:
     """While the block runs, SIGTERM and SIGINT only set :attr:`signalled` (the signal's
-    name), which the running code polls.  In a thread other than the main one it is
-    never set (Python delivers signals to the main thread)."""
+    name), which the running code polls.  Blocks nest: an inner one shares the outermost
+    flag, so a signal that came before it (say while a command loaded its spec) is seen by
+    the synthesis, and one that comes after it (while the command exits 75) kills nothing.
+    In a thread other than the main one it is never set (Python delivers signals there)."""
+
+    _outermost = None
 
     def __init__(self):
         self.signalled = None
         self._old = {}
+        self._shared = None
 
     def _handler(self, signum, frame):
         self.signalled = signal.Signals(signum).name
 
     def __enter__(self):
+        if StopFlag._outermost is not None:
+            self._shared = StopFlag._outermost
+            return self._shared
         if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGTERM, signal.SIGINT):
+            for sig in _STOP_SIGNALS:
                 self._old[sig] = signal.signal(sig, self._handler)
+            StopFlag._outermost = self
         return self
 
     def __exit__(self, *exc):
-        for sig, handler in self._old.items():
-            signal.signal(sig, handler)
+        if self._shared is None and StopFlag._outermost is self:
+            StopFlag._outermost = None
+            for sig, handler in self._old.items():
+                signal.signal(sig, handler)
         return False
 
 
@@ -98,8 +112,7 @@ class TaskQueue:
         self._waiting = deque(t for t in self._waiting if t[0] not in keys)
         self._low = deque(t for t in self._low if t[0] not in keys)
         for fut in [f for f, k in self._running.items() if k in keys]:
-            del self._running[fut]
-            fut.cancel()
+            del self._running[fut]  # it runs on, unused (abandon() kills or cancels)
 
     def _hand_out(self):
         ex = self._ex
@@ -133,8 +146,14 @@ class TaskQueue:
             key = self._running.pop(fut, None)
             if key is None:
                 continue  # discarded
+            try:
+                out = self._ex.result(fut)
+            except WorkerDied:
+                if _stop_follows(should_stop):
+                    raise StopRequested from None  # the same signal reached the workers
+                raise
             self._hand_out()
-            return key, self._ex.result(fut)
+            return key, out
 
     def __enter__(self):
         return self
@@ -146,6 +165,17 @@ class TaskQueue:
         self._low.clear()
         self._running.clear()
         return False
+
+
+def _stop_follows(should_stop, wait=1.0):
+    """Does ``should_stop()`` turn true within ``wait`` seconds?  A worker that died while
+    starting, before it could ignore SIGTERM, was most often hit by the SIGTERM a batch
+    system sends every process of the job; this process's handler may run a moment later."""
+    for _ in range(int(wait / 0.05)):
+        if should_stop():
+            return True
+        threading.Event().wait(0.05)
+    return should_stop()
 
 
 class InProcess:
@@ -166,8 +196,9 @@ def _worker_start(parent_pid):
     """Initializer of a local worker: the parent alone decides when to stop (a Ctrl-C or a
     batch system's SIGTERM to the process group must not break a batch), one BLAS thread,
     and exit when the parent is gone (killed outright, nothing else would end us)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    for sig in _STOP_SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)  # blocked since the spawn
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(1)
@@ -196,9 +227,18 @@ class LocalProcesses:
 
         # each worker runs one BLAS thread; set before numpy loads there
         env = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-        self._pool = ProcessPoolExecutor(self.workers, initializer=_worker_start,
-                                         initargs=(os.getpid(),), env=env)
-        self._pool.submit(os.getpid)  # start the processes now, while the caller goes on
+        # The processes start with SIGTERM/SIGINT blocked (the mask survives exec): a batch
+        # system's SIGTERM to every process of a job (scancel --full) must not kill a worker
+        # before its initializer ignores them.  Signals to this process are held meanwhile.
+        main = threading.current_thread() is threading.main_thread()
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS) if main else None
+        try:
+            self._pool = ProcessPoolExecutor(self.workers, initializer=_worker_start,
+                                             initargs=(os.getpid(),), env=env)
+            self._pool.submit(os.getpid)  # start the processes now, while the caller goes on
+        finally:
+            if main:
+                signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
     def queue(self):
         if self._pool is None:
@@ -206,7 +246,15 @@ class LocalProcesses:
         return TaskQueue(self)
 
     def start(self, fn, payload, low):
-        return self._pool.submit(fn, payload)
+        from concurrent.futures import Future
+        from concurrent.futures.process import BrokenProcessPool
+
+        try:
+            return self._pool.submit(fn, payload)
+        except BrokenProcessPool as exc:  # a worker died: the batch's result says so
+            fut = Future()
+            fut.set_exception(exc)
+            return fut
 
     def result(self, fut):
         from concurrent.futures.process import BrokenProcessPool

@@ -109,3 +109,33 @@ def test_an_unreachable_target_is_a_warning_that_says_why(tmp_path):
     assert "under U" in r.stderr
     ctrl = pwactl.load(out)
     assert sum(len(L) for L in ctrl.layers["reach"].layers[1:]) == 0
+
+
+def test_sigterm_to_every_process_of_the_job_exits_75_and_resumes(tmp_path):
+    """A batch system's preemption signals every process of the job (``scancel --full``),
+    more than once: the command still exits 75 with a checkpoint (workers dying of it count
+    as the stop, later signals kill nothing), and the resume finishes the run."""
+    import os
+    import signal
+    import time
+
+    out, run_dir = tmp_path / "o.h5", tmp_path / "run"
+    cmd = [sys.executable, "-c", "from pwactl.cli import main; main()"]
+    with subprocess.Popen([*cmd, "synth", str(Path(__file__).parent.parent / "specs" /
+                                              "pwa_sincos.toml"), "-o", str(out), "--run-dir",
+                           str(run_dir), "--workers", "2", "--checkpoint-every", "0"],
+                          stderr=subprocess.PIPE, text=True, start_new_session=True) as proc:
+        for line in proc.stderr:
+            if "starting at step" in line:
+                break
+        for _ in range(3):
+            os.killpg(proc.pid, signal.SIGTERM)
+            time.sleep(0.2)
+        err = proc.stderr.read()
+        proc.wait(timeout=60)
+    assert proc.returncode == 75, err
+    assert f"pwactl resume {run_dir}" in err
+    r = subprocess.run([*cmd, "resume", str(run_dir), "--workers", "2"], capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert out.is_file()

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 
 import click
 
@@ -11,15 +13,27 @@ EXIT_INTERRUPTED = 75
 
 
 def run_or_exit(ctx, fn):
-    """Run ``fn``; on :class:`~pwactl.errors.Interrupted` print the resume hint and exit 75."""
+    """Run ``fn`` with SIGTERM/SIGINT turned into a stop flag for the whole command (the
+    synthesis and the law poll it; a signal during start-up is seen by the synthesis' first
+    poll, one during the exit kills nothing); on :class:`~pwactl.errors.Interrupted` print
+    the resume hint and exit 75."""
     from pwactl.errors import Interrupted
+    from pwactl.parallel import StopFlag
 
     try:
-        return fn()
+        with StopFlag():
+            return fn()
     except Interrupted as exc:
         click.echo(f"pwactl: {exc}", err=True)
         sys.stderr.flush()
         ctx.exit(EXIT_INTERRUPTED)
+    finally:
+        # the command is ending: a batch system's second SIGTERM (scancel --full signals
+        # every process of the job, the job script passes its own on) must not turn the
+        # exit status into a death by signal while the interpreter tears down
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                signal.signal(sig, signal.SIG_IGN)
 
 
 def report(built):
