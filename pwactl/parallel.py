@@ -198,7 +198,6 @@ def _worker_start(parent_pid):
     and exit when the parent is gone (killed outright, nothing else would end us)."""
     for sig in _STOP_SIGNALS:
         signal.signal(sig, signal.SIG_IGN)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)  # blocked since the spawn
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(1)
@@ -227,18 +226,9 @@ class LocalProcesses:
 
         # each worker runs one BLAS thread; set before numpy loads there
         env = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-        # The processes start with SIGTERM/SIGINT blocked (the mask survives exec): a batch
-        # system's SIGTERM to every process of a job (scancel --full) must not kill a worker
-        # before its initializer ignores them.  Signals to this process are held meanwhile.
-        main = threading.current_thread() is threading.main_thread()
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS) if main else None
-        try:
-            self._pool = ProcessPoolExecutor(self.workers, initializer=_worker_start,
-                                             initargs=(os.getpid(),), env=env)
-            self._pool.submit(os.getpid)  # start the processes now, while the caller goes on
-        finally:
-            if main:
-                signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        self._pool = ProcessPoolExecutor(self.workers, initializer=_worker_start,
+                                         initargs=(os.getpid(),), env=env)
+        self._pool.submit(os.getpid)  # start the processes now, while the caller goes on
 
     def queue(self):
         if self._pool is None:
