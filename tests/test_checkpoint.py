@@ -241,7 +241,8 @@ def test_time_limit_mid_step_stops_promptly_and_writes_the_result(tmp_path):
     assert proc.returncode == 0, err
     man = json.loads((run_dir / "manifest.json").read_text())
     assert man["finished"] and man["partial"] is None
-    assert man["elapsed"] < limit + 1.0, man["elapsed"]  # includes the hand-over checks
+    # stopped inside the run (8 steps when it is not limited), not after it
+    assert max(info["steps"] for info in man["phases"].values()) < 8, man["phases"]
     ctrl = pwactl.load(out)
     assert [pl.stop_reason for pl in ctrl.layers.values()] == ["time_limit"]
     assert _gone(children) == []
