@@ -4,18 +4,18 @@ from __future__ import annotations
 
 import click
 
-from .synth import finish_interruptible, run_executor, run_or_exit
+from .synth import finish_interruptible, run_executor, run_or_exit, scheduler_option
 
 
 @click.command("resume")
 @click.argument("run_dir", type=click.Path(file_okay=False))
 @click.option("--workers", type=click.IntRange(min=1),
               help="Local worker processes (default: all cores).")
-@click.option("--scheduler", metavar="ADDRESS", help="dask.distributed scheduler address.")
+@scheduler_option
 @click.pass_context
-def command(ctx, run_dir, workers, scheduler):
+def command(ctx, run_dir, workers, scheduler, scheduler_file):
     """Continue the run in RUN_DIR (same spec, same settings) and write its result file."""
-    with run_executor(workers, scheduler) as executor:
+    with run_executor(workers, scheduler, scheduler_file, ctx) as executor:
         from pwactl.errors import CheckpointError
         from pwactl.law.region_law import LawDuringSynthesis
         from pwactl.reach import resume

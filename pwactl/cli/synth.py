@@ -13,22 +13,85 @@ import click
 EXIT_INTERRUPTED = 75
 
 
+#: Seconds ``--scheduler-file`` waits for the file to appear and then for a first dask
+#: worker to connect (a job script starts the scheduler and the workers just before pwactl).
+SCHEDULER_FILE_WAIT = 120.0
+
+
+def scheduler_option(fn):
+    """``--scheduler ADDRESS`` and ``--scheduler-file PATH``, shared by synth and resume."""
+    fn = click.option("--scheduler-file", type=click.Path(dir_okay=False), metavar="PATH",
+                      help="dask.distributed scheduler file (written by `dask scheduler "
+                           "--scheduler-file PATH`); waits for it and a first worker.")(fn)
+    return click.option("--scheduler", metavar="ADDRESS",
+                        help="dask.distributed scheduler address.")(fn)
+
+
+def connect_scheduler_file(ctx, path, wait=None):
+    """A ``distributed.Client`` of the scheduler named in the scheduler file ``path``,
+    once the file exists and a worker has connected; one line and exit 2 when either
+    does not happen within ``wait`` seconds (dask itself would wait for the file forever)."""
+    import os
+    import time
+
+    try:
+        from distributed import Client
+    except ImportError:
+        click.echo("pwactl: error: --scheduler-file needs dask.distributed: "
+                   "pip install 'pwactl[dist]'", err=True)
+        ctx.exit(2)
+    wait = SCHEDULER_FILE_WAIT if wait is None else wait
+    deadline = time.monotonic() + wait
+    while not os.path.isfile(path):
+        if time.monotonic() > deadline:
+            click.echo(f"pwactl: error: {path}: no dask scheduler file after {wait:.0f} s (start "
+                       f"`dask scheduler --scheduler-file {path}` first)", err=True)
+            ctx.exit(2)
+        time.sleep(0.1)
+    try:
+        client = Client(scheduler_file=path, timeout=max(1.0, deadline - time.monotonic()))
+    except (OSError, TimeoutError) as exc:
+        click.echo(f"pwactl: error: {path}: the scheduler it names does not answer ({exc})",
+                   err=True)
+        ctx.exit(2)
+    try:
+        client.wait_for_workers(1, timeout=max(1.0, deadline - time.monotonic()))
+    except TimeoutError:
+        client.close()
+        click.echo(f"pwactl: error: {path}: no dask worker connected to the scheduler within "
+                   f"{wait:.0f} s", err=True)
+        ctx.exit(2)
+    return client
+
+
 @contextlib.contextmanager
-def run_executor(workers, scheduler):
+def run_executor(workers, scheduler, scheduler_file=None, ctx=None):
     """The executor of a ``synth`` or ``resume`` run, made before anything else: the local
     workers' forkserver imports numpy, scipy and the mp-QP kernels (about a second) while
     this process imports the library and loads the spec, instead of after.  Closed at the
-    end (running workers killed when the block is left by an exception or an exit)."""
+    end (running workers killed when the block is left by an exception or an exit).
+    ``scheduler_file`` (``--scheduler-file``) is turned into a ``distributed.Client`` here
+    and closed after the executor."""
     from pwactl.law.region_law import LawDuringSynthesis
     from pwactl.reach.executor import make_executor
 
-    executor = make_executor(workers, scheduler, LawDuringSynthesis.preload)
-    ok = False
+    client = None
+    if scheduler_file is not None:
+        if scheduler is not None:
+            click.echo("pwactl: error: give --scheduler or --scheduler-file, not both", err=True)
+            ctx.exit(2)
+        client = scheduler = connect_scheduler_file(ctx, scheduler_file)
     try:
-        yield executor
-        ok = True
+        executor = make_executor(workers, scheduler, LawDuringSynthesis.preload)
+        ok = False
+        try:
+            yield executor
+            ok = True
+        finally:
+            executor.close(kill=not ok)
     finally:
-        executor.close(kill=not ok)
+        if client is not None:
+            client.close(timeout=5)
 
 
 def finish(result, out, executor, echo_table=True, law_work=None):
@@ -106,6 +169,10 @@ def run_or_exit(ctx, fn):
               help="Result file (HDF5) to write.")
 @click.option("--run-dir", type=click.Path(file_okay=False),
               help="Checkpoint directory (default: OUT + '.run').")
+@click.option("--resume", "resume_run", is_flag=True,
+              help="Continue the run in the run directory if it holds one of SPEC (start one "
+                   "if it is empty or missing; exit 0 at once if OUT is its finished result; "
+                   "refuse a run of another spec): the command of a requeued batch job.")
 @click.option("--max-steps", type=click.IntRange(min=0), help="Override every phase's max_steps.")
 @click.option("--max-regions", type=click.IntRange(min=1),
               help="Override every phase's max_regions (regions per phase).")
@@ -115,27 +182,48 @@ def run_or_exit(ctx, fn):
               show_default=True, help="Seconds between checkpoints inside a long step.")
 @click.option("--workers", type=click.IntRange(min=1),
               help="Local worker processes (default: all cores).")
-@click.option("--scheduler", metavar="ADDRESS", help="dask.distributed scheduler address.")
+@scheduler_option
 @click.pass_context
-def command(ctx, spec, out, run_dir, max_steps, max_regions, time_limit, checkpoint_every,
-            workers, scheduler):
+def command(ctx, spec, out, run_dir, resume_run, max_steps, max_regions, time_limit,
+            checkpoint_every, workers, scheduler, scheduler_file):
     """Synthesize the minimum-time layers of every phase of SPEC, then the explicit law."""
-    with run_executor(workers, scheduler) as executor:
-        from pwactl import load_spec
-        from pwactl.law.region_law import LawDuringSynthesis
-        from pwactl.reach import synthesize
+    run_dir = run_dir or f"{out}.run"
+    plan = None
+    if resume_run:
+        from pwactl.reach.run_plan import plan_run
 
-        problem = load_spec(spec)
-        run_dir = run_dir or f"{out}.run"
+        plan = plan_run(spec, out, run_dir, {"max_steps": max_steps, "max_regions": max_regions,
+                                             "time_limit": time_limit})
+        click.echo(f"pwactl: {plan.message}", err=True)
+        if plan.action == "done":
+            return
+    with run_executor(workers, scheduler, scheduler_file, ctx) as executor:
+        from pwactl.law.region_law import LawDuringSynthesis
+
         law_work = LawDuringSynthesis()
-        result = run_or_exit(ctx, lambda: synthesize(
-            problem, max_steps=max_steps, max_regions=max_regions, time_limit=time_limit,
-            run_dir=run_dir, checkpoint_every=checkpoint_every, progress=True, out=out,
-            side_work=law_work, executor=executor))
+        if plan is not None and plan.action == "continue":
+            from pwactl.reach import resume
+
+            result, _ = run_or_exit(ctx, lambda: resume(run_dir, progress=True,
+                                                        side_work=law_work, executor=executor))
+        else:
+            from pwactl import load_spec
+            from pwactl.reach import synthesize
+
+            problem = load_spec(spec)
+            result = run_or_exit(ctx, lambda: synthesize(
+                problem, max_steps=max_steps, max_regions=max_regions, time_limit=time_limit,
+                run_dir=run_dir, checkpoint_every=checkpoint_every, progress=True, out=out,
+                side_work=law_work, executor=executor))
         run_or_exit(ctx, lambda: finish_interruptible(result, out, run_dir, executor,
                                                       law_work))
 
 
 def finish_interruptible(result, out, run_dir, executor, law_work=None):
+    """:func:`finish` with SIGTERM/SIGINT turned into a resume hint; then the run's manifest
+    records ``out`` as its result (what ``synth --resume`` checks)."""
+    from pwactl.reach.run_plan import record_result
+
     with interrupt_to_resume(run_dir):
         finish(result, out, executor, law_work=law_work)
+    record_result(run_dir, out)

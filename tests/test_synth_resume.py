@@ -1,0 +1,168 @@
+"""``pwactl synth --resume``, the command a requeued batch job runs again: it starts a run,
+continues one, does nothing when the result is already there, and refuses another spec's
+run directory.  Run as a user runs it: the command in a subprocess."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import signal
+import subprocess
+
+import pytest
+
+from test_checkpoint import SPEC, _arrays, _assert_same, _pwactl, _wait_for_step
+
+#: A short run: 6 steps of the 2-D benchmark (a few seconds on one worker).
+STEPS = ("--max-steps", 6, "--workers", 1)
+
+
+def _run(*args, timeout=300):
+    return subprocess.run(_pwactl(*args), capture_output=True, text=True, timeout=timeout)
+
+
+def _synth_resume(spec, out, run_dir, *extra):
+    return _run("synth", spec, "-o", out, "--run-dir", run_dir, "--resume", *STEPS, *extra)
+
+
+def _one_error_line(r):
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2, r.stderr
+    assert len(lines) == 1 and lines[0].startswith("pwactl: error: "), r.stderr
+    assert "Traceback" not in r.stderr
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """A plain ``synth`` of the same settings, no --resume."""
+    d = tmp_path_factory.mktemp("ref")
+    out = d / "ref.h5"
+    r = _run("synth", SPEC, "-o", out, *STEPS)
+    assert r.returncode == 0, r.stderr
+    return _arrays(out)
+
+
+@pytest.fixture
+def spec(tmp_path):
+    path = tmp_path / "spec.toml"
+    shutil.copy(SPEC, path)
+    return path
+
+
+@pytest.mark.parametrize("existing", ["missing", "empty", "spec copy only"])
+def test_starts_a_run_when_the_run_dir_is_missing_or_empty(tmp_path, spec, reference, existing):
+    out, run_dir = tmp_path / "out.h5", tmp_path / "run"
+    if existing != "missing":
+        run_dir.mkdir()
+    if existing == "spec copy only":  # what a kill between the spec copy and the manifest leaves
+        shutil.copy(spec, run_dir / "spec.toml")
+    r = _synth_resume(spec, out, run_dir)
+    assert r.returncode == 0, r.stderr
+    assert f"starting a new run in {run_dir}" in r.stderr
+    _assert_same(_arrays(out), reference)
+    man = json.loads((run_dir / "manifest.json").read_text())
+    assert man["finished"] and man["result"]["file"] == str(out.resolve())
+
+
+def test_continues_an_interrupted_run_then_does_nothing(tmp_path, spec, reference):
+    out, run_dir = tmp_path / "out.h5", tmp_path / "run"
+    proc = subprocess.Popen(_pwactl("synth", spec, "-o", out, "--run-dir", run_dir, "--resume",
+                                    *STEPS, "--checkpoint-every", 0),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _wait_for_step(run_dir, proc, 2)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 75, err
+    assert not out.exists()
+    steps_done = json.loads((run_dir / "manifest.json").read_text())["phases"]
+
+    r = _synth_resume(spec, out, run_dir)
+    assert r.returncode == 0, r.stderr
+    layers = ", ".join(f"{name} {p['steps'] + 1} layers" for name, p in steps_done.items())
+    assert f"continuing the run in {run_dir} ({layers} done)" in r.stderr
+    _assert_same(_arrays(out), reference)
+
+    # the same command again: the result is there, nothing is computed or written
+    before = out.read_bytes(), out.stat().st_mtime_ns, (run_dir / "manifest.json").read_bytes()
+    r = _synth_resume(spec, out, run_dir)
+    assert r.returncode == 0, r.stderr
+    assert r.stderr.strip() == (f"pwactl: {out} is already the result of the finished run in "
+                                f"{run_dir}; nothing to do")
+    assert r.stdout == ""
+    assert (out.read_bytes(), out.stat().st_mtime_ns,
+            (run_dir / "manifest.json").read_bytes()) == before
+
+
+def test_out_that_is_not_the_runs_result_is_written_again(tmp_path, spec, reference):
+    """A finished run whose OUT is missing, or is another file (here: the result of a shorter
+    run of the same spec, a real pwactl file with the same spec hash), gets its own result
+    written from the stored layers, without the synthesis being run again."""
+    out, run_dir = tmp_path / "out.h5", tmp_path / "run"
+    assert _synth_resume(spec, out, run_dir).returncode == 0
+    other = tmp_path / "other.h5"
+    r = _run("synth", spec, "-o", other, "--run-dir", tmp_path / "other.run", "--max-steps", 2,
+             "--workers", 1)
+    assert r.returncode == 0, r.stderr
+    layers = {p.name: p.stat().st_mtime_ns for p in run_dir.glob("p*_layer*.npz")}
+    for replace in (lambda: out.unlink(), lambda: shutil.copy(other, out)):
+        replace()
+        r = _synth_resume(spec, out, run_dir)
+        assert r.returncode == 0, r.stderr
+        assert f"the run in {run_dir} is finished" in r.stderr and "writing its result" in r.stderr
+        assert {p.name: p.stat().st_mtime_ns for p in run_dir.glob("p*_layer*.npz")} == layers
+        _assert_same(_arrays(out), reference)
+        assert "nothing to do" in _synth_resume(spec, out, run_dir).stderr
+
+
+def test_refuses_a_run_of_another_spec(tmp_path, spec):
+    out, run_dir = tmp_path / "out.h5", tmp_path / "run"
+    assert _synth_resume(spec, out, run_dir).returncode == 0
+    manifest = (run_dir / "manifest.json").read_bytes()
+    result = out.read_bytes()
+    edited = tmp_path / "edited.toml"
+    edited.write_text(spec.read_text() + "\n# another spec: one more comment line\n")
+    line = _one_error_line(_synth_resume(edited, out, run_dir))
+    assert f"{run_dir}: holds a run of another spec ({spec}" in line
+    assert f"delete {run_dir}" in line
+    assert (run_dir / "manifest.json").read_bytes() == manifest and out.read_bytes() == result
+
+
+def test_refuses_a_run_of_other_settings(tmp_path, spec):
+    out, run_dir = tmp_path / "out.h5", tmp_path / "run"
+    assert _synth_resume(spec, out, run_dir).returncode == 0
+    r = _run("synth", spec, "-o", out, "--run-dir", run_dir, "--resume", "--max-steps", 4,
+             "--workers", 1)
+    line = _one_error_line(r)
+    assert "other settings: max_steps 6 (asked 4)" in line
+
+
+def test_refuses_a_directory_that_is_not_a_run(tmp_path, spec):
+    out, run_dir = tmp_path / "out.h5", tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / "notes.txt").write_text("someone's files")
+    line = _one_error_line(_synth_resume(spec, out, run_dir))
+    assert f"{run_dir}: not a pwactl run directory" in line
+    assert sorted(p.name for p in run_dir.iterdir()) == ["notes.txt"] and not out.exists()
+    # a damaged manifest: refused too (a requeued job must not loop on it)
+    (run_dir / "notes.txt").unlink()
+    (run_dir / "manifest.json").write_text('{"format": 1, "spec')
+    assert "damaged checkpoint manifest" in _one_error_line(_synth_resume(spec, out, run_dir))
+
+
+def test_scheduler_file_that_never_appears_is_one_line(tmp_path, spec, monkeypatch):
+    """--scheduler-file waits for the file (a job script starts the scheduler just before),
+    but not forever.  (The real cluster run is tests/test_slurm.py.)"""
+    from click.testing import CliRunner
+
+    from pwactl.cli import main
+    from pwactl.cli import synth as synth_cli
+
+    pytest.importorskip("distributed")
+    monkeypatch.setattr(synth_cli, "SCHEDULER_FILE_WAIT", 0.5)
+    missing = tmp_path / "scheduler.json"
+    r = CliRunner().invoke(main, ["synth", str(spec), "-o", str(tmp_path / "o.h5"),
+                                  "--scheduler-file", str(missing)])
+    assert r.exit_code == 2
+    assert f"{missing}: no dask scheduler file after" in r.output
+    assert not (tmp_path / "o.h5").exists() and not (tmp_path / "o.h5.run").exists()
