@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parent.parent
 CLUSTER = ROOT / "tests" / "slurm" / "local_cluster.sh"
 SYNTH_JOB = ROOT / "examples" / "slurm" / "synth.sbatch"
 DASK_JOB = ROOT / "examples" / "slurm" / "synth-dask.sbatch"
-#: About a minute of synthesis on 2 workers (14 steps, each longer than the last).
+#: About a minute of synthesis on 2 workers (13 steps, each longer than the last).
 LONG_SPEC = ROOT / "tests" / "slurm" / "long_sincos.toml"
 SHORT_SPEC = ROOT / "specs" / "pwa_sincos.toml"
 
@@ -170,7 +170,7 @@ def test_slurm_job_survives_a_preemption_and_a_time_limit(slurm, job_env, tmp_pa
     assert len(re.findall(rf"pwactl: continuing the run in {re.escape(str(run_dir))} "
                           rf"\(steer \d+ layers done\)", text)) == 2, text
     assert re.search(r"start 3: done: ", text), text
-    assert 0 <= steps_first < steps_second < 14
+    assert 0 <= steps_first < steps_second < 13
 
     _assert_same(_arrays(out), _reference(tmp_path, spec, "--workers", workers))
 

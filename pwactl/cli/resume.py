@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import click
 
-from .synth import finish_interruptible, run_executor, run_or_exit, scheduler_option
+from .synth import (finish_interruptible, run_executor, run_or_exit, scheduler_option,
+                    stop_on_signal)
 
 
 @click.command("resume")
@@ -15,6 +16,11 @@ from .synth import finish_interruptible, run_executor, run_or_exit, scheduler_op
 @click.pass_context
 def command(ctx, run_dir, workers, scheduler, scheduler_file):
     """Continue the run in RUN_DIR (same spec, same settings) and write its result file."""
+    with stop_on_signal(ctx, run_dir):
+        _resume(ctx, run_dir, workers, scheduler, scheduler_file)
+
+
+def _resume(ctx, run_dir, workers, scheduler, scheduler_file):
     with run_executor(workers, scheduler, scheduler_file, ctx) as executor:
         from pwactl.errors import CheckpointError
         from pwactl.law.region_law import LawDuringSynthesis

@@ -16,6 +16,8 @@ EXIT_INTERRUPTED = 75
 #: Seconds ``--scheduler-file`` waits for the file to appear and then for a first dask
 #: worker to connect (a job script starts the scheduler and the workers just before pwactl).
 SCHEDULER_FILE_WAIT = 120.0
+#: After the first worker, seconds without another one connecting before the run starts.
+WORKERS_SETTLE = 2.0
 
 
 def scheduler_option(fn):
@@ -61,7 +63,29 @@ def connect_scheduler_file(ctx, path, wait=None):
         click.echo(f"pwactl: error: {path}: no dask worker connected to the scheduler within "
                    f"{wait:.0f} s", err=True)
         ctx.exit(2)
+    # workers started together (one `srun`) connect within a second or so of each other:
+    # wait for them, so that the batches are sized for all of them (not needed for the result)
+    count, since = 0, time.monotonic()
+    while time.monotonic() - since < WORKERS_SETTLE and time.monotonic() < deadline:
+        now = len(client.scheduler_info().get("workers", {}))
+        if now != count:
+            count, since = now, time.monotonic()
+        time.sleep(0.2)
     return client
+
+
+def _without_stop_signals(fn, *args):
+    """``fn(*args)`` with SIGTERM/SIGINT blocked (held, not lost: delivered after).  The
+    local workers' forkserver, forked or started here, inherits the blocked signals, so a
+    SIGTERM to every process of a batch job (``scancel --full``, a preemption) does not kill
+    it while it still has workers to start; the workers ignore those signals themselves."""
+    if threading.current_thread() is not threading.main_thread():
+        return fn(*args)
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM, signal.SIGINT})
+    try:
+        return fn(*args)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 @contextlib.contextmanager
@@ -82,7 +106,8 @@ def run_executor(workers, scheduler, scheduler_file=None, ctx=None):
             ctx.exit(2)
         client = scheduler = connect_scheduler_file(ctx, scheduler_file)
     try:
-        executor = make_executor(workers, scheduler, LawDuringSynthesis.preload)
+        executor = _without_stop_signals(make_executor, workers, scheduler,
+                                         LawDuringSynthesis.preload)
         ok = False
         try:
             yield executor
@@ -151,16 +176,67 @@ class interrupt_to_resume:
         return False
 
 
+def _ignore_stop_signals():
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, signal.SIG_IGN)
+
+
 def run_or_exit(ctx, fn):
-    """Run ``fn``; on :class:`~pwactl.errors.Interrupted` print the resume hint and exit 75."""
+    """Run ``fn``; on :class:`~pwactl.errors.Interrupted` print the resume hint and exit 75
+    (further SIGTERM/SIGINT ignored: they must not turn that exit into a death by signal)."""
     from pwactl.errors import Interrupted
 
     try:
         return fn()
     except Interrupted as exc:
+        _ignore_stop_signals()
         click.echo(f"pwactl: {exc}", err=True)
         sys.stderr.flush()
         ctx.exit(EXIT_INTERRUPTED)
+
+
+class stop_on_signal:
+    """Around a whole ``synth`` or ``resume`` command.  The synthesis and the law handle
+    SIGTERM/SIGINT themselves and restore this handler after; outside them (start-up, spec
+    loading, the exit), a first signal raises :class:`~pwactl.errors.Interrupted` (the run
+    directory is consistent at every instant) and exits 75, and any later one is ignored.
+    A batch system may deliver SIGTERM twice (``scancel --full`` signals every process of
+    the job, and the job script passes its own on): the second must not kill a process
+    that is on its way out with status 75."""
+
+    def __init__(self, ctx, run_dir):
+        self.ctx = ctx
+        self.run_dir = run_dir
+        self.old = {}
+
+    def _handler(self, signum, frame):
+        from pwactl.errors import Interrupted
+
+        _ignore_stop_signals()
+        raise Interrupted(f"interrupted by {signal.Signals(signum).name} outside the synthesis; "
+                          f"{self.run_dir} is consistent: repeat the command with --resume "
+                          f"to go on")
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                self.old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        from pwactl.errors import Interrupted
+
+        if isinstance(exc, Interrupted):
+            _ignore_stop_signals()
+            click.echo(f"pwactl: {exc}", err=True)
+            sys.stderr.flush()
+            self.ctx.exit(EXIT_INTERRUPTED)
+        if isinstance(exc, click.exceptions.Exit) and exc.exit_code == EXIT_INTERRUPTED:
+            return False  # run_or_exit's exit 75: the signals stay ignored to the end
+        for sig, h in self.old.items():
+            signal.signal(sig, h)
+        return False
 
 
 @click.command("synth")
@@ -188,6 +264,13 @@ def command(ctx, spec, out, run_dir, resume_run, max_steps, max_regions, time_li
             checkpoint_every, workers, scheduler, scheduler_file):
     """Synthesize the minimum-time layers of every phase of SPEC, then the explicit law."""
     run_dir = run_dir or f"{out}.run"
+    with stop_on_signal(ctx, run_dir):
+        _synth(ctx, spec, out, run_dir, resume_run, max_steps, max_regions, time_limit,
+               checkpoint_every, workers, scheduler, scheduler_file)
+
+
+def _synth(ctx, spec, out, run_dir, resume_run, max_steps, max_regions, time_limit,
+           checkpoint_every, workers, scheduler, scheduler_file):
     plan = None
     if resume_run:
         from pwactl.reach.run_plan import plan_run
