@@ -27,8 +27,11 @@ ROOT = Path(__file__).resolve().parent.parent
 CLUSTER = ROOT / "tests" / "slurm" / "local_cluster.sh"
 SYNTH_JOB = ROOT / "examples" / "slurm" / "synth.sbatch"
 DASK_JOB = ROOT / "examples" / "slurm" / "synth-dask.sbatch"
-#: About a minute of synthesis on 2 workers (13 steps, each longer than the last).
+#: About a minute of CPU (15 steps, growing): on 2 cores, while the uninterrupted reference
+#: runs beside it, the job still synthesizes for more than the 30 s that SLURM may take to
+#: send the time limit's SIGTERM.
 LONG_SPEC = ROOT / "tests" / "slurm" / "long_sincos.toml"
+LONG_STEPS = 15
 SHORT_SPEC = ROOT / "specs" / "pwa_sincos.toml"
 
 
@@ -112,16 +115,40 @@ def _wait(what, cond, job_id, log, timeout):
                 f"restarts {state.get('Restarts')}; log:\n{text[-4000:]}")
 
 
-def _reference(tmp_path, spec, *args):
-    out = tmp_path / "reference.h5"
-    r = subprocess.run([sys.executable, "-c", "from pwactl.cli import main; main()", "synth",
-                        str(spec), "-o", str(out), *map(str, args)],
-                       capture_output=True, text=True, timeout=900)
-    assert r.returncode == 0, r.stderr
-    return _arrays(out)
+class _Reference:
+    """An uninterrupted ``pwactl synth`` outside SLURM, run in the background meanwhile."""
+
+    def __init__(self, tmp_path, spec, *args):
+        self.out = tmp_path / "reference" / "reference.h5"
+        self.out.parent.mkdir()
+        self.proc = subprocess.Popen([sys.executable, "-c", "from pwactl.cli import main; main()",
+                                      "synth", str(spec), "-o", str(self.out), *map(str, args)],
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+    def arrays(self):
+        _, err = self.proc.communicate(timeout=900)
+        assert self.proc.returncode == 0, err
+        return _arrays(self.out)
+
+    def kill(self):
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.communicate()
 
 
-def test_slurm_job_survives_a_preemption_and_a_time_limit(slurm, job_env, tmp_path):
+@pytest.fixture
+def reference(tmp_path):
+    made = []
+
+    def start(spec, *args):
+        made.append(_Reference(tmp_path, spec, *args))
+        return made[-1]
+    yield start
+    for ref in made:
+        ref.kill()
+
+
+def test_slurm_job_survives_a_preemption_and_a_time_limit(slurm, job_env, tmp_path, reference):
     """synth.sbatch is stopped twice, as a site stops jobs: a preemption's SIGTERM to the job
     and its processes (``scancel --full --signal=TERM``), then its time limit (the job's
     limit is cut to one minute while it runs, so the SIGTERM that --signal=B:TERM@120 asks
@@ -132,6 +159,7 @@ def test_slurm_job_survives_a_preemption_and_a_time_limit(slurm, job_env, tmp_pa
     shutil.copy(LONG_SPEC, spec)
     out, run_dir, log = tmp_path / "out.h5", tmp_path / "out.h5.run", tmp_path / "job.log"
     t0 = time.monotonic()
+    uninterrupted = reference(spec, "--workers", workers)  # slows the job down: no harm
     job = _submit(job_env, f"--cpus-per-task={workers}", "--time=10", f"--output={log}",
                   f"--chdir={tmp_path}", SYNTH_JOB, spec, out, "--checkpoint-every", 5)
 
@@ -142,8 +170,7 @@ def test_slurm_job_survives_a_preemption_and_a_time_limit(slurm, job_env, tmp_pa
     steps_first = _steps(run_dir)
 
     # 2. the time limit, once the second start has made progress of its own
-    _wait("progress of the second start", lambda: _steps(run_dir) > steps_first + 1, job, log,
-          300)
+    _wait("progress of the second start", lambda: _steps(run_dir) > steps_first, job, log, 300)
     state = _job(job)
     assert state["JobState"] == "RUNNING", state
     # a limit a minute or so ahead (minutes are SLURM's unit); SIGTERM@120 is then due
@@ -170,9 +197,9 @@ def test_slurm_job_survives_a_preemption_and_a_time_limit(slurm, job_env, tmp_pa
     assert len(re.findall(rf"pwactl: continuing the run in {re.escape(str(run_dir))} "
                           rf"\(steer \d+ layers done\)", text)) == 2, text
     assert re.search(r"start 3: done: ", text), text
-    assert 0 <= steps_first < steps_second < 13
+    assert 0 <= steps_first < steps_second < LONG_STEPS
 
-    _assert_same(_arrays(out), _reference(tmp_path, spec, "--workers", workers))
+    _assert_same(_arrays(out), uninterrupted.arrays())
 
     # the job once more: the result is there, the job ends at once without recomputing it
     job2 = _submit(job_env, "--cpus-per-task=1", f"--output={tmp_path / 'again.log'}",
@@ -182,12 +209,13 @@ def test_slurm_job_survives_a_preemption_and_a_time_limit(slurm, job_env, tmp_pa
     assert "nothing to do" in (tmp_path / "again.log").read_text()
 
 
-def test_slurm_synth_on_dask_workers_from_srun(slurm, job_env, tmp_path):
+def test_slurm_synth_on_dask_workers_from_srun(slurm, job_env, tmp_path, reference):
     """synth-dask.sbatch: the scheduler in the batch shell, two `dask worker` tasks started by
     srun, pwactl connected through --scheduler-file; the result is the serial run's."""
     if slurm < 2:
         pytest.skip("needs 2 CPUs for the 2 worker tasks")
     out, log = tmp_path / "out.h5", tmp_path / "job.log"
+    serial = reference(SHORT_SPEC, "--max-steps", 6, "--workers", 1)
     env = dict(job_env, DASK_INTERFACE="lo")  # this machine only
     job = _submit(env, "--nodes=1", "--ntasks=2", "--ntasks-per-node=2", "--cpus-per-task=1",
                   "--time=10", f"--output={log}", f"--chdir={tmp_path}", DASK_JOB, SHORT_SPEC,
@@ -201,5 +229,4 @@ def test_slurm_synth_on_dask_workers_from_srun(slurm, job_env, tmp_path):
     m = re.search(r"executor dask at tcp://127\.0\.0\.1:\d+ \((\d+) threads\)", text)
     assert m and m.group(1) == "2", text
     assert not list(tmp_path.glob("dask-scheduler-*.json"))  # the job removed it
-    _assert_same(_arrays(out), _reference(tmp_path, SHORT_SPEC, "--max-steps", 6,
-                                          "--workers", 1))
+    _assert_same(_arrays(out), serial.arrays())

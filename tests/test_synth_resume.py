@@ -5,6 +5,7 @@ run directory.  Run as a user runs it: the command in a subprocess."""
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import signal
 import subprocess
@@ -166,3 +167,36 @@ def test_scheduler_file_that_never_appears_is_one_line(tmp_path, spec, monkeypat
     assert r.exit_code == 2
     assert f"{missing}: no dask scheduler file after" in r.output
     assert not (tmp_path / "o.h5").exists() and not (tmp_path / "o.h5.run").exists()
+
+
+def test_sigterm_to_every_process_of_the_job_exits_75(tmp_path, spec):
+    """A preemption signals every process of a job (``scancel --full``), pwactl's worker
+    processes and their forkserver included, and the job script passes its own SIGTERM on:
+    pwactl still exits 75 with a checkpoint (the forkserver once died of it while workers
+    were starting, and pwactl hung), and the same command then finishes the run."""
+    out, run_dir = tmp_path / "out.h5", tmp_path / "run"
+    args = ("synth", spec, "-o", out, "--run-dir", run_dir, "--resume", "--max-steps", 6,
+            "--workers", 2)
+    proc = subprocess.Popen(_pwactl(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    _wait_for_step(run_dir, proc, 0)  # the run has started; workers may still be starting
+    os.killpg(proc.pid, signal.SIGTERM)
+    os.kill(proc.pid, signal.SIGTERM)  # the job script's own
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 75, err
+    assert "Traceback" not in err
+    r = _run(*args)
+    assert r.returncode == 0, r.stderr
+    assert "continuing the run" in r.stderr
+
+
+def test_scheduler_and_scheduler_file_together_are_refused(tmp_path, spec):
+    from click.testing import CliRunner
+
+    from pwactl.cli import main
+
+    r = CliRunner().invoke(main, ["synth", str(spec), "-o", str(tmp_path / "o.h5"),
+                                  "--scheduler", "tcp://127.0.0.1:1",
+                                  "--scheduler-file", str(tmp_path / "s.json")])
+    assert r.exit_code == 2
+    assert "give --scheduler or --scheduler-file, not both" in r.output

@@ -11,8 +11,6 @@ import click
 
 #: Exit code of a run stopped by SIGTERM/SIGINT with a valid checkpoint (EX_TEMPFAIL).
 EXIT_INTERRUPTED = 75
-
-
 #: Seconds ``--scheduler-file`` waits for the file to appear and then for a first dask
 #: worker to connect (a job script starts the scheduler and the workers just before pwactl).
 SCHEDULER_FILE_WAIT = 120.0
@@ -27,6 +25,17 @@ def scheduler_option(fn):
                            "--scheduler-file PATH`); waits for it and a first worker.")(fn)
     return click.option("--scheduler", metavar="ADDRESS",
                         help="dask.distributed scheduler address.")(fn)
+
+
+def _names_a_scheduler(path):
+    """True once the scheduler file is there and complete (JSON with an ``address``)."""
+    import json
+
+    try:
+        with open(path) as fh:
+            return "address" in json.load(fh)
+    except (OSError, ValueError, TypeError):
+        return False
 
 
 def connect_scheduler_file(ctx, path, wait=None):
@@ -44,7 +53,7 @@ def connect_scheduler_file(ctx, path, wait=None):
         ctx.exit(2)
     wait = SCHEDULER_FILE_WAIT if wait is None else wait
     deadline = time.monotonic() + wait
-    while not os.path.isfile(path):
+    while not _names_a_scheduler(path):
         if time.monotonic() > deadline:
             click.echo(f"pwactl: error: {path}: no dask scheduler file after {wait:.0f} s (start "
                        f"`dask scheduler --scheduler-file {path}` first)", err=True)
