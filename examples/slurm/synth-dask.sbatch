@@ -57,17 +57,17 @@ stop_cluster() {
 interface=()
 if [[ -n ${DASK_INTERFACE:-} ]]; then interface=(--interface "$DASK_INTERFACE"); fi
 # --port 0: a free port (another job's scheduler may run on the same node)
-${DASK:-dask} scheduler --scheduler-file "$scheduler_file" --port 0 --no-dashboard \
+"${DASK:-dask}" scheduler --scheduler-file "$scheduler_file" --port 0 --no-dashboard \
     "${interface[@]}" &
 scheduler_pid=$!
-srun --ntasks="${SLURM_NTASKS:-1}" ${DASK:-dask} worker --scheduler-file "$scheduler_file" \
+srun --ntasks="${SLURM_NTASKS:-1}" "${DASK:-dask}" worker --scheduler-file "$scheduler_file" \
     --nworkers "${SLURM_CPUS_PER_TASK:-1}" --nthreads 1 --no-dashboard \
     --local-directory "${TMPDIR:-/tmp}" "${interface[@]}" &
 workers_pid=$!
 
 log "on $(hostname -s), ${SLURM_NTASKS:-1} dask worker tasks: ${PWACTL:-pwactl} synth $spec -o $out --run-dir $run_dir --resume --scheduler-file $scheduler_file $*"
 # pwactl waits for the scheduler file and a first worker (120 s at most)
-${PWACTL:-pwactl} synth "$spec" -o "$out" --run-dir "$run_dir" --resume \
+"${PWACTL:-pwactl}" synth "$spec" -o "$out" --run-dir "$run_dir" --resume \
     --scheduler-file "$scheduler_file" "$@" &
 child=$!
 while :; do

@@ -48,7 +48,7 @@ on_term() {
 trap on_term TERM
 
 log "on $(hostname -s), $workers workers: ${PWACTL:-pwactl} synth $spec -o $out --run-dir $run_dir --resume $*"
-${PWACTL:-pwactl} synth "$spec" -o "$out" --run-dir "$run_dir" --resume --workers "$workers" "$@" &
+"${PWACTL:-pwactl}" synth "$spec" -o "$out" --run-dir "$run_dir" --resume --workers "$workers" "$@" &
 child=$!
 # `wait` returns early (status > 128) when the trap ran: wait again until pwactl has exited
 while :; do
