@@ -18,16 +18,17 @@ __all__ = ["Build", "build", "resume_build"]
 
 @dataclass(frozen=True, eq=False)
 class Build:
-    """What a build produced: the layers, the law of every phase, the file written."""
+    """What a build produced: the layers, the law of every phase, the file written.
+    ``result`` and ``laws`` are None when ``resume=True`` found OUT already written."""
 
     result: object  # pwactl.results.SynthesisResult
     laws: dict  # phase name -> pwactl.law.table.PiecewiseAffineLaw
     out: Path
 
 
-def build(spec, out, *, run_dir=None, max_steps=None, max_regions=None, time_limit=None,
-          checkpoint_every=300.0, workers=None, scheduler=None, scheduler_file=None,
-          progress=False, executor=None) -> Build:
+def build(spec, out, *, run_dir=None, resume=False, max_steps=None, max_regions=None,
+          time_limit=None, checkpoint_every=300.0, workers=None, scheduler=None,
+          scheduler_file=None, progress=False, executor=None) -> Build:
     """Synthesize every phase of a spec, compute the explicit law, write the result file.
 
     Parameters
@@ -38,6 +39,12 @@ def build(spec, out, *, run_dir=None, max_steps=None, max_regions=None, time_lim
         The HDF5 result file (written atomically).
     run_dir : path, optional
         Checkpoint directory (default ``OUT.run``); a killed run resumes from it.
+    resume : bool
+        The command of a requeued batch job (``pwactl synth --resume``): continue the run
+        in ``run_dir`` when it holds one of this spec, start one when it is empty or
+        missing, return at once when ``out`` already is its result; a run of another spec
+        or other settings is refused (:class:`~pwactl.errors.CheckpointError`).  Needs the
+        spec as a path (its bytes are the run's identity).
     max_steps, max_regions, time_limit, checkpoint_every
         As for :func:`pwactl.reach.synthesize`.
     workers : int, optional
@@ -59,12 +66,28 @@ def build(spec, out, *, run_dir=None, max_steps=None, max_regions=None, time_lim
         On SIGTERM/SIGINT, after a valid checkpoint (``pwactl resume`` continues).
     """
     from pwactl.law.region_law import LawDuringSynthesis
-    from pwactl.reach import synthesize
+    from pwactl.reach import Progress, synthesize
     from pwactl.spec import load_spec
 
+    run_dir = Path(run_dir or f"{out}.run")
+    if resume:
+        from pwactl.reach.run_plan import plan_run
+
+        if not isinstance(spec, (str, Path)):
+            raise TypeError("build(resume=True) needs the spec's path")
+        plan = plan_run(spec, out, run_dir, {"max_steps": max_steps,
+                                             "max_regions": max_regions,
+                                             "time_limit": time_limit})
+        prog = progress if isinstance(progress, Progress) else Progress(bool(progress))
+        prog.say(plan.message)
+        if plan.action == "done":
+            return Build(None, None, Path(out))
+        if plan.action == "continue":
+            return resume_build(run_dir, out=out, workers=workers, scheduler=scheduler,
+                                scheduler_file=scheduler_file, progress=progress,
+                                executor=executor)
     with _executor(executor, workers, scheduler, scheduler_file) as ex:
         problem = load_spec(spec) if isinstance(spec, (str, Path)) else spec
-        run_dir = Path(run_dir or f"{out}.run")
         law_work = LawDuringSynthesis()
         result = synthesize(problem, max_steps=max_steps, max_regions=max_regions,
                             time_limit=time_limit, run_dir=run_dir,
@@ -73,9 +96,10 @@ def build(spec, out, *, run_dir=None, max_steps=None, max_regions=None, time_lim
         return _law_and_file(result, Path(out), run_dir, ex, law_work, progress)
 
 
-def resume_build(run_dir, *, workers=None, scheduler=None, scheduler_file=None, progress=False,
-                 executor=None) -> Build:
-    """Continue the interrupted build in ``run_dir`` and write the result file it names.
+def resume_build(run_dir, *, out=None, workers=None, scheduler=None, scheduler_file=None,
+                 progress=False, executor=None) -> Build:
+    """Continue the interrupted build in ``run_dir`` and write its result file (``out``,
+    default the file the run was started for).
 
     The same arrays as an uninterrupted :func:`build`.  Refuses
     (:class:`~pwactl.errors.CheckpointError`) a changed spec, another major version or a
@@ -87,7 +111,7 @@ def resume_build(run_dir, *, workers=None, scheduler=None, scheduler_file=None, 
     with _executor(executor, workers, scheduler, scheduler_file) as ex:
         law_work = LawDuringSynthesis()  # the law of the layers this session computes
         result, manifest = resume(run_dir, progress=progress, side_work=law_work, executor=ex)
-        out = manifest.get("settings", {}).get("out")
+        out = out or manifest.get("settings", {}).get("out")
         if not out:
             raise CheckpointError(f"{run_dir}: the manifest names no result file")
         return _law_and_file(result, Path(out), Path(run_dir), ex, law_work, progress)
@@ -111,9 +135,11 @@ class _executor:
 
 
 def _law_and_file(result, out, run_dir, executor, law_work, progress):
-    """The law of every piece not solved during the synthesis, then the file."""
+    """The law of every piece not solved during the synthesis, then the file, recorded in
+    the run directory as the run's result (what ``resume=True`` checks)."""
     from pwactl.law.region_law import explicit_laws, unsolved_pieces
     from pwactl.reach import Progress
+    from pwactl.reach.run_plan import record_result
     from pwactl.store.writer import write_result
 
     prog = progress if isinstance(progress, Progress) else Progress(bool(progress))
@@ -135,4 +161,5 @@ def _law_and_file(result, out, run_dir, executor, law_work, progress):
         sizes = ", ".join(f"{name} {len(law)}" for name, law in laws.items())
         prog.note(f"law: {sizes} law regions ({time.monotonic() - t0:.1f} s)")
         write_result(out, result, laws)
+        record_result(run_dir, out)
     return Build(result, laws, out)

@@ -9,7 +9,7 @@ result file, a run directory, a geometry request that is not defined), a runtime
 from pwactl.geometry.errors import GeometryError, SolverError
 
 __all__ = ["PwactlError", "SpecError", "ResultFileError", "CheckpointError",
-           "GeometryError", "SolverError", "Interrupted", "SimulationError", "WorkerDied", "EXIT_CODES", "exit_code"]
+           "GeometryError", "SolverError", "Interrupted", "SimulationError", "ClusterError", "WorkerDied", "EXIT_CODES", "exit_code"]
 
 
 class PwactlError(Exception):
@@ -58,6 +58,11 @@ class Interrupted(PwactlError, RuntimeError):
 class SimulationError(PwactlError, ValueError):
     """A closed-loop simulation cannot run: no continuous model, a state outside every
     mode's domain, chattering between modes, or an unusable simulation section."""
+
+
+class ClusterError(PwactlError, RuntimeError):
+    """A dask cluster cannot be used: its scheduler file never appears, its scheduler does
+    not answer, no worker connects, or both an address and a file are given."""
 
 
 class WorkerDied(RuntimeError):

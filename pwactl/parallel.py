@@ -18,7 +18,7 @@ import signal
 import threading
 from collections import deque
 
-from pwactl.errors import WorkerDied
+from pwactl.errors import ClusterError, WorkerDied
 
 __all__ = ["StopRequested", "StopFlag", "TaskQueue", "InProcess", "LocalProcesses", "DaskCluster",
            "make_executor", "batches", "POLL_SECONDS"]
@@ -31,6 +31,12 @@ MAX_BATCH = 16
 BATCHES_PER_WORKER = 4
 #: How often a local worker checks that its parent is alive [s].
 PARENT_CHECK_SECONDS = 0.5
+#: How long a scheduler file may take to appear, and then a first dask worker to connect
+#: (a job script starts the scheduler and its workers just before pwactl) [s].
+SCHEDULER_FILE_WAIT = 120.0
+#: After the first worker, seconds without another one connecting before the run starts
+#: (workers of one ``srun`` connect within a second or so; the batch size counts them).
+WORKERS_SETTLE = 2.0
 
 
 class StopRequested(Exception):
@@ -283,7 +289,7 @@ class DaskCluster:
         if isinstance(scheduler, Client):
             self._client, self._own = scheduler, False
         elif scheduler_file is not None:
-            self._client, self._own = Client(scheduler_file=str(scheduler_file)), True
+            self._client, self._own = _client_from_file(Client, str(scheduler_file)), True
         else:
             self._client, self._own = Client(scheduler), True
         info = self._client.scheduler_info()
@@ -313,9 +319,49 @@ class DaskCluster:
                 self._client.close()
 
 
+def _client_from_file(Client, path):
+    """A client of the scheduler a scheduler file names, once the file is complete and a
+    worker has connected (dask itself would wait for the file forever)."""
+    import json
+    import time
+
+    def names_a_scheduler():
+        try:
+            with open(path) as fh:
+                return "address" in json.load(fh)
+        except (OSError, ValueError, TypeError):
+            return False
+
+    deadline = time.monotonic() + SCHEDULER_FILE_WAIT
+    while not names_a_scheduler():
+        if time.monotonic() > deadline:
+            raise ClusterError(f"{path}: no dask scheduler file after {SCHEDULER_FILE_WAIT:.0f} "
+                               f"s (start `dask scheduler --scheduler-file {path}` first)")
+        time.sleep(0.1)
+    try:
+        client = Client(scheduler_file=path, timeout=max(1.0, deadline - time.monotonic()))
+    except (OSError, TimeoutError) as exc:
+        raise ClusterError(f"{path}: the scheduler it names does not answer ({exc})") from None
+    try:
+        client.wait_for_workers(1, timeout=max(1.0, deadline - time.monotonic()))
+    except TimeoutError:
+        client.close()
+        raise ClusterError(f"{path}: no dask worker connected to the scheduler within "
+                           f"{SCHEDULER_FILE_WAIT:.0f} s") from None
+    count, since = 0, time.monotonic()
+    while time.monotonic() - since < WORKERS_SETTLE and time.monotonic() < deadline:
+        now = len(client.scheduler_info().get("workers", {}))
+        if now != count:
+            count, since = now, time.monotonic()
+        time.sleep(0.2)
+    return client
+
+
 def make_executor(workers=None, scheduler=None, scheduler_file=None):
     """The executor for ``--workers N`` / ``--scheduler ADDRESS`` / ``--scheduler-file``
     (a scheduler wins).  ``workers=None`` means ``os.cpu_count()``; one runs in-process."""
+    if scheduler is not None and scheduler_file is not None:
+        raise ClusterError("give --scheduler or --scheduler-file, not both")
     if scheduler is not None or scheduler_file is not None:
         return DaskCluster(scheduler, scheduler_file)
     if workers is None:

@@ -36,12 +36,23 @@ def run_or_exit(ctx, fn):
                 signal.signal(sig, signal.SIG_IGN)
 
 
+def scheduler_option(fn):
+    """``--scheduler ADDRESS`` and ``--scheduler-file PATH``, shared by synth and resume."""
+    fn = click.option("--scheduler-file", type=click.Path(dir_okay=False), metavar="PATH",
+                      help="dask.distributed scheduler file (written by `dask scheduler "
+                           "--scheduler-file PATH`); waits for it and a first worker.")(fn)
+    return click.option("--scheduler", metavar="ADDRESS",
+                        help="dask.distributed scheduler address.")(fn)
+
+
 def report(built):
     """The per-step table and the file written; a warning for a phase whose target no
     state reaches."""
     from pwactl.reach import format_table
     from pwactl.reach.progress import unreachable_text
 
+    if built.result is None:  # --resume: OUT already is the run's result
+        return
     click.echo(format_table(built.result, built.laws))
     click.echo(f"wrote {built.out}")
     for ph in built.result.phases:
@@ -55,6 +66,10 @@ def report(built):
               help="Result file (HDF5) to write.")
 @click.option("--run-dir", type=click.Path(file_okay=False),
               help="Checkpoint directory (default: OUT + '.run').")
+@click.option("--resume", "resume_run", is_flag=True,
+              help="Continue the run in the run directory if it holds one of SPEC (start one "
+                   "if it is empty or missing; exit 0 at once if OUT is its finished result; "
+                   "refuse a run of another spec): the command of a requeued batch job.")
 @click.option("--max-steps", type=click.IntRange(min=0), help="Override every phase's max_steps.")
 @click.option("--max-regions", type=click.IntRange(min=1),
               help="Override every phase's max_regions (a cap on its pieces, not law regions).")
@@ -64,14 +79,14 @@ def report(built):
               show_default=True, help="Seconds between checkpoints inside a long step.")
 @click.option("--workers", type=click.IntRange(min=1),
               help="Local worker processes (default: all cores).")
-@click.option("--scheduler", metavar="ADDRESS", help="dask.distributed scheduler address.")
+@scheduler_option
 @click.pass_context
-def command(ctx, spec, out, run_dir, max_steps, max_regions, time_limit, checkpoint_every,
-            workers, scheduler):
+def command(ctx, spec, out, run_dir, resume_run, max_steps, max_regions, time_limit,
+            checkpoint_every, workers, scheduler, scheduler_file):
     """Synthesize the minimum-time layers of every phase of SPEC, then the explicit law."""
     from pwactl.build import build
 
     report(run_or_exit(ctx, lambda: build(
-        spec, out, run_dir=run_dir, max_steps=max_steps, max_regions=max_regions,
-        time_limit=time_limit, checkpoint_every=checkpoint_every, workers=workers,
-        scheduler=scheduler, progress=True)))
+        spec, out, run_dir=run_dir, resume=resume_run, max_steps=max_steps,
+        max_regions=max_regions, time_limit=time_limit, checkpoint_every=checkpoint_every,
+        workers=workers, scheduler=scheduler, scheduler_file=scheduler_file, progress=True)))
