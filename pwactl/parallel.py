@@ -11,16 +11,20 @@ one (they are replaced on the next use).
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import queue
 import signal
 import threading
+import time
 from collections import deque
+from concurrent.futures import Future
+from concurrent.futures.process import BrokenProcessPool
 
 from pwactl.errors import ClusterError, WorkerDied
 
-__all__ = ["StopRequested", "StopFlag", "TaskQueue", "InProcess", "LocalProcesses", "DaskCluster",
+__all__ = ["StopRequested", "StopFlag", "TaskQueue", "Executor", "InProcess", "LocalProcesses", "DaskCluster",
            "make_executor", "batches", "POLL_SECONDS"]
 
 #: How often a wait looks at ``should_stop`` [s].
@@ -177,25 +181,28 @@ def _stop_follows(should_stop, wait=1.0):
     """Does ``should_stop()`` turn true within ``wait`` seconds?  A worker that died while
     starting, before it could ignore SIGTERM, was most often hit by the SIGTERM a batch
     system sends every process of the job; this process's handler may run a moment later."""
-    for _ in range(int(wait / 0.05)):
-        if should_stop():
-            return True
-        threading.Event().wait(0.05)
+    end = time.monotonic() + wait
+    while not should_stop() and time.monotonic() < end:
+        time.sleep(0.05)
     return should_stop()
 
 
-class InProcess:
-    """Runs batches in this process, one per :meth:`TaskQueue.next_done`."""
+class Executor:
+    """What every executor has: ``workers``, ``description``, ``queue()``, ``close()``."""
 
-    workers = 1
-    in_process = True
-    description = "in-process"
+    workers, in_process, description = 1, False, ""
 
     def queue(self):
         return TaskQueue(self)
 
     def close(self, kill=False):
         pass
+
+
+class InProcess(Executor):
+    """Runs batches in this process, one per :meth:`TaskQueue.next_done`."""
+
+    in_process, description = True, "in-process"
 
 
 def _worker_start(parent_pid):
@@ -210,16 +217,14 @@ def _worker_start(parent_pid):
 
     def watch():
         while os.getppid() == parent_pid:
-            threading.Event().wait(PARENT_CHECK_SECONDS)
+            time.sleep(PARENT_CHECK_SECONDS)
         os._exit(1)
 
     threading.Thread(target=watch, name="pwactl-parent-watch", daemon=True).start()
 
 
-class LocalProcesses:
+class LocalProcesses(Executor):
     """A pool of local worker processes (loky: fresh interpreters, crash detection)."""
-
-    in_process = False
 
     def __init__(self, workers):
         self.workers = int(workers)
@@ -242,9 +247,6 @@ class LocalProcesses:
         return TaskQueue(self)
 
     def start(self, fn, payload, low):
-        from concurrent.futures import Future
-        from concurrent.futures.process import BrokenProcessPool
-
         try:
             return self._pool.submit(fn, payload)
         except BrokenProcessPool as exc:  # a worker died: the batch's result says so
@@ -253,8 +255,6 @@ class LocalProcesses:
             return fut
 
     def result(self, fut):
-        from concurrent.futures.process import BrokenProcessPool
-
         try:
             return fut.result()
         except BrokenProcessPool as exc:
@@ -273,12 +273,10 @@ class LocalProcesses:
             self._pool = None
 
 
-class DaskCluster:
+class DaskCluster(Executor):
     """Batches on a dask.distributed cluster: a scheduler address, a scheduler file
     (``scheduler_file``), or an existing ``distributed.Client``.  On a stop the unfinished
     futures are cancelled (a batch running in a dask worker finishes there, unused)."""
-
-    in_process = False
 
     def __init__(self, scheduler=None, scheduler_file=None):
         try:
@@ -296,9 +294,6 @@ class DaskCluster:
         self.workers = max(1, sum(w.get("nthreads", 1) for w in info.get("workers", {}).values()))
         self.description = f"dask at {self._client.scheduler.address} ({self.workers} threads)"
 
-    def queue(self):
-        return TaskQueue(self)
-
     def start(self, fn, payload, low):
         return self._client.submit(fn, payload, pure=False, priority=-1 if low else 0)
 
@@ -313,17 +308,12 @@ class DaskCluster:
 
     def close(self, kill=False):
         if self._own:
-            if kill:
-                self._client.close(timeout=5)
-            else:
-                self._client.close()
+            self._client.close(**({"timeout": 5} if kill else {}))
 
 
 def _client_from_file(Client, path):
     """A client of the scheduler a scheduler file names, once the file is complete and a
     worker has connected (dask itself would wait for the file forever)."""
-    import json
-    import time
 
     def names_a_scheduler():
         try:
