@@ -4,10 +4,15 @@
 ``ctrl.evaluate(X)`` returns the input, region, layer and phase for one state
 or a batch.  Point location is first-hit in the stored region order
 (ascending layer), so the lowest layer containing a state wins (minimum
-time); see :mod:`pwactl.law.point_location`.  Batches use the phase's search
-tree (:mod:`pwactl.locate`, built on the first batch of at least
-``TREE_MIN_BATCH`` states, the same structure ``pwactl export`` writes as C);
-smaller calls use the sequential search.  Both give the same answers.
+time); see :mod:`pwactl.law.point_location`.  Containment is tested in the
+problem's scaled coordinates (:mod:`pwactl.locate.frame`): a state is accepted
+at most ``CONTAIN_TOL`` outside a region, in scaled units.  The input is the
+region's law brought into the phase's admissible inputs
+(:mod:`pwactl.locate.inputs`); a state in the phase's target has layer 0.
+Batches use the phase's search tree (:mod:`pwactl.locate`, built on the first
+batch of at least ``TREE_MIN_BATCH`` states, the same structure ``pwactl
+export`` writes as C); smaller calls use the sequential search.  Both give the
+same answers.
 """
 
 from __future__ import annotations
@@ -34,16 +39,22 @@ class EvalResult:
 
     For a batch ``X`` of shape (N, n): ``u`` (N, m), ``region``, ``layer``,
     ``phase`` (N,) int64.  For one state of shape (n,): ``u`` (m,) and
-    Python ints.  Outside the controllable set of every searched phase:
-    ``u`` NaN, ``region = layer = phase = -1``.
+    Python ints.  Outside the controllable set and the target of every
+    searched phase: ``u`` NaN, ``region = layer = phase = -1``.
 
     Attributes
     ----------
     u : numpy.ndarray
+        The region's law ``F x + G`` where it is admissible, else its projection
+        onto the phase's admissible inputs (clipped to the bounds for box inputs):
+        never outside the input constraints.  NaN where no region holds the state
+        (a state in the target but in no region).
     region : numpy.ndarray or int
-        Index into the phase's law (``ctrl.laws[name].regions``).
+        Index into the phase's law (``ctrl.laws[name].regions``), -1 where no region
+        holds the state (or no admissible input exists there).
     layer : numpy.ndarray or int
-        Steps to the phase's target.
+        Steps to the phase's target: 0 for a state in the target (whether or not a
+        region holds it), else the region's layer.
     phase : numpy.ndarray or int
         Index into ``ctrl.phase_names``.
     """
@@ -93,6 +104,32 @@ class Controller:
         self.phase_names = tuple(order)
         self.diagnostics = {name: pl.diagnostics for name, pl in self.layers.items()}
         self._locators = {}
+        self._tables = {}
+        self._scaling = None
+
+    @property
+    def scaling(self):
+        """The problem's scaled coordinates (:func:`pwactl.locate.frame.problem_scaling`)."""
+        if self._scaling is None:
+            from pwactl.locate.frame import problem_scaling
+
+            self._scaling = problem_scaling(self.problem)
+        return self._scaling
+
+    @property
+    def frame(self):
+        """The coordinates of point location: the state part of :attr:`scaling`."""
+        from pwactl.locate.frame import LocateFrame
+
+        return LocateFrame.of_scaling(self.scaling)
+
+    def phase_tables(self, phase):
+        """The regions and the target of a phase in :attr:`frame` and its admissible inputs
+        (:class:`PhaseTables`, built once)."""
+        name = self._phase_name(phase)
+        if name not in self._tables:
+            self._tables[name] = PhaseTables(self.problem, self.laws[name], self.scaling)
+        return self._tables[name]
 
     def __repr__(self):
         sizes = ", ".join(f"{k}: {len(self.laws[k])} regions" for k in self.phase_names)
@@ -114,9 +151,11 @@ class Controller:
             if geo.get("bbox_lo") is not None and geo.get("bbox_hi") is not None:
                 boxes = (geo["bbox_lo"], geo["bbox_hi"])
             try:
-                self._locators[name] = build_search_tree(self.laws[name], boxes=boxes)
+                self._locators[name] = build_search_tree(self.laws[name], boxes=boxes,
+                                                         frame=self.frame)
             except GeometryError:
-                self._locators[name] = SequentialLocator(self.laws[name].regions)
+                self._locators[name] = SequentialLocator(self.laws[name].regions,
+                                                         frame=self.frame)
         return self._locators[name]
 
     def _phase_name(self, phase):
@@ -137,8 +176,8 @@ class Controller:
         phase : str or int, optional
             Evaluate in this phase only.  Without it every state is evaluated
             in the first phase, in spec order (:attr:`phase_names`), whose law
-            contains it — which phase is *active* is the supervisor's concern
-            (``pwactl simulate``), not this method's.
+            or target contains it — which phase is *active* is the supervisor's
+            concern (``pwactl simulate``), not this method's.
 
         Returns
         -------
@@ -158,24 +197,74 @@ class Controller:
         which = np.full(N, -1, dtype=np.int64)
         names = self.phase_names if phase is None else (self._phase_name(phase),)
         todo = np.arange(N)
+        Z2 = self.frame.to_z(X2)
         for name in names:
             if todo.size == 0:
                 break
-            law = self.laws[name]
+            law, tables = self.laws[name], self.phase_tables(name)
+            Zt = Z2[todo]
             if name in self._locators or todo.size >= TREE_MIN_BATCH:
-                r = self.locator(name).locate(X2[todo])
+                r = self.locator(name).locate_scaled(Zt)
             else:  # a few states (the supervisor's steps): no tree build for them
-                r = locate_sequential(law.regions, X2[todo])
-            hit = r >= 0
-            idx, rr = todo[hit], r[hit]
-            u[idx] = np.einsum("pij,pj->pi", law.F[rr], X2[idx]) + law.G[rr]
-            region[idx] = rr
-            layer[idx] = law.layer[rr]
-            which[idx] = self.phase_names.index(name)
-            todo = todo[~hit]
+                r = locate_sequential(tables.scaled_regions, Zt)
+            hit = np.flatnonzero(r >= 0)
+            rr = r[hit]
+            uh = np.einsum("pij,pj->pi", law.F[rr], X2[todo[hit]]) + law.G[rr]
+            uh, ok = tables.inputs.project(Zt[hit], uh)
+            r[hit[~ok]] = -1
+            in_target = tables.in_target(Zt)
+            covered = (r >= 0) | in_target
+            hit, uh = hit[ok], uh[ok]
+            u[todo[hit]] = uh
+            region[todo] = np.where(covered, r, -1)
+            layer[todo[hit]] = law.layer[r[hit]]
+            layer[todo[in_target]] = 0
+            which[todo[covered]] = self.phase_names.index(name)
+            todo = todo[~covered]
         if single:
             return EvalResult(u[0], int(region[0]), int(layer[0]), int(which[0]))
         return EvalResult(u, region, layer, which)
+
+
+class PhaseTables:
+    """One phase's law as evaluation needs it, in the controller's frame.
+
+    Attributes
+    ----------
+    scaled_regions : PolytopeStack
+        The law's regions in ``z`` (rows unit-norm there).
+    target_A, target_b : numpy.ndarray
+        The phase's target in ``z`` (no rows, i.e. no target test, for a law without a
+        phase definition).
+    inputs : AdmissibleInputs
+        The phase's admissible inputs (unconstrained without a phase definition).
+    """
+
+    def __init__(self, problem, law, scaling):
+        from pwactl.geometry.polytope import Polytope
+        from pwactl.locate.frame import LocateFrame
+        from pwactl.locate.inputs import AdmissibleInputs
+
+        n, m, sc = problem.n, problem.m, scaling
+        frame = LocateFrame.of_scaling(sc)
+        self.scaled_regions = frame.stack(law.regions)
+        ph = next((p for p in problem.phases if p.name == law.phase), None)
+        if ph is None:
+            self.target_A, self.target_b = np.zeros((0, n)), np.zeros(0)
+            self.inputs = AdmissibleInputs(Polytope(np.zeros((0, n + m)), np.zeros(0)), n, m, sc)
+        else:
+            self.target_A, self.target_b = frame.rows(ph.target.A, ph.target.b)
+            self.inputs = AdmissibleInputs(ph.constraints, n, m, sc)
+        self.has_target = ph is not None
+
+    def in_target(self, Z):
+        """True for the states (frame coordinates) in the phase's target, within
+        ``CONTAIN_TOL``."""
+        from pwactl.geometry.tolerances import CONTAIN_TOL
+
+        if not self.has_target:
+            return np.zeros(Z.shape[0], dtype=bool)
+        return np.all(Z @ self.target_A.T <= self.target_b + CONTAIN_TOL, axis=1)
 
 
 def load(path) -> Controller:

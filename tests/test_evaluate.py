@@ -94,8 +94,8 @@ def test_lowest_layer_wins(di):
     out = ctrl.evaluate(X)
     pl = res.phases[0]
     for i in np.flatnonzero(out.layer >= 0)[:500]:
-        # independent: smallest j whose layer piece contains x
-        j = min(j for j in range(1, len(pl.layers)) if pl.layers[j][0].polytope.contains_point(X[i]))
+        # independent: smallest j whose layer piece contains x (layer 0: the target)
+        j = min(j for j in range(len(pl.layers)) if pl.layers[j][0].polytope.contains_point(X[i]))
         assert out.layer[i] == j
     target = pl.layers[0][0].polytope
     outside_all = ~np.any([p[0].polytope.contains_points(X) for p in pl.layers[1:]], axis=0)
@@ -134,11 +134,11 @@ def test_phase_fallback_order(di):
     mk = lambda st, g, name: type(law)(name, st, np.zeros((1, 1, 2)), np.full((1, 1), g),
                                        np.ones(1, np.int64), np.zeros(1, np.int64),
                                        np.zeros(1, np.int64), np.zeros(1, np.int64))
-    ctrl = Controller(prob2, {"second": mk(wide, 2.0, "second"), "regulate": mk(small, 1.0, "regulate")})
+    ctrl = Controller(prob2, {"second": mk(wide, -0.5, "second"), "regulate": mk(small, 0.5, "regulate")})
     assert ctrl.phase_names == ("regulate", "second")
     out = ctrl.evaluate(np.array([[0.0, 0.0], [3.0, 3.0], [20.0, 0.0]]))
     np.testing.assert_array_equal(out.phase, [0, 1, -1])
-    np.testing.assert_array_equal(out.u[:2, 0], [1.0, 2.0])
+    np.testing.assert_array_equal(out.u[:2, 0], [0.5, -0.5])
 
 
 # -- CLI ----------------------------------------------------------------------------------

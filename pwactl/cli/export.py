@@ -34,7 +34,8 @@ def command(result, c_dir, phase, float32):
     out = export_c(laws, c_dir, phase=phase, float32=float32,
                    spec_hash=str(ctrl.attrs.get("spec_hash", "")),
                    state_names=list(problem.states), input_names=list(problem.inputs),
-                   version=pwactl.__version__, log=lambda line: click.echo(line, err=True))
+                   version=pwactl.__version__, log=lambda line: click.echo(line, err=True),
+                   problem=problem)
     for name, info in out.phases.items():
         t = info["tree"]
         click.echo(f"{name}: {info['function']}: {t['regions']} regions, tree {t['nodes']} nodes, "

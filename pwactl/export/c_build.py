@@ -60,6 +60,19 @@ class CController:
         self.layer = getattr(self.lib, f"pwactl_layer{suffix}")
         self.layer.argtypes = [ctypes.c_int]
         self.layer.restype = ctypes.c_int
+        self._in_target = getattr(self.lib, f"pwactl_in_target{suffix}")
+        self._in_target.argtypes = [dp]
+        self._in_target.restype = ctypes.c_int
+        self._state_layer = getattr(self.lib, f"pwactl_state_layer{suffix}")
+        self._state_layer.argtypes = [dp, ctypes.c_int]
+        self._state_layer.restype = ctypes.c_int
+
+    def state_layer(self, X, region):
+        """``pwactl_state_layer(x, region)`` per row of ``X``: (N,) int64."""
+        X = np.ascontiguousarray(np.atleast_2d(X), dtype=np.float64)
+        dp = ctypes.POINTER(ctypes.c_double)
+        return np.array([self._state_layer(ctypes.cast(X.ctypes.data + 8 * self.n * i, dp),
+                                           int(r)) for i, r in enumerate(region)], dtype=np.int64)
 
     def evaluate(self, X, kind="tree", fill=np.nan):
         """Call the C function per row of ``X``; returns ``(u (N, m), region (N,))``.

@@ -4,19 +4,23 @@ The generated ``.c`` / ``.h`` pair depends on nothing but ``<stdint.h>``, uses
 no dynamic memory and no global mutable state (re-entrant).  Per phase it has
 
 - ``int pwactl_eval[_PHASE](const double x[PWACTL_N], double u[PWACTL_M])``:
-  binary search tree (:mod:`pwactl.export.search_tree`), returns the region
+  binary search tree (:mod:`pwactl.locate`), returns the region
   index (ascending layer order, as in the result file) or ``-1`` outside the
-  controllable set; ``u`` is written only when the return value is ``>= 0``
+  controllable set; ``u`` (the law's input brought into the admissible inputs,
+  :mod:`pwactl.locate.inputs`) is written only when the return value is ``>= 0``
   (left untouched otherwise).  A state with a NaN component is outside.
 - ``int pwactl_eval[_PHASE]_sequential(...)``: the same answer by plain
   first-hit search over all regions (for comparison and as a reference);
-- ``int pwactl_layer[_PHASE](int region)``: steps to the target of a region.
+- ``int pwactl_layer[_PHASE](int region)``: steps to the target of a region;
+- ``int pwactl_in_target[_PHASE](x)``, ``int pwactl_state_layer[_PHASE](x, region)``:
+  whether ``x`` is in the target; its steps to the target (0 in the target).
 
 Naming: with one phase (or ``phase=`` given) the functions carry no suffix;
 exporting several phases at once suffixes every function with the phase name
-(made a C identifier).  Point test: ``x`` is in region ``r`` when every row
-satisfies ``a'x - b <= PWACTL_TOL`` with ``PWACTL_TOL = CONTAIN_TOL``, exactly
-as :meth:`pwactl.geometry.polytope.Polytope.contains_points`.
+(made a C identifier).  Point test, in the problem's scaled coordinates
+``z = (x - centre) / scale`` (:mod:`pwactl.locate.frame`): ``x`` is in region ``r``
+when every row (unit-norm in ``z``) satisfies ``a'z - b <= PWACTL_TOL`` with
+``PWACTL_TOL = CONTAIN_TOL``, exactly as ``ctrl.evaluate``.
 """
 
 from __future__ import annotations
@@ -26,8 +30,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from pwactl.geometry.tolerances import CONTAIN_TOL
+from pwactl.geometry.polytope import Polytope
+from pwactl.geometry.tolerances import CONTAIN_TOL, FEAS_TOL
 from pwactl.locate import SearchTree, build_search_tree
+from pwactl.locate.frame import LocateFrame, problem_scaling
+from pwactl.locate.inputs import AdmissibleInputs
+from pwactl.scaling import Scaling
 
 from .float32 import FLOAT32_UNIT, round_box_outward, round_law_float32
 
@@ -36,17 +44,25 @@ __all__ = ["PhaseExport", "prepare_phase", "generate_c"]
 
 @dataclass(frozen=True, eq=False)
 class PhaseExport:
-    """One phase ready for code generation: the (possibly float32-rounded) law and its tree."""
+    """One phase ready for code generation: the (possibly float32-rounded) law, its tree (in
+    the frame's coordinates), the admissible inputs and the target (rows in ``z``).  With
+    ``float32`` the law's regions are the rounded rows in ``z`` (the tree's)."""
 
     name: str
     symbol: str
     law: object
     tree: SearchTree
     float32: bool
+    frame: LocateFrame
+    inputs: AdmissibleInputs
+    target_A: np.ndarray
+    target_b: np.ndarray
 
 
 #: Stands in for an infinite group-box bound in the tables (float32-representable).
 _NO_STATE = 3.0e38
+#: Stands in for an infinite input bound (the largest finite double).
+_DBL_MAX = float(np.finfo(np.float64).max)
 
 
 def c_identifier(name: str) -> str:
@@ -55,11 +71,34 @@ def c_identifier(name: str) -> str:
     return s if s and not s[0].isdigit() else "p_" + s
 
 
-def prepare_phase(name, law, float32=False, **tree_options) -> PhaseExport:
-    """Round (optionally) and build the search tree of one phase's law."""
+def prepare_phase(name, law, float32=False, problem=None, **tree_options) -> PhaseExport:
+    """Round (optionally) and build the search tree of one phase's law.
+
+    ``problem`` (the result's :class:`~pwactl.model.Problem`) gives the coordinates of point
+    location (its scaled coordinates), the phase's admissible inputs and its target; without
+    it (a bare law) the frame is the identity, the inputs are unconstrained and no state is
+    in a target."""
+    n, m = law.regions.dim, law.G.shape[1]
+    if problem is not None:
+        sc = problem_scaling(problem)
+        ph = next((p for p in problem.phases if p.name == law.phase), None)
+    else:
+        ph = None
+        sc = Scaling(np.zeros(n), np.ones(n), np.zeros(m), np.ones(m))
+    frame = LocateFrame.of_scaling(sc)
+    if ph is not None:
+        inputs = AdmissibleInputs(ph.constraints, n, m, sc)
+        target_A, target_b = frame.rows(ph.target.A, ph.target.b)
+    else:
+        inputs = AdmissibleInputs(Polytope(np.zeros((0, n + m)), np.zeros(0)), n, m, sc)
+        target_A, target_b = np.zeros((0, n)), np.zeros(0)
     if float32:
-        law = round_law_float32(law)
-    tree = build_search_tree(law, **tree_options)
+        # rounded in the frame's coordinates, where the tables live (the tree is built on
+        # the rounded rows, so the code is exactly the controller of the rounded law)
+        law = round_law_float32(replace(law, regions=frame.stack(law.regions)))
+        tree = replace(build_search_tree(law, **tree_options), frame=frame)
+    else:
+        tree = build_search_tree(law, frame=frame, **tree_options)
     if float32:
         # every bound that rejects states is rounded outward, so the float tables reject
         # nothing the double ones accept
@@ -74,7 +113,8 @@ def prepare_phase(name, law, float32=False, **tree_options) -> PhaseExport:
                        group_lo=np.where(finite, glo, tree.group_lo),
                        group_hi=np.where(finite, ghi, tree.group_hi),
                        group_hull_ext=ext32.astype(np.float64))
-    return PhaseExport(name=name, symbol=c_identifier(name), law=law, tree=tree, float32=float32)
+    return PhaseExport(name=name, symbol=c_identifier(name), law=law, tree=tree, float32=float32,
+                       frame=frame, inputs=inputs, target_A=target_A, target_b=target_b)
 
 
 def _index_type(values, signed=False):
@@ -97,9 +137,13 @@ class _Tables:
         self.parts = []
         self.bytes = 0
 
-    def array(self, name, values, ctype=None, size=None, comment=""):
+    def array(self, name, values, ctype=None, size=None, comment="", double=False):
         values = np.asarray(values).reshape(-1)
-        if ctype is None:
+        if double:   # frame, target and input tables: always double; +-inf as +-DBL_MAX
+            values = np.clip(np.asarray(values, dtype=np.float64), -_DBL_MAX, _DBL_MAX)
+            items = [repr(float(x)) for x in values]
+            ctype, size = "double", 8
+        elif ctype is None:
             items = _fmt(values, self.scalar == "float")
             ctype, size = self.scalar, 4 if self.scalar == "float" else 8
         else:
@@ -131,7 +175,10 @@ def _phase_code(p: PhaseExport, suffix: str, scalar: str):
     T.array(f"{s}_G", law.G)
     lt, ls = _index_type(law.layer, signed=True)
     T.array(f"{s}_layer", law.layer, lt, ls, "layer (steps to the target) of each region")
-    T.array(f"{s}_box", np.concatenate([t.box_lo, t.box_hi]), comment="root box: lo[N], hi[N]")
+    box = np.concatenate([t.box_lo, t.box_hi])
+    # a law without regions has the empty box lo = +inf, hi = -inf: no state is in it
+    box = np.where(np.isfinite(box), box, np.where(box > 0, _NO_STATE, -_NO_STATE))
+    T.array(f"{s}_box", box, comment="root box: lo[N], hi[N] (in z)")
     pt, ps = _index_type(t.node_plane)
     T.array(f"{s}_node_plane", t.node_plane, pt, ps, "node -> hyperplane; a'x <= b goes left")
     T.array(f"{s}_node_band", t.node_band,
@@ -169,21 +216,135 @@ def _phase_code(p: PhaseExport, suffix: str, scalar: str):
     R = len(law)
     m = law.G.shape[1]
     fn = f"pwactl_eval{suffix}"
+    inp = p.inputs
+    T.array(f"{s}_frame", np.concatenate([p.frame.centre, p.frame.scale]), comment=
+            "point-location frame z = (x - centre) / scale: centre[N], scale[N]", double=True)
+    T.array(f"{s}_target", np.hstack([p.target_A, p.target_b[:, None]]), double=True,
+            comment=f"{p.target_b.size} target rows in z: a[0..N-1], b (a'z <= b)")
+    T.array(f"{s}_ubox", np.concatenate([inp.lo, inp.hi]), double=True,
+            comment="input bounds lo[M], hi[M] (+-DBL_MAX: none)")
+    general = ""
+    if inp.general:
+        P, S = inp.rows_b.size, len(inp.subsets)
+        T.array(f"{s}_irow", np.hstack([inp.rows_z, inp.rows_w, inp.rows_b[:, None]]), double=True,
+                comment=f"{P} input rows in (z, w): az[N], aw[M], b (az'z + aw'w <= b)")
+        T.array(f"{s}_uscale", np.concatenate([inp.cu, inp.su]), double=True,
+                comment="scaled inputs w = (u - cu) / su: cu[M], su[M]")
+        T.array(f"{s}_sub_k", [len(q) for q in inp.subsets], "int32_t", 4,
+                "candidate active sets, tried in order: size")
+        idx = np.full((S, m), 0, dtype=np.int64)
+        for q, sub in enumerate(inp.subsets):
+            idx[q, :len(sub)] = sub
+        T.array(f"{s}_sub_idx", idx, "int32_t", 4, "rows of each set (M slots)")
+        T.array(f"{s}_sub_ginv", inp.ginv, double=True,
+                comment="inverse Gram matrix of each set's aw rows (M x M, zero-padded)")
+        general = f"""
+/* The projection of w onto {{w : aw'w <= b - az'z}} (exact: the first candidate active set whose
+ * multipliers are >= -PWACTL_FEAS_TOL and whose point satisfies every row within it); 0 when the
+ * set is empty. */
+static int {s}_project(const double z[PWACTL_N], double w[PWACTL_M])
+{{
+    double beta[{P}], r[PWACTL_M], lam[PWACTL_M], c[PWACTL_M];
+    int i, j, a, q, k, ok;
+    for (i = 0; i < {P}; ++i) {{
+        const double *row = &{s}_irow[i * (PWACTL_N + PWACTL_M + 1)];
+        double v = row[PWACTL_N + PWACTL_M];
+        for (j = 0; j < PWACTL_N; ++j)
+            v -= row[j] * z[j];
+        beta[i] = v;
+    }}
+    for (q = 0; q < {S}; ++q) {{
+        k = {s}_sub_k[q];
+        for (a = 0; a < k; ++a) {{
+            const double *row = &{s}_irow[{s}_sub_idx[q * PWACTL_M + a] * (PWACTL_N + PWACTL_M + 1)];
+            double v = 0.0;
+            for (j = 0; j < PWACTL_M; ++j)
+                v += row[PWACTL_N + j] * w[j];
+            r[a] = v - beta[{s}_sub_idx[q * PWACTL_M + a]];
+        }}
+        ok = 1;
+        for (a = 0; a < k && ok; ++a) {{
+            double v = 0.0;
+            for (i = 0; i < k; ++i)
+                v += r[i] * {s}_sub_ginv[(q * PWACTL_M + a) * PWACTL_M + i];
+            lam[a] = v;
+            ok = v >= -PWACTL_FEAS_TOL;
+        }}
+        if (!ok)
+            continue;
+        for (j = 0; j < PWACTL_M; ++j) {{
+            double v = w[j];
+            for (a = 0; a < k; ++a)
+                v -= lam[a] * {s}_irow[{s}_sub_idx[q * PWACTL_M + a] * (PWACTL_N + PWACTL_M + 1)
+                                      + PWACTL_N + j];
+            c[j] = v;
+        }}
+        for (i = 0; i < {P} && ok; ++i) {{
+            const double *row = &{s}_irow[i * (PWACTL_N + PWACTL_M + 1)];
+            double v = 0.0;
+            for (j = 0; j < PWACTL_M; ++j)
+                v += row[PWACTL_N + j] * c[j];
+            ok = v - beta[i] <= PWACTL_FEAS_TOL;
+        }}
+        if (ok) {{
+            for (j = 0; j < PWACTL_M; ++j)
+                w[j] = c[j];
+            return 1;
+        }}
+    }}
+    return 0;
+}}
+
+/* 1 when some input row fails at (z, u): the law's input is then projected. */
+static int {s}_violated(const double z[PWACTL_N], const double u[PWACTL_M], double w[PWACTL_M])
+{{
+    int i, j, bad = 0;
+    for (j = 0; j < PWACTL_M; ++j)
+        w[j] = (u[j] - {s}_uscale[j]) / {s}_uscale[PWACTL_M + j];
+    for (i = 0; i < {P} && !bad; ++i) {{
+        const double *row = &{s}_irow[i * (PWACTL_N + PWACTL_M + 1)];
+        double v = 0.0, t = 0.0;
+        for (j = 0; j < PWACTL_M; ++j)
+            v += row[PWACTL_N + j] * w[j];
+        for (j = 0; j < PWACTL_N; ++j)
+            t += row[j] * z[j];
+        bad = v - (row[PWACTL_N + PWACTL_M] - t) > 0.0;
+    }}
+    return bad;
+}}
+"""
+        admissible = f"""    if ({s}_violated(z, v, w)) {{
+        if (!{s}_project(z, w))
+            return -1;
+        for (i = 0; i < PWACTL_M; ++i)
+            v[i] = {s}_uscale[i] + {s}_uscale[PWACTL_M + i] * w[i];
+    }}
+"""
+        wdecl = ", w[PWACTL_M]"
+    else:
+        admissible, wdecl = "", ""
     code = f"""
 /* ======== phase "{p.name}": {R} regions ======== */
 {''.join(T.parts)}
-static double {s}_plane(unsigned long h, const double x[PWACTL_N])
+static void {s}_to_z(const double x[PWACTL_N], double z[PWACTL_N])
+{{
+    int j;
+    for (j = 0; j < PWACTL_N; ++j)
+        z[j] = (x[j] - {s}_frame[j]) / {s}_frame[PWACTL_N + j];
+}}
+
+static double {s}_plane(unsigned long h, const double z[PWACTL_N])
 {{
     const {scalar} *a = &{s}_hp[h * (PWACTL_N + 1)];
     double v = 0.0;
     int j;
     for (j = 0; j < PWACTL_N; ++j)
-        v += (double)a[j] * x[j];
+        v += (double)a[j] * z[j];
     return v - (double)a[PWACTL_N];
 }}
 
-/* 1 when the rows of region r selected by mask hold: s (a'x - b) <= PWACTL_TOL (NaN fails). */
-static int {s}_hold(int r, {mt} mask, const double x[PWACTL_N])
+/* 1 when the rows of region r selected by mask hold: s (a'z - b) <= PWACTL_TOL (NaN fails). */
+static int {s}_hold(int r, {mt} mask, const double z[PWACTL_N])
 {{
     unsigned long k, first = {s}_reg_off[r], count = {s}_reg_off[r + 1] - first;
     for (k = 0; k < count; ++k) {{
@@ -192,7 +353,7 @@ static int {s}_hold(int r, {mt} mask, const double x[PWACTL_N])
         if (k < {8 * ms} && !((mask >> k) & 1u))
             continue;
         ref = {s}_reg_ref[first + k];
-        v = {s}_plane(ref >> 1, x);
+        v = {s}_plane(ref >> 1, z);
         if (ref & 1u)
             v = -v;
         if (!(v <= PWACTL_TOL))
@@ -200,34 +361,55 @@ static int {s}_hold(int r, {mt} mask, const double x[PWACTL_N])
     }}
     return 1;
 }}
-
-static int {s}_apply(int r, const double x[PWACTL_N], double u[PWACTL_M])
+{general}
+/* u = F[r] x + G[r], brought into the admissible inputs; r, or -1 when there is none
+ * (u untouched then). */
+static int {s}_apply(int r, const double x[PWACTL_N], const double z[PWACTL_N], double u[PWACTL_M])
 {{
     const {scalar} *F = &{s}_F[(unsigned long)r * PWACTL_M * PWACTL_N];
+    double v[PWACTL_M]{wdecl};
     int i, j;
+    (void)z;
     for (i = 0; i < PWACTL_M; ++i) {{
-        double v = (double){s}_G[(unsigned long)r * PWACTL_M + i];
+        double t = (double){s}_G[(unsigned long)r * PWACTL_M + i];
         for (j = 0; j < PWACTL_N; ++j)
-            v += (double)F[i * PWACTL_N + j] * x[j];
-        u[i] = v;
+            t += (double)F[i * PWACTL_N + j] * x[j];
+        v[i] = t;
+    }}
+{admissible}    for (i = 0; i < PWACTL_M; ++i) {{
+        double t = v[i];
+        if (t < {s}_ubox[i])
+            t = {s}_ubox[i];
+        if (t > {s}_ubox[PWACTL_M + i])
+            t = {s}_ubox[PWACTL_M + i];
+        u[i] = t;
     }}
     return r;
 }}
 
-int {fn}_sequential(const double x[PWACTL_N], double u[PWACTL_M])
+static int {s}_first_hit(const double z[PWACTL_N])
 {{
     int r;
     for (r = 0; r < {R}; ++r)
-        if ({s}_hold(r, ({mt})~({mt})0, x))
-            return {s}_apply(r, x, u);
+        if ({s}_hold(r, ({mt})~({mt})0, z))
+            return r;
     return -1;
 }}
 
-/* Leaf code (< 0) reached from code c, or 1 when x is in the band of a plane on the way. */
-static long {s}_descend(long c, const double x[PWACTL_N])
+int {fn}_sequential(const double x[PWACTL_N], double u[PWACTL_M])
+{{
+    double z[PWACTL_N];
+    int r;
+    {s}_to_z(x, z);
+    r = {s}_first_hit(z);
+    return r < 0 ? -1 : {s}_apply(r, x, z, u);
+}}
+
+/* Leaf code (< 0) reached from code c, or 1 when z is in the band of a plane on the way. */
+static long {s}_descend(long c, const double z[PWACTL_N])
 {{
     while (c >= 0) {{
-        double v = {s}_plane({s}_node_plane[c], x), w = (double){s}_node_band[c];
+        double v = {s}_plane({s}_node_plane[c], z), w = (double){s}_node_band[c];
         if (v <= w && v >= -w)
             return 1;
         c = {s}_node_child[2 * c + (v > 0.0)];
@@ -235,22 +417,22 @@ static long {s}_descend(long c, const double x[PWACTL_N])
     return c;
 }}
 
-static int {s}_in_box(const {scalar} *lo, const {scalar} *hi, const double x[PWACTL_N])
+static int {s}_in_box(const {scalar} *lo, const {scalar} *hi, const double z[PWACTL_N])
 {{
     int j;
     for (j = 0; j < PWACTL_N; ++j)
-        if (!(x[j] >= (double)lo[j] && x[j] <= (double)hi[j]))
+        if (!(z[j] >= (double)lo[j] && z[j] <= (double)hi[j]))
             return 0;
     return 1;
 }}
 
-/* 1 when a hull row of group g proves that none of its regions holds x. */
-static int {s}_outside_hull(unsigned long g, const double x[PWACTL_N])
+/* 1 when a hull row of group g proves that none of its regions holds z. */
+static int {s}_outside_hull(unsigned long g, const double z[PWACTL_N])
 {{
     unsigned long q;
     for (q = {s}_grp_hull_off[g]; q < {s}_grp_hull_off[g + 1]; ++q) {{
         unsigned long ref = {s}_grp_hull_ref[q];
-        double v = {s}_plane(ref >> 1, x);
+        double v = {s}_plane(ref >> 1, z);
         if (ref & 1u)
             v = -v;
         if (v > (double){s}_grp_hull_ext[q])
@@ -259,36 +441,66 @@ static int {s}_outside_hull(unsigned long g, const double x[PWACTL_N])
     return 0;
 }}
 
-int {fn}(const double x[PWACTL_N], double u[PWACTL_M])
+/* The region the tree finds for z (as {s}_first_hit), or -1. */
+static int {s}_tree(const double z[PWACTL_N])
 {{
     long c, leaf;
     unsigned long k, e, last;
-    if (!{s}_in_box(&{s}_box[0], &{s}_box[PWACTL_N], x))
+    if ({R} == 0 || !{s}_in_box(&{s}_box[0], &{s}_box[PWACTL_N], z))
         return -1;
-    c = {s}_descend({int(t.root)}, x);
+    c = {s}_descend({int(t.root)}, z);
     if (c > 0)
-        return {fn}_sequential(x, u);
+        return {s}_first_hit(z);
     c = -c - 1;
     for (k = {s}_gleaf_off[c]; k < {s}_gleaf_off[c + 1]; ++k) {{
         unsigned long g = {s}_gleaf_grp[k];
-        if (!{s}_in_box(&{s}_grp_box[2 * PWACTL_N * g], &{s}_grp_box[2 * PWACTL_N * g + PWACTL_N], x)
-            || {s}_outside_hull(g, x))
+        if (!{s}_in_box(&{s}_grp_box[2 * PWACTL_N * g], &{s}_grp_box[2 * PWACTL_N * g + PWACTL_N], z)
+            || {s}_outside_hull(g, z))
             continue;
-        leaf = {s}_descend({s}_grp_root[g], x);
+        leaf = {s}_descend({s}_grp_root[g], z);
         if (leaf > 0)
-            return {fn}_sequential(x, u);
+            return {s}_first_hit(z);
         leaf = -leaf - 1;
         last = {s}_leaf_off[leaf + 1];
         for (e = {s}_leaf_off[leaf]; e < last; ++e)
-            if ({s}_hold((int){s}_ent_region[e], {s}_ent_mask[e], x))
-                return {s}_apply((int){s}_ent_region[e], x, u);
+            if ({s}_hold((int){s}_ent_region[e], {s}_ent_mask[e], z))
+                return (int){s}_ent_region[e];
     }}
     return -1;
+}}
+
+int {fn}(const double x[PWACTL_N], double u[PWACTL_M])
+{{
+    double z[PWACTL_N];
+    int r;
+    {s}_to_z(x, z);
+    r = {s}_tree(z);
+    return r < 0 ? -1 : {s}_apply(r, x, z, u);
 }}
 
 int pwactl_layer{suffix}(int region)
 {{
     return (region >= 0 && region < {R}) ? (int){s}_layer[region] : -1;
+}}
+
+int pwactl_in_target{suffix}(const double x[PWACTL_N])
+{{
+    double z[PWACTL_N];
+    int i, j;
+    {s}_to_z(x, z);
+    for (i = 0; i < {p.target_b.size}; ++i) {{
+        double v = 0.0;
+        for (j = 0; j < PWACTL_N; ++j)
+            v += {s}_target[i * (PWACTL_N + 1) + j] * z[j];
+        if (!(v <= {s}_target[i * (PWACTL_N + 1) + PWACTL_N] + PWACTL_TOL))
+            return 0;
+    }}
+    return {1 if p.target_b.size else 0};
+}}
+
+int pwactl_state_layer{suffix}(const double x[PWACTL_N], int region)
+{{
+    return pwactl_in_target{suffix}(x) ? 0 : pwactl_layer{suffix}(region);
 }}
 """
     assert m >= 1
@@ -345,7 +557,9 @@ def generate_c(phases, spec_hash="", header_name="pwactl_controller", state_name
         protos.append(f"int pwactl_eval{suffix}(const double x[PWACTL_N], double u[PWACTL_M]);\n"
                       f"int pwactl_eval{suffix}_sequential(const double x[PWACTL_N], "
                       f"double u[PWACTL_M]);\n"
-                      f"int pwactl_layer{suffix}(int region);\n")
+                      f"int pwactl_layer{suffix}(int region);\n"
+                      f"int pwactl_in_target{suffix}(const double x[PWACTL_N]);\n"
+                      f"int pwactl_state_layer{suffix}(const double x[PWACTL_N], int region);\n")
     names = ""
     if state_names:
         names += f" * x = ({', '.join(state_names)})\n"
@@ -366,17 +580,30 @@ def generate_c(phases, spec_hash="", header_name="pwactl_controller", state_name
             + "\n".join(summary) + "\n *\n"
             " * pwactl_eval*(x, u): region index (regions in ascending layer order, as in the\n"
             " * result file; where regions of different layers overlap the lowest layer wins)\n"
-            " * or -1 when x is outside the controllable set (or has a NaN component).\n"
-            " * u = F[r] x + G[r] is written only when the result is >= 0; on -1 u is untouched.\n"
+            " * or -1 when x is outside the controllable set (or has a NaN component, or no\n"
+            " * admissible input exists at x).  u is written only when the result is >= 0; on -1\n"
+            " * u is untouched.  u is the region's law F[r] x + G[r] where it satisfies the input\n"
+            " * constraints, else its projection onto the admissible inputs at x (clipped to the\n"
+            " * bounds for box inputs; exact active-set projection in the scaled inputs\n"
+            " * w = (u - cu) / su where mixed rows couple x and u): never outside them.\n"
             " * *_sequential: the same by first-hit search over all regions (reference).\n"
-            f" * x is in region r when every row has a'x - b <= PWACTL_TOL = {CONTAIN_TOL!r}\n"
-            " * (pwactl.geometry.tolerances.CONTAIN_TOL).  The tree returns exactly what the\n"
-            " * sequential search returns: a state within a node's band of its hyperplane\n"
+            " * pwactl_layer*(r): the layer (steps to the target, >= 1) of region r, -1 for r < 0.\n"
+            " * pwactl_in_target*(x): 1 when x is in the phase's target (within PWACTL_TOL).\n"
+            " * pwactl_state_layer*(x, r): steps to the target from x, r the result of\n"
+            " * pwactl_eval*(x, u): 0 when x is in the target (whether r >= 0 or -1; u is the\n"
+            " * law's input when r >= 0, untouched when r = -1), else pwactl_layer*(r).\n"
+            " * Coordinates: containment is tested in the problem's scaled coordinates\n"
+            " * z = (x - centre) / scale (tables *_frame; every state axis of the phases' X\n"
+            " * box mapped to [-1, 1]), where the tables' rows are unit-norm: x is in region r\n"
+            f" * when every row has a'z - b <= PWACTL_TOL = {CONTAIN_TOL!r}, a distance in scaled\n"
+            " * units (pwactl.geometry.tolerances.CONTAIN_TOL).  The tree returns exactly what\n"
+            " * the sequential search returns: a state within a node's band of its hyperplane\n"
             " * (node_band) is handed to the sequential search.\n" + prec + " */\n")
     header = (head + f"#ifndef {guard}\n#define {guard}\n\n"
               f"#define PWACTL_N {n}\n#define PWACTL_M {m}\n\n"
               "#ifdef __cplusplus\nextern \"C\" {\n#endif\n\n" + "".join(protos)
               + "\n#ifdef __cplusplus\n}\n#endif\n\n#endif\n")
     source = (head + f"#include <stdint.h>\n#include \"{header_name}.h\"\n\n"
-              f"#define PWACTL_TOL {CONTAIN_TOL!r}\n" + "".join(codes))
+              f"#define PWACTL_TOL {CONTAIN_TOL!r}\n#define PWACTL_FEAS_TOL {FEAS_TOL!r}\n"
+              + "".join(codes))
     return header, source, table_bytes

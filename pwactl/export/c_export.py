@@ -24,7 +24,8 @@ class ExportResult:
     header, source : pathlib.Path
     phases : dict
         Per phase name: ``{"function", "tree" (TreeStats.as_dict()), "table_bytes",
-        "build_seconds", "lps", "box_lo", "box_hi"}`` (the root box of the tree).
+        "build_seconds", "lps", "box_lo", "box_hi"}`` (the root box of the tree, in the
+        user's units).
     """
 
     header: Path
@@ -39,7 +40,7 @@ def _write(path: Path, text: str):
 
 
 def export_c(laws, out_dir, phase=None, float32=False, spec_hash="", state_names=None,
-             input_names=None, version="", log=None, **tree_options) -> ExportResult:
+             input_names=None, version="", log=None, problem=None, **tree_options) -> ExportResult:
     """Generate ``pwactl_controller.h`` / ``.c`` in ``out_dir`` for ``laws``.
 
     Parameters
@@ -55,6 +56,9 @@ def export_c(laws, out_dir, phase=None, float32=False, spec_hash="", state_names
         suffixed set of functions each (``pwactl_eval_<phase>``).
     float32 : bool
         Store tables as ``float`` (see :mod:`pwactl.export.float32`).
+    problem : pwactl.model.Problem, optional
+        The result's problem (``ctrl.problem``): its scaled coordinates, each phase's
+        admissible inputs and target (see :func:`~pwactl.export.c_code.prepare_phase`).
     tree_options
         Passed to :func:`pwactl.locate.build_search_tree`.
     """
@@ -71,7 +75,8 @@ def export_c(laws, out_dir, phase=None, float32=False, spec_hash="", state_names
     for name in names:
         if log is not None:
             log(f"{name}: building the search tree of {len(laws[name])} regions ...")
-        prepared.append(prepare_phase(name, laws[name], float32=float32, **tree_options))
+        prepared.append(prepare_phase(name, laws[name], float32=float32, problem=problem,
+                                      **tree_options))
     header, source, nbytes = generate_c(prepared, spec_hash=spec_hash, header_name=HEADER_NAME,
                                         state_names=state_names, input_names=input_names,
                                         version=version)
@@ -87,5 +92,6 @@ def export_c(laws, out_dir, phase=None, float32=False, spec_hash="", state_names
                         "tree": p.tree.stats().as_dict(), "table_bytes": nbytes[p.name],
                         "build_seconds": p.tree.build_info["seconds"],
                         "lps": p.tree.build_info["lps"],
-                        "box_lo": p.tree.box_lo.tolist(), "box_hi": p.tree.box_hi.tolist()}
+                        "box_lo": p.frame.to_x(p.tree.box_lo).tolist(),
+                        "box_hi": p.frame.to_x(p.tree.box_hi).tolist()}
     return ExportResult(header=h, source=c, phases=info)

@@ -4,7 +4,10 @@ Regions are searched in their stored order, which for a
 :class:`~pwactl.law.table.PiecewiseAffineLaw` is ascending layer, so the
 first region containing ``x`` is one of the lowest layer — the
 minimum-time choice.  ``x`` is in region ``r`` when
-``A_r x <= b_r + CONTAIN_TOL`` (rows have unit norm).
+``A_r x <= b_r + CONTAIN_TOL`` (rows have unit norm).  The controller applies
+this test in the problem's scaled coordinates (:mod:`pwactl.locate.frame`:
+the regions' rows unit-norm in ``z``, the states mapped to ``z``), so that
+``CONTAIN_TOL`` is the same distance on every axis.
 
 :func:`locate_sequential` is the reference: regions in order, each tested
 against the points not yet located.  Simple and obviously right; O(N R).
@@ -53,11 +56,24 @@ def locate_sequential(regions: PolytopeStack, X, tol: float = CONTAIN_TOL) -> np
 
 
 class SequentialLocator:
-    """:func:`locate_sequential` behind the ``locate(X)`` interface of a search tree."""
+    """:func:`locate_sequential` behind the ``locate(X)`` / ``locate_scaled(Z)`` interface of a
+    search tree.
 
-    def __init__(self, regions: PolytopeStack, tol: float = CONTAIN_TOL):
+    ``frame`` (a :class:`pwactl.locate.frame.LocateFrame`, optional): containment is tested
+    in its coordinates, as the search tree does; ``regions`` are in the user's units."""
+
+    def __init__(self, regions: PolytopeStack, tol: float = CONTAIN_TOL, frame=None):
         self.regions = regions
+        self.frame = frame
+        self.scaled_regions = regions if frame is None else frame.stack(regions)
         self.tol = tol
 
+    def to_z(self, X):
+        X = np.atleast_2d(np.asarray(X, dtype=np.float64))
+        return X if self.frame is None else self.frame.to_z(X)
+
     def locate(self, X) -> np.ndarray:
-        return locate_sequential(self.regions, X, self.tol)
+        return self.locate_scaled(self.to_z(X))
+
+    def locate_scaled(self, Z) -> np.ndarray:
+        return locate_sequential(self.scaled_regions, Z, self.tol)

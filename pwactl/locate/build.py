@@ -14,6 +14,7 @@ import numpy as np
 from pwactl.geometry.lp import lp_counts
 from pwactl.geometry.tolerances import CONTAIN_TOL
 
+from .frame import LocateFrame
 from .group_tree import GroupBuilder, region_groups
 from .search_tree import SearchTree
 from .tree_builder import _Builder
@@ -22,7 +23,7 @@ __all__ = ["build_search_tree"]
 
 
 def build_search_tree(regions, tol=CONTAIN_TOL, max_candidates=64, max_depth=60, leaf_rows=24,
-                      trim_size=40, seed=0, boxes=None) -> SearchTree:
+                      trim_size=40, seed=0, boxes=None, frame=None) -> SearchTree:
     """Build the point-location tree for the regions of a law.
 
     Parameters
@@ -30,8 +31,9 @@ def build_search_tree(regions, tol=CONTAIN_TOL, max_candidates=64, max_depth=60,
     regions : PolytopeStack or PiecewiseAffineLaw
         Regions in first-hit order (a law's regions are ordered by layer).
     tol : float
-        Point tolerance: ``x`` is in region ``r`` when ``A_r x <= b_r + tol``
-        (default ``CONTAIN_TOL``, the tolerance of ``Polytope.contains_points``).
+        Point tolerance: ``x`` is in region ``r`` when ``A_r z <= b_r + tol`` with the
+        region's rows made unit-norm in the frame's coordinates ``z`` (default
+        ``CONTAIN_TOL``).
     max_candidates : int
         Splitting hyperplanes scored per node (a seeded sample of the facets).
     max_depth : int
@@ -48,6 +50,10 @@ def build_search_tree(regions, tol=CONTAIN_TOL, max_candidates=64, max_depth=60,
     boxes : tuple of arrays, optional
         Per-region bounding boxes ``(lo, hi)``, shape (R, n) each (as stored in a
         result file); only their overall extent is used, to scale coordinates.
+    frame : LocateFrame, optional
+        The coordinates containment is tested in (:mod:`pwactl.locate.frame`; the
+        controller passes the problem's scaled coordinates); default the identity.
+        The tree is built and descended in ``z = (x - centre) / scale``.
 
     Returns
     -------
@@ -61,10 +67,14 @@ def build_search_tree(regions, tol=CONTAIN_TOL, max_candidates=64, max_depth=60,
         If a region is unbounded.
     """
     stack = getattr(regions, "regions", regions)
+    frame = LocateFrame.identity(stack.dim) if frame is None else frame
+    stack = frame.stack(stack)
+    if boxes is not None:
+        boxes = frame.boxes(*boxes)
     t0 = time.perf_counter()
     lp0 = sum(lp_counts().values())
     b = _Builder(stack, tol, max_candidates, max_depth, leaf_rows, trim_size, seed, boxes)
-    starts = region_groups(regions if regions is not stack else None, b.alive)
+    starts = region_groups(regions if hasattr(regions, "regions") else None, b.alive)
     G = starts.size - 1
     gb = GroupBuilder(b, starts)
     group_root = np.zeros(G, dtype=np.int64)
@@ -104,4 +114,5 @@ def build_search_tree(regions, tol=CONTAIN_TOL, max_candidates=64, max_depth=60,
                       group_hull_ext=group_hull_ext,
                       leaf_offsets=np.array(leaf_offsets, dtype=i64),
                       entry_region=np.array(entry_region, dtype=i64),
-                      entry_mask=np.array(entry_mask, dtype=np.uint64), build_info=info)
+                      entry_mask=np.array(entry_mask, dtype=np.uint64), build_info=info,
+                      frame=frame)

@@ -27,10 +27,12 @@ levels (:mod:`pwactl.locate.group_tree` says why):
   are always tested).  The first entry whose tested rows all hold wins.  No
   winner in any group of the group leaf means "outside" (-1).
 
-Point test: a row ``s (a_h x - b_h) <= 0`` holds when ``s (a_h x - b_h) <= tol``
-with ``tol = CONTAIN_TOL`` — the same test as
-:meth:`pwactl.geometry.polytope.Polytope.contains_points`, so the tree returns
-what a sequential first-hit search over all regions returns (the proof is in
+Coordinates: every table is in the tree's ``frame`` (:mod:`pwactl.locate.frame`),
+``z = (x - centre) / scale``, the regions' rows unit-norm there; a state is
+mapped to ``z`` once, on entry.  Point test: a row ``s (a_h z - b_h) <= 0`` holds
+when ``s (a_h z - b_h) <= tol`` with ``tol = CONTAIN_TOL`` — the sequential
+first-hit test of :func:`pwactl.law.point_location.locate_sequential` on the
+regions in ``z``, so the tree returns what that search returns (the proof is in
 :mod:`pwactl.locate.tree_builder`, :mod:`pwactl.locate.group_tree`).
 """
 
@@ -40,6 +42,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .frame import LocateFrame
 from .hyperplanes import HyperplanePool
 
 __all__ = ["SearchTree", "TreeStats"]
@@ -125,6 +128,13 @@ class SearchTree:
     entry_region: np.ndarray
     entry_mask: np.ndarray
     build_info: dict = field(default_factory=dict)
+    frame: LocateFrame | None = None
+
+    def to_z(self, X):
+        """States in the tree's coordinates (its tables are in ``z``; ``frame`` None: ``x``)."""
+        if self.frame is None:
+            return np.ascontiguousarray(np.atleast_2d(np.asarray(X, dtype=np.float64)))
+        return self.frame.to_z(X)
 
     @property
     def dim(self) -> int:
@@ -173,23 +183,27 @@ class SearchTree:
     def locate(self, X):
         """Region per point (``-1`` outside): tree descent and leaf checks, the sequential
         search for points in a splitting hyperplane's band; (N,) int64.  Compiled (numba)."""
+        return self.locate_scaled(self.to_z(X))
+
+    def locate_scaled(self, Z):
+        """:meth:`locate` for states already in the tree's coordinates (``to_z``)."""
         from .tree_kernel import locate_tree
 
-        return locate_tree(self, X)[0]
+        return locate_tree(self, Z)[0]
 
     def in_band(self, X):
         """True for the points the tree hands to the sequential search (in the band of
         a hyperplane on their path): (N,) bool."""
         from .tree_kernel import locate_tree
 
-        return locate_tree(self, X)[1]
+        return locate_tree(self, self.to_z(X))[1]
 
     def evaluation_counts(self, X):
         """Hyperplane evaluations per point the C code performs: tree tests, then the
         rows tested in the region leaves of the group leaf's groups (stopping at a
         region's first failing row and at the first region that holds), or the
         sequential search's rows for a point in a band; 0 outside the box."""
-        X = np.atleast_2d(np.asarray(X, dtype=np.float64))
+        X = self.to_z(X)
         counts = np.zeros(X.shape[0], dtype=np.int64)
         R = self.pool.offsets.size - 1
 
@@ -274,9 +288,8 @@ class SearchTree:
     def stats(self) -> TreeStats:
         rows_per_entry = np.array([self.entry_rows(e).size for e in range(self.entry_region.size)],
                                   dtype=np.int64)
-        leaf_rows = np.add.reduceat(rows_per_entry, self.leaf_offsets[:-1]) \
-            if rows_per_entry.size else np.zeros(self.leaf_offsets.size - 1, np.int64)
-        leaf_rows = np.where(np.diff(self.leaf_offsets) > 0, leaf_rows, 0)
+        csum = np.concatenate([[0], np.cumsum(rows_per_entry)]).astype(np.int64)
+        leaf_rows = csum[self.leaf_offsets[1:]] - csum[self.leaf_offsets[:-1]]
         G = self.group_root.size
         g_worst = np.zeros(G, dtype=np.int64)
         g_depth = np.zeros(G, dtype=np.int64)

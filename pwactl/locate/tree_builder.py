@@ -74,7 +74,7 @@ class _Builder:
         self.rng = np.random.default_rng(seed)
         R = self.pool.offsets.size - 1
         self.rows = [self.pool.region_rows(r) for r in range(R)]
-        self.centre, self.scale = vertex_scaling(self.rows, self.tol, boxes)
+        self.centre, self.scale = vertex_scaling(self.rows, self.tol, self.n, boxes)
         self.V = region_vertex_sets(self.rows, self.tol, self.centre, self.scale)
         self.alive = np.array([v is not None for v in self.V], dtype=bool)
         if self.alive.any():

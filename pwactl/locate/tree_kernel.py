@@ -128,6 +128,7 @@ def locate_tree(tree, X):
     ----------
     tree : SearchTree
     X : array_like, shape (N, n)
+        States in the tree's coordinates (:meth:`SearchTree.to_z`).
 
     Returns
     -------

@@ -41,13 +41,13 @@ def _scaled(A, b, centre, scale):
     return As / nrm[:, None], bs / nrm
 
 
-def vertex_scaling(rows, tol, boxes=None):
-    """Centre and half-widths of the overall box of the expanded regions.
+def vertex_scaling(rows, tol, n, boxes=None):
+    """Centre and half-widths of the overall box of the expanded regions (in dimension ``n``;
+    0 and 1 without regions).
 
     ``boxes`` (per-region ``(lo, hi)``) saves the ``2 n`` LPs per region.
     Raises :class:`GeometryError` when a region is unbounded.
     """
-    n = rows[0][0].shape[1] if rows else 0
     if boxes is not None:
         lo = np.min(np.asarray(boxes[0], dtype=np.float64), axis=0, initial=np.inf)
         hi = np.max(np.asarray(boxes[1], dtype=np.float64), axis=0, initial=-np.inf)
@@ -59,6 +59,8 @@ def vertex_scaling(rows, tol, boxes=None):
                 if not (np.all(np.isfinite(rlo)) and np.all(np.isfinite(rhi))):
                     raise GeometryError("search tree: a region is unbounded")
                 lo, hi = np.minimum(lo, rlo), np.maximum(hi, rhi)
+    if not np.all(lo <= hi):   # no region (or none non-empty): the identity
+        return np.zeros(n), np.ones(n)
     return centre_scale(lo, hi)
 
 
