@@ -84,14 +84,19 @@ def bench_phase(ctrl, name, lo, hi, label):
     if res_in is not None:
         print(f"  evaluate 10^6 states inside the controllable set ({inside.shape[0]} distinct, "
               f"repeated): {in_s:.3f} s = {1e6 / in_s:,.0f} states/s")
+    # the reference: the sequential first-hit search on the regions in the controller's
+    # scaled coordinates (where ctrl.evaluate tests containment)
+    tables = ctrl.phase_tables(name)
+    Z = ctrl.frame.to_z(X[:20000])
     t = time.perf_counter()
-    ref = locate_sequential(law.regions, X[:20000])
+    ref = locate_sequential(tables.scaled_regions, Z)
     seq_s = (time.perf_counter() - t) * 50
     print(f"  sequential search (numpy, the reference), extrapolated to 10^6: {seq_s:.1f} s "
           f"-> tree x{seq_s / box_s:.0f}")
     ok = np.array_equal(ref, res.region[:20000])
     if inside.size:
-        ok &= np.array_equal(locate_sequential(law.regions, Xin[:20000]), res_in.region[:20000])
+        Zin = ctrl.frame.to_z(Xin[:20000])
+        ok &= np.array_equal(locate_sequential(tables.scaled_regions, Zin), res_in.region[:20000])
     print("  agrees with the sequential search on 2 x 20000 states:", bool(ok))
 
 

@@ -15,7 +15,8 @@ overhead is included; states are uniform in the law's bounding box (the share
 inside the controllable set is printed).  The Python figure is the batch
 evaluation of the same states: ``ctrl.evaluate(X, phase=...)`` for a result
 file, the same search tree (``pwactl.locate.build_search_tree``) plus ``F x + G``
-for the synthetic law.  Every timing is done twice: on states uniform in the
+for the synthetic law.  A result file's problem gives the export its scaled
+coordinates, admissible inputs and targets (as ``pwactl export`` does).  Every timing is done twice: on states uniform in the
 law's box (mostly outside the controllable set, as a batch sweep would be) and
 on states inside it (those of a running controller).
 """
@@ -86,7 +87,7 @@ int main(int argc, char **argv)
 
 
 def load_law(path):
-    """(name, {phase: law}, evaluate(X, phase) callable, spec_hash)."""
+    """(name, {phase: law}, evaluate(X, phase) callable, spec_hash, problem or None)."""
     import pwactl
 
     if path is not None and Path(path).exists():
@@ -96,7 +97,8 @@ def load_law(path):
         def evaluate(X, phase):
             return ctrl.evaluate(X, phase=phase).region
 
-        return f"result file {path}", laws, evaluate, str(ctrl.attrs.get("spec_hash", ""))
+        return (f"result file {path}", laws, evaluate, str(ctrl.attrs.get("spec_hash", "")),
+                ctrl.problem)
     from pwactl.export.synthetic import triangulated_law
     from pwactl.locate import build_search_tree
 
@@ -109,10 +111,12 @@ def load_law(path):
         np.einsum("kij,kj->ki", law.F[r[ok]], X[ok])
         return r
 
-    return "synthetic 4-D law (triangulated_law(n=4, cells=3))", {"synthetic": law}, evaluate, ""
+    return ("synthetic 4-D law (triangulated_law(n=4, cells=3))", {"synthetic": law}, evaluate,
+            "", None)
 
 
-def bench_phase(name, law, evaluate, spec_hash, n_points, reps, workdir, compiler, tree_options):
+def bench_phase(name, law, evaluate, spec_hash, n_points, reps, workdir, compiler, tree_options,
+                problem=None):
     from pwactl.export import export_c
     from pwactl.export.c_build import C_FLAGS
 
@@ -121,7 +125,7 @@ def bench_phase(name, law, evaluate, spec_hash, n_points, reps, workdir, compile
         d = Path(workdir) / f"{name}_{'f32' if f32 else 'f64'}"
         t0 = time.perf_counter()
         res = export_c({name: law}, d, phase=name, float32=f32, spec_hash=spec_hash,
-                       **tree_options)
+                       problem=problem, **tree_options)
         info = res.phases[name]
         key = "float32" if f32 else "float64"
         out[key] = {"table_bytes": info["table_bytes"], "export_seconds": time.perf_counter() - t0,
@@ -181,7 +185,7 @@ def main(argv=None):
     if compiler is None:
         sys.exit("bench/online.py: no C compiler (gcc or cc) on PATH")
     path = args.result or ("out/powertrain.h5" if Path("out/powertrain.h5").exists() else None)
-    source, laws, evaluate, spec_hash = load_law(path)
+    source, laws, evaluate, spec_hash, problem = load_law(path)
     report = {"law": source, "compiler": compiler, "phases": []}
     print(f"law: {source}")
     with tempfile.TemporaryDirectory() as work:
@@ -189,7 +193,7 @@ def main(argv=None):
             opts = {k: v for k, v in (("leaf_rows", args.leaf_rows),
                                       ("max_candidates", args.max_candidates)) if v is not None}
             r = bench_phase(name, law, evaluate, spec_hash, args.points, args.reps, work, compiler,
-                            opts)
+                            opts, problem)
             report["phases"].append(r)
             t = r["float64"]["tree"]
             print(f"[{name}] {r['regions']} regions; tree built in "

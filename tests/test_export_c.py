@@ -1,12 +1,14 @@
 """Exported C code: compiles warning-free, and equals the Python controller on 10^4 states.
 
 The C library is built with the system compiler (gcc, else cc) as a shared
-library and called through ctypes.  References: ``ctrl.evaluate`` (the
-store/law engineer's point location) and a sequential first-hit search
-written here.  States within 1e-6 of any region boundary (|margin| < 1e-6 for
-some region) are left out of the identity check against the law's own rows:
-there the answer legitimately depends on rounding (the exported rows are the
-pooled ones).  The Python tree and the C tree agree everywhere.
+library and called through ctypes.  References: ``ctrl.evaluate`` (exported with
+the result's problem: the same scaled frame, admissible inputs and target, so
+they agree at every state) and a sequential first-hit search written here.
+States within 1e-6 of any region boundary (|margin| < 1e-6 for some region)
+are left out of the identity check against the law's own rows (in the user's
+units): there the answer legitimately depends on rounding and on the frame
+(the exported rows are the pooled ones, unit-norm in the frame).  The Python
+tree and the C tree agree everywhere.
 """
 
 import subprocess
@@ -87,26 +89,26 @@ def compare(law, lib, X, tree, u_tol, row_slack=0.0):
 def test_double_equals_python_and_ctrl_evaluate(di_file, tmp_path):
     ctrl = pwactl.load(di_file)
     law = ctrl.laws["regulate"]
-    out = build(tmp_path, ctrl.laws, spec_hash=ctrl.attrs["spec_hash"])
+    out = build(tmp_path, ctrl.laws, spec_hash=ctrl.attrs["spec_hash"], problem=ctrl.problem)
     text = out.source.read_text()
     assert ctrl.attrs["spec_hash"] in text and "static const double" in text
     lib = CController(tmp_path / "libctl.so", 2, 1)
     rng = np.random.default_rng(0)
     X = rng.uniform(-6, 6, (N_STATES, 2))
-    tree = prepare_phase("regulate", law).tree
+    tree = prepare_phase("regulate", law, problem=ctrl.problem).tree
     ref = compare(law, lib, X, tree, lambda X, r: 1e-9)
     assert 0.1 < (ref >= 0).mean() < 0.95
     # and against ctrl.evaluate, the library's own evaluation
     ev = ctrl.evaluate(X, phase="regulate")
     U, region = lib.evaluate(X, "tree")
-    clear = np.abs(margins(law, X) - CONTAIN_TOL).min(axis=1) > 1e-6
-    assert np.array_equal(region[clear], ev.region[clear])
-    hit = clear & (region >= 0)
-    assert np.max(np.abs(U[hit] - ev.u[hit])) <= 1e-9
+    assert np.array_equal(region, ev.region)        # same frame, same tables: everywhere
+    hit = region >= 0
+    assert np.max(np.abs(U[hit] - ev.u[hit])) <= 1e-12
+    assert np.array_equal(lib.state_layer(X, region), ev.layer)
     assert [lib.layer(int(r)) for r in region[hit][:50]] == list(law.layer[region[hit][:50]])
     assert lib.layer(-1) == -1
     # and the Python tree agrees with the C tree everywhere (same tables, same tests)
-    assert np.array_equal(tree.locate(X)[clear], region[clear])
+    assert np.array_equal(tree.locate(X), region)
 
 
 @needs_cc

@@ -79,7 +79,7 @@ def write_evaluation(out, ctrl, X, res):
 @click.command("eval")
 @click.argument("result", type=click.Path(dir_okay=False))
 @click.option("--phase", "phase", default=None, metavar="NAME",
-              help="Evaluate this phase's law (default: the first phase, in spec order, whose law "
+              help="Evaluate this phase's law (default: the first phase, in spec order, whose law or target "
                    "contains the state).")
 @click.option("--points", "points", required=True, metavar="FILE.csv|-",
               help="CSV of states (header of state names, or plain rows of numbers); - reads stdin.")
@@ -88,6 +88,15 @@ def command(result, phase, points):
 
     Columns: the states, the inputs, region (-1 outside), layer (-1 outside),
     phase (empty outside).  Inputs are nan outside the controllable set.
+
+    \b
+    Layer 0: a state in the phase's target has layer 0; its inputs are the
+    law's where a region holds the state, nan where none does (region -1).
+    A state is in a region (or the target) when it is at most CONTAIN_TOL
+    (1e-7) outside it in the problem's scaled coordinates (every state axis
+    of the phases' X box mapped to [-1, 1]).  The inputs always satisfy the
+    input constraints: the law's input, or its projection onto the inputs
+    admissible at the state (clipped to the bounds for box inputs).
     """
     from pwactl import load
 

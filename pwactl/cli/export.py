@@ -4,7 +4,8 @@ Writes ``DIR/pwactl_controller.h`` and ``DIR/pwactl_controller.c``.  With
 ``--phase`` (or a result holding one phase) the functions are
 ``pwactl_eval`` / ``pwactl_eval_sequential`` / ``pwactl_layer``; without
 ``--phase`` and several phases every phase gets its own set, suffixed with
-the phase name (``pwactl_eval_<phase>``).  Prints one summary line per phase.
+the phase name (``pwactl_eval_<phase>``), and ``pwactl_in_target`` /
+``pwactl_state_layer`` report layer 0 in the target.  Prints one summary line per phase.
 """
 
 from __future__ import annotations
@@ -20,7 +21,18 @@ import click
 @click.option("--float32", "float32", is_flag=True,
               help="Store tables as float (arithmetic stays double; error bound in the header).")
 def command(result, c_dir, phase, float32):
-    """Export the explicit law of RESULT as self-contained C99 code."""
+    """Export the explicit law of RESULT as self-contained C99 code.
+
+    \b
+    Per phase: pwactl_eval(x, u) returns the region (-1 outside; u written
+    only when >= 0, brought into the input constraints like ctrl.evaluate's),
+    pwactl_layer(r) a region's layer, pwactl_in_target(x) 1 in the phase's
+    target, pwactl_state_layer(x, r) the steps to the target: 0 in the target
+    (u is then the law's input when r >= 0, untouched when r = -1), else
+    pwactl_layer(r).  Containment is tested in the problem's scaled
+    coordinates, as in ctrl.evaluate and pwactl eval.  A law with no region
+    exports a controller that reports -1 (outside) for every state.
+    """
     import pwactl
     from pwactl.errors import PwactlError
     from pwactl.export import export_c
