@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pwactl.geometry.tolerances import CONTAIN_TOL
 from pwactl.law.point_location import locate_sequential
 
 __all__ = ["Controller", "EvalResult", "load", "TREE_MIN_BATCH"]
@@ -202,7 +203,7 @@ class Controller:
             if todo.size == 0:
                 break
             law, tables = self.laws[name], self.phase_tables(name)
-            Zt = Z2[todo]
+            Zt = Z2 if todo.size == N else Z2[todo]
             if name in self._locators or todo.size >= TREE_MIN_BATCH:
                 r = self.locator(name).locate_scaled(Zt)
             else:  # a few states (the supervisor's steps): no tree build for them
@@ -241,7 +242,9 @@ class PhaseTables:
     """
 
     def __init__(self, problem, law, scaling):
+        from pwactl.geometry.operations import bounding_box
         from pwactl.geometry.polytope import Polytope
+        from pwactl.geometry.tolerances import LOCATE_BOX_MARGIN
         from pwactl.locate.frame import LocateFrame
         from pwactl.locate.inputs import AdmissibleInputs
 
@@ -256,15 +259,22 @@ class PhaseTables:
             self.target_A, self.target_b = frame.rows(ph.target.A, ph.target.b)
             self.inputs = AdmissibleInputs(ph.constraints, n, m, sc)
         self.has_target = ph is not None
+        # the box of the expanded target, widened: a cheap prefilter (a superset), rows after
+        self.target_lo, self.target_hi = np.full(n, np.inf), np.full(n, -np.inf)
+        if self.has_target:
+            lo, hi = bounding_box(Polytope(self.target_A, self.target_b + CONTAIN_TOL,
+                                           normalise=False))
+            if np.all(lo <= hi):
+                self.target_lo, self.target_hi = lo - LOCATE_BOX_MARGIN, hi + LOCATE_BOX_MARGIN
 
     def in_target(self, Z):
         """True for the states (frame coordinates) in the phase's target, within
         ``CONTAIN_TOL``."""
-        from pwactl.geometry.tolerances import CONTAIN_TOL
-
-        if not self.has_target:
-            return np.zeros(Z.shape[0], dtype=bool)
-        return np.all(Z @ self.target_A.T <= self.target_b + CONTAIN_TOL, axis=1)
+        out = np.all((Z >= self.target_lo) & (Z <= self.target_hi), axis=1)
+        cand = np.flatnonzero(out)
+        if cand.size:
+            out[cand] = np.all(Z[cand] @ self.target_A.T <= self.target_b + CONTAIN_TOL, axis=1)
+        return out
 
 
 def load(path) -> Controller:
