@@ -276,3 +276,42 @@ def test_export_of_a_law_without_regions_reports_outside(unreachable, tmp_path):
             U, region = lib.evaluate(X, kind, fill=7.0)
             assert np.all(region == -1) and np.all(U == 7.0)
         np.testing.assert_array_equal(lib.state_layer(X, region), np.where(in_target, 0, -1))
+
+
+# -- the projection onto the admissible inputs, against a QP solver ------------------------------
+def test_projection_onto_mixed_rows_equals_a_qp_solution():
+    import cvxpy as cp
+
+    from pwactl.geometry.polytope import Polytope
+    from pwactl.locate.inputs import AdmissibleInputs
+    from pwactl.scaling import Scaling
+
+    rng = np.random.default_rng(8)
+    n, m = 2, 2
+    # bounds 0 <= u1 <= 4, -1 <= u2 <= 1 and three random mixed rows through the interior
+    rows = [np.r_[0, 0, 1, 0], np.r_[0, 0, -1, 0], np.r_[0, 0, 0, 1], np.r_[0, 0, 0, -1]]
+    rhs = [4.0, 0.0, 1.0, 1.0]
+    for _ in range(3):
+        a = rng.normal(size=n + m)
+        rows.append(a)
+        rhs.append(abs(a[:n]).sum() * 2 + 0.5 + a[n:] @ np.array([2.0, 0.0]))
+    C = Polytope(np.array(rows), np.array(rhs))
+    sc = Scaling(np.zeros(n), np.array([2.0, 2.0]), np.array([2.0, 0.0]), np.array([2.0, 1.0]))
+    adm = AdmissibleInputs(C, n, m, sc)
+    assert adm.general and len(adm.subsets) > 0
+    X = rng.uniform(-2, 2, (60, n))
+    U0 = rng.uniform([-3, -3], [7, 3], (60, m))
+    U, ok = adm.project(X / sc.sx, U0)
+    Cx, Cu = C.A[:, :n], C.A[:, n:]
+    for x, u0, u, good in zip(X, U0, U, ok):
+        w = cp.Variable(m)
+        prob = cp.Problem(cp.Minimize(cp.sum_squares(w - (u0 - sc.cu) / sc.su)),
+                          [Cu @ (sc.cu + cp.multiply(sc.su, w)) <= C.b - Cx @ x])
+        prob.solve(solver=cp.CLARABEL)
+        if prob.status == "infeasible":
+            assert not good and np.all(np.isnan(u))
+            continue
+        assert prob.status == "optimal" and good
+        np.testing.assert_allclose(u, sc.cu + sc.su * w.value, atol=1e-6)
+        assert np.max(Cx @ x + Cu @ u - C.b) <= 1e-12
+    assert ok.sum() > 30

@@ -6,7 +6,8 @@ import pytest
 from pwactl.locate import build_search_tree
 from pwactl.locate.hyperplanes import pool_hyperplanes
 from pwactl.export.synthetic import grid_law, law_from_regions, triangulated_law
-from pwactl.geometry.polytope import Polytope
+from pwactl.geometry.polytope import Polytope, PolytopeStack
+from pwactl.law.point_location import locate_sequential
 from pwactl.geometry.tolerances import CONTAIN_TOL
 
 
@@ -166,3 +167,28 @@ def test_four_dimensional_law_scales():
     check_against_reference(law, tree, X)
     st = tree.stats()
     assert st.worst_evaluations < 0.05 * tree.pool.refs.size
+
+
+def test_tree_in_a_scaled_frame_equals_the_sequential_search_there():
+    """Regions of very different axis scales (1e-3 and 1e3): the tree built in the frame
+    z = x / scale answers what the first-hit search over the regions in z answers."""
+    from pwactl.locate.frame import LocateFrame
+
+    rng = np.random.default_rng(11)
+    scale = np.array([1e-3, 1e3])
+    polys = []
+    for _ in range(40):
+        c = rng.uniform(-1, 1, 2)
+        A = rng.normal(size=(6, 2))
+        A /= np.linalg.norm(A, axis=1)[:, None]
+        P = Polytope(np.vstack([A, Polytope.from_box(c - 0.5, c + 0.5).A]),
+                     np.concatenate([A @ c + rng.uniform(0.05, 0.4, 6),
+                                     Polytope.from_box(c - 0.5, c + 0.5).b]))
+        polys.append(Polytope(P.A / scale, P.b))          # the same region in x = scale * z
+    stack = PolytopeStack.from_list(polys)
+    frame = LocateFrame(np.zeros(2), scale)
+    tree = build_search_tree(stack, frame=frame)
+    X = rng.uniform(-1.3, 1.3, (5000, 2)) * scale
+    ref = locate_sequential(frame.stack(stack), frame.to_z(X))
+    np.testing.assert_array_equal(tree.locate(X), ref)
+    assert (ref >= 0).mean() > 0.2
