@@ -242,9 +242,7 @@ class PhaseTables:
     """
 
     def __init__(self, problem, law, scaling):
-        from pwactl.geometry.operations import bounding_box
         from pwactl.geometry.polytope import Polytope
-        from pwactl.geometry.tolerances import LOCATE_BOX_MARGIN
         from pwactl.locate.frame import LocateFrame
         from pwactl.locate.inputs import AdmissibleInputs
 
@@ -259,22 +257,12 @@ class PhaseTables:
             self.target_A, self.target_b = frame.rows(ph.target.A, ph.target.b)
             self.inputs = AdmissibleInputs(ph.constraints, n, m, sc)
         self.has_target = ph is not None
-        # the box of the expanded target, widened: a cheap prefilter (a superset), rows after
-        self.target_lo, self.target_hi = np.full(n, np.inf), np.full(n, -np.inf)
-        if self.has_target:
-            lo, hi = bounding_box(Polytope(self.target_A, self.target_b + CONTAIN_TOL,
-                                           normalise=False))
-            if np.all(lo <= hi):
-                self.target_lo, self.target_hi = lo - LOCATE_BOX_MARGIN, hi + LOCATE_BOX_MARGIN
-
     def in_target(self, Z):
         """True for the states (frame coordinates) in the phase's target, within
-        ``CONTAIN_TOL``."""
-        out = np.all((Z >= self.target_lo) & (Z <= self.target_hi), axis=1)
-        cand = np.flatnonzero(out)
-        if cand.size:
-            out[cand] = np.all(Z[cand] @ self.target_A.T <= self.target_b + CONTAIN_TOL, axis=1)
-        return out
+        ``CONTAIN_TOL`` (compiled; the exported C's test, in the same order)."""
+        from pwactl.locate.tree_kernel import rows_hold
+
+        return rows_hold(Z, self.target_A, self.target_b, CONTAIN_TOL)
 
 
 def load(path) -> Controller:

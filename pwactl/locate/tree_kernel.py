@@ -145,3 +145,28 @@ def locate_tree(tree, X):
             k["ghext"], k["loff"], k["ereg"],
             k["emask"], k["pa"], k["pb"], k["refs"], k["roff"], np.float64(tree.tol), out, near)
     return out, near
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _rows_hold(Z, A, b, tol, out):
+    for i in prange(Z.shape[0]):
+        ok = A.shape[0] > 0
+        for k in range(A.shape[0]):
+            v = 0.0
+            for j in range(Z.shape[1]):
+                v += A[k, j] * Z[i, j]
+            if not (v <= b[k] + tol):
+                ok = False
+                break
+        out[i] = ok
+
+
+def rows_hold(Z, A, b, tol):
+    """True for the states (rows of ``Z``) where every row ``A z <= b + tol`` holds, summed in
+    the exported C's order (``pwactl_in_target``); False everywhere when ``A`` has no rows.
+    (N,) bool."""
+    Z = np.ascontiguousarray(np.atleast_2d(np.asarray(Z, dtype=np.float64)))
+    out = np.empty(Z.shape[0], dtype=np.bool_)
+    _rows_hold(Z, np.ascontiguousarray(A, dtype=np.float64),
+               np.ascontiguousarray(b, dtype=np.float64), np.float64(tol), out)
+    return out
