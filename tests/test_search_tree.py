@@ -107,7 +107,7 @@ def test_triangulation_3d_and_statistics():
 def test_explicit_mpc_partition():
     """A real mp-QP partition (double integrator explicit MPC): neighbours share facets."""
     from pwactl.law.linear_mpc import condensed_mpqp
-    from pwactl.law.mpqp import solve_mpqp
+    from pwactl.mpqp import solve_mpqp
 
     A = np.array([[1.0, 1.0], [0.0, 1.0]])
     B = np.array([[0.5], [1.0]])

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 from pwactl.errors import PwactlError
+from pwactl.files import atomic_write
 
 from .c_code import generate_c, prepare_phase
 
@@ -34,9 +34,7 @@ class ExportResult:
 
 
 def _write(path: Path, text: str):
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    atomic_write(path, text)
 
 
 def export_c(laws, out_dir, phase=None, float32=False, spec_hash="", state_names=None,

@@ -9,7 +9,9 @@ Attributes
 ----------
 FEAS_TOL : float
     Absolute primal feasibility tolerance asked of the LP/QP backends and used
-    when checking a returned solution (``A x <= b + FEAS_TOL``).
+    when checking a returned solution (``A x <= b + FEAS_TOL``); also the
+    acceptance slack (scaled inputs) of the input projection of
+    ``pwactl.locate.inputs``.
 REL_TOL : float
     Relative tolerance used where a quantity is compared to its own scale
     (e.g. two right-hand sides ``b1`` and ``b2`` are equal when
@@ -17,7 +19,10 @@ REL_TOL : float
 CONTAIN_TOL : float
     Slack allowed when testing containment of a point or a polytope:
     ``x in P`` when ``A x <= b + CONTAIN_TOL``.  Slightly looser than
-    ``FEAS_TOL`` so that LP round-off never flips a containment answer.
+    ``FEAS_TOL`` so that LP round-off never flips a containment answer.  Point
+    location (``ctrl.evaluate``, ``pwactl eval``, the exported C) applies it in
+    the problem's scaled coordinates (``pwactl.locate.frame``): there it is a
+    distance in scaled units on every axis, whatever the user's units.
 MIN_RADIUS : float
     Chebyshev radius below which a polytope counts as lower-dimensional
     (not full-dimensional).  A set whose largest inscribed ball is thinner
@@ -101,9 +106,9 @@ LICQ_TOL = 1e-9
 ACTIVE_TOL = 1e-8
 
 # -- point location, volume estimate, LQ (pwactl/law/point_location.py, reach, sim) -----
-#: Absolute margin (state units) by which point location widens each region's bounding box
-#: before bucketing, so that points accepted by the ``A x <= b + CONTAIN_TOL`` test just
-#: outside a region (near sharp vertices) are never lost by the bucketing.
+#: Absolute margin (state units) by which ``pwactl verify`` widens each region's bounding
+#: box before bucketing sample points, so that points accepted by the
+#: ``A x <= b + CONTAIN_TOL`` test just outside a region are never lost by the bucketing.
 LOCATE_BOX_MARGIN = 1e-6
 #: Margin (scaled state units) by which the synthesis' volume estimate widens a piece's
 #: bounding box before testing the Monte Carlo samples inside it against the piece's rows
