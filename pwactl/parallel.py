@@ -11,16 +11,20 @@ one (they are replaced on the next use).
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import queue
 import signal
 import threading
+import time
 from collections import deque
+from concurrent.futures import Future
+from concurrent.futures.process import BrokenProcessPool
 
-from pwactl.errors import WorkerDied
+from pwactl.errors import ClusterError, WorkerDied
 
-__all__ = ["StopRequested", "StopFlag", "TaskQueue", "InProcess", "LocalProcesses", "DaskCluster",
+__all__ = ["StopRequested", "StopFlag", "TaskQueue", "Executor", "InProcess", "LocalProcesses", "DaskCluster",
            "make_executor", "batches", "POLL_SECONDS"]
 
 #: How often a wait looks at ``should_stop`` [s].
@@ -31,6 +35,12 @@ MAX_BATCH = 16
 BATCHES_PER_WORKER = 4
 #: How often a local worker checks that its parent is alive [s].
 PARENT_CHECK_SECONDS = 0.5
+#: How long a scheduler file may take to appear, and then a first dask worker to connect
+#: (a job script starts the scheduler and its workers just before pwactl) [s].
+SCHEDULER_FILE_WAIT = 120.0
+#: After the first worker, seconds without another one connecting before the run starts
+#: (workers of one ``srun`` connect within a second or so; the batch size counts them).
+WORKERS_SETTLE = 2.0
 
 
 class StopRequested(Exception):
@@ -171,25 +181,28 @@ def _stop_follows(should_stop, wait=1.0):
     """Does ``should_stop()`` turn true within ``wait`` seconds?  A worker that died while
     starting, before it could ignore SIGTERM, was most often hit by the SIGTERM a batch
     system sends every process of the job; this process's handler may run a moment later."""
-    for _ in range(int(wait / 0.05)):
-        if should_stop():
-            return True
-        threading.Event().wait(0.05)
+    end = time.monotonic() + wait
+    while not should_stop() and time.monotonic() < end:
+        time.sleep(0.05)
     return should_stop()
 
 
-class InProcess:
-    """Runs batches in this process, one per :meth:`TaskQueue.next_done`."""
+class Executor:
+    """What every executor has: ``workers``, ``description``, ``queue()``, ``close()``."""
 
-    workers = 1
-    in_process = True
-    description = "in-process"
+    workers, in_process, description = 1, False, ""
 
     def queue(self):
         return TaskQueue(self)
 
     def close(self, kill=False):
         pass
+
+
+class InProcess(Executor):
+    """Runs batches in this process, one per :meth:`TaskQueue.next_done`."""
+
+    in_process, description = True, "in-process"
 
 
 def _worker_start(parent_pid):
@@ -204,16 +217,14 @@ def _worker_start(parent_pid):
 
     def watch():
         while os.getppid() == parent_pid:
-            threading.Event().wait(PARENT_CHECK_SECONDS)
+            time.sleep(PARENT_CHECK_SECONDS)
         os._exit(1)
 
     threading.Thread(target=watch, name="pwactl-parent-watch", daemon=True).start()
 
 
-class LocalProcesses:
+class LocalProcesses(Executor):
     """A pool of local worker processes (loky: fresh interpreters, crash detection)."""
-
-    in_process = False
 
     def __init__(self, workers):
         self.workers = int(workers)
@@ -236,9 +247,6 @@ class LocalProcesses:
         return TaskQueue(self)
 
     def start(self, fn, payload, low):
-        from concurrent.futures import Future
-        from concurrent.futures.process import BrokenProcessPool
-
         try:
             return self._pool.submit(fn, payload)
         except BrokenProcessPool as exc:  # a worker died: the batch's result says so
@@ -247,8 +255,6 @@ class LocalProcesses:
             return fut
 
     def result(self, fut):
-        from concurrent.futures.process import BrokenProcessPool
-
         try:
             return fut.result()
         except BrokenProcessPool as exc:
@@ -267,12 +273,10 @@ class LocalProcesses:
             self._pool = None
 
 
-class DaskCluster:
+class DaskCluster(Executor):
     """Batches on a dask.distributed cluster: a scheduler address, a scheduler file
     (``scheduler_file``), or an existing ``distributed.Client``.  On a stop the unfinished
     futures are cancelled (a batch running in a dask worker finishes there, unused)."""
-
-    in_process = False
 
     def __init__(self, scheduler=None, scheduler_file=None):
         try:
@@ -283,15 +287,12 @@ class DaskCluster:
         if isinstance(scheduler, Client):
             self._client, self._own = scheduler, False
         elif scheduler_file is not None:
-            self._client, self._own = Client(scheduler_file=str(scheduler_file)), True
+            self._client, self._own = _client_from_file(Client, str(scheduler_file)), True
         else:
             self._client, self._own = Client(scheduler), True
         info = self._client.scheduler_info()
         self.workers = max(1, sum(w.get("nthreads", 1) for w in info.get("workers", {}).values()))
         self.description = f"dask at {self._client.scheduler.address} ({self.workers} threads)"
-
-    def queue(self):
-        return TaskQueue(self)
 
     def start(self, fn, payload, low):
         return self._client.submit(fn, payload, pure=False, priority=-1 if low else 0)
@@ -307,15 +308,50 @@ class DaskCluster:
 
     def close(self, kill=False):
         if self._own:
-            if kill:
-                self._client.close(timeout=5)
-            else:
-                self._client.close()
+            self._client.close(**({"timeout": 5} if kill else {}))
+
+
+def _client_from_file(Client, path):
+    """A client of the scheduler a scheduler file names, once the file is complete and a
+    worker has connected (dask itself would wait for the file forever)."""
+
+    def names_a_scheduler():
+        try:
+            with open(path) as fh:
+                return "address" in json.load(fh)
+        except (OSError, ValueError, TypeError):
+            return False
+
+    deadline = time.monotonic() + SCHEDULER_FILE_WAIT
+    while not names_a_scheduler():
+        if time.monotonic() > deadline:
+            raise ClusterError(f"{path}: no dask scheduler file after {SCHEDULER_FILE_WAIT:.0f} "
+                               f"s (start `dask scheduler --scheduler-file {path}` first)")
+        time.sleep(0.1)
+    try:
+        client = Client(scheduler_file=path, timeout=max(1.0, deadline - time.monotonic()))
+    except (OSError, TimeoutError) as exc:
+        raise ClusterError(f"{path}: the scheduler it names does not answer ({exc})") from None
+    try:
+        client.wait_for_workers(1, timeout=max(1.0, deadline - time.monotonic()))
+    except TimeoutError:
+        client.close()
+        raise ClusterError(f"{path}: no dask worker connected to the scheduler within "
+                           f"{SCHEDULER_FILE_WAIT:.0f} s") from None
+    count, since = 0, time.monotonic()
+    while time.monotonic() - since < WORKERS_SETTLE and time.monotonic() < deadline:
+        now = len(client.scheduler_info().get("workers", {}))
+        if now != count:
+            count, since = now, time.monotonic()
+        time.sleep(0.2)
+    return client
 
 
 def make_executor(workers=None, scheduler=None, scheduler_file=None):
     """The executor for ``--workers N`` / ``--scheduler ADDRESS`` / ``--scheduler-file``
     (a scheduler wins).  ``workers=None`` means ``os.cpu_count()``; one runs in-process."""
+    if scheduler is not None and scheduler_file is not None:
+        raise ClusterError("give --scheduler or --scheduler-file, not both")
     if scheduler is not None or scheduler_file is not None:
         return DaskCluster(scheduler, scheduler_file)
     if workers is None:

@@ -134,6 +134,11 @@ class Progress:
         if self.enabled:
             self._print(f"{_stamp()} {message}")
 
+    def say(self, message):
+        """A line of the command's own (``pwactl: ...``), e.g. what ``--resume`` decided."""
+        if self.enabled:
+            self._print(f"pwactl: {message}")
+
     def phase_start(self, name, done_steps, max_steps):
         if not self.enabled:
             return
