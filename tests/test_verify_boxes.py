@@ -8,7 +8,7 @@ from scipy.optimize import linprog
 from pwactl.geometry.operations import chebyshev_ball
 from pwactl.geometry.polytope import Polytope
 from pwactl.verify.context import certified_bbox
-from pwactl.verify.exact import max_over, unit_rows
+from pwactl.verify.exact import max_over
 
 
 def _region(rng, n):
@@ -34,8 +34,8 @@ def test_outer_box_contains_region_and_early_exit_keeps_margin(seed):
     C = rng.standard_normal((40, n))
     d = rng.uniform(0.2, 6.0, 40)
     d[:3] = -0.1 if seed % 2 else d[:3]  # odd seeds: some rows fail
-    Cn, dn = unit_rows(C, d)
-    ref = min(dn[k] + linprog(-Cn[k], A_ub=P.A, b_ub=P.b, bounds=[(None, None)] * n).fun
+    # rows as given (max_over does not re-normalise: the caller's unit is the margin's unit)
+    ref = min(d[k] + linprog(-C[k], A_ub=P.A, b_ub=P.b, bounds=[(None, None)] * n).fun
               for k in range(len(d)))
     full = max_over(P, C, d, box=(lo, hi))
     fast = max_over(P, C, d, box=(olo, ohi), outer=(olo, ohi))

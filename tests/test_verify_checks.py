@@ -57,7 +57,8 @@ def deadbeat():
             regs.append(minimal(intersect(Rj, half)))
             lay.append(j)
         prev = Rj
-    frac = _mc_fraction(ph.X, [ph.target] + regs, np.random.default_rng(7))
+    # the claim counts the layers' pieces (layers >= 1), not the target: docs/verify.md
+    frac = _mc_fraction(ph.X, regs, np.random.default_rng(7))
     rows = tuple(StepRow(j, 1, 0, 0, 1, j, frac if j == 3 else 0.0, "mc:20000:seed=0", 0, 0.0)
                  for j in range(1, 4))
     pl = PhaseLayers(ph.name, tuple(layers), rows, "max_steps", None)

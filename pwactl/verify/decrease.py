@@ -6,8 +6,9 @@ reaches the target within its layer index.
 For region ``R`` with closed loop ``x+ = M x + t`` (``M = A + B F``, possibly
 singular) nothing is projected: the image lies in a polytope ``Q`` iff
 ``max_{x in R} q_k'(M x + t) <= b_k`` for every row of ``Q`` (LPs over ``R``;
-the rows ``q_k' M`` are normalised, so the margin is a distance in scaled
-state units of ``x``), and it lies in a union ``∪ Q_i`` iff
+``q_k`` is a unit row and ``q_k' M`` is not re-normalised, so the margin is the
+distance of the successor state from ``Q``'s facet, in scaled state units of
+``x+``: a singular or contracting ``M`` does not inflate round-off), and it lies in a union ``∪ Q_i`` iff
 ``R ⊆ ∪ {x : M x + t ∈ Q_i}`` — a covering test on the preimages, done by
 :func:`pwactl.geometry.covers`.  The cheap single-set test against the stored
 successor piece is tried first; only when it fails is the union tested.

@@ -4,12 +4,21 @@ Tolerance semantics (every exact check)
 ---------------------------------------
 All checks work in verify's scaled coordinates (:mod:`pwactl.verify.scaled`:
 each state axis of the union of the phases' X is ``[-1, 1]``, likewise each
-input axis).  Every *tested* constraint row ``c'x <= d`` is first normalised
-to ``|c| = 1``, so a margin ``d - max_{x in P} c'x`` is a signed *distance*
-(in scaled units) between the region ``P`` and the row's hyperplane; rows of
-the region itself are unit-norm too (:class:`Polytope`).  A row whose normal
-vanishes (e.g. a pure input bound under a constant law) keeps its own units:
-its margin is just ``d``.
+input axis).  A tested claim is a set of rows ``c'x <= d`` over a region ``P``
+whose *value* ``c'x - d`` is already a well-scaled violation; :func:`max_over`
+takes the rows as given and never re-normalises them:
+
+- a row of a set in scaled state coordinates (domain, X, the target): unit
+  norm, so the value is a distance in scaled state units;
+- an input bound or mixed (x, u) constraint under the law ``u = F x + G``: the
+  row ``[Cx Cu]`` has unit norm in the joint scaled (z, w) space and ``c =
+  Cx + Cu F``, ``d = b - Cu G``, so the value is the constraint's own violation
+  at ``(x, u(x))`` -- for a bound, a fraction of the input's half-range.
+  (Normalising ``c`` instead turned round-off into O(1) "distances" where an
+  input saturates and ``c = Cu F ~ 1e-11``.)
+- an image row ``q'(M x + t) <= b_q`` of a successor set ``Q``: ``q`` has unit
+  norm, so the value is the distance of the successor state from ``Q``'s facet,
+  in scaled state units (a singular or contracting ``M`` does not inflate it).
 
 A claim **fails** only when
 
@@ -17,14 +26,15 @@ A claim **fails** only when
 2. an exact re-solve with HiGHS (``backend="highs"``) gives a maximiser, which
    (pulled into the region if it lies outside it at all) is checked by
    direct evaluation: inside the region (every row within ``VERIFY_TOL``)
-   and violating the normalised tested row by more than ``VERIFY_TOL``.
+   and violating the tested row by more than ``VERIFY_TOL``.
 
 The reported margin of a failure is the one evaluated at that witness.
 A DAQP margin above ``-VERIFY_TOL`` is accepted only with a dual bound
 (weak duality with DAQP's multipliers and the region's box, so an inexact or
 slightly infeasible DAQP point can only make the check stricter); without
 one, HiGHS decides.  Candidates HiGHS does not confirm count as
-``unconfirmed`` (a note) and are not failures.
+``unconfirmed`` (a note) and are not failures.  ``docs/verify.md`` lists the
+units check by check.
 """
 
 from __future__ import annotations
@@ -35,9 +45,9 @@ import numpy as np
 
 from pwactl.geometry.lp import INFEASIBLE, OPTIMAL, UNBOUNDED, solve_lp
 from pwactl.geometry.polytope import Polytope
-from pwactl.geometry.tolerances import BIG, VERIFY_TOL, ZERO_ROW_TOL
+from pwactl.geometry.tolerances import BIG, VERIFY_TOL
 
-__all__ = ["Margin", "unit_rows", "max_over", "box_slack", "exact_chebyshev", "pull_inside",
+__all__ = ["Margin", "max_over", "box_slack", "exact_chebyshev", "pull_inside",
            "inside_depth", "outside_depth", "VERIFY_TOL"]
 
 
@@ -48,7 +58,7 @@ class Margin:
     Attributes
     ----------
     value : float
-        ``min_k (d_k - max_{x in P} c_k'x)`` with unit rows (``+inf`` without
+        ``min_k (d_k - max_{x in P} c_k'x)``, rows as given (``+inf`` without
         rows, ``-inf`` when unbounded).
     row : int
         Row attaining it (-1 without rows).
@@ -65,18 +75,6 @@ class Margin:
     point: np.ndarray | None = None
     failed: bool = False
     unconfirmed: int = 0
-
-
-def unit_rows(C, d):
-    """``(C, d)`` with every row of norm >= ZERO_ROW_TOL scaled to unit norm."""
-    C = np.atleast_2d(np.asarray(C, dtype=np.float64))
-    d = np.asarray(d, dtype=np.float64).reshape(-1)
-    norms = np.linalg.norm(C, axis=1)
-    s = np.where(norms >= ZERO_ROW_TOL, norms, 1.0)
-    zero = norms < ZERO_ROW_TOL
-    Cn = C / s[:, None]
-    Cn[zero] = 0.0
-    return Cn, d / s
 
 
 def exact_chebyshev(P: Polytope):
@@ -171,14 +169,15 @@ def box_slack(C, d, outer):
 
 
 def max_over(P: Polytope, C, d, box=None, tol=VERIFY_TOL, outer=None):
-    """Worst slack of ``C x <= d`` (rows normalised here) over ``P``, failures confirmed exactly.
+    """Worst slack of ``C x <= d`` (rows as given) over ``P``, failures confirmed exactly.
 
     Parameters
     ----------
     P : Polytope
         The region (unit rows).
     C, d : array_like
-        Tested rows; normalised to unit norm before anything else.
+        Tested rows, in the unit the caller measures violations in (see the
+        module docstring); not re-normalised.
     box : (lo, hi) or None
         A box containing ``P`` (for the dual certificate of a passing row);
         without it every row whose fast margin is not certified goes to HiGHS.
@@ -196,7 +195,8 @@ def max_over(P: Polytope, C, d, box=None, tol=VERIFY_TOL, outer=None):
     -------
     Margin
     """
-    C, d = unit_rows(C, d)
+    C = np.atleast_2d(np.asarray(C, dtype=np.float64))
+    d = np.asarray(d, dtype=np.float64).reshape(-1)
     out = Margin(np.inf)
     if C.shape[0] == 0:
         return out

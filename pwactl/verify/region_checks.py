@@ -4,8 +4,9 @@ mixed constraints everywhere on the region.
 
 Each check is a pair ``items(ctx, phase) -> list`` and
 ``evaluate(ctx, phase, item) -> (margin, Failure | None[, notes])``; margins are
-distances in scaled coordinates between the region and the hyperplane of the
-worst *unit-normalised* tested row (positive: holds).  A failure is reported
+the worst slack of the tested rows in scaled coordinates (positive: holds):
+distances in scaled state units for the domain and X, the constraint's own
+scaled violation for the inputs (see :mod:`pwactl.verify.exact`).  A failure is reported
 only when confirmed by an exact HiGHS LP and a witness checked by direct
 evaluation (:mod:`pwactl.verify.exact`, tolerance ``VERIFY_TOL``).
 """
@@ -91,10 +92,12 @@ def _input_rows(ctx, phase, r):
 
 def inputs_evaluate(ctx, phase, r):
     """``u = F x + G`` satisfies the input bounds and every mixed (x, u) constraint
-    on the whole region: ``max over the region of (Cx + Cu F) x <= d - Cu G``, each
-    row normalised to unit norm (margin: distance in scaled state units from the region
-    to where the constraint becomes active; a row with ``Cx + Cu F = 0`` keeps the
-    constraint's own units)."""
+    on the whole region: ``max over the region of (Cx + Cu F) x <= d - Cu G``.  The
+    rows ``[Cx Cu]`` are unit rows in scaled (z, w) coordinates and are *not*
+    re-normalised after the substitution, so the margin is the constraint's own slack
+    at ``(x, u(x))`` in those units (for a bound ``|w| <= 1``: a fraction of the input's
+    half-range).  Normalising ``Cx + Cu F``, which is round-off (~1e-11) where the input
+    saturates, would turn round-off into O(1) "distances"."""
     pd = ctx.phases[phase]
     C, d = _input_rows(ctx, phase, r)
     if C.shape[0] == 0:
@@ -108,7 +111,7 @@ def inputs_evaluate(ctx, phase, r):
         u = pd.law.F[r] @ x + pd.law.G[r] if np.all(np.isfinite(x)) else None
         extra = "" if u is None else f" (scaled u = {np.array2string(u, precision=6)})"
         return mg.value, Failure(r, f"input/mixed constraint row {mg.row} violated by "
-                                 f"{-mg.value:.3e} (distance){extra}", _wit(x)), notes
+                                 f"{-mg.value:.3e} (scaled constraint units){extra}", _wit(x)), notes
     return mg.value, None, notes
 
 

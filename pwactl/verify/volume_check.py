@@ -1,19 +1,30 @@
-"""The reported volume of K_N matches an independent estimate.
+"""The reported volume of the layers matches an independent estimate.
 
-The synthesis stores, per step, ``volume_fraction`` = vol(K_j ∩ X) / vol(X) and
-how it was obtained (``volume_method``, e.g. ``"mc:20000:seed=0"`` — Monte
-Carlo with 20 000 uniform states of X).  The last row's claim is re-estimated
-here with the same estimator (uniform states of X by rejection from its
-bounding box, membership in the target or any law region), with at least as
-many states and an independent seed, and the two are compared within
+What is claimed (one definition, the synthesis'
+:class:`pwactl.reach.progress.VolumeEstimator`): per step ``j``,
+``volume_fraction`` = vol(X ∩ (L_1 ∪ ... ∪ L_j)) / vol(X), where ``L_i`` is the
+union of the stored pieces of layer ``i``; the target (layer 0) counts only
+where a layer's piece covers it.  So a result whose target nothing reaches
+claims 0, whatever the target's own volume.  ``volume_method`` says how it was
+obtained (``"mc:20000:seed=0"``: Monte Carlo with 20 000 uniform states of the
+bounding box of X, those in X kept).
+
+The last row's claim is re-estimated here by independent code with the same
+definition (uniform states of X by rejection from its bounding box, each tested
+against every stored piece of layers >= 1 whose box holds it), with at least as
+many states and another seed, and the two are compared within
 ``VOLUME_SIGMAS`` combined standard errors (binomial, plus a floor of one
-state's weight so a fraction of exactly 0 or 1 is not over-confident).
-For ``"exact"`` claims only the estimate's own error counts.
+state's weight so a fraction of exactly 0 or 1 is not over-confident; the
+claim's states are those of its box that fell in X).  For ``"exact"`` claims
+only the estimate's own error counts.  That the law realises these layers is
+the ``coverage`` check's claim, not this one's.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from pwactl.geometry.tolerances import LOCATE_BOX_MARGIN
 
 from .context import bbox
 from .report import Failure
@@ -39,34 +50,45 @@ def volume_items(ctx, phase):
 
 
 def _uniform_in(P, count, rng):
+    """``count`` uniform states of ``P`` by rejection from its box, and the fraction of
+    box states accepted (None, nan when ``P`` is unbounded)."""
     lo, hi = bbox(P)
     if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
-        return None
-    out, have = [], 0
+        return None, float("nan")
+    out, have, drawn = [], 0, 0
     while have < count:
         Z = rng.uniform(lo, hi, size=(max(count, 1000), P.dim))
+        drawn += len(Z)
         Z = Z[P.contains_points(Z, 0.0)]
         out.append(Z)
         have += len(Z)
-    return np.vstack(out)[:count]
+    return np.vstack(out)[:count], have / drawn
+
+
+def _layer_pieces(pd):
+    """The stored pieces of layers >= 1 (what the claim counts)."""
+    if pd.layers is None:
+        return []
+    return [pc.polytope for layer in pd.layers.layers[1:] for pc in layer]
 
 
 def estimate_fraction(pd, count, rng):
-    """Monte Carlo estimate of vol((target ∪ regions) ∩ X) / vol(X) with ``count`` states."""
-    X = pd.phase.X
-    Z = _uniform_in(X, count, rng)
+    """Monte Carlo estimate of vol(X ∩ ∪ pieces of layers >= 1) / vol(X) with ``count``
+    states, and the fraction of X's box that X fills (None, nan when X is unbounded)."""
+    Z, accepted = _uniform_in(pd.phase.X, count, rng)
     if Z is None:
-        return None
-    inside = pd.phase.target.contains_points(Z, 0.0)
-    for r, P in enumerate(pd.polys):
+        return None, accepted
+    inside = np.zeros(len(Z), dtype=bool)
+    for P in _layer_pieces(pd):
         todo = ~inside
         if not np.any(todo):
             break
-        box = np.all((Z >= pd.lo[r]) & (Z <= pd.hi[r]), axis=1) & todo
+        lo, hi = bbox(P)
+        box = np.all((Z >= lo - LOCATE_BOX_MARGIN) & (Z <= hi + LOCATE_BOX_MARGIN), axis=1) & todo
         if np.any(box):
             idx = np.flatnonzero(box)
             inside[idx[P.contains_points(Z[idx], 0.0)]] = True
-    return float(np.mean(inside))
+    return float(np.mean(inside)), accepted
 
 
 def _claimed_samples(method):
@@ -87,14 +109,18 @@ def volume_evaluate(ctx, phase, _item):
     if method != "exact" and n_claim is None:
         return -np.inf, Failure(-1, f"unknown volume method {method!r}", what="set")
     count = max(_MIN_SAMPLES, n_claim or 0)
-    est = estimate_fraction(pd, count, np.random.default_rng(_SEED))
+    est, accepted = estimate_fraction(pd, count, np.random.default_rng(_SEED))
     if est is None:
         return -np.inf, Failure(-1, "state constraint set X is unbounded", what="set")
+    # the claim drew n_claim states in X's box and kept those in X
+    n_x = max(1.0, n_claim * accepted) if n_claim else 0.0
     p = min(max(0.5 * (est + claimed), 1.0 / count), 1.0 - 1.0 / count)
-    var = p * (1 - p) / count + (p * (1 - p) / n_claim if n_claim else 0.0)
+    var = p * (1 - p) / count + (p * (1 - p) / n_x if n_x else 0.0)
     allowed = VOLUME_SIGMAS * np.sqrt(var)
     margin = allowed - abs(est - claimed)
+    notes = {"claimed": claimed, "estimated": est, "method": method}
     if margin < 0:
-        return margin, Failure(-1, f"reported volume fraction {claimed:.4f} ({method}) but "
-                               f"re-estimated {est:.4f} ± {allowed:.4f}", what="set")
-    return margin, None, {"claimed": claimed, "estimated": est, "method": method}
+        return margin, Failure(-1, f"reported volume fraction {claimed:.4f} ({method}) of the "
+                               f"layers' pieces but re-estimated {est:.4f} ± {allowed:.4f}",
+                               what="set"), notes
+    return margin, None, notes
