@@ -37,7 +37,7 @@ def test_outer_box_contains_region_and_early_exit_keeps_margin(seed):
     # rows as given (max_over does not re-normalise: the caller's unit is the margin's unit)
     ref = min(d[k] + linprog(-C[k], A_ub=P.A, b_ub=P.b, bounds=[(None, None)] * n).fun
               for k in range(len(d)))
-    full = max_over(P, C, d, box=(lo, hi))
-    fast = max_over(P, C, d, box=(olo, ohi), outer=(olo, ohi))
+    full = max_over(P, C, d, box=(lo, hi), stop_at_failure=False)
+    fast = max_over(P, C, d, box=(olo, ohi), outer=(olo, ohi), stop_at_failure=False)
     assert fast.failed == full.failed == (ref < -1e-7)
     assert abs(fast.value - ref) < 1e-7 and abs(full.value - ref) < 1e-7

@@ -38,8 +38,10 @@ def _write_json(path, text):
               help="Also write the report as JSON to this file ('-' for stdout).")
 @click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True,
               help="Worker processes for the per-region checks.")
+@click.option("--max-failures", type=click.IntRange(min=0), default=1, show_default=True,
+              help="Stop each check at this many certified failures (0: check every item).")
 @click.option("--quiet", is_flag=True, help="No progress output.")
-def command(result, samples, seed, json_file, workers, quiet):
+def command(result, samples, seed, json_file, workers, max_failures, quiet):
     """Verify RESULT (a pwactl result file) with exact LP checks over whole regions.
 
     Checks per phase: stored model = compiled stored spec; regions non-empty and
@@ -50,16 +52,26 @@ def command(result, samples, seed, json_file, workers, quiet):
     --samples N also a simulated closed loop and a direct QP cross-check.
 
     \b
-    Tolerances: coordinates are scaled so each state/input axis of X/U is [-1, 1];
-    every tested row is normalised, so margins are distances in these units.  A
-    failure is reported only when an exact HiGHS LP confirms it and its witness,
-    evaluated directly, lies in the region (within VERIFY_TOL = 1e-7) and violates
-    the row by more than VERIFY_TOL (holes: outside every covering set by more
-    than VERIFY_TOL).  A solver failure on one item is reported as a failure of
-    that check, naming the region.
+    Units and tolerance: coordinates are scaled so each state/input axis of X/U
+    is [-1, 1]; a margin is the tested constraint's own violation there (state
+    sets: a distance in scaled state units; input bounds and mixed rows: the
+    scaled constraint at (x, u(x)), for a bound a fraction of the input's
+    half-range; images: the successor's distance from the set's facet).  A
+    failure is reported only when an exact HiGHS LP confirms it and its
+    witness, evaluated directly, lies in the region (within VERIFY_TOL = 1e-7)
+    and violates the row by more than VERIFY_TOL.  A solver failure on one item
+    is reported as a failure of that check, naming the region.
+
+    \b
+    Time bound: each check stops at its first certified failure (--max-failures)
+    and prints it with its witness; every covering search (coverage, decrease,
+    hand-over) visits at most 400 x (candidate sets + 1) pieces.  A search that
+    reaches that cap fails its check as "not decided within the work bound" (no
+    witness): verify never passes what it could not prove.  docs/verify.md.
     """
     report = verify(result, samples=samples, workers=workers, seed=seed,
-                    progress=Progress(enabled=not quiet, stream=sys.stderr))
+                    progress=Progress(enabled=not quiet, stream=sys.stderr),
+                    max_failures=max_failures or None)
     if json_file == "-":
         click.echo(report.to_json())
     else:

@@ -36,7 +36,8 @@ __all__ = ["verify", "verify_objects", "VerifyReport", "CheckResult", "Failure",
            "EXACT_CHECKS", "SAMPLED_CHECKS"]
 
 
-def verify(path, samples=0, workers=1, seed=0, progress=None, checks=None) -> VerifyReport:
+def verify(path, samples=0, workers=1, seed=0, progress=None, checks=None,
+           max_failures=1) -> VerifyReport:
     """Verify the result file at ``path``.
 
     Parameters
@@ -54,6 +55,11 @@ def verify(path, samples=0, workers=1, seed=0, progress=None, checks=None) -> Ve
         Progress display (default: none).
     checks : iterable of str, optional
         Names of the checks to run (default: all).
+    max_failures : int or None
+        Each check stops at its ``max_failures``-th certified failure (default 1:
+        a damaged file fails fast, with the first failing item and its witness);
+        None: every item of every check is evaluated.  Either way each covering
+        search has a work bound (:mod:`pwactl.verify.cover_search`).
 
     Returns
     -------
@@ -70,7 +76,8 @@ def verify(path, samples=0, workers=1, seed=0, progress=None, checks=None) -> Ve
 
     stored = read_result(path)
     return verify_objects(stored.problem, stored.laws, stored.layers, samples=samples, seed=seed,
-                          workers=workers, progress=progress, checks=checks, source=str(path))
+                          workers=workers, progress=progress, checks=checks, source=str(path),
+                          max_failures=max_failures)
 
 
 class _CallableModule(type(sys.modules[__name__])):

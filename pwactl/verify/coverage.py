@@ -39,9 +39,10 @@ from __future__ import annotations
 import numpy as np
 
 from pwactl.geometry.operations import chebyshev_ball, contains, intersect
-from pwactl.geometry.setdiff import covers, overlap_radius
+from pwactl.geometry.setdiff import overlap_radius
 from pwactl.geometry.tolerances import LOCATE_BOX_MARGIN, MIN_RADIUS
 
+from .cover_search import bounded_covers
 from .exact import confirmed_hole, exact_chebyshev, inside_depth, max_over, outside_depth
 from .facet_cover import facets_cover
 from .report import Failure
@@ -59,8 +60,16 @@ def coverage_items(ctx, phase):
 
 
 def _hole(P, cands):
-    """Confirmed hole of ``P`` in ``∪ cands``: (witness or None, depth, unconfirmed)."""
+    """Confirmed hole of ``P`` in ``∪ cands`` (:class:`~pwactl.verify.exact.Hole`)."""
     return confirmed_hole(P, cands, lambda x: outside_depth(x, cands))
+
+
+def undecided_failure(index, what, hole, n_sets, other=-1):
+    """The failure of an item whose covering search reached its work bound."""
+    return Failure(index, f"not decided within the work bound: the covering search over "
+                   f"{n_sets} sets reached its cap of {hole.cap} visited pieces "
+                   f"without finding a confirmed hole or finishing the cover; the claim is "
+                   f"not proved", None, what=what, other=other)
 
 
 def coverage_evaluate(ctx, phase, item):
@@ -77,6 +86,7 @@ def coverage_evaluate(ctx, phase, item):
                                      _wit(mg.point), what="piece"), notes
         return mg.value, None, notes
     own = pd.own_regions(j, k)
+    load = 0.0
     if own.size:
         w = LOCATE_BOX_MARGIN  # boxes from fast LPs: widened (they only pick facet neighbours)
         if facets_cover(piece, [pd.polys[i] for i in own], (pd.lo[own] - w, pd.hi[own] + w)):
@@ -85,16 +95,24 @@ def coverage_evaluate(ctx, phase, item):
     if j > 1:
         low = [pd.layers.layers[jj][kk].polytope for jj, kk in pd.lower_pieces(j, lo, hi)]
         low = [Q for Q in low if overlap_radius(piece, Q) > MIN_RADIUS]
-        if low and covers(piece, low + [pd.polys[i] for i in own] + [target]):
-            return 0.0, None, {"unconfirmed": 0, "via_lower_pieces": 1}
+        if low:
+            ok, v = bounded_covers(piece, low + [pd.polys[i] for i in own] + [target])
+            load = max(load, v)
+            if ok:
+                return 0.0, None, {"unconfirmed": 0, "via_lower_pieces": 1,
+                                   "cover_load_max": load}
     near = pd.boxes_overlapping(lo, hi, np.flatnonzero(np.asarray(pd.law.layer) <= j))
     cands = [target] + [pd.polys[i] for i in near]
-    w, depth, unc = _hole(piece, cands)
-    if w is None:
-        return 0.0, None, {"unconfirmed": unc, "full_test": 1}
-    return -depth, Failure(k, f"layer-{j} piece not covered by the law's regions of layers <= {j}"
-                           f" and the target (hole; witness outside each by >= {depth:.3e})",
-                           _wit(w), what="piece", other=j), {"unconfirmed": unc}
+    h = _hole(piece, cands)
+    notes = {"unconfirmed": h.unconfirmed, "cover_load_max": max(load, h.load)}
+    if h.undecided:
+        return -np.inf, undecided_failure(k, "piece", h, len(cands), other=j), notes
+    if h.point is None:
+        notes["full_test"] = 1
+        return 0.0, None, notes
+    return -h.depth, Failure(k, f"layer-{j} piece not covered by the law's regions of layers "
+                             f"<= {j} and the target (hole; witness outside each by >= "
+                             f"{h.depth:.3e})", _wit(h.point), what="piece", other=j), notes
 
 
 def _box(P):
@@ -110,9 +128,9 @@ def overlaps_items(ctx, phase):
 def overlaps_evaluate(ctx, phase, r):
     """Overlaps of region ``r`` with later regions.
 
-    Returns the margin ``MIN_RADIUS - radius`` of the deepest order-violating
-    overlap (``inf`` when none), a failure for it, and the number of
-    same-layer overlaps (reported, allowed) as a note.
+    Returns the margin ``MIN_RADIUS - radius`` of the first order-violating
+    overlap in region order (``inf`` when none), a failure for it, and the
+    number of same-layer overlaps (reported, allowed) as a note.
     """
     pd = ctx.phases[phase]
     layer = np.asarray(pd.law.layer)
@@ -120,7 +138,7 @@ def overlaps_evaluate(ctx, phase, r):
     near = pd.boxes_overlapping(pd.lo[r], pd.hi[r], later)
     # only pairs that matter: same layer (reported) or a lower layer after r (order violation)
     near = near[layer[near] <= layer[r]]
-    worst, fail, same = np.inf, None, 0
+    same = 0
     for q in near:
         I = intersect(pd.polys[r], pd.polys[q])
         c, rad = chebyshev_ball(I)
@@ -133,16 +151,16 @@ def overlaps_evaluate(ctx, phase, r):
             rad = min(rad, -inside_depth(pd.polys[r], c), -inside_depth(pd.polys[q], c))
             if rad <= MIN_RADIUS:
                 continue
-        margin = MIN_RADIUS - rad
         if layer[q] == layer[r]:
             same += 1
             continue
-        if margin < worst:
-            worst = margin
-            fail = Failure(r, f"region (layer {layer[r]}) precedes region {q} (layer {layer[q]}) "
-                           f"it overlaps (radius {rad:.3e}): first hit loses minimum time",
-                           _wit(c), what="pair", other=int(q))
-    return (worst if fail is not None else np.inf), fail, {"same_layer_overlaps": same}
+        # the first confirmed violation ends the item (work bound: a relabelled law makes
+        # nearly every pair a violation, each confirmed by an exact LP)
+        fail = Failure(r, f"region (layer {layer[r]}) precedes region {q} (layer {layer[q]}) "
+                       f"it overlaps (radius {rad:.3e}): first hit loses minimum time",
+                       _wit(c), what="pair", other=int(q))
+        return MIN_RADIUS - rad, fail, {"same_layer_overlaps": same}
+    return np.inf, None, {"same_layer_overlaps": same}
 
 
 def handover_items(ctx, phase):
@@ -163,12 +181,15 @@ def handover_evaluate(ctx, phase, nxt):
         return 0.0, None
     lo, hi = _box(T)
     cands = [nd.phase.target] + [nd.polys[i] for i in nd.boxes_overlapping(lo, hi)]
-    w, depth, unc = _hole(T, cands)
-    if w is None:
-        return 0.0, None, {"unconfirmed": unc}
-    return -depth, Failure(-1, f"target of {phase!r} not inside K_N of {nxt!r} (witness outside "
-                           f"each of its sets by >= {depth:.3e})", _wit(w), what="set"), \
-        {"unconfirmed": unc}
+    h = _hole(T, cands)
+    notes = {"unconfirmed": h.unconfirmed, "cover_load_max": h.load}
+    if h.undecided:
+        return -np.inf, undecided_failure(-1, "set", h, len(cands)), notes
+    if h.point is None:
+        return 0.0, None, notes
+    return -h.depth, Failure(-1, f"target of {phase!r} not inside K_N of {nxt!r} (witness "
+                             f"outside each of its sets by >= {h.depth:.3e})", _wit(h.point),
+                             what="set"), notes
 
 
 def _wit(x):

@@ -41,9 +41,9 @@ from __future__ import annotations
 import numpy as np
 
 from pwactl.geometry.operations import intersect, preimage
-from pwactl.geometry.setdiff import covers
-
-from .exact import confirmed_hole, max_over, outside_depth
+from .cover_search import bounded_covers
+from .coverage import undecided_failure
+from .exact import confirmed_hole, max_over, outside_depth, rows_certified
 from .report import Failure
 
 __all__ = ["decrease_items", "decrease_evaluate", "image_margin"]
@@ -90,25 +90,35 @@ def decrease_evaluate(ctx, phase, r):
     # target (few, large sets; each piece is covered by regions of its layer or below: the
     # coverage check) -- only a pass is taken from here
     ilo, ihi = _image_box(pd, r)
+    load = 0.0
     if ilo is not None:
         low = [pd.layers.layers[jj][kk].polytope for jj, kk in pd.lower_pieces(j, ilo, ihi)]
+        # the target or one lower piece holding the whole image (a pass-only test, ~1 LP per
+        # other set): a law whose layer labels are wrong still maps into the stored pieces
+        for Q in [target] + low:
+            if rows_certified(P, Q.A @ M, Q.b - Q.A @ t, pd.box(r), pd.outer(r)):
+                return 0.0, None, {"unconfirmed": unconfirmed, "via_lower_pieces": 1}
         if low:
             pre = [intersect(P, preimage(Q, M, t)) for Q in [target] + low]
-            if covers(P, pre):
-                return 0.0, None, {"unconfirmed": unconfirmed, "via_lower_pieces": 1}
+            ok, load = bounded_covers(P, pre)
+            if ok:
+                return 0.0, None, {"unconfirmed": unconfirmed, "via_lower_pieces": 1,
+                                   "cover_load_max": load}
     # the union of lower layers (and the target): cover R by the preimages of the regions
     # whose box meets the image's box (interval image of R's certified box); the others
     # cannot meet the image, so leaving them out changes neither the answer nor a witness
     cands = [target] + [pd.polys[k] for k in _near_image(pd, r, j)]
     pre = [intersect(P, preimage(Q, M, t)) for Q in cands]
-    w, depth, unc = confirmed_hole(P, pre, lambda x: outside_depth(M @ x + t, cands))
-    notes = {"unconfirmed": unconfirmed + unc}
-    if w is None:
+    h = confirmed_hole(P, pre, lambda x: outside_depth(M @ x + t, cands))
+    notes = {"unconfirmed": unconfirmed + h.unconfirmed, "cover_load_max": max(load, h.load)}
+    if h.undecided:
+        return -np.inf, undecided_failure(r, "region", h, len(pre)), notes
+    if h.point is None:
         return 0.0, None, notes
     msg = (f"image not inside the union of layers < {j} and the target (successor outside "
-           f"each by >= {depth:.3e})"
+           f"each by >= {h.depth:.3e})"
            + ("" if succ is not None else " (stored successor index names no piece)"))
-    return -depth, Failure(r, msg, _wit(w), other=int(pd.law.successor[r])), notes
+    return -h.depth, Failure(r, msg, _wit(h.point), other=int(pd.law.successor[r])), notes
 
 
 def _image_box(pd, r):

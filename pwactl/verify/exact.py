@@ -47,7 +47,7 @@ from pwactl.geometry.lp import INFEASIBLE, OPTIMAL, UNBOUNDED, solve_lp
 from pwactl.geometry.polytope import Polytope
 from pwactl.geometry.tolerances import BIG, VERIFY_TOL
 
-__all__ = ["Margin", "max_over", "box_slack", "exact_chebyshev", "pull_inside",
+__all__ = ["Margin", "Hole", "confirmed_hole", "rows_certified", "max_over", "box_slack", "exact_chebyshev", "pull_inside",
            "inside_depth", "outside_depth", "VERIFY_TOL"]
 
 
@@ -168,7 +168,7 @@ def box_slack(C, d, outer):
     return np.where(unb, -np.inf, d - up)
 
 
-def max_over(P: Polytope, C, d, box=None, tol=VERIFY_TOL, outer=None):
+def max_over(P: Polytope, C, d, box=None, tol=VERIFY_TOL, outer=None, stop_at_failure=True):
     """Worst slack of ``C x <= d`` (rows as given) over ``P``, failures confirmed exactly.
 
     Parameters
@@ -191,6 +191,12 @@ def max_over(P: Polytope, C, d, box=None, tol=VERIFY_TOL, outer=None):
         remaining row provably holds and cannot lower the margin, so the result
         is the one of the full loop, with far fewer LPs.
 
+    stop_at_failure : bool
+        Stop at the first row whose failure is confirmed (rows in the order of
+        their box slack when ``outer`` is given: the likeliest violations
+        first); the margin is then that row's, a certified violation, not
+        necessarily the worst one.  False: every row, the worst margin.
+
     Returns
     -------
     Margin
@@ -210,6 +216,8 @@ def max_over(P: Polytope, C, d, box=None, tol=VERIFY_TOL, outer=None):
         sbox = box_slack(C, d, outer)
         order = np.argsort(sbox, kind="stable")
     for k in order:
+        if confirmed and stop_at_failure:
+            break  # a certified failure with its witness ends the claim (verify's time bound)
         if sbox is not None and sbox[k] >= -tol and sbox[k] >= out.value:
             break  # this row and all later ones hold and cannot lower the margin
         c = C[k]
@@ -225,7 +233,12 @@ def max_over(P: Polytope, C, d, box=None, tol=VERIFY_TOL, outer=None):
             continue
         if res.status == OPTIMAL:
             slack = d[k] - float(c @ res.x)
-            if slack >= -tol and d[k] - _dual_bound(P, c, res, box) >= -tol:
+            certified = d[k] - _dual_bound(P, c, res, box)
+            if certified >= -tol:
+                # weak duality proves the row; DAQP's point may lie outside the region by its
+                # own tolerance, which a large row (a law gain ~1e3) magnifies past -tol: then
+                # the certified bound is the margin
+                slack = slack if slack >= -tol else certified
                 if slack < out.value:
                     out.value, out.row, out.point = slack, k, res.x
                 continue
@@ -254,26 +267,74 @@ def max_over(P: Polytope, C, d, box=None, tol=VERIFY_TOL, outer=None):
     return out
 
 
-def confirmed_hole(P: Polytope, Qs, depth, tol=VERIFY_TOL):
-    """A confirmed point of ``P`` not covered by ``∪ Qs``, or None.
+def rows_certified(P: Polytope, C, d, box, outer, tol=VERIFY_TOL):
+    """True when every row of ``C x <= d`` (within ``tol``) is *proved* over ``P`` without the
+    exact LP: by the certified outer box's slack, or by DAQP with its weak-duality bound;
+    False at the first row neither proves (nothing is confirmed: a pass-only test)."""
+    C = np.atleast_2d(np.asarray(C, dtype=np.float64))
+    d = np.asarray(d, dtype=np.float64).reshape(-1)
+    sbox = box_slack(C, d, outer) if outer is not None else np.full(len(d), -np.inf)
+    for k in np.argsort(sbox, kind="stable"):
+        if sbox[k] >= -tol:
+            return True  # this row and the later ones hold on the outer box
+        res = _fast_max(P, C[k])
+        if res.status != OPTIMAL or d[k] - _dual_bound(P, C[k], res, box) < -tol:
+            return False
+    return True
 
-    Geometry's covering test (:func:`pwactl.geometry.setdiff.covers`) proposes;
-    a hole is reported only at a point ``x`` checked by direct evaluation:
-    inside ``P`` within ``tol`` and ``depth(x) > tol`` (the caller's distance
-    outside every covering set).  Tried: :func:`uncovered_point`, then the
-    exact Chebyshev centres of the pieces of the set difference.
 
-    Returns
-    -------
-    (point, depth, unconfirmed) : (ndarray or None, float, int)
-        ``unconfirmed`` is 1 when the covering test found a hole that no
-        point confirmed (then ``point`` is None: not a hole within ``tol``).
+@dataclass
+class Hole:
+    """Outcome of :func:`confirmed_hole`.
+
+    Attributes
+    ----------
+    point : numpy.ndarray or None
+        A confirmed uncovered point (None: none found).
+    depth : float
+        Its depth outside every covering set (``-inf`` without a point).
+    unconfirmed : int
+        Uncovered pieces of the covering search whose trial points no check confirmed.
+    undecided : bool
+        The search reached its work bound (:mod:`pwactl.verify.cover_search`) before it
+        either confirmed a hole or finished: the claim is neither proved nor refuted.
+    visits : int
+        Pieces the search visited.
+    load : float
+        ``visits`` as a fraction of the search's cap.
+    cap : int
+        The search's cap of visited pieces.
     """
-    from pwactl.geometry.setdiff import covers, set_difference, uncovered_point
 
-    if covers(P, Qs):
-        return None, -np.inf, 0
-    trials = [uncovered_point(P, Qs)]
+    point: np.ndarray | None
+    depth: float = -np.inf
+    unconfirmed: int = 0
+    undecided: bool = False
+    visits: int = 0
+    load: float = 0.0
+    cap: int = 0
+
+
+_TRIALS = 16  # random trial points per uncovered piece, after its Chebyshev centre
+
+
+def confirmed_hole(P: Polytope, Qs, depth, tol=VERIFY_TOL, cap=None) -> Hole:
+    """A confirmed point of ``P`` not covered by ``∪ Qs``, found by one bounded search.
+
+    The covering search (:class:`pwactl.verify.cover_search.Search`) yields the
+    uncovered pieces of ``P`` one by one; a hole is reported only at a point ``x``
+    checked by direct evaluation: inside ``P`` within ``tol`` and ``depth(x) > tol``
+    (the caller's distance outside every covering set).  Tried per piece: its exact
+    Chebyshev centre, then ``_TRIALS`` seeded points of its inscribed ball.  The walk
+    ends at the first confirmed point, when it has seen every uncovered piece (none
+    confirmed: a cover up to ``tol``; ``unconfirmed`` counts those pieces), or at its
+    work bound (``undecided``).
+    """
+    from .cover_search import Search, WorkBoundReached
+
+    search = Search(P, Qs, cap=cap)
+    rng = np.random.default_rng(0)
+    unconfirmed = 0
 
     def check(x):
         if x is None or not np.all(np.isfinite(x)) or inside_depth(P, x) > tol:
@@ -281,13 +342,21 @@ def confirmed_hole(P: Polytope, Qs, depth, tol=VERIFY_TOL):
         dx = depth(x)
         return dx if dx > tol else None
 
-    for x in trials:
-        dx = check(x)
-        if dx is not None:
-            return np.asarray(x, dtype=np.float64), dx, 0
-    for D in set_difference(P, Qs):
-        x = exact_chebyshev(D)[0]
-        dx = check(x)
-        if dx is not None:
-            return x, dx, 0
-    return None, -np.inf, 1
+    try:
+        for D in search.uncovered():
+            c, r = exact_chebyshev(D)
+            trials = [c]
+            if np.isfinite(r) and r > 0 and np.all(np.isfinite(c)):
+                for _ in range(_TRIALS):
+                    v = rng.standard_normal(P.dim)
+                    v *= 0.9 * r * rng.uniform() ** (1.0 / P.dim) / max(np.linalg.norm(v), 1e-300)
+                    trials.append(c + v)
+            for x in trials:
+                dx = check(x)
+                if dx is not None:
+                    return Hole(np.asarray(x, dtype=np.float64), dx, unconfirmed,
+                                visits=search.visits, load=search.load, cap=search.cap)
+            unconfirmed += 1
+    except WorkBoundReached:
+        return Hole(None, -np.inf, unconfirmed, True, search.visits, search.load, search.cap)
+    return Hole(None, -np.inf, unconfirmed, visits=search.visits, load=search.load, cap=search.cap)

@@ -32,8 +32,9 @@ outside-adjacent, hence ``z + εd ∈ R_k ⊆ U`` — contradicting the exit at 
 Numerics: a facet ``F`` is covered when it lies in one ``R_k ∩ H``
 (:func:`pwactl.geometry.operations.contains` in the ``n - 1`` coordinates of
 ``H``, ``CONTAIN_TOL``) or, failing that, when
-:func:`pwactl.geometry.setdiff.covers` says so (slivers of radius
-``<= MIN_RADIUS`` ignored, the same semantics as the full covering test).
+:func:`pwactl.verify.cover_search.bounded_covers` says so (slivers of radius
+``<= MIN_RADIUS`` ignored, the same semantics as the full covering test; a
+search that reaches its work bound counts as "not shown").
 Facets of Chebyshev radius ``<= MIN_RADIUS`` in ``H`` (redundant rows, thin
 facets) and facets whose hyperplane bounds ``P`` within ``CONTAIN_TOL``
 (one LP: ``max_P a x <= β + CONTAIN_TOL``) are skipped.  "Outside-adjacent"
@@ -185,6 +186,6 @@ def _facet_covered(P, members, C, near, R, row, box):
         sections.append(S)
     if not sections:
         return False
-    from pwactl.geometry.setdiff import covers
+    from .cover_search import bounded_covers
 
-    return covers(F, sections)
+    return bool(bounded_covers(F, sections)[0])  # undecided (work bound): not shown

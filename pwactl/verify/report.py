@@ -76,6 +76,9 @@ class CheckResult:
         Phase name (``"-"`` for checks over the whole file).
     checked : int
         Number of items (regions, pieces, samples, pairs) examined.
+    items : int
+        Number of items the check has; ``checked < items`` when it stopped at its
+        first failure(s) (``max_failures``).
     failures : list of Failure
         The failing items (all of them; the printed table lists a few).
     worst_margin : float
@@ -92,14 +95,24 @@ class CheckResult:
     worst_margin: float = float("nan")
     seconds: float = 0.0
     notes: dict = field(default_factory=dict)
+    items: int = -1
+
+    def __post_init__(self):
+        if self.items < 0:
+            self.items = self.checked
 
     @property
     def passed(self) -> bool:
         return not self.failures
 
+    @property
+    def cut_short(self) -> bool:
+        """True when the check stopped before its last item (at a failure)."""
+        return self.checked < self.items
+
     def to_dict(self):
         return _plain({"name": self.name, "phase": self.phase, "checked": self.checked,
-                       "failures": len(self.failures), "passed": self.passed,
+                       "items": self.items, "failures": len(self.failures), "passed": self.passed,
                        "worst_margin": self.worst_margin, "seconds": self.seconds,
                        "failing": [f.to_dict() for f in self.failures[:_MAX_FAILURES_LISTED]],
                        "notes": self.notes})
@@ -163,7 +176,9 @@ class VerifyReport:
         lines += [fmt.format(*r) for r in rows]
         for c in self.failed:
             lines.append("")
-            lines.append(f"{c.name} [{c.phase}]: {len(c.failures)} failing")
+            lines.append(f"{c.name} [{c.phase}]: {len(c.failures)} failing"
+                         + (f" (stopped there: {c.checked} of {c.items} items checked)"
+                            if c.cut_short else ""))
             for f in c.failures[:max_failures]:
                 if f.what == "sample":
                     idx = f"region {f.region} (sample {f.other})"
@@ -177,5 +192,7 @@ class VerifyReport:
         lines.append("")
         lines.append(("PASS" if self.passed else "FAIL") +
                      f": {len(self.checks) - len(self.failed)}/{len(self.checks)} checks passed"
-                     f" in {self.seconds:.2f} s")
+                     f" in {self.seconds:.2f} s"
+                     + ("" if self.passed else
+                        "; failed: " + ", ".join(f"{c.name} [{c.phase}]" for c in self.failed)))
         return "\n".join(lines)

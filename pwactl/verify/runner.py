@@ -139,39 +139,71 @@ def _chunks(items, size):
     return [items[i:i + size] for i in range(0, len(items), size)]
 
 
-def _run_check(ctx, name, phase, pool, workers, progress):
+def _merge_notes(into, notes):
+    for k, v in (notes or {}).items():
+        if not isinstance(v, (int, float)):
+            into[k] = v
+        elif k.endswith("_max"):
+            into[k] = max(into.get(k, v), v)
+        else:
+            into[k] = into.get(k, 0) + v
+
+
+def _cut(outs, max_failures):
+    """``outs`` up to and including the item of the ``max_failures``-th failure (all of
+    them when there are fewer failures, or ``max_failures`` is None)."""
+    if max_failures is None:
+        return outs, False
+    seen = 0
+    for i, (_m, f, _n) in enumerate(outs):
+        if f is not None:
+            seen += 1
+            if seen >= max_failures:
+                return outs[:i + 1], True
+    return outs, False
+
+
+def _run_check(ctx, name, phase, pool, workers, progress, max_failures=None):
     items = _ALL[name][0](ctx, phase)
-    res = CheckResult(name, phase, checked=len(items))
+    res = CheckResult(name, phase, checked=len(items), items=len(items))
     t0 = time.perf_counter()
     if items:
         progress.start(f"{name} [{phase}]", len(items))
+        outs, stopped = [], False
         if pool is None or len(items) < 2 * workers:
-            outs = []
             for it in items:
                 outs.append(_evaluate_one(ctx, name, phase, it))
                 progress.update(1)
+                outs, stopped = _cut(outs, max_failures)
+                if stopped:
+                    break
         else:
             # small chunks: item costs vary a lot (a piece needing the full covering test
             # costs 100x a facet-tested one), so keep the workers balanced to the end
             size = max(1, min(64, len(items) // (16 * workers)))
-            futs = [pool.submit(_run_chunk, name, phase, ch) for ch in _chunks(items, size)]
-            outs = []
-            for f, ch in zip(futs, _chunks(items, size)):
+            chunks = _chunks(items, size)
+            futs = [pool.submit(_run_chunk, name, phase, ch) for ch in chunks]
+            for i, (f, ch) in enumerate(zip(futs, chunks)):
                 outs.extend(f.result())
                 progress.update(len(ch))
+                outs, stopped = _cut(outs, max_failures)
+                if stopped:  # results come in item order: the same cut as a serial run
+                    for g in futs[i + 1:]:
+                        g.cancel()
+                    break
         progress.close()
+        res.checked = len(outs)
         margins = [m for m, _f, _n in outs if not np.isnan(m)]
         res.worst_margin = float(min(margins)) if margins else float("nan")
         res.failures = [_unscaled(ctx, f) for _m, f, _n in outs if f is not None]
         for _m, _f, notes in outs:
-            for k, v in (notes or {}).items():
-                res.notes[k] = res.notes.get(k, 0) + v if isinstance(v, (int, float)) else v
+            _merge_notes(res.notes, notes)
     res.seconds = time.perf_counter() - t0
     return res
 
 
 def verify_objects(problem, laws, layers, samples=0, seed=0, workers=1, progress=None,
-                   checks=None, source="<memory>", volume_claims=None):
+                   checks=None, source="<memory>", max_failures=None):
     """Verify in-memory result objects.
 
     Parameters
@@ -189,6 +221,11 @@ def verify_objects(problem, laws, layers, samples=0, seed=0, workers=1, progress
     checks : iterable of str, optional
         Run only these checks (default: all exact ones, plus the sampled ones
         when ``samples > 0``).
+    max_failures : int or None
+        Stop each check at its ``max_failures``-th certified failure (items in a
+        fixed order, so the cut does not depend on ``workers``); None (the
+        default here): evaluate every item.  :func:`pwactl.verify` and the CLI
+        stop at the first.
 
     Returns
     -------
@@ -221,7 +258,7 @@ def verify_objects(problem, laws, layers, samples=0, seed=0, workers=1, progress
                 Failure(-1, "the result holds no law for any phase", what="set")]))
         for name in names:
             for phase in ctx.phase_names:
-                r = _run_check(ctx, name, phase, pool, workers, progress)
+                r = _run_check(ctx, name, phase, pool, workers, progress, max_failures)
                 if r.checked or name not in ("model", "handover"):
                     results.append(r)
     finally:
