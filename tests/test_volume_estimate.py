@@ -69,3 +69,27 @@ def test_fraction_of_thin_pieces_equals_counting_every_sample(polys):
     for P in polys:
         inside |= P.contains_points(pts)
     assert est.fraction == inside.mean()
+
+
+@geometry_settings(20)
+@given(st.integers(2, 3).flatmap(
+    lambda n: st.lists(bounded_polytopes(dims=(n, n), scale=0.6), min_size=2, max_size=5)))
+def test_verify_re_estimates_the_synthesis_quantity(polys):
+    """One definition: verify's re-estimate and the synthesis' estimator count the same set
+    (the pieces of layers >= 1, not the target = layer 0), so they agree within their
+    sampling error even where the target lies outside every piece."""
+    from pwactl.verify.volume_check import estimate_fraction
+
+    n = polys[0].dim
+    X = Polytope(np.vstack([np.eye(n), -np.eye(n)]), np.full(2 * n, 2.0))
+    target = Polytope(np.vstack([np.eye(n), -np.eye(n)]),
+                      np.concatenate([np.full(n, -1.5), np.full(n, 2.0)]))  # a corner box
+    est = VolumeEstimator(X, np.full(n, -2.0), np.full(n, 2.0), samples=20000, seed=1)
+    est.add([_piece(P) for P in polys])
+    piece = lambda P: SimpleNamespace(polytope=P)
+    pd = SimpleNamespace(phase=SimpleNamespace(X=X, target=target),
+                         layers=SimpleNamespace(layers=[[piece(target)], [piece(P) for P in polys]]))
+    ours, accepted = estimate_fraction(pd, 20000, np.random.default_rng(2))
+    assert accepted == 1.0  # X is its own box
+    p = max(0.5 * (ours + est.fraction), 1e-4)
+    assert abs(ours - est.fraction) <= 5 * np.sqrt(2 * p * (1 - p) / 20000)

@@ -17,12 +17,18 @@ successor piece, whose cover by lower layers is the coverage check's claim
 piece's own regions (:mod:`pwactl.verify.facet_cover`) and runs the full
 covering test only where that does not pass.
 
-Exactness: margins are distances (unit-normalised rows, scaled coordinates) and
-a failure is reported only when an exact HiGHS LP confirms it at a witness
-checked by direct evaluation; see :mod:`pwactl.verify.exact` for the
-tolerance semantics (``VERIFY_TOL``).  Candidates the exact re-check rejects
-are counted in each check's ``notes["unconfirmed"]``; a solver failure on an
-item becomes a failure of that check (``notes["solver_errors"]``).
+Exactness: margins are the tested rows' own slacks in scaled coordinates (state
+sets: distances; inputs: the scaled constraint at (x, u(x)); images: the
+successor's distance from the set's facet), and a failure is reported only
+when an exact HiGHS LP confirms it at a witness checked by direct evaluation;
+see :mod:`pwactl.verify.exact` for the tolerance semantics (``VERIFY_TOL``).
+Candidates the exact re-check rejects are counted in each check's
+``notes["unconfirmed"]``; a solver failure on an item becomes a failure of
+that check (``notes["solver_errors"]``).
+
+Time bound: each check stops at its first certified failure (``max_failures``)
+and every covering search is capped (:mod:`pwactl.verify.cover_search`); an
+item whose deciding search reaches the cap fails as undecided.  ``docs/verify.md``.
 """
 
 from __future__ import annotations

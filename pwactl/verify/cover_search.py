@@ -16,8 +16,8 @@ looks at, never with the combinatorics of a wrong cover (a damaged file's
 layers make the split tree explode).  A search that reaches the cap raises
 :class:`WorkBoundReached`; the callers then either try the next, more
 decisive stage (shortcuts) or report the item as *undecided* -- a failure of
-the check without a witness, never a pass.  The figure: the good powertrain
-result needs at most 55 visits per candidate set (``docs/verify.md``).
+the check without a witness, never a pass.  The figure: on the good powertrain
+result no search uses more than 12 % of its cap (``docs/verify.md``).
 """
 
 from __future__ import annotations

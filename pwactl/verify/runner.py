@@ -169,13 +169,14 @@ def _run_check(ctx, name, phase, pool, workers, progress, max_failures=None):
     t0 = time.perf_counter()
     if items:
         progress.start(f"{name} [{phase}]", len(items))
-        outs, stopped = [], False
+        outs = []
         if pool is None or len(items) < 2 * workers:
+            failed = 0
             for it in items:
                 outs.append(_evaluate_one(ctx, name, phase, it))
                 progress.update(1)
-                outs, stopped = _cut(outs, max_failures)
-                if stopped:
+                failed += outs[-1][1] is not None
+                if max_failures is not None and failed >= max_failures:
                     break
         else:
             # small chunks: item costs vary a lot (a piece needing the full covering test
@@ -231,6 +232,8 @@ def verify_objects(problem, laws, layers, samples=0, seed=0, workers=1, progress
     -------
     VerifyReport
     """
+    if max_failures is not None and max_failures < 1:
+        raise ValueError(f"max_failures must be None or >= 1, got {max_failures}")
     t0 = time.perf_counter()
     progress = progress or Progress(enabled=False)
     ctx = VerifyContext.build(problem, laws, layers, source)
