@@ -17,12 +17,18 @@ successor piece, whose cover by lower layers is the coverage check's claim
 piece's own regions (:mod:`pwactl.verify.facet_cover`) and runs the full
 covering test only where that does not pass.
 
-Exactness: margins are distances (unit-normalised rows, scaled coordinates) and
-a failure is reported only when an exact HiGHS LP confirms it at a witness
-checked by direct evaluation; see :mod:`pwactl.verify.exact` for the
-tolerance semantics (``VERIFY_TOL``).  Candidates the exact re-check rejects
-are counted in each check's ``notes["unconfirmed"]``; a solver failure on an
-item becomes a failure of that check (``notes["solver_errors"]``).
+Exactness: margins are the tested rows' own slacks in scaled coordinates (state
+sets: distances; inputs: the scaled constraint at (x, u(x)); images: the
+successor's distance from the set's facet), and a failure is reported only
+when an exact HiGHS LP confirms it at a witness checked by direct evaluation;
+see :mod:`pwactl.verify.exact` for the tolerance semantics (``VERIFY_TOL``).
+Candidates the exact re-check rejects are counted in each check's
+``notes["unconfirmed"]``; a solver failure on an item becomes a failure of
+that check (``notes["solver_errors"]``).
+
+Time bound: each check stops at its first certified failure (``max_failures``)
+and every covering search is capped (:mod:`pwactl.verify.cover_search`); an
+item whose deciding search reaches the cap fails as undecided.  ``docs/verify.md``.
 """
 
 from __future__ import annotations
@@ -36,7 +42,8 @@ __all__ = ["verify", "verify_objects", "VerifyReport", "CheckResult", "Failure",
            "EXACT_CHECKS", "SAMPLED_CHECKS"]
 
 
-def verify(path, samples=0, workers=1, seed=0, progress=None, checks=None) -> VerifyReport:
+def verify(path, samples=0, workers=1, seed=0, progress=None, checks=None,
+           max_failures=1) -> VerifyReport:
     """Verify the result file at ``path``.
 
     Parameters
@@ -54,6 +61,11 @@ def verify(path, samples=0, workers=1, seed=0, progress=None, checks=None) -> Ve
         Progress display (default: none).
     checks : iterable of str, optional
         Names of the checks to run (default: all).
+    max_failures : int or None
+        Each check stops at its ``max_failures``-th certified failure (default 1:
+        a damaged file fails fast, with the first failing item and its witness);
+        None: every item of every check is evaluated.  Either way each covering
+        search has a work bound (:mod:`pwactl.verify.cover_search`).
 
     Returns
     -------
@@ -70,7 +82,8 @@ def verify(path, samples=0, workers=1, seed=0, progress=None, checks=None) -> Ve
 
     stored = read_result(path)
     return verify_objects(stored.problem, stored.laws, stored.layers, samples=samples, seed=seed,
-                          workers=workers, progress=progress, checks=checks, source=str(path))
+                          workers=workers, progress=progress, checks=checks, source=str(path),
+                          max_failures=max_failures)
 
 
 class _CallableModule(type(sys.modules[__name__])):

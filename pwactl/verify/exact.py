@@ -4,12 +4,21 @@ Tolerance semantics (every exact check)
 ---------------------------------------
 All checks work in verify's scaled coordinates (:mod:`pwactl.verify.scaled`:
 each state axis of the union of the phases' X is ``[-1, 1]``, likewise each
-input axis).  Every *tested* constraint row ``c'x <= d`` is first normalised
-to ``|c| = 1``, so a margin ``d - max_{x in P} c'x`` is a signed *distance*
-(in scaled units) between the region ``P`` and the row's hyperplane; rows of
-the region itself are unit-norm too (:class:`Polytope`).  A row whose normal
-vanishes (e.g. a pure input bound under a constant law) keeps its own units:
-its margin is just ``d``.
+input axis).  A tested claim is a set of rows ``c'x <= d`` over a region ``P``
+whose *value* ``c'x - d`` is already a well-scaled violation; :func:`max_over`
+takes the rows as given and never re-normalises them:
+
+- a row of a set in scaled state coordinates (domain, X, the target): unit
+  norm, so the value is a distance in scaled state units;
+- an input bound or mixed (x, u) constraint under the law ``u = F x + G``: the
+  row ``[Cx Cu]`` has unit norm in the joint scaled (z, w) space and ``c =
+  Cx + Cu F``, ``d = b - Cu G``, so the value is the constraint's own violation
+  at ``(x, u(x))`` -- for a bound, a fraction of the input's half-range.
+  (Normalising ``c`` instead turned round-off into O(1) "distances" where an
+  input saturates and ``c = Cu F ~ 1e-11``.)
+- an image row ``q'(M x + t) <= b_q`` of a successor set ``Q``: ``q`` has unit
+  norm, so the value is the distance of the successor state from ``Q``'s facet,
+  in scaled state units (a singular or contracting ``M`` does not inflate it).
 
 A claim **fails** only when
 
@@ -17,14 +26,15 @@ A claim **fails** only when
 2. an exact re-solve with HiGHS (``backend="highs"``) gives a maximiser, which
    (pulled into the region if it lies outside it at all) is checked by
    direct evaluation: inside the region (every row within ``VERIFY_TOL``)
-   and violating the normalised tested row by more than ``VERIFY_TOL``.
+   and violating the tested row by more than ``VERIFY_TOL``.
 
 The reported margin of a failure is the one evaluated at that witness.
 A DAQP margin above ``-VERIFY_TOL`` is accepted only with a dual bound
 (weak duality with DAQP's multipliers and the region's box, so an inexact or
 slightly infeasible DAQP point can only make the check stricter); without
 one, HiGHS decides.  Candidates HiGHS does not confirm count as
-``unconfirmed`` (a note) and are not failures.
+``unconfirmed`` (a note) and are not failures.  ``docs/verify.md`` lists the
+units check by check.
 """
 
 from __future__ import annotations
@@ -35,9 +45,9 @@ import numpy as np
 
 from pwactl.geometry.lp import INFEASIBLE, OPTIMAL, UNBOUNDED, solve_lp
 from pwactl.geometry.polytope import Polytope
-from pwactl.geometry.tolerances import BIG, VERIFY_TOL, ZERO_ROW_TOL
+from pwactl.geometry.tolerances import BIG, VERIFY_TOL
 
-__all__ = ["Margin", "unit_rows", "max_over", "box_slack", "exact_chebyshev", "pull_inside",
+__all__ = ["Margin", "Hole", "confirmed_hole", "rows_certified", "max_over", "box_slack", "exact_chebyshev", "pull_inside",
            "inside_depth", "outside_depth", "VERIFY_TOL"]
 
 
@@ -48,7 +58,7 @@ class Margin:
     Attributes
     ----------
     value : float
-        ``min_k (d_k - max_{x in P} c_k'x)`` with unit rows (``+inf`` without
+        ``min_k (d_k - max_{x in P} c_k'x)``, rows as given (``+inf`` without
         rows, ``-inf`` when unbounded).
     row : int
         Row attaining it (-1 without rows).
@@ -65,18 +75,6 @@ class Margin:
     point: np.ndarray | None = None
     failed: bool = False
     unconfirmed: int = 0
-
-
-def unit_rows(C, d):
-    """``(C, d)`` with every row of norm >= ZERO_ROW_TOL scaled to unit norm."""
-    C = np.atleast_2d(np.asarray(C, dtype=np.float64))
-    d = np.asarray(d, dtype=np.float64).reshape(-1)
-    norms = np.linalg.norm(C, axis=1)
-    s = np.where(norms >= ZERO_ROW_TOL, norms, 1.0)
-    zero = norms < ZERO_ROW_TOL
-    Cn = C / s[:, None]
-    Cn[zero] = 0.0
-    return Cn, d / s
 
 
 def exact_chebyshev(P: Polytope):
@@ -170,15 +168,16 @@ def box_slack(C, d, outer):
     return np.where(unb, -np.inf, d - up)
 
 
-def max_over(P: Polytope, C, d, box=None, tol=VERIFY_TOL, outer=None):
-    """Worst slack of ``C x <= d`` (rows normalised here) over ``P``, failures confirmed exactly.
+def max_over(P: Polytope, C, d, box=None, tol=VERIFY_TOL, outer=None, stop_at_failure=True):
+    """Worst slack of ``C x <= d`` (rows as given) over ``P``, failures confirmed exactly.
 
     Parameters
     ----------
     P : Polytope
         The region (unit rows).
     C, d : array_like
-        Tested rows; normalised to unit norm before anything else.
+        Tested rows, in the unit the caller measures violations in (see the
+        module docstring); not re-normalised.
     box : (lo, hi) or None
         A box containing ``P`` (for the dual certificate of a passing row);
         without it every row whose fast margin is not certified goes to HiGHS.
@@ -192,11 +191,18 @@ def max_over(P: Polytope, C, d, box=None, tol=VERIFY_TOL, outer=None):
         remaining row provably holds and cannot lower the margin, so the result
         is the one of the full loop, with far fewer LPs.
 
+    stop_at_failure : bool
+        Stop at the first row whose failure is confirmed (rows in the order of
+        their box slack when ``outer`` is given: the likeliest violations
+        first); the margin is then that row's, a certified violation, not
+        necessarily the worst one.  False: every row, the worst margin.
+
     Returns
     -------
     Margin
     """
-    C, d = unit_rows(C, d)
+    C = np.atleast_2d(np.asarray(C, dtype=np.float64))
+    d = np.asarray(d, dtype=np.float64).reshape(-1)
     out = Margin(np.inf)
     if C.shape[0] == 0:
         return out
@@ -210,6 +216,8 @@ def max_over(P: Polytope, C, d, box=None, tol=VERIFY_TOL, outer=None):
         sbox = box_slack(C, d, outer)
         order = np.argsort(sbox, kind="stable")
     for k in order:
+        if confirmed and stop_at_failure:
+            break  # a certified failure with its witness ends the claim (verify's time bound)
         if sbox is not None and sbox[k] >= -tol and sbox[k] >= out.value:
             break  # this row and all later ones hold and cannot lower the margin
         c = C[k]
@@ -225,7 +233,12 @@ def max_over(P: Polytope, C, d, box=None, tol=VERIFY_TOL, outer=None):
             continue
         if res.status == OPTIMAL:
             slack = d[k] - float(c @ res.x)
-            if slack >= -tol and d[k] - _dual_bound(P, c, res, box) >= -tol:
+            certified = d[k] - _dual_bound(P, c, res, box)
+            if certified >= -tol:
+                # weak duality proves the row; DAQP's point may lie outside the region by its
+                # own tolerance, which a large row (a law gain ~1e3) magnifies past -tol: then
+                # the certified bound is the margin
+                slack = slack if slack >= -tol else certified
                 if slack < out.value:
                     out.value, out.row, out.point = slack, k, res.x
                 continue
@@ -254,26 +267,74 @@ def max_over(P: Polytope, C, d, box=None, tol=VERIFY_TOL, outer=None):
     return out
 
 
-def confirmed_hole(P: Polytope, Qs, depth, tol=VERIFY_TOL):
-    """A confirmed point of ``P`` not covered by ``∪ Qs``, or None.
+def rows_certified(P: Polytope, C, d, box, outer, tol=VERIFY_TOL):
+    """True when every row of ``C x <= d`` (within ``tol``) is *proved* over ``P`` without the
+    exact LP: by the certified outer box's slack, or by DAQP with its weak-duality bound;
+    False at the first row neither proves (nothing is confirmed: a pass-only test)."""
+    C = np.atleast_2d(np.asarray(C, dtype=np.float64))
+    d = np.asarray(d, dtype=np.float64).reshape(-1)
+    sbox = box_slack(C, d, outer) if outer is not None else np.full(len(d), -np.inf)
+    for k in np.argsort(sbox, kind="stable"):
+        if sbox[k] >= -tol:
+            return True  # this row and the later ones hold on the outer box
+        res = _fast_max(P, C[k])
+        if res.status != OPTIMAL or d[k] - _dual_bound(P, C[k], res, box) < -tol:
+            return False
+    return True
 
-    Geometry's covering test (:func:`pwactl.geometry.setdiff.covers`) proposes;
-    a hole is reported only at a point ``x`` checked by direct evaluation:
-    inside ``P`` within ``tol`` and ``depth(x) > tol`` (the caller's distance
-    outside every covering set).  Tried: :func:`uncovered_point`, then the
-    exact Chebyshev centres of the pieces of the set difference.
 
-    Returns
-    -------
-    (point, depth, unconfirmed) : (ndarray or None, float, int)
-        ``unconfirmed`` is 1 when the covering test found a hole that no
-        point confirmed (then ``point`` is None: not a hole within ``tol``).
+@dataclass
+class Hole:
+    """Outcome of :func:`confirmed_hole`.
+
+    Attributes
+    ----------
+    point : numpy.ndarray or None
+        A confirmed uncovered point (None: none found).
+    depth : float
+        Its depth outside every covering set (``-inf`` without a point).
+    unconfirmed : int
+        Uncovered pieces of the covering search whose trial points no check confirmed.
+    undecided : bool
+        The search reached its work bound (:mod:`pwactl.verify.cover_search`) before it
+        either confirmed a hole or finished: the claim is neither proved nor refuted.
+    visits : int
+        Pieces the search visited.
+    load : float
+        ``visits`` as a fraction of the search's cap.
+    cap : int
+        The search's cap of visited pieces.
     """
-    from pwactl.geometry.setdiff import covers, set_difference, uncovered_point
 
-    if covers(P, Qs):
-        return None, -np.inf, 0
-    trials = [uncovered_point(P, Qs)]
+    point: np.ndarray | None
+    depth: float = -np.inf
+    unconfirmed: int = 0
+    undecided: bool = False
+    visits: int = 0
+    load: float = 0.0
+    cap: int = 0
+
+
+_TRIALS = 16  # random trial points per uncovered piece, after its Chebyshev centre
+
+
+def confirmed_hole(P: Polytope, Qs, depth, tol=VERIFY_TOL, cap=None) -> Hole:
+    """A confirmed point of ``P`` not covered by ``∪ Qs``, found by one bounded search.
+
+    The covering search (:class:`pwactl.verify.cover_search.Search`) yields the
+    uncovered pieces of ``P`` one by one; a hole is reported only at a point ``x``
+    checked by direct evaluation: inside ``P`` within ``tol`` and ``depth(x) > tol``
+    (the caller's distance outside every covering set).  Tried per piece: its exact
+    Chebyshev centre, then ``_TRIALS`` seeded points of its inscribed ball.  The walk
+    ends at the first confirmed point, when it has seen every uncovered piece (none
+    confirmed: a cover up to ``tol``; ``unconfirmed`` counts those pieces), or at its
+    work bound (``undecided``).
+    """
+    from .cover_search import Search, WorkBoundReached
+
+    search = Search(P, Qs, cap=cap)
+    rng = np.random.default_rng(0)
+    unconfirmed = 0
 
     def check(x):
         if x is None or not np.all(np.isfinite(x)) or inside_depth(P, x) > tol:
@@ -281,13 +342,21 @@ def confirmed_hole(P: Polytope, Qs, depth, tol=VERIFY_TOL):
         dx = depth(x)
         return dx if dx > tol else None
 
-    for x in trials:
-        dx = check(x)
-        if dx is not None:
-            return np.asarray(x, dtype=np.float64), dx, 0
-    for D in set_difference(P, Qs):
-        x = exact_chebyshev(D)[0]
-        dx = check(x)
-        if dx is not None:
-            return x, dx, 0
-    return None, -np.inf, 1
+    try:
+        for D in search.uncovered():
+            c, r = exact_chebyshev(D)
+            trials = [c]
+            if np.isfinite(r) and r > 0 and np.all(np.isfinite(c)):
+                for _ in range(_TRIALS):
+                    v = rng.standard_normal(P.dim)
+                    v *= 0.9 * r * rng.uniform() ** (1.0 / P.dim) / max(np.linalg.norm(v), 1e-300)
+                    trials.append(c + v)
+            for x in trials:
+                dx = check(x)
+                if dx is not None:
+                    return Hole(np.asarray(x, dtype=np.float64), dx, unconfirmed,
+                                visits=search.visits, load=search.load, cap=search.cap)
+            unconfirmed += 1
+    except WorkBoundReached:
+        return Hole(None, -np.inf, unconfirmed, True, search.visits, search.load, search.cap)
+    return Hole(None, -np.inf, unconfirmed, visits=search.visits, load=search.load, cap=search.cap)
