@@ -6,9 +6,7 @@ witness points are printed), 2 when the file is unusable.
 
 from __future__ import annotations
 
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 import click
@@ -17,16 +15,9 @@ from pwactl.verify import Progress, verify
 
 
 def _write_json(path, text):
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent or ".")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text + "\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    from pwactl.files import atomic_write
+
+    atomic_write(Path(path), text + "\n")
 
 
 @click.command("verify")

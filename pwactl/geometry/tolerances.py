@@ -148,9 +148,11 @@ VERTEX_TOL = 1e-11
 
 # -- exact verification (pwactl/verify/exact.py) ----------------------------------------
 #: ``pwactl verify`` exact checks: a claim fails only when a point inside the region (every
-#: unit-norm row satisfied within ``VERIFY_TOL``) violates a *unit-normalised* tested row by more
-#: than ``VERIFY_TOL`` — a distance in verify's scaled coordinates (each state axis of the union
-#: of the phases' X mapped to [-1, 1]) — as confirmed by an exact HiGHS LP and direct evaluation.
+#: unit-norm row satisfied within ``VERIFY_TOL``) violates a tested row by more than
+#: ``VERIFY_TOL`` in verify's scaled coordinates (each state/input axis of the union of the
+#: phases' X/U mapped to [-1, 1]): a distance for state sets, the scaled constraint at
+#: (x, u(x)) for input and mixed rows, the successor's distance from the set's facet for
+#: images (docs/verify.md), as confirmed by an exact HiGHS LP and direct evaluation.
 VERIFY_TOL = 1e-7
 
 #: A direction ``d`` counts as parallel to a row ``a`` (the ray never meets that

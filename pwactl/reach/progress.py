@@ -23,7 +23,8 @@ VOLUME_FINAL_TEST = 64
 
 
 class VolumeEstimator:
-    """Fraction of the constraint set X covered by ``K_j``, by seeded Monte Carlo.
+    """Fraction of the constraint set X covered by the pieces of layers 1..j (the target
+    counts only where a layer covers it), by seeded Monte Carlo.
 
     Samples are drawn uniformly in the bounding box of X (in scaled
     coordinates; the fraction is invariant under the affine scaling), and
@@ -193,7 +194,8 @@ def format_table(result, laws=None) -> str:
         lines.append(f"phase {ph.phase}: {len(ph.layers) - 1} steps, {ph.n_pieces} pieces"
                      + (f", {len(law)} law regions" if law is not None else "")
                      + f", stopped: {ph.stop_reason}"
-                     + (f"; volume = fraction of X covered by K_j ({method})" if method else ""))
+                     + (f"; volume = fraction of X covered by the pieces of layers 1..j ({method})"
+                        if method else ""))
         if ph.unreachable:
             lines.append(f"  WARNING: {unreachable_text(ph.phase)}")
         if ph.handover is not None:

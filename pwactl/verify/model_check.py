@@ -27,7 +27,7 @@ __all__ = ["model_items", "model_evaluate", "compile_spec_text", "model_differen
 
 def compile_spec_text(text, name="stored-spec"):
     """Compile spec ``text`` (through a temporary file) into a Problem."""
-    from pwactl import load_spec
+    from pwactl.spec import load_spec
 
     fd, path = tempfile.mkstemp(prefix=f"pwactl-verify-{name}-", suffix=".toml")
     try:
