@@ -268,6 +268,17 @@ class PhaseTables:
 def load(path) -> Controller:
     """Open a result file and return its :class:`Controller` (problem rebuilt from the file alone).
 
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A result file written by ``pwactl synth`` / :func:`pwactl.build`.
+
+    Returns
+    -------
+    Controller
+        ``evaluate(X)`` gives the law at states; ``laws``, ``layers``, ``problem``,
+        ``diagnostics`` and ``checks`` hold what the file stores.
+
     Raises
     ------
     pwactl.errors.ResultFileError
