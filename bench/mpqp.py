@@ -3,39 +3,50 @@
     python bench/mpqp.py [--quick] [--timeout SEC] [--json FILE]
 
 Installs PPOPT (``pip install ppopt``, also the ``bench`` extra of pyproject)
-when it is missing.  Problems: the condensed double-integrator MPC for
-N = 2..12, a 4-state drivetrain in positive contact (the powertrain of the
-reference paper, ZOH-discretised, regulated to an equilibrium) for N = 2..6,
-and random mp-QPs with 2-5 parameters and 2-10 variables.
+when it is missing, and builds the ahead-of-time compiled functions of the
+solver (``python -m pwactl.mpqp.aot_build``) when there is no current build.
+Problems: the condensed double-integrator MPC for N = 2..12, a 4-state
+drivetrain in positive contact (the powertrain of the reference paper,
+ZOH-discretised, regulated to an equilibrium) for N = 2..6, and random mp-QPs
+with 2-5 parameters and 2-10 variables.
 
-For every problem: pwactl's region count and time (best of 3 while a run takes
-under 1 s), each serial PPOPT algorithm (combinatorial, graph, geometric,
-combinatorial_graph; each in its own process, killed after ``--timeout``
-seconds; its solve time only, best of 3 by the same rule, the program's
-construction and PPOPT's own constraint post-processing excluded), the ratio to the fastest PPOPT
-algorithm, and the largest optimiser difference at 200 sampled parameters
-(points where exactly one of the two says "feasible" are counted apart).
-The machine is shared, so times are noisy.  Before the first timing, two small
-problems are solved once untimed so that pwactl's compiled (numba) kernels are
-loaded from numba's cache — or compiled, on a first run — as PPOPT's imports
-and program construction are left out of its times.
+Two figures per tool, both the tool's own solve time:
+
+* **fresh process**, as a user runs it: ``pwactl mpqp PROBLEM.npz -o SOL.h5
+  --json`` in a new process (its reported ``seconds``; median of 3 runs while a
+  run takes under 1 s; the whole command's wall time beside it), and each serial
+  PPOPT algorithm (combinatorial, graph, geometric, combinatorial_graph) in a
+  new process, its first solve (program construction excluded; median of 3
+  processes for the fastest algorithm while under 1 s; killed after
+  ``--timeout`` seconds);
+* **in process**: best of 3 solves while a solve takes under 1 s, in a process
+  that has solved before (pwactl: this one; PPOPT: the same fresh process,
+  after its first solve).
+
+The ratio is PPOPT's fastest algorithm over pwactl.  The optimisers are
+compared at 200 sampled parameters (points where exactly one of the two says
+"feasible" are counted apart), pwactl's from the file the command wrote.  The
+machine is shared, so times are noisy.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing as mp
+import os
+import statistics
 import subprocess
 import sys
+import tempfile
 import time
 
 import numpy as np
 
 from pwactl.geometry.polytope import Polytope
 from pwactl.law.linear_mpc import condensed_mpqp
-from pwactl.mpqp import solve_mpqp
 from pwactl.model import zoh_discretize
+from pwactl.mpqp import solve_mpqp
+from pwactl.mpqp.solution_file import read_mpqp_solution
 
 PPOPT_ALGORITHMS = ("combinatorial", "graph", "geometric", "combinatorial_graph")
 
@@ -125,7 +136,28 @@ def sample_points(theta, n, seed=0):
     return np.array(pts[:n])
 
 
+def ensure_aot_build():
+    """Which build of the compiled functions a fresh process uses, after building one if
+    there is none for the current sources."""
+    code = "import pwactl.mpqp.compiled as c; print(c.KERNELS)"
+    which = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                           check=True).stdout.split()[-1]
+    if which != "aot":
+        print("building the ahead-of-time compiled functions (about a minute) ...", flush=True)
+        subprocess.run([sys.executable, "-m", "pwactl.mpqp.aot_build"], check=True,
+                       stdout=subprocess.DEVNULL)
+        which = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                               check=True).stdout.split()[-1]
+    return which
+
+
+def save_problem(prob, path):
+    H, f, F, A, b, B, Th = prob
+    np.savez(path, H=H, f=f, F=F, A=A, b=b, B=B, Ath=Th.A, bth=Th.b)
+
+
 def run_pwactl(prob, points):
+    """In process: best of 3 while under 1 s."""
     best, sol = np.inf, None
     for _ in range(3):
         s = solve_mpqp(*prob)
@@ -133,56 +165,71 @@ def run_pwactl(prob, points):
             best, sol = s.seconds, s
         if s.seconds > 1.0:
             break
-    Z = np.array([sol.optimizer(x) for x in points])
-    return sol, best, Z
+    return sol, best
 
 
-def _ppopt_child(prob, points, algorithm, queue):
-    import os
+_CLI = "import sys; from pwactl.cli import main; sys.exit(main())"
 
-    devnull = os.open(os.devnull, os.O_WRONLY)   # PPOPT prints progress lines
-    os.dup2(devnull, 1)
-    from ppopt.mp_solvers.solve_mpqp import mpqp_algorithm, solve_mpqp as pp_solve
-    from ppopt.mpqp_program import MPQP_Program
 
-    H, f, F, A, b, B, Th = prob
-    prog = MPQP_Program(A, b.reshape(-1, 1), f.reshape(-1, 1), F, H, Th.A, Th.b.reshape(-1, 1), B)
-    dt = np.inf
-    for _ in range(3):                 # best of 3 while fast, exactly as for pwactl
+def run_pwactl_fresh(npz, out, points):
+    """``pwactl mpqp npz -o out --json`` in a fresh process: (reported seconds, wall seconds of
+    the command, regions, optimiser at the points), medians of 3 runs while under 1 s."""
+    secs, walls = [], []
+    for _ in range(3):
         t0 = time.perf_counter()
-        sol = pp_solve(prog, getattr(mpqp_algorithm, algorithm))
-        dt = min(dt, time.perf_counter() - t0)
-        if dt > 1.0:
+        r = subprocess.run([sys.executable, "-c", _CLI, "mpqp", npz, "-o", out, "--json"],
+                           capture_output=True, text=True, check=True)
+        walls.append(time.perf_counter() - t0)
+        report = json.loads(r.stdout)
+        secs.append(report["seconds"])
+        if report["seconds"] > 1.0:
             break
-    Z = []
-    for x in points:
-        z = sol.evaluate(x.reshape(-1, 1))
-        Z.append(np.full(H.shape[0], np.nan) if z is None else np.asarray(z).reshape(-1))
-    queue.put((len(sol.critical_regions), dt, np.array(Z)))
+    sol = read_mpqp_solution(out)
+    Z = np.array([sol.optimizer(x) for x in points])
+    return statistics.median(secs), statistics.median(walls), report["regions"], Z
 
 
-def run_ppopt(prob, points, algorithm, timeout):
-    ctx = mp.get_context("fork")
-    q = ctx.Queue()
-    p = ctx.Process(target=_ppopt_child, args=(prob, points, algorithm, q))
-    p.start()
+_PPOPT_CHILD = r"""
+import json, os, sys, time
+import numpy as np
+from ppopt.mp_solvers.solve_mpqp import mpqp_algorithm, solve_mpqp
+from ppopt.mpqp_program import MPQP_Program
+npz, points, algorithm, warm = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4] == "1"
+d = np.load(npz)
+H, f, F, A, b, B, Ath, bth = (d[k] for k in ("H", "f", "F", "A", "b", "B", "Ath", "bth"))
+out = os.dup(1)
+os.dup2(os.open(os.devnull, os.O_WRONLY), 1)          # PPOPT prints progress lines
+times = []
+for _ in range(3 if warm else 1):
+    prog = MPQP_Program(A, b.reshape(-1, 1), f.reshape(-1, 1), F, H, Ath, bth.reshape(-1, 1), B)
     t0 = time.perf_counter()
-    result = None
-    while time.perf_counter() - t0 < timeout:
-        try:
-            result = q.get(timeout=0.5)
-            break
-        except Exception:
-            if not p.is_alive():
-                break
-    if result is None:
-        status = "timeout" if p.is_alive() else f"crashed (exit {p.exitcode})"
-        if p.is_alive():
-            p.terminate()
-        p.join(5)
-        return None, status
-    p.join(5)
-    return result, "ok"
+    sol = solve_mpqp(prog, getattr(mpqp_algorithm, algorithm))
+    times.append(time.perf_counter() - t0)
+    if times[-1] > 1.0:
+        break
+Z = []
+for x in np.load(points):
+    z = sol.evaluate(x.reshape(-1, 1))
+    Z.append([float("nan")] * H.shape[0] if z is None else np.asarray(z).reshape(-1).tolist())
+os.write(out, (json.dumps({"regions": len(sol.critical_regions), "first": times[0],
+                           "best": min(times), "Z": Z}) + "\n").encode())
+"""
+
+
+def run_ppopt(npz, points_file, algorithm, timeout, warm=True):
+    """One fresh process: ``(result, status)``; result has ``first`` (its first solve),
+    ``best`` (best of 3 in that process while under 1 s), ``regions`` and ``Z``."""
+    try:
+        r = subprocess.run([sys.executable, "-c", _PPOPT_CHILD, npz, points_file, algorithm,
+                            "1" if warm else "0"], capture_output=True, text=True,
+                           timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return None, "timeout"
+    if r.returncode != 0:
+        return None, f"crashed (exit {r.returncode}): {r.stderr.strip().splitlines()[-1:]}"
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    res["Z"] = np.array(res["Z"], dtype=float)
+    return res, "ok"
 
 
 def compare(Z1, Z2):
@@ -201,20 +248,30 @@ def main(argv=None):
     have_ppopt, note = ensure_ppopt()
     if not have_ppopt:
         print(f"PPOPT could not be installed: {note}; running pwactl only")
-    for warm in (double_integrator(2), random_problem(3, 3, 3, 10)):   # load the numba kernels
+    print(f"compiled functions of a fresh pwactl process: {ensure_aot_build()}")
+    for warm in (double_integrator(2), random_problem(3, 3, 3, 10)):   # this process's kernels
         solve_mpqp(*warm)
     rows = []
     timed_out = set()
-    hdr = (f"{'problem':34s} {'nθ':>2s} {'nz':>2s} {'m':>3s} {'reg pw':>6s} {'reg pp':>6s} "
-           f"{'t pwactl':>9s} {'t PPOPT':>9s} {'algo':>19s} {'ratio':>7s} {'max|Δz|':>8s} {'1-sided':>7s}")
+    hdr = (f"{'problem':32s} {'nθ':>2s} {'nz':>2s} {'m':>3s} {'reg pw':>6s} {'reg pp':>6s} | "
+           f"{'pwactl':>8s} {'wall':>6s} {'PPOPT':>8s} {'algo':>19s} {'ratio':>6s} | "
+           f"{'pw in':>8s} {'pp in':>8s} {'ratio':>6s} | {'max|Δz|':>8s} {'1-sided':>7s}")
+    print("fresh process: pwactl = `pwactl mpqp --json` seconds, wall = whole command; "
+          "PPOPT = first solve\nin process: pw in / pp in = best of 3 in a warm process")
     print(hdr)
     print("-" * len(hdr))
-    for name, prob in problems(args.quick):
+    tmp = tempfile.mkdtemp(prefix="bench-mpqp-")
+    for i, (name, prob) in enumerate(problems(args.quick)):
         H, f, F, A, b, B, Th = prob
         points = sample_points(Th, 200)
-        sol, t_pw, Z = run_pwactl(prob, points)
+        npz, pts, out = (os.path.join(tmp, f"p{i}{ext}") for ext in (".npz", ".npy", ".h5"))
+        save_problem(prob, npz)
+        np.save(pts, points)
+        sol, t_in = run_pwactl(prob, points)
+        t_fresh, wall, n_fresh, Z = run_pwactl_fresh(npz, out, points)
         row = {"problem": name, "ntheta": F.shape[1], "nz": H.shape[0], "m": A.shape[0],
-               "regions_pwactl": len(sol.regions), "seconds_pwactl": t_pw,
+               "regions_pwactl": len(sol.regions), "regions_pwactl_fresh": n_fresh,
+               "seconds_pwactl": t_in, "seconds_pwactl_fresh": t_fresh, "wall_pwactl_fresh": wall,
                "counters_pwactl": sol.counters, "ppopt": {}}
         family = name.split(" N=")[0] if " N=" in name else None
         if have_ppopt:
@@ -222,35 +279,49 @@ def main(argv=None):
                 if (family, alg) in timed_out:
                     row["ppopt"][alg] = {"status": "skipped: timed out on a smaller instance"}
                     continue
-                res, status = run_ppopt(prob, points, alg, args.timeout)
+                res, status = run_ppopt(npz, pts, alg, args.timeout)
                 if status == "timeout" and family is not None:
                     timed_out.add((family, alg))
                 if res is None:
                     row["ppopt"][alg] = {"status": status}
                     continue
-                n, dt, Zp = res
-                diff, one = compare(Z, Zp)
-                row["ppopt"][alg] = {"status": "ok", "regions": n, "seconds": dt,
+                diff, one = compare(Z, res["Z"])
+                row["ppopt"][alg] = {"status": "ok", "regions": res["regions"],
+                                     "seconds_fresh": res["first"], "seconds": res["best"],
                                      "max_dz": diff, "one_sided": one}
         done = {a: r for a, r in row["ppopt"].items() if r["status"] == "ok"}
         if done:
-            alg = min(done, key=lambda a: done[a]["seconds"])
+            alg = min(done, key=lambda a: done[a]["seconds_fresh"])
             r = done[alg]
+            if r["seconds_fresh"] < 1.0:          # median of 3 fresh processes, as for pwactl
+                more = [run_ppopt(npz, pts, alg, args.timeout, warm=False)[0] for _ in range(2)]
+                r["seconds_fresh"] = statistics.median(
+                    [r["seconds_fresh"]] + [m["first"] for m in more if m is not None])
+            in_alg = min(done, key=lambda a: done[a]["seconds"])
             row["fastest_ppopt"] = alg
-            row["ratio"] = r["seconds"] / t_pw
-            print(f"{name:34s} {F.shape[1]:2d} {H.shape[0]:2d} {A.shape[0]:3d} {len(sol.regions):6d} "
-                  f"{r['regions']:6d} {t_pw:9.4f} {r['seconds']:9.3f} {alg:>19s} "
-                  f"{row['ratio']:7.1f} {r['max_dz']:8.1e} {r['one_sided']:7d}")
+            row["ratio_fresh"] = r["seconds_fresh"] / t_fresh
+            row["ratio"] = done[in_alg]["seconds"] / t_in
+            print(f"{name:32s} {F.shape[1]:2d} {H.shape[0]:2d} {A.shape[0]:3d} {len(sol.regions):6d} "
+                  f"{r['regions']:6d} | {t_fresh:8.4f} {wall:6.2f} {r['seconds_fresh']:8.3f} "
+                  f"{alg:>19s} {row['ratio_fresh']:6.1f} | {t_in:8.4f} "
+                  f"{done[in_alg]['seconds']:8.3f} {row['ratio']:6.1f} | "
+                  f"{r['max_dz']:8.1e} {r['one_sided']:7d}")
         else:
             why = ", ".join(f"{a}: {r['status']}" for a, r in row["ppopt"].items()) or "no PPOPT"
-            print(f"{name:34s} {F.shape[1]:2d} {H.shape[0]:2d} {A.shape[0]:3d} {len(sol.regions):6d} "
-                  f"{'-':>6s} {t_pw:9.4f}   ({why})")
+            print(f"{name:32s} {F.shape[1]:2d} {H.shape[0]:2d} {A.shape[0]:3d} {len(sol.regions):6d} "
+                  f"{'-':>6s} | {t_fresh:8.4f} {wall:6.2f}   ({why})")
+        if n_fresh != len(sol.regions):
+            print(f"  !! the command found {n_fresh} regions, this process {len(sol.regions)}")
         sys.stdout.flush()
         rows.append(row)
-    ratios = [r["ratio"] for r in rows if "ratio" in r]
-    if ratios:
-        print(f"\nratio to PPOPT's fastest algorithm: min {min(ratios):.1f}x, "
-              f"median {np.median(ratios):.1f}x, max {max(ratios):.1f}x over {len(ratios)} problems")
+    for key, what in (("ratio_fresh", "fresh processes"), ("ratio", "in process")):
+        ratios = [r[key] for r in rows if key in r]
+        if ratios:
+            big = [r[key] for r in rows if key in r and r["regions_pwactl"] >= 50]
+            print(f"\nratio to PPOPT's fastest algorithm, {what}: min {min(ratios):.1f}x, "
+                  f"median {np.median(ratios):.1f}x, max {max(ratios):.1f}x over {len(ratios)} "
+                  f"problems; min {min(big, default=float('nan')):.1f}x over the {len(big)} "
+                  f"with >= 50 regions")
     failed = [(r["problem"], a, v["status"]) for r in rows for a, v in r["ppopt"].items()
               if v["status"] != "ok"]
     for p, a, s in failed:

@@ -233,7 +233,8 @@ def test_solution_file_round_trip(tmp_path):
     H, f, F, A, b, B, Th = random_problem(rng, 3, 2, 6)
     sol = solve_mpqp(H, f, F, A, b, B, Th)
     path = tmp_path / "sol.h5"
-    write_mpqp_solution(path, sol, dict(H=H, f=f, F=F, A=A, b=b, B=B, theta_A=Th.A, theta_b=Th.b))
+    write_mpqp_solution(path, sol, dict(H=H, f=f, F=F, A=A, b=b, B=B, theta_A=Th.A, theta_b=Th.b),
+                        pwactl_version="test")
     back = read_mpqp_solution(path)
     assert len(back.regions) == len(sol.regions)
     for r1, r2 in zip(sol.regions, back.regions):
@@ -242,6 +243,7 @@ def test_solution_file_round_trip(tmp_path):
         assert np.array_equal(r1.Vq, r2.Vq) and r1.Vc == r2.Vc
     with h5py.File(path, "r") as h:               # plain h5py sees the documented layout
         R = h.attrs["n_regions"]
+        assert h.attrs["pwactl_version"] == b"test"
         assert h["regions/offsets"].dtype == np.int64 and h["regions/offsets"].shape == (R + 1,)
         assert h["K"].shape == (R, 2, 3) and h["active"].dtype == np.int64
         assert h["regions/rows"].shape[0] == h["regions/offsets"][-1]
@@ -260,7 +262,7 @@ def test_overlapping_degenerate_regions_are_cut():
     H, f, F, A, b, B, Th = _dependent_problem()
     d = MPQPData(H, f, F, A, b, B, Th.A, Th.b)
     counters = Counter()
-    ex = Explorer(d, counters, np.random.default_rng(0))
+    ex = Explorer(d, counters, 0)
     R02 = build_region(d, (0, 2), counters)
     R01 = build_region(d, (0, 1), counters)
     assert R02.degenerate and R01.degenerate

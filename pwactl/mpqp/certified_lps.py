@@ -27,20 +27,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from pwactl.geometry.tolerances import (FEAS_TOL, LICQ_TOL, MPQP_KERNEL_DUAL_TOL, MPQP_KERNEL_MARGIN,
-                                        MPQP_KERNEL_REDUNDANT_MARGIN, RAY_PARALLEL_TOL)
+from .compiled import KERNEL_OPTIMAL, KERNEL_UNDECIDED, TOLS
 
 __all__ = ["KERNEL_OPTIMAL", "KERNEL_UNDECIDED", "TOLS", "lp_max", "redundancy_pass",
-           "facet_cuts", "box_of", "box_sides", "point_accepted", "chebyshev_ball", "facet_frame"]
-
-KERNEL_OPTIMAL = 0     #: optimal, certificate checked
-KERNEL_UNDECIDED = 1   #: no certificate: ask the status-checked DAQP/HiGHS path
-
-#: the tolerances handed to every kernel: FEAS_TOL, MPQP_KERNEL_DUAL_TOL, MPQP_KERNEL_MARGIN,
-#: LICQ_TOL (working rows independent), RAY_PARALLEL_TOL (a row blocks a step direction d
-#: when ``a d > RAY_PARALLEL_TOL |d|``) and MPQP_KERNEL_REDUNDANT_MARGIN
-TOLS = np.array([FEAS_TOL, MPQP_KERNEL_DUAL_TOL, MPQP_KERNEL_MARGIN, LICQ_TOL, RAY_PARALLEL_TOL,
-                 MPQP_KERNEL_REDUNDANT_MARGIN])
+           "facet_cuts", "box_of", "box_sides", "point_accepted", "chebyshev_ball", "facet_frame",
+           "facet_chebyshev_lp"]
 
 _MAX_ITER_PER_ROW = 4  # iteration limit = 20 + this * rows (a pivot per row is typical)
 

@@ -19,9 +19,8 @@ from pwactl.geometry.tolerances import (ACTIVE_TOL, BIG, CONTAIN_TOL, FEAS_TOL, 
                                         MIN_RADIUS, MPQP_BOUNDARY_TOL, MPQP_MIN_STEP, MPQP_STEP,
                                         REL_TOL)
 
-from .certified_lps import TOLS, facet_cuts
-from .region_geometry import (facets_to_skip, first_containing, law_matches, probe_step,
-                              qp_point_feasible, touch)
+from .compiled import (TOLS, facet_cuts, facets_to_skip, first_containing, law_matches, probe_step,
+                       qp_point_feasible, touch)
 from .regions import (KIND_CUT, KIND_LAMBDA, KIND_PRIMAL, FacetFrame, MPQPData, Region,
                       active_set_law, build_region, chebyshev, facet_point, frame_chebyshev,
                       licq_holds, reduce_rows, region_box)
@@ -60,10 +59,11 @@ def _simple_neighbour(R, r):
 class Explorer:
     """State of one mp-QP solve: the regions found so far and the work queue."""
 
-    def __init__(self, d: MPQPData, counters, rng):
+    def __init__(self, d: MPQPData, counters, seed: int):
         self.d = d
         self.c = counters
-        self.rng = rng
+        self._seed = seed
+        self._rng = None
         self.regions: list[Region] = []
         self.by_active: dict = {}
         self.failed: set = set()      # active sets whose region is empty/lower-dim/LICQ-violating
@@ -76,6 +76,14 @@ class Explorer:
         self._H = np.ascontiguousarray(d.H)
         self._bl = np.full(m, -1e30)
         self._sense = np.zeros(m, dtype=np.int32)
+
+    @property
+    def rng(self):
+        """The generator of the random starting points and facet retries, made when first
+        needed: most solves need none, and numpy.random takes ~25 ms to import."""
+        if self._rng is None:
+            self._rng = np.random.default_rng(self._seed)
+        return self._rng
 
     # -- QP at one point -------------------------------------------------------------
     def qp_at(self, theta):

@@ -15,8 +15,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["polygon_facets", "first_containing", "region_rows", "licq_bracket", "probe_step",
-           "touch"]
+__all__ = ["polygon_facets", "first_containing", "assemble_region", "coincidence", "ray_facets",
+           "violates", "gap_along", "has_opposite", "chebyshev_lp", "ray_hit", "farkas_boundary",
+           "active_set_law_kernel", "facets_to_skip", "qp_point_feasible", "law_matches",
+           "region_rows", "licq_bracket", "probe_step", "touch"]
 
 
 @njit(cache=True, nogil=True)

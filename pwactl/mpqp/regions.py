@@ -37,10 +37,10 @@ from pwactl.geometry.lp import OPTIMAL, solve_lp_ineq
 from pwactl.geometry.tolerances import (BIG, LICQ_TOL, MIN_RADIUS, MPQP_KERNEL_RADIUS_MARGIN,
                                         MPQP_KERNEL_REDUNDANT_MARGIN, REDUNDANT_TOL, REL_TOL)
 
-from .certified_lps import (KERNEL_OPTIMAL, TOLS, box_sides, chebyshev_ball, facet_chebyshev_lp,
-                            facet_frame, point_accepted, redundancy_pass)
-from .region_geometry import (active_set_law_kernel, chebyshev_lp, coincidence, licq_bracket,
-                              polygon_facets, ray_facets, ray_hit, region_rows, violates)
+from .compiled import (KERNEL_OPTIMAL, TOLS, active_set_law_kernel, box_sides, chebyshev_ball,
+                       chebyshev_lp, coincidence, facet_chebyshev_lp, facet_frame, licq_bracket,
+                       point_accepted, polygon_facets, ray_facets, ray_hit, redundancy_pass,
+                       region_rows, violates)
 
 __all__ = ["MPQPData", "Region", "active_set_law", "build_region", "reduce_rows", "region_box",
            "KIND_LAMBDA", "KIND_PRIMAL", "KIND_THETA", "KIND_CUT"]

@@ -13,7 +13,6 @@ from datetime import datetime, timezone
 import h5py
 import numpy as np
 
-from pwactl import __version__
 from pwactl.errors import ResultFileError
 from pwactl.geometry.polytope import Polytope
 
@@ -43,7 +42,7 @@ def _stack(solution):
     return rows.astype(np.float64), rhs.astype(np.float64), offsets, K, k, Vq, Vl, Vc, active
 
 
-def write_mpqp_solution(path, solution, problem: dict) -> None:
+def write_mpqp_solution(path, solution, problem: dict, *, pwactl_version: str) -> None:
     """Write ``solution`` (an :class:`~pwactl.mpqp.solve.MPQPSolution`) and its problem.
 
     Parameters
@@ -52,6 +51,9 @@ def write_mpqp_solution(path, solution, problem: dict) -> None:
     solution : MPQPSolution
     problem : dict
         ``H f F A b B`` and ``theta_A theta_b`` (the parameter set as given).
+    pwactl_version : str
+        The writer's version (the ``pwactl_version`` attribute), given by the caller so that
+        this layer does not import the ``pwactl`` facade.
     """
     path = os.fspath(path)
     rows, rhs, offsets, K, k, Vq, Vl, Vc, active = _stack(solution)
@@ -62,7 +64,7 @@ def write_mpqp_solution(path, solution, problem: dict) -> None:
         with h5py.File(tmp, "w") as h:
             h.attrs["format"] = np.bytes_(MPQP_FILE_FORMAT)
             h.attrs["schema_version"] = np.bytes_(MPQP_SCHEMA_VERSION)
-            h.attrs["pwactl_version"] = np.bytes_(__version__)
+            h.attrs["pwactl_version"] = np.bytes_(pwactl_version)
             h.attrs["created"] = np.bytes_(datetime.now(timezone.utc).isoformat(timespec="seconds"))
             h.attrs["nz"] = np.int64(solution.nz)
             h.attrs["ntheta"] = np.int64(solution.ntheta)
