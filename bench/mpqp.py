@@ -48,6 +48,8 @@ from pwactl.model import zoh_discretize
 from pwactl.mpqp import solve_mpqp
 from pwactl.mpqp.solution_file import read_mpqp_solution
 
+import scipy.optimize  # noqa: E402,F401  (the LPs' HiGHS fallback: imported by the command too)
+
 PPOPT_ALGORITHMS = ("combinatorial", "graph", "geometric", "combinatorial_graph")
 
 
@@ -308,6 +310,10 @@ def main(argv=None):
                   f"{r['max_dz']:8.1e} {r['one_sided']:7d}")
         else:
             why = ", ".join(f"{a}: {r['status']}" for a, r in row["ppopt"].items()) or "no PPOPT"
+            if row["ppopt"] and all(r["status"] != "ok" for r in row["ppopt"].values()) and any(
+                    r["status"].startswith(("timeout", "skipped")) for r in row["ppopt"].values()):
+                row["ratio_fresh_above"] = args.timeout / t_fresh   # PPOPT took longer than this
+                why = f"PPOPT > {args.timeout:g} s: ratio > {row['ratio_fresh_above']:.0f}; {why}"
             print(f"{name:32s} {F.shape[1]:2d} {H.shape[0]:2d} {A.shape[0]:3d} {len(sol.regions):6d} "
                   f"{'-':>6s} | {t_fresh:8.4f} {wall:6.2f}   ({why})")
         if n_fresh != len(sol.regions):
@@ -315,9 +321,12 @@ def main(argv=None):
         sys.stdout.flush()
         rows.append(row)
     for key, what in (("ratio_fresh", "fresh processes"), ("ratio", "in process")):
-        ratios = [r[key] for r in rows if key in r]
+        # a PPOPT timeout counts with its lower bound (fresh: timeout / pwactl's time)
+        ratios = [r.get(key, r.get(key + "_above")) for r in rows
+                  if key in r or key + "_above" in r]
         if ratios:
-            big = [r[key] for r in rows if key in r and r["regions_pwactl"] >= 50]
+            big = [r.get(key, r.get(key + "_above")) for r in rows
+                   if (key in r or key + "_above" in r) and r["regions_pwactl"] >= 50]
             print(f"\nratio to PPOPT's fastest algorithm, {what}: min {min(ratios):.1f}x, "
                   f"median {np.median(ratios):.1f}x, max {max(ratios):.1f}x over {len(ratios)} "
                   f"problems; min {min(big, default=float('nan')):.1f}x over the {len(big)} "
