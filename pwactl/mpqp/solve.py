@@ -50,7 +50,8 @@ LPs are closed-form on its segment; the value functions of all regions are
 mapped back in a few stacked products at the end.
 
 The small per-region and per-facet work runs in compiled numba kernels
-(:mod:`pwactl.mpqp.certified_lps`, :mod:`pwactl.mpqp.region_geometry`): the
+(:mod:`pwactl.mpqp.certified_lps`, :mod:`pwactl.mpqp.region_geometry`; bound by
+:mod:`pwactl.mpqp.compiled` to their ahead-of-time build, else numba's JIT): the
 assembly of a region's rows and the law of an active set (Cholesky of the KKT
 system's Schur complement), the parallel-row filter, the ray and polygon tests,
 the point look-ups, the acceptance test of a point QP, and the small LPs
