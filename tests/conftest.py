@@ -34,3 +34,20 @@ def _live_workers(timeout=5.0):
     workers = [p for p in psutil.Process().children(recursive=True) if is_live_worker(p)]
     _, alive = psutil.wait_procs(workers, timeout=timeout)
     return [p for p in alive if is_live_worker(p)]
+
+
+@pytest.fixture(scope="session")
+def build_result():
+    """``build_result(spec, steps, out)``: write the result of a bundled spec (a path
+    relative to the repository) cut after ``steps`` steps, on one worker, to ``out``."""
+    from pathlib import Path
+
+    import pwactl
+
+    root = Path(__file__).resolve().parent.parent
+
+    def build(spec, steps, out):
+        pwactl.build(root / spec, out, max_steps=steps, workers=1)
+        return out
+
+    return build

@@ -39,24 +39,16 @@ def synth(tmp_path_factory, name):
     return path
 
 
-@pytest.fixture(scope="module")
-def di(tmp_path_factory):
-    return synth(tmp_path_factory, "locate_di")
+def _spec_fixture(name):
+    @pytest.fixture(scope="module")
+    def result(tmp_path_factory):
+        return synth(tmp_path_factory, f"locate_{name}")
+
+    return result
 
 
-@pytest.fixture(scope="module")
-def di_scaled(tmp_path_factory):
-    return synth(tmp_path_factory, "locate_di_scaled")
-
-
-@pytest.fixture(scope="module")
-def mixed(tmp_path_factory):
-    return synth(tmp_path_factory, "locate_mixed")
-
-
-@pytest.fixture(scope="module")
-def unreachable(tmp_path_factory):
-    return synth(tmp_path_factory, "locate_unreachable")
+di, di_scaled, mixed, unreachable = (_spec_fixture(n) for n in
+                                     ("di", "di_scaled", "mixed", "unreachable"))
 
 
 def facet_states(ctrl, offsets, sx=None):

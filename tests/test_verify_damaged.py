@@ -16,21 +16,10 @@ from pwactl.geometry.lp import lp_counts, reset_lp_counts
 SPECS = {"di": ("specs/double_integrator.toml", 3), "sincos": ("specs/pwa_sincos.toml", 4)}
 
 
-def _build(spec, steps, out):
-    from pwactl.law.region_law import explicit_law
-    from pwactl.reach import synthesize
-    from pwactl.store.writer import write_result
-
-    prob = pwactl.load_spec(spec)
-    res = synthesize(prob, max_steps=steps, workers=1, progress=False)
-    write_result(out, res, {ph.phase: explicit_law(prob, ph) for ph in res.phases})
-    return out
-
-
 @pytest.fixture(scope="module")
-def files(tmp_path_factory):
+def files(tmp_path_factory, build_result):
     d = tmp_path_factory.mktemp("damaged")
-    return {k: _build(spec, steps, d / f"{k}.h5") for k, (spec, steps) in SPECS.items()}
+    return {k: build_result(spec, steps, d / f"{k}.h5") for k, (spec, steps) in SPECS.items()}
 
 
 def _law(h):

@@ -32,7 +32,8 @@ from .operations import bounding_box, chebyshev_ball, contains, intersect, minim
 from .polytope import Polytope
 from .tolerances import CONTAIN_TOL, MIN_RADIUS
 
-__all__ = ["set_difference", "covers", "uncovered_point", "overlap_radius", "polytopes_overlap"]
+__all__ = ["set_difference", "covers", "uncovered_point", "overlap_radius", "polytopes_overlap",
+           "overlapping", "split_outside", "BoxedPiece"]
 
 _MINIMAL_ABOVE = 40  # a piece with more rows than this is reduced before it is split further
 
@@ -52,7 +53,9 @@ def polytopes_overlap(P: Polytope, Q: Polytope, min_radius: float = MIN_RADIUS) 
     return overlap_radius(P, Q) > min_radius
 
 
-class _Piece:
+class BoxedPiece:
+    """A polytope with its bounding box (computed when not given)."""
+
     __slots__ = ("poly", "lo", "hi")
 
     def __init__(self, poly, lo=None, hi=None):
@@ -88,7 +91,7 @@ def _thin_against(A, b, lo, hi, width):
     return bool(np.any(low >= b - width))
 
 
-def _split_outside(R: Polytope, Q: Polytope, min_radius, lo=None, hi=None):
+def split_outside(R: Polytope, Q: Polytope, min_radius, lo=None, hi=None):
     """Pieces (radius ``> min_radius``) of ``R \\ Q``: pairwise interior-disjoint polytopes.
 
     ``lo, hi`` (optional) is an outer box of ``R``: a row whose range over it
@@ -147,7 +150,7 @@ def set_difference(P: Polytope, Qs, min_radius: float = MIN_RADIUS) -> list[Poly
     P, Qs = _prepare(P, Qs)
     if chebyshev_ball(P)[1] <= min_radius:
         return []
-    pieces = [_Piece(P)]
+    pieces = [BoxedPiece(P)]
     for Q in Qs:
         qlo, qhi = bounding_box(Q)
         if not np.all(qlo <= qhi):
@@ -161,35 +164,31 @@ def set_difference(P: Polytope, Qs, min_radius: float = MIN_RADIUS) -> list[Poly
                 continue
             if Qm is None:
                 Qm = minimal(Q)
-            new.extend(_Piece(R) for R in _split_outside(piece.poly, Qm, min_radius))
+            new.extend(BoxedPiece(R) for R in split_outside(piece.poly, Qm, min_radius))
         pieces = new
         if not pieces:
             break
     return [minimal(p.poly) for p in pieces]
 
 
-def _first_uncovered(piece: _Piece, cands, min_radius):
-    """An uncovered sub-piece of ``piece`` (radius > min_radius) or None; ``cands`` = [(Q, lo, hi)].
+def overlapping(P, lo_p, hi_p, x0, r, cands, min_radius):
+    """The candidates ``[(Q, lo, hi)]`` that overlap ``P`` (box ``lo_p..hi_p``, Chebyshev
+    ball ``x0, r``) with interior: ``[(radius or a lower bound of it, Q, lo, hi)]``.
 
-    Overlap pre-tests without LPs: a row of ``Q`` (of the piece) whose range
-    over the piece's (``Q``'s) box is within ``min_radius`` of its bound
-    proves ``radius(piece ∩ Q) <= min_radius / 2`` (no overlap); a Chebyshev
-    centre of the piece with margin ``> min_radius`` in ``Q`` proves overlap
-    (radius at least the smaller of the two).  Otherwise the overlap LP.
+    Overlap pre-tests without LPs: a row of ``Q`` (of ``P``) whose range over ``P``'s
+    (``Q``'s) box is within ``min_radius`` of its bound proves ``radius(P ∩ Q) <=
+    min_radius / 2`` (no overlap); a Chebyshev centre of ``P`` with margin ``> min_radius``
+    in ``Q`` proves overlap (radius at least the smaller of the two).  Otherwise the
+    overlap LP.
     """
-    x0, r = chebyshev_ball(piece.poly)
-    if r <= min_radius:
-        return None
-    live = []
-    P = piece.poly
     if cands:  # vectorised bounding-box prefilter
         LO = np.array([c[1] for c in cands])
         HI = np.array([c[2] for c in cands])
-        meet = np.all(LO <= piece.hi + CONTAIN_TOL, axis=1) & np.all(piece.lo <= HI + CONTAIN_TOL,
-                                                                      axis=1)
+        meet = np.all(LO <= hi_p + CONTAIN_TOL, axis=1) & np.all(lo_p <= HI + CONTAIN_TOL, axis=1)
         cands = [cands[k] for k in np.flatnonzero(meet)]
+    live = []
     for Q, lo, hi in cands:
-        if _thin_against(Q.A, Q.b, piece.lo, piece.hi, min_radius) or \
+        if _thin_against(Q.A, Q.b, lo_p, hi_p, min_radius) or \
                 _thin_against(P.A, P.b, lo, hi, min_radius):
             continue
         mq = float(np.min(Q.b - Q.A @ x0)) if Q.n_rows and np.isfinite(r) else -np.inf
@@ -199,6 +198,17 @@ def _first_uncovered(piece: _Piece, cands, min_radius):
         rq = overlap_radius(P, Q)
         if rq > min_radius:
             live.append((rq, Q, lo, hi))
+    return live
+
+
+def _first_uncovered(piece: BoxedPiece, cands, min_radius):
+    """An uncovered sub-piece of ``piece`` (radius > min_radius) or None; ``cands`` = [(Q, lo, hi)]
+    (the overlaps by :func:`overlapping`)."""
+    x0, r = chebyshev_ball(piece.poly)
+    if r <= min_radius:
+        return None
+    P = piece.poly
+    live = overlapping(P, piece.lo, piece.hi, x0, r, cands, min_radius)
     if not live:
         return piece
     for _, Q, lo, hi in live:
@@ -207,8 +217,8 @@ def _first_uncovered(piece: _Piece, cands, min_radius):
     live.sort(key=lambda t: -t[0])  # split by the Q that overlaps the piece most
     _, Q, _, _ = live[0]
     rest = [(Q2, lo, hi) for _, Q2, lo, hi in live[1:]]
-    for R in _split_outside(P, Q, min_radius, piece.lo, piece.hi):
-        w = _first_uncovered(_Piece(R), rest, min_radius)
+    for R in split_outside(P, Q, min_radius, piece.lo, piece.hi):
+        w = _first_uncovered(BoxedPiece(R), rest, min_radius)
         if w is not None:
             return w
     return None
@@ -223,7 +233,7 @@ def _uncovered_piece(P, Qs, min_radius):
         lo, hi = bounding_box(Q)
         if np.all(lo <= hi):
             cands.append((Q, lo, hi))
-    return P, Qs, _first_uncovered(_Piece(P), cands, min_radius)
+    return P, Qs, _first_uncovered(BoxedPiece(P), cands, min_radius)
 
 
 def covers(P: Polytope, Qs, min_radius: float = MIN_RADIUS) -> bool:

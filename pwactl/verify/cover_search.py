@@ -26,7 +26,7 @@ import numpy as np
 
 from pwactl.geometry.operations import bounding_box, chebyshev_ball, contains
 from pwactl.geometry.polytope import Polytope
-from pwactl.geometry.setdiff import _split_outside, _thin_against, overlap_radius
+from pwactl.geometry.setdiff import BoxedPiece, overlapping, split_outside
 from pwactl.geometry.tolerances import CONTAIN_TOL, MIN_RADIUS
 
 __all__ = ["COVER_VISITS_PER_SET", "cover_visit_cap", "WorkBoundReached", "Search",
@@ -44,16 +44,6 @@ def cover_visit_cap(n_sets):
 
 class WorkBoundReached(RuntimeError):
     """A covering search visited its cap of pieces without deciding."""
-
-
-class _Piece:
-    __slots__ = ("poly", "lo", "hi")
-
-    def __init__(self, poly, lo=None, hi=None):
-        self.poly = poly
-        if lo is None:
-            lo, hi = bounding_box(poly)
-        self.lo, self.hi = lo, hi
 
 
 class Search:
@@ -84,7 +74,7 @@ class Search:
             lo, hi = bounding_box(Q)
             if np.all(lo <= hi):
                 cands.append((Q, lo, hi))
-        yield from self._walk(_Piece(self.P), cands)
+        yield from self._walk(BoxedPiece(self.P), cands)
 
     def _walk(self, piece, cands):
         self.visits += 1
@@ -95,24 +85,7 @@ class Search:
             return
         mr = self.min_radius
         P = piece.poly
-        if cands:
-            LO = np.array([c[1] for c in cands])
-            HI = np.array([c[2] for c in cands])
-            meet = np.all(LO <= piece.hi + CONTAIN_TOL, axis=1) & \
-                np.all(piece.lo <= HI + CONTAIN_TOL, axis=1)
-            cands = [cands[k] for k in np.flatnonzero(meet)]
-        live = []
-        for Q, lo, hi in cands:
-            if _thin_against(Q.A, Q.b, piece.lo, piece.hi, mr) or \
-                    _thin_against(P.A, P.b, lo, hi, mr):
-                continue
-            mq = float(np.min(Q.b - Q.A @ x0)) if Q.n_rows and np.isfinite(r) else -np.inf
-            if min(r, mq) > mr:
-                live.append((min(r, mq), Q, lo, hi))  # a lower bound of the overlap radius
-                continue
-            rq = overlap_radius(P, Q)
-            if rq > mr:
-                live.append((rq, Q, lo, hi))
+        live = overlapping(P, piece.lo, piece.hi, x0, r, cands, mr)
         if not live:
             yield P
             return
@@ -123,8 +96,8 @@ class Search:
         live.sort(key=lambda t: -t[0])  # split by the Q that overlaps the piece most
         Q = live[0][1]
         rest = [(Q2, lo, hi) for _, Q2, lo, hi in live[1:]]
-        for R in _split_outside(P, Q, mr, piece.lo, piece.hi):
-            yield from self._walk(_Piece(R), rest)
+        for R in split_outside(P, Q, mr, piece.lo, piece.hi):
+            yield from self._walk(BoxedPiece(R), rest)
 
 
 def bounded_covers(P, Qs, cap=None):
