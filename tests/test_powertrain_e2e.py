@@ -88,6 +88,7 @@ def test_export_c_of_the_powertrain_law_equals_ctrl_evaluate(result, tmp_path):
     the box, half inside K_N) the C tree, the C sequential search and ctrl.evaluate agree."""
     from pwactl.export.c_build import CController, build_shared_library, find_c_compiler
     from pwactl.law.point_location import locate_sequential
+    from pwactl.locate.frame import LocateFrame, problem_scaling
 
     if find_c_compiler() is None:
         pytest.skip("no C compiler (gcc or cc) on PATH")
@@ -108,7 +109,9 @@ def test_export_c_of_the_powertrain_law_equals_ctrl_evaluate(result, tmp_path):
         pool = rng.uniform(lo, hi, (300_000, lo.size))
         inside = pool[locate_sequential(law.regions, pool) >= 0][:5000]
         X = np.vstack([pool[:5000], inside])
-        ref = locate_sequential(law.regions, X)
+        # point location tests containment in the problem's scaled coordinates
+        frame = LocateFrame.of_scaling(problem_scaling(ctrl.problem))
+        ref = locate_sequential(frame.stack(law.regions), frame.to_z(X))
         assert (ref >= 0).sum() >= 5000
         ev = ctrl.evaluate(X, phase=name)
         U, region = lib.evaluate(X, "tree")
