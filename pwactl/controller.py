@@ -23,6 +23,7 @@ import numpy as np
 
 from pwactl.geometry.tolerances import CONTAIN_TOL
 from pwactl.law.point_location import locate_sequential
+from pwactl.law.table import law_inputs
 
 __all__ = ["Controller", "EvalResult", "load", "TREE_MIN_BATCH"]
 
@@ -210,7 +211,7 @@ class Controller:
                 r = locate_sequential(tables.scaled_regions, Zt)
             hit = np.flatnonzero(r >= 0)
             rr = r[hit]
-            uh = np.einsum("pij,pj->pi", law.F[rr], X2[todo[hit]]) + law.G[rr]
+            uh = law_inputs(law, rr, X2[todo[hit]])
             uh, ok = tables.inputs.project(Zt[hit], uh)
             r[hit[~ok]] = -1
             in_target = tables.in_target(Zt)

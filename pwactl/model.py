@@ -129,11 +129,18 @@ class SynthesisOptions:
         whose one-step model error stays below it never leaves ``K_N`` (the
         discrete model vs. the continuous plant when a mode switches inside a
         sample).  ``0``: pieces are the exact pre-sets.
+    ``law``
+        The explicit law's form: ``"regions"``, the one-step mp-QP's critical regions
+        of every piece (:mod:`pwactl.law.region_law`), or ``"clipped"`` (one input),
+        one region per piece holding the QP's unconstrained minimiser clipped to the
+        bounds of the piece's rows (:mod:`pwactl.law.clipped_law`): the same input at
+        every state, in a table that grows with the pieces only.
     """
 
     sliver_ratio: float = 0.0
     max_rows: int | None = None
     margin: float = 0.0
+    law: str = "regions"
 
 
 @dataclass(frozen=True, eq=False)

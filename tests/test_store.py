@@ -248,7 +248,7 @@ def test_foreign_files_refused(tmp_path):
 
 def test_unknown_major_schema_refused(di_file, tmp_path):
     path, _, _ = di_file
-    for version, ok in (("2.0", False), ("1.7", True), ("x", False)):
+    for version, ok in (("3.0", False), ("0.9", False), ("1.7", True), ("2.4", True), ("x", False)):
         copy = tmp_path / f"v{version}.h5"
         copy.write_bytes(path.read_bytes())
         with h5py.File(copy, "r+") as h:

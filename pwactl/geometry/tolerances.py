@@ -105,6 +105,12 @@ LICQ_TOL = 1e-9
 #: Relative slack / multiplier threshold for "active" at a QP solution.
 ACTIVE_TOL = 1e-8
 
+# -- the clipped law (pwactl/law/clipped_law.py) -----------------------------------------
+#: A bound of a clipped law's input is stored only where it comes inside the input box by
+#: more than this on its piece (scaled input units: the box is [-1, 1]); a bound never
+#: tighter than the box is never the active one (the evaluation clips to the box).
+BOUND_PRUNE_TOL = 1e-9
+
 # -- point location, volume estimate, LQ (pwactl/law/point_location.py, reach, sim) -----
 #: Absolute margin (state units) by which ``pwactl verify`` widens each region's bounding
 #: box before bucketing sample points, so that points accepted by the

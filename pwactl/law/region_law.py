@@ -39,7 +39,8 @@ import numpy as np
 from pwactl.geometry.operations import chebyshev_ball, inset_rhs, intersect
 from pwactl.geometry.polytope import Polytope, PolytopeStack
 from pwactl.geometry.tolerances import MIN_RADIUS, ZERO_ROW_TOL
-from pwactl.law.table import PiecewiseAffineLaw, region_geometry
+from pwactl.law.clipped_law import clipped_piece_law
+from pwactl.law.table import InputBounds, PiecewiseAffineLaw, region_geometry
 from pwactl.scaling import Scaling
 
 __all__ = ["explicit_law", "explicit_laws", "one_step_mpqp", "scaled_one_step_mpqp"]
@@ -131,11 +132,19 @@ def _law_to_units(sc: Scaling, K, k):
 
 def _piece_regions(problem, phase, sc, piece, succ, solve):
     """The law regions of one piece: list of ``(Polytope in x, F, G, centre, radius, lo,
-    hi)`` (the last four: :func:`~pwactl.law.table.region_geometry` of the polytope, which
-    the result file stores; computed here, where the pieces are solved in parallel)."""
+    hi, bounds)`` (centre to hi: :func:`~pwactl.law.table.region_geometry` of the polytope,
+    which the result file stores; computed here, where the pieces are solved in parallel;
+    ``bounds``: a clipped law's ``(F_b, G_b, side)`` in user units, else None)."""
     n, m = problem.n, problem.m
     H, f, F, A, b, B, theta = scaled_one_step_mpqp(problem, phase, piece.mode, succ,
                                                    piece.polytope, sc)
+    if phase.synthesis.law == "clipped":  # the whole piece is the region (one input)
+        K, k, (coef, const, side) = clipped_piece_law(
+            H, f, F, A, b, B, sc.state_set(piece.polytope), sc.joint_set(phase.constraints), n)
+        Fr, Gr = _law_to_units(sc, K, k)
+        Fb, Gb = _law_to_units(sc, coef, const)  # each bound is an affine law of its own
+        P = piece.polytope
+        return [(P, Fr, Gr, *region_geometry(P, sc.cx, sc.sx), (Fb, Gb, side))]
     sol = solve(H, f, F, A, b, B, theta)
     out = []
     for cr in sol.regions:
@@ -145,7 +154,7 @@ def _piece_regions(problem, phase, sc, piece, succ, solve):
         Fr, Gr = _law_to_units(sc, np.asarray(cr.K, dtype=np.float64).reshape(m, n),
                                np.asarray(cr.k, dtype=np.float64).reshape(m))
         P = sc.unscale_set(cr.polytope)
-        out.append((P, Fr, Gr, *region_geometry(P, sc.cx, sc.sx)))
+        out.append((P, Fr, Gr, *region_geometry(P, sc.cx, sc.sx), None))
     return out
 
 
@@ -173,13 +182,14 @@ def _phase_items(phase_layers):
 
 def _assemble(problem, phase, items, per_piece) -> PiecewiseAffineLaw:
     n, m = problem.n, problem.m
-    polys, Fs, Gs, meta, geo = [], [], [], [], []
+    polys, Fs, Gs, meta, geo, bnd = [], [], [], [], [], []
     for (j, p_idx), piece, _ in items:  # task order, not completion order
-        for P, Fr, Gr, *g in per_piece[(j, p_idx)]:
+        for P, Fr, Gr, *g, b in per_piece[(j, p_idx)]:
             polys.append(P)
             Fs.append(Fr)
             Gs.append(Gr)
             geo.append(g)
+            bnd.append(b)
             meta.append((piece.layer, piece.mode, p_idx, piece.successor))
     meta = np.array(meta, dtype=np.int64).reshape(-1, 4)
     order = np.argsort(meta[:, 0], kind="stable")  # pieces are already by layer; keep it so
@@ -191,7 +201,19 @@ def _assemble(problem, phase, items, per_piece) -> PiecewiseAffineLaw:
         F=np.array([Fs[k] for k in order]).reshape(-1, m, n),
         G=np.array([Gs[k] for k in order]).reshape(-1, m),
         layer=meta[order, 0].copy(), mode=meta[order, 1].copy(), piece=meta[order, 2].copy(),
-        successor=meta[order, 3].copy(), geometry=geometry)
+        successor=meta[order, 3].copy(), geometry=geometry,
+        bounds=_bounds([bnd[k] for k in order], n) if phase.synthesis.law == "clipped" else None)
+
+
+def _bounds(per_region, n):
+    """The :class:`InputBounds` of a clipped law from each region's ``(F_b, G_b, side)``."""
+    counts = [len(b[2]) for b in per_region]
+    return InputBounds(
+        F=np.concatenate([b[0].reshape(-1, n) for b in per_region] or [np.zeros((0, n))]),
+        G=np.concatenate([b[1].reshape(-1) for b in per_region] or [np.zeros(0)]),
+        side=np.concatenate([b[2].reshape(-1) for b in per_region]
+                            or [np.zeros(0, np.int8)]).astype(np.int8),
+        offsets=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64))
 
 
 def _size(item):

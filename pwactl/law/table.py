@@ -1,10 +1,11 @@
 """The explicit law as data: regions, affine feedback, layer order.
 
 A :class:`PiecewiseAffineLaw` is what a controller runs for one phase:
-on region ``r`` (polytope ``regions[r]``) apply ``u = F[r] @ x + G[r]``.
-Regions are ordered by layer (ascending); where regions of different
-layers overlap, the lowest layer wins (first hit in this order gives
-minimum time).
+on region ``r`` (polytope ``regions[r]``) apply ``u = F[r] @ x + G[r]``,
+clipped to the region's input bounds where the law has them (the compact
+law of :mod:`pwactl.law.clipped_law`, one input).  Regions are ordered by
+layer (ascending); where regions of different layers overlap, the lowest
+layer wins (first hit in this order gives minimum time).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import numpy as np
 
 from pwactl.geometry.polytope import PolytopeStack
 
-__all__ = ["PiecewiseAffineLaw", "region_geometry", "law_geometry"]
+__all__ = ["PiecewiseAffineLaw", "InputBounds", "clip_to_bounds", "law_inputs", "region_geometry", "law_geometry"]
 
 
 def region_geometry(P, cx=None, sx=None):
@@ -32,6 +33,69 @@ def region_geometry(P, cx=None, sx=None):
         lo, hi = bounding_box(P)
         return centre, float(radius), lo, hi
     return ball_and_box_in_frame(P, cx, sx)
+
+
+@dataclass(frozen=True, eq=False)
+class InputBounds:
+    """The input bounds of a clipped law (one input), CSR by region.
+
+    On region ``r`` the input is ``F[r] x + G[r]`` clipped from below by the largest
+    of its lower bounds and from above by the smallest of its upper bounds, the rows
+    ``offsets[r]:offsets[r+1]``: ``u >= F_b x + G_b`` where ``side = -1``,
+    ``u <= F_b x + G_b`` where ``side = +1`` (user units).
+
+    Attributes
+    ----------
+    F : numpy.ndarray, shape (K, n)
+    G : numpy.ndarray, shape (K,)
+    side : numpy.ndarray of int8, shape (K,)
+    offsets : numpy.ndarray of int64, shape (R + 1,)
+    """
+
+    F: np.ndarray
+    G: np.ndarray
+    side: np.ndarray
+    offsets: np.ndarray
+
+    def rows_of(self, r):
+        """``(F_b, G_b, side)`` of region ``r``."""
+        a, b = int(self.offsets[r]), int(self.offsets[r + 1])
+        return self.F[a:b], self.G[a:b], self.side[a:b]
+
+    def __len__(self):
+        return len(self.offsets) - 1
+
+
+def clip_to_bounds(bounds, region, X, U):
+    """``U`` (N, 1) clipped to the bounds of ``region`` (N,) at the states ``X`` (N, n)."""
+    off = bounds.offsets
+    start, count = off[region], off[region + 1] - off[region]
+    has = np.flatnonzero(count > 0)
+    if has.size == 0:
+        return U
+    start, count = start[has], count[has]
+    seg = np.repeat(np.arange(has.size), count)
+    first = np.cumsum(count) - count
+    rows = start[seg] + (np.arange(seg.size) - first[seg])
+    value = np.einsum("kj,kj->k", bounds.F[rows], X[has][seg]) + bounds.G[rows]
+    lower = bounds.side[rows] < 0
+    lo = np.maximum.reduceat(np.where(lower, value, -np.inf), first)
+    hi = np.minimum.reduceat(np.where(lower, np.inf, value), first)
+    out = U.copy()
+    out[has, 0] = np.minimum(np.maximum(U[has, 0], lo), hi)
+    return out
+
+
+def law_inputs(law, region, X):
+    """The law's input ``F x + G`` (clipped to the regions' bounds, if the law has
+    them) at the states ``X`` (N, n) in the regions ``region`` (N,), before the
+    projection onto the admissible inputs."""
+    X = np.asarray(X, dtype=np.float64)
+    region = np.asarray(region, dtype=np.int64)
+    U = np.einsum("pij,pj->pi", law.F[region], X) + law.G[region]
+    if law.bounds is not None and region.size:
+        U = clip_to_bounds(law.bounds, region, X, U)
+    return U
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,6 +122,10 @@ class PiecewiseAffineLaw:
         ``(centre (R, n), radius (R,), lo (R, n), hi (R, n))``: the regions' Chebyshev
         balls and bounding boxes (:func:`region_geometry`), when they were computed with
         the law (on its workers); None: computed when the law is written.
+    bounds : InputBounds, optional
+        A clipped law's input bounds per region (one input): the law on region ``r`` is
+        ``F[r] x + G[r]`` clipped to them.  None: the affine law of an mp-QP's
+        critical regions.
     """
 
     phase: str
@@ -69,6 +137,7 @@ class PiecewiseAffineLaw:
     piece: np.ndarray
     successor: np.ndarray
     geometry: tuple | None = None
+    bounds: InputBounds | None = None
 
     def __len__(self):
         return len(self.regions)

@@ -143,7 +143,9 @@ class NearestRegion:
         return r, float(worst[r])
 
     def u(self, r, x):
-        return self.law.F[r] @ np.asarray(x, float) + self.law.G[r]
+        from pwactl.law.table import law_inputs
+
+        return law_inputs(self.law, np.array([r]), np.asarray(x, float).reshape(1, -1))[0]
 
 
 class PhaseSupervisor(_Policy):

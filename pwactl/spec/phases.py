@@ -18,7 +18,9 @@ from . import values as V
 __all__ = ["PhaseDraft", "read_phases", "split_rows", "read_cost"]
 
 _PHASE_KEYS = ("modes", "constraints", "target", "cost", "stop", "hands_over_to", "synthesis")
-_SYNTH_KEYS = ("sliver_ratio", "max_rows", "margin")
+_SYNTH_KEYS = ("sliver_ratio", "max_rows", "margin", "law")
+#: forms of the explicit law (SynthesisOptions.law)
+LAW_FORMS = ("regions", "clipped")
 _COST_KEYS = ("Q", "R", "P", "x_ref", "u_ref")
 _STOP_KEYS = ("max_steps", "max_regions", "time_limit", "until_converged", "until_covers")
 
@@ -154,7 +156,7 @@ def _stop(src, key, tbl, states, params, phase_names):
     return StopRules(ms, mr, tl, uc, cover), symbolic
 
 
-def _synthesis(src, key, tbl, n, params):
+def _synthesis(src, key, tbl, n, m, params):
     tbl = V.table(src, key, tbl, optional=True)
     V.check_keys(src, key, tbl, _SYNTH_KEYS)
     ratio = 0.0
@@ -171,7 +173,15 @@ def _synthesis(src, key, tbl, n, params):
         if not 0.0 <= margin < 0.1:
             raise src.error(f"{key}.margin", f"expected a distance in [0, 0.1) (scaled units: "
                             f"the constraint box is [-1, 1] per axis), got {margin:g}")
-    return SynthesisOptions(float(ratio), rows, float(margin))
+    law = "regions"
+    if "law" in tbl:
+        law = tbl["law"]
+        if law not in LAW_FORMS:
+            raise src.error(f"{key}.law", f"expected one of {', '.join(map(repr, LAW_FORMS))}, "
+                            f"got {law!r}")
+        if law == "clipped" and m != 1:
+            raise src.error(f"{key}.law", f"'clipped' needs exactly one input; the system has {m}")
+    return SynthesisOptions(float(ratio), rows, float(margin), law)
 
 
 def read_phases(src, data, states, inputs, mode_names, G0, h0, params):
@@ -214,7 +224,8 @@ def read_phases(src, data, states, inputs, mode_names, G0, h0, params):
         drafts.append(PhaseDraft(name, md, np.vstack([G0, Ge]), np.concatenate([h0, he]),
                                  (Gt[:, :n], ht), V.table(src, f"{key}.cost", ph["cost"]),
                                  stop, nxt, _synthesis(src, f"{key}.synthesis",
-                                                       ph.get("synthesis"), n, params)))
+                                                       ph.get("synthesis"), n, len(inputs),
+                                                       params)))
     _check_chain(src, drafts)
     return drafts, symbolic
 

@@ -17,10 +17,10 @@ import numpy as np
 
 from pwactl.errors import ResultFileError
 from pwactl.geometry.polytope import Polytope, PolytopeStack
-from pwactl.law.table import PiecewiseAffineLaw
+from pwactl.law.table import InputBounds, PiecewiseAffineLaw
 from pwactl.model import (Cost, CoverSet, Mode, Phase, Problem, Simulation, StopRules,
                           SynthesisOptions)
-from pwactl.store.schema import (FORMAT_MARKER, SCHEMA_VERSION, STEP_ATTRIBUTE, STEP_FIELDS,
+from pwactl.store.schema import (FORMAT_MARKER, READABLE_MAJORS, SCHEMA_VERSION, STEP_ATTRIBUTE, STEP_FIELDS,
                                  decode_str, decode_str_array, major_of)
 
 __all__ = ["StoredResult", "read_result", "open_result"]
@@ -86,9 +86,10 @@ def open_result(path) -> h5py.File:
             major = major_of(version)
         except ValueError:
             raise ResultFileError(f"{path}: malformed schema_version {version!r}") from None
-        if major != major_of(SCHEMA_VERSION):
+        if major not in READABLE_MAJORS:
+            reads = ", ".join(f"{v}.x" for v in READABLE_MAJORS)
             raise ResultFileError(f"{path}: schema version {version} is not supported by this pwactl "
-                                  f"(reads {major_of(SCHEMA_VERSION)}.x)")
+                                  f"(reads {reads})")
     except ResultFileError:
         h.close()
         raise
@@ -154,7 +155,8 @@ def _read_phase_def(pg):
     if "synthesis" in pg:
         yg = pg["synthesis"]
         synthesis = SynthesisOptions(float(yg.attrs["sliver_ratio"]),
-                                     _opt_attr(yg, "max_rows", int), float(yg.attrs["margin"]))
+                                     _opt_attr(yg, "max_rows", int), float(yg.attrs["margin"]),
+                                     _opt_attr(yg, "law", str) or "regions")
     return Phase(name=decode_str(pg.attrs["name"]), modes=decode_str_array(pg["modes"][()]),
                  constraints=_poly(pg, "constraints"), X=_poly(pg, "X"), U=_poly(pg, "U"),
                  target=_poly(pg, "target"), cost=cost, stop=stop, hands_over_to=hands,
@@ -228,9 +230,26 @@ def _read_law(g, name):
     law = PiecewiseAffineLaw(phase=name, regions=_stack(lg), F=_arr(lg, "F"), G=_arr(lg, "G"),
                              layer=_arr(lg, "layer", np.int64), mode=_arr(lg, "mode", np.int64),
                              piece=_arr(lg, "piece", np.int64),
-                             successor=_arr(lg, "successor", np.int64))
+                             successor=_arr(lg, "successor", np.int64),
+                             bounds=_read_bounds(lg))
     geo = {k: _arr(lg, k) for k in ("chebyshev_centre", "chebyshev_radius", "bbox_lo", "bbox_hi")}
     return law, geo
+
+
+def _read_bounds(lg):
+    """A clipped law's input bounds (schema 2.0), None for a region law."""
+    if "bound_offsets" not in lg:
+        return None
+    bounds = InputBounds(F=_arr(lg, "bound_F"), G=_arr(lg, "bound_G"),
+                         side=_arr(lg, "bound_side", np.int8),
+                         offsets=_arr(lg, "bound_offsets", np.int64))
+    K, R = len(bounds.side), len(lg["offsets"]) - 1
+    off = bounds.offsets
+    if (len(off) != R + 1 or off[0] != 0 or off[-1] != K or np.any(np.diff(off) < 0)
+            or bounds.F.shape[0] != K or bounds.G.shape != (K,)
+            or not np.all(np.isin(bounds.side, (-1, 1)))):
+        raise ValueError("law/bound_*: inconsistent shapes or offsets")
+    return bounds
 
 
 def _read_handover(g):

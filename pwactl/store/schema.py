@@ -5,21 +5,26 @@ writer (:mod:`pwactl.store.writer`) and the reader (:mod:`pwactl.store.reader`)
 take every name and dtype from here, so the two cannot drift apart.
 
 Versioning: ``SCHEMA_VERSION`` is ``"MAJOR.MINOR"``.  A reader accepts any
-file of its own major version (minor versions only add datasets or
-attributes, which an older reader ignores) and refuses every other major
-version.
+file of the major versions in ``READABLE_MAJORS`` (minor versions only add
+datasets or attributes, which an older reader ignores) and refuses every
+other major version.  2.0 added the clipped law's input bounds
+(``law/bound_*``): a 1.x reader would ignore them and evaluate the wrong
+input, so the major version changed; this pwactl still reads 1.x files.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["SCHEMA_VERSION", "FORMAT_MARKER", "STEP_DTYPE", "STEP_FIELDS", "STEP_ATTRIBUTE", "CHUNK_ROWS",
+__all__ = ["SCHEMA_VERSION", "READABLE_MAJORS", "FORMAT_MARKER", "STEP_DTYPE", "STEP_FIELDS", "STEP_ATTRIBUTE", "CHUNK_ROWS",
            "GZIP_LEVEL", "CHUNK_MIN_ROWS", "major_of", "group_name", "encode_str",
            "decode_str", "encode_str_array", "decode_str_array"]
 
-SCHEMA_VERSION = "1.1"
+SCHEMA_VERSION = "2.0"
 """Version of the layout written by this pwactl."""
+
+READABLE_MAJORS = (1, 2)
+"""Major schema versions this pwactl reads."""
 
 FORMAT_MARKER = "pwactl-result"
 """Value of the root attribute ``format``: what makes an HDF5 file a pwactl result."""

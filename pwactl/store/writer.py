@@ -126,6 +126,7 @@ def _write_phase_def(pg, ph):
     yg.attrs["sliver_ratio"] = np.float64(ph.synthesis.sliver_ratio)
     _set_opt_attr(yg, "max_rows", ph.synthesis.max_rows, "int")
     yg.attrs["margin"] = np.float64(ph.synthesis.margin)
+    yg.attrs["law"] = encode_str(ph.synthesis.law)
     sg = pg.create_group("stop")
     st = ph.stop
     _set_opt_attr(sg, "max_steps", st.max_steps, "int")
@@ -186,6 +187,12 @@ def _write_law(g, law, n, m, scaling=None):
     _put(g, "G", np.asarray(law.G).reshape(R, m), "<f8")
     for key in ("layer", "mode", "piece", "successor"):
         _put(g, key, getattr(law, key), "<i8")
+    if law.bounds is not None:
+        bd = law.bounds
+        _put(g, "bound_F", np.asarray(bd.F).reshape(-1, n), "<f8")
+        _put(g, "bound_G", np.asarray(bd.G).reshape(-1), "<f8")
+        _put(g, "bound_side", np.asarray(bd.side).reshape(-1), "<i1")
+        _put(g, "bound_offsets", np.asarray(bd.offsets).reshape(R + 1), "<i8")
     centre, radius, lo, hi = law_geometry(law, scaling)
     _put(g, "chebyshev_centre", centre, "<f8")
     _put(g, "chebyshev_radius", radius, "<f8")

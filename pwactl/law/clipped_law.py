@@ -1,0 +1,107 @@
+"""The compact law of a one-input phase: the one-step QP's minimiser, clipped.
+
+For a piece ``S`` (mode ``i``, successor piece ``P`` moved in by the phase's
+margin) and one input, the one-step QP of :mod:`pwactl.law.region_law` is
+
+    min_w  ½ h w² + (f + F z) w   s.t.   a_r w <= b_r + B_r z   (every row r)
+
+with ``h > 0``: a convex parabola in the scalar ``w`` over an interval.  Its
+minimiser is the unconstrained one, ``w_u(z) = -(f + F z) / h``, clipped to the
+interval the rows allow at ``z``:
+
+    w*(z) = min( max(w_u(z), max_{a_r < 0} l_r(z)),  min_{a_r > 0} h_r(z) ),
+    l_r(z), h_r(z) = (b_r + B_r z) / a_r,
+
+exactly the mp-QP's optimiser at every ``z`` of ``S`` (where the interval is
+non-empty, which is what ``S`` lying in the pre-set means), with no critical
+regions: the law of a piece is one affine gain and the bounds of its rows.
+The rows are the successor's (under the mode's dynamics) and the phase's
+constraints.  The evaluation projects every law's input onto the admissible
+inputs (docs/hdf5-layout.md, Evaluation semantics), so a bound that never
+comes inside the input box on ``S`` by more than ``BOUND_PRUNE_TOL`` (one LP
+over ``S``) is never the active one and is not stored; the input box's own
+rows are such bounds.
+
+Everything is computed in the scaled coordinates of
+:class:`pwactl.scaling.Scaling`; the gain and the bounds are stored in the
+user's units, like the region law's ``F`` and ``G``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pwactl.geometry.lp import OPTIMAL, solve_lp_ineq
+from pwactl.geometry.errors import SolverError
+from pwactl.geometry.tolerances import BOUND_PRUNE_TOL, ZERO_ROW_TOL
+
+__all__ = ["clipped_piece_law", "input_box"]
+
+
+def input_box(C, n):
+    """``(w_lo, w_hi)``: the bounds of the scaled input that the input-only rows of the
+    scaled joint constraints ``C`` give (one input; ±inf where none bounds it)."""
+    Cx, Cu, c = C.A[:, :n], C.A[:, n], C.b
+    scale = np.maximum(np.linalg.norm(C.A, axis=1), 1.0)
+    only_u = (np.linalg.norm(Cx, axis=1) <= ZERO_ROW_TOL * scale) & (np.abs(Cu) > ZERO_ROW_TOL * scale)
+    up = only_u & (Cu > 0)
+    lo = only_u & (Cu < 0)
+    w_hi = float(np.min(c[up] / Cu[up])) if np.any(up) else np.inf
+    w_lo = float(np.max(c[lo] / Cu[lo])) if np.any(lo) else -np.inf
+    return w_lo, w_hi, only_u
+
+
+def _reaches(sign, coef, const, piece_z, limit):
+    """Whether the bound ``coef z + const`` (upper when ``sign > 0``) comes inside the
+    input limit ``limit`` somewhere on the scaled piece: one LP over the piece."""
+    if not np.isfinite(limit):
+        return True
+    extreme = const
+    if np.any(coef != 0.0):  # upper: min (coef z + const) ; lower: max (coef z + const)
+        res = solve_lp_ineq(sign * coef, np.ascontiguousarray(piece_z.A),
+                            np.ascontiguousarray(piece_z.b))
+        if res.status != OPTIMAL:
+            raise SolverError(f"bound LP over a law piece: status {res.status}")
+        extreme = sign * res.fun + const
+    return sign * (limit - extreme) > BOUND_PRUNE_TOL
+
+
+def clipped_piece_law(H, f, F, A, b, B, piece_z, C, n):
+    """The clipped law of one piece in scaled coordinates.
+
+    Parameters
+    ----------
+    H, f, F, A, b, B : numpy.ndarray
+        The piece's one-step QP in the solver's form (``z = w``, ``θ = z``), from
+        :func:`pwactl.law.region_law.scaled_one_step_mpqp`, one input.
+    piece_z : Polytope
+        The piece in scaled coordinates.
+    C : Polytope
+        The phase's joint constraints in scaled coordinates (for the input box).
+    n : int
+
+    Returns
+    -------
+    K, k : numpy.ndarray, shapes (1, n), (1,)
+        The unconstrained minimiser ``w_u = K z + k``.
+    bounds : tuple of numpy.ndarray
+        ``(coef (q, n), const (q,), side (q,) int8)``: ``w <= coef z + const`` where
+        ``side = +1``, ``w >= ...`` where ``side = -1``.
+    """
+    h = float(H.reshape(-1)[0])
+    K = (-F.reshape(1, n) / h)
+    k = (-np.asarray(f, dtype=np.float64).reshape(1) / h)
+    w_lo, w_hi, _ = input_box(C, n)
+    a = A.reshape(-1)
+    scale = np.maximum(np.linalg.norm(np.hstack([A.reshape(-1, 1), B]), axis=1), 1.0)
+    coefs, consts, sides = [], [], []
+    for r in np.flatnonzero(np.abs(a) > ZERO_ROW_TOL * scale):
+        sign = 1 if a[r] > 0 else -1
+        coef, const = B[r] / a[r], float(b[r] / a[r])
+        if _reaches(sign, coef, const, piece_z, w_hi if sign > 0 else w_lo):
+            coefs.append(coef)
+            consts.append(const)
+            sides.append(sign)
+    bounds = (np.array(coefs, dtype=np.float64).reshape(-1, n),
+              np.array(consts, dtype=np.float64), np.array(sides, dtype=np.int8))
+    return K, k, bounds
