@@ -146,7 +146,9 @@ def _law_and_file(result, out, run_dir, executor, law_work, progress):
     left = unsolved_pieces(result, law_work.solved)
     pieces = ", ".join(f"{ph.phase} {ph.n_pieces}" for ph in result.phases)
     done = sum(ph.n_pieces for ph in result.phases) - left
-    prog.note(f"law: mp-QPs of the pieces ({pieces}"
+    forms = sorted({"clipped QP minimisers" if result.problem.phase(ph.phase).synthesis.law
+                    == "clipped" else "mp-QPs" for ph in result.phases})
+    prog.note(f"law: {' and '.join(forms)} of the pieces ({pieces}"
               + (f"; {done} solved during the synthesis" if done else "") + ")")
     t0 = time.monotonic()
     with StopFlag() as stop:

@@ -31,7 +31,9 @@ def summary_lines(ctrl, path):
         yield "  pieces per layer: " + " ".join(f"{j}:{c}" for j, c in enumerate(per_layer))
         if law is not None:
             counts = np.bincount(law.layer, minlength=steps + 1)[1:]
-            yield f"  law: {len(law)} law regions; law regions per layer: " + \
+            form = "" if law.bounds is None else \
+                f" (clipped: one per piece, {len(law.bounds.side)} input bounds)"
+            yield f"  law: {len(law)} law regions{form}; law regions per layer: " + \
                   " ".join(f"{j + 1}:{c}" for j, c in enumerate(counts))
         else:
             yield "  law: none stored"

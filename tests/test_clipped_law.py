@@ -1,0 +1,185 @@
+"""The clipped law (``law = "clipped"``): against a direct QP solve and the region law.
+
+The oracle is the one-step QP of each sampled state solved by cvxpy (Clarabel) from the
+compiled model alone: mode dynamics, the successor piece, the phase's constraints and
+cost, in the user's units; it shares no code with the law.
+"""
+
+from pathlib import Path
+
+import cvxpy as cp
+import h5py
+import numpy as np
+import pytest
+
+import pwactl
+from pwactl.cli import main
+from pwactl.errors import SpecError
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _clipped_spec(tmp_path, spec, phase, extra=""):
+    """``specs/<spec>.toml`` with ``law = "clipped"`` (and ``extra`` lines) in the
+    synthesis table of ``phase``."""
+    text = (ROOT / "specs" / f"{spec}.toml").read_text()
+    head = f"[phases.{phase}.cost]"
+    assert head in text
+    text = text.replace(head, f'[phases.{phase}.synthesis]\nlaw = "clipped"\n{extra}\n{head}', 1)
+    path = tmp_path / f"{spec}_clipped.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.fixture(scope="module")
+def sincos_pair(tmp_path_factory):
+    """Results of pwa_sincos with the region law and with the clipped law."""
+    tmp = tmp_path_factory.mktemp("clipped")
+    regions, clipped = tmp / "regions.h5", tmp / "clipped.h5"
+    pwactl.build(ROOT / "specs" / "pwa_sincos.toml", regions)
+    pwactl.build(_clipped_spec(tmp, "pwa_sincos", "steer"), clipped)
+    return pwactl.load(regions), pwactl.load(clipped)
+
+
+def _qp_input(problem, phase, layers, x, layer, piece):
+    """The one-step QP's optimal input at ``x`` for the piece ``piece`` of ``layer``."""
+    pc = layers.layers[layer][piece]
+    succ = layers.layers[layer - 1][pc.successor].polytope
+    md = problem.modes[pc.mode]
+    n, m = problem.n, problem.m
+    u = cp.Variable(m)
+    xp = md.A @ x + md.B.reshape(n, m) @ u + md.f.reshape(n)
+    C = phase.constraints
+    cons = [succ.A @ xp <= succ.b, C.A[:, :n] @ x + C.A[:, n:] @ u <= C.b]
+    d, du = xp - phase.cost.x_ref, u - phase.cost.u_ref
+    cost = cp.quad_form(d, cp.psd_wrap(phase.cost.P)) + cp.quad_form(du, cp.psd_wrap(phase.cost.R))
+    prob = cp.Problem(cp.Minimize(cost), cons)
+    prob.solve(solver=cp.CLARABEL)
+    assert prob.status == cp.OPTIMAL, prob.status
+    return np.asarray(u.value).reshape(m)
+
+
+def _states_in(ctrl, name, count, seed):
+    """``count`` states of the phase's K_N outside its target (rejection sampling in X)."""
+    sc = ctrl.scaling
+    rng = np.random.default_rng(seed)
+    got = []
+    while sum(len(g) for g in got) < count:
+        X = sc.cx + sc.sx * rng.uniform(-1, 1, size=(20000, len(sc.cx)))
+        ev = ctrl.evaluate(X, phase=name)
+        got.append(X[ev.layer >= 1])
+    return np.concatenate(got)[:count]
+
+
+def test_one_region_per_piece(sincos_pair):
+    regions, clipped = sincos_pair
+    law, layers = clipped.laws["steer"], clipped.layers["steer"]
+    pieces = [(j, p) for j in range(1, len(layers.layers)) for p in range(len(layers.layers[j]))]
+    assert len(law) == len(pieces) < len(regions.laws["steer"])
+    assert list(zip(law.layer, law.piece)) == pieces
+    assert law.bounds is not None and regions.laws["steer"].bounds is None
+    assert np.all(np.isin(law.bounds.side, (-1, 1)))
+
+
+def test_input_is_the_qp_optimum(sincos_pair):
+    _, ctrl = sincos_pair
+    phase, layers = ctrl.problem.phase("steer"), ctrl.layers["steer"]
+    law = ctrl.laws["steer"]
+    X = _states_in(ctrl, "steer", 150, seed=3)
+    ev = ctrl.evaluate(X, phase="steer")
+    for x, r, u in zip(X, ev.region, ev.u):
+        ref = _qp_input(ctrl.problem, phase, layers, x, int(law.layer[r]), int(law.piece[r]))
+        assert np.allclose(u, ref, atol=1e-5 * (1 + np.abs(ref).max())), (x, u, ref)
+
+
+def test_same_layers_and_inputs_as_the_region_law(sincos_pair):
+    regions, clipped = sincos_pair
+    a, b = regions.layers["steer"], clipped.layers["steer"]
+    assert len(a.layers) == len(b.layers)
+    for la, lb in zip(a.layers, b.layers):
+        assert len(la) == len(lb)
+        for pa, pb in zip(la, lb):
+            assert np.array_equal(pa.polytope.A, pb.polytope.A)
+            assert np.array_equal(pa.polytope.b, pb.polytope.b)
+    X = _states_in(regions, "steer", 20000, seed=5)
+    ea, eb = regions.evaluate(X, phase="steer"), clipped.evaluate(X, phase="steer")
+    assert np.array_equal(ea.layer, eb.layer)
+    assert np.allclose(ea.u, eb.u, atol=1e-6)
+
+
+def test_inputs_respect_bounds_and_land_in_the_successor(sincos_pair):
+    _, ctrl = sincos_pair
+    problem, layers, law = ctrl.problem, ctrl.layers["steer"], ctrl.laws["steer"]
+    phase = problem.phase("steer")
+    X = _states_in(ctrl, "steer", 3000, seed=7)
+    ev = ctrl.evaluate(X, phase="steer")
+    U = phase.U
+    assert np.all(U.A @ ev.u.T <= U.b[:, None] + 1e-9)
+    sc = ctrl.scaling
+    for x, r, u in zip(X, ev.region, ev.u):
+        pc = layers.layers[int(law.layer[r])][int(law.piece[r])]
+        md = problem.modes[pc.mode]
+        xp = md.A @ x + md.B @ u + md.f
+        S = sc.state_set(layers.layers[int(law.layer[r]) - 1][pc.successor].polytope)
+        assert np.max(S.A @ sc.to_z(xp) - S.b) <= 1e-7
+
+
+def test_bounds_survive_the_file(sincos_pair, tmp_path):
+    _, ctrl = sincos_pair
+    bd = ctrl.laws["steer"].bounds
+    assert bd.offsets[0] == 0 and bd.offsets[-1] == len(bd.side) == bd.F.shape[0]
+    assert ctrl.problem.phase("steer").synthesis.law == "clipped"
+
+
+def test_damaged_bounds_refused(sincos_pair, tmp_path):
+    from pwactl.errors import ResultFileError
+
+    src = tmp_path / "c.h5"
+    pwactl.build(_clipped_spec(tmp_path, "double_integrator", "regulate"), src)
+    with h5py.File(src, "r+") as h:
+        off = h["phases/000/law/bound_offsets"]
+        bad = off[()]
+        bad[-1] += 3
+        off[...] = bad
+    with pytest.raises(ResultFileError):
+        pwactl.load(src)
+
+
+def test_clipped_needs_one_input(tmp_path):
+    spec = tmp_path / "two.toml"
+    spec.write_text('''
+[system]
+states = ["x1", "x2"]
+inputs = ["u1", "u2"]
+sample_time = 1.0
+discretization = "discrete"
+[modes.m]
+A = [[1, 0], [0, 1]]
+B = [[1, 0], [0, 1]]
+[constraints]
+states = { x1 = [-5, 5], x2 = [-5, 5] }
+inputs = { u1 = [-1, 1], u2 = [-1, 1] }
+[phases.p]
+target = ["-1 <= x1 <= 1", "-1 <= x2 <= 1"]
+[phases.p.synthesis]
+law = "clipped"
+[phases.p.cost]
+Q = [1, 1]
+R = [1, 1]
+[phases.p.stop]
+max_steps = 3
+''')
+    with pytest.raises(SpecError) as exc:
+        pwactl.load_spec(spec)
+    assert exc.value.key == "phases.p.synthesis.law" and "one input" in exc.value.message
+
+
+def test_unknown_law_form_is_exit_2(tmp_path, runner):
+    text = _clipped_spec(tmp_path, "double_integrator", "regulate").read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace('law = "clipped"', 'law = "critical"'))
+    res = runner.invoke(main, ["synth", str(bad), "-o", str(tmp_path / "o.h5")])
+    assert res.exit_code == 2
+    assert "phases.regulate.synthesis.law" in res.output and "'clipped'" in res.output
+    assert "Traceback" not in res.output
+    assert not (tmp_path / "o.h5").exists()
