@@ -15,7 +15,7 @@ from scipy.linalg import expm
 
 from pwactl.geometry.polytope import Polytope
 
-__all__ = ["Mode", "Cost", "CoverSet", "StopRules", "Phase", "Simulation", "Problem",
+__all__ = ["Mode", "Cost", "CoverSet", "StopRules", "Uncertainty", "Phase", "Simulation", "Problem",
            "zoh_discretize"]
 
 
@@ -144,6 +144,45 @@ class SynthesisOptions:
 
 
 @dataclass(frozen=True, eq=False)
+class Uncertainty:
+    """A phase's uncertain plant (``[uncertainty]``): the models the robust synthesis
+    must steer all at once.
+
+    Attributes
+    ----------
+    parameters : dict
+        ``name -> (lo, hi)``: the parameter box (user values).
+    disturbance_lo, disturbance_hi : numpy.ndarray, shape (n,)
+        The additive disturbance box per sample on the discrete-time state (state
+        units; 0 where none).
+    vertex_models : tuple
+        Per mode index (``Problem.modes`` order): a tuple of discrete ``(A, B, f)``
+        vertex models, the mode discretised at every vertex of the parameter box (the
+        nominal model alone for a mode no uncertain parameter touches).
+    gap_lo, gap_hi : numpy.ndarray, shape (n,)
+        Bound of the distance between the discretised model inside the box and the
+        hull of the vertex models (state units), added to the disturbance.
+    """
+
+    parameters: dict
+    disturbance_lo: np.ndarray
+    disturbance_hi: np.ndarray
+    vertex_models: tuple
+    gap_lo: np.ndarray
+    gap_hi: np.ndarray
+
+    @property
+    def w_lo(self) -> np.ndarray:
+        """Lower corner of the box ``W`` every robust step is eroded by."""
+        return np.asarray(self.disturbance_lo, float) + np.asarray(self.gap_lo, float)
+
+    @property
+    def w_hi(self) -> np.ndarray:
+        """Upper corner of ``W``."""
+        return np.asarray(self.disturbance_hi, float) + np.asarray(self.gap_hi, float)
+
+
+@dataclass(frozen=True, eq=False)
 class Phase:
     """One synthesis phase.
 
@@ -169,6 +208,7 @@ class Phase:
     stop: StopRules
     hands_over_to: str | None = None
     synthesis: SynthesisOptions = SynthesisOptions()
+    uncertainty: Uncertainty | None = None
 
 
 @dataclass(frozen=True, eq=False)

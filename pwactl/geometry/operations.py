@@ -27,7 +27,7 @@ _RAY_RANDOM = 64  # ... plus min(2m, this) random directions (half that above _R
 
 __all__ = ["chebyshev_ball", "is_empty", "is_full_dim", "minimal", "intersect", "contains",
            "bounding_box", "affine_image", "preimage", "overlaps", "empty_polytope",
-           "remove_duplicate_rows", "clear_box_cache", "inset_rhs"]
+           "remove_duplicate_rows", "clear_box_cache", "inset_rhs", "erode_by_box"]
 
 
 def empty_polytope(n: int) -> Polytope:
@@ -305,6 +305,17 @@ def inset_rhs(A, b, distance, scale=None):
         return np.asarray(b, dtype=np.float64)
     rows = A if scale is None else A * np.asarray(scale, dtype=np.float64)[None, :]
     return np.asarray(b, dtype=np.float64) - distance * np.linalg.norm(rows, axis=1)
+
+
+def erode_by_box(A, b, lo, hi):
+    """Right-hand sides of the Pontryagin difference ``{x : A x <= b} ⊖ [lo, hi]``: the
+    states ``x`` with ``x + w`` inside for every ``w`` of the box (``lo <= 0 <= hi``
+    componentwise).  Exact for a polytope minus a box: row ``a`` loses the box's support
+    ``max_w a'w``."""
+    A = np.asarray(A, dtype=np.float64)
+    support = np.maximum(A * np.asarray(lo, dtype=np.float64)[None, :],
+                         A * np.asarray(hi, dtype=np.float64)[None, :]).sum(axis=1)
+    return np.asarray(b, dtype=np.float64) - support
 
 
 def preimage(P: Polytope, M, t=None) -> Polytope:

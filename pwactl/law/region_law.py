@@ -15,7 +15,11 @@ solver's form ``min_z ½ z'Hz + (f + Fθ)'z  s.t.  A z <= b + Bθ`` with
     A = [H_P B; C_u]   b = [k_P - H_P f_i; c]   B = [-H_P A; -C_x]
 
 where ``H_P x <= k_P`` is the successor piece and ``C_x x + C_u u <= c`` the
-phase constraints.  Constraint rows with no ``u`` part restrict θ only; they
+phase constraints.  For a robust phase (``phase.uncertainty``) the landing
+rows are stacked for every vertex model ``(A_v, B_v, f_v)`` and ``P`` is first
+eroded by the disturbance box ``W`` (the cost stays the nominal model's), so
+one input lands every model of the hull, plus any disturbance, in ``P``.
+Constraint rows with no ``u`` part restrict θ only; they
 are moved into the parameter set.  The critical regions partition the piece
 (they lie in the parameter set); full-dimensional ones become regions of the
 law, ordered by layer (ascending), then by piece, then in the solver's order.
@@ -36,7 +40,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pwactl.geometry.operations import chebyshev_ball, inset_rhs, intersect
+from pwactl.geometry.operations import chebyshev_ball, erode_by_box, inset_rhs, intersect
 from pwactl.geometry.polytope import Polytope, PolytopeStack
 from pwactl.geometry.tolerances import MIN_RADIUS, ZERO_ROW_TOL
 from pwactl.law.clipped_law import clipped_piece_law
@@ -76,8 +80,15 @@ def one_step_mpqp(problem, phase, mode_index: int, successor: Polytope, piece: P
                                                     phase.synthesis.margin,
                                                     Scaling.from_problem(problem).sx),
                              normalise=False)
+    models = None
+    if phase.uncertainty is not None:
+        successor = Polytope(successor.A, erode_by_box(successor.A, successor.b,
+                                                       phase.uncertainty.w_lo,
+                                                       phase.uncertainty.w_hi), normalise=False)
+        models = [(A, np.asarray(B).reshape(n, m), np.asarray(f).reshape(n))
+                  for A, B, f in phase.uncertainty.vertex_models[mode_index]]
     return _one_step(md.A, md.B.reshape(n, m), md.f.reshape(n), cost.P, cost.R, cost.x_ref,
-                     cost.u_ref, phase.constraints, successor, piece, n)
+                     cost.u_ref, phase.constraints, successor, piece, n, models)
 
 
 def scaled_one_step_mpqp(problem, phase, mode_index: int, successor: Polytope, piece: Polytope,
@@ -100,19 +111,28 @@ def scaled_one_step_mpqp(problem, phase, mode_index: int, successor: Polytope, p
     ur = (np.asarray(cost.u_ref, dtype=np.float64) - sc.cu) / sc.su
     Sz = sc.state_set(successor)
     Sz = Polytope(Sz.A, inset_rhs(Sz.A, Sz.b, phase.synthesis.margin), normalise=False)
+    models = None
+    if phase.uncertainty is not None:  # robust: every vertex model, the successor eroded
+        unc = phase.uncertainty
+        Sz = Polytope(Sz.A, erode_by_box(Sz.A, Sz.b, unc.w_lo / sc.sx, unc.w_hi / sc.sx),
+                      normalise=False)
+        models = [sc.dynamics(*v) for v in unc.vertex_models[mode_index]]
     return _one_step(Az, Bz, fz, Pz, Rz, xr, ur, sc.joint_set(phase.constraints),
-                     Sz, sc.state_set(piece), n)
+                     Sz, sc.state_set(piece), n, models)
 
 
-def _one_step(Am, Bm, fm, Pw, R, x_ref, u_ref, C, successor, piece, n):
+def _one_step(Am, Bm, fm, Pw, R, x_ref, u_ref, C, successor, piece, n, models=None):
+    """The solver's form; the cost is the nominal model's, the landing rows are those of
+    every model of ``models`` (robust; None: the nominal model's alone)."""
     H = 2.0 * (Bm.T @ Pw @ Bm + R)
     H = 0.5 * (H + H.T)
     f = 2.0 * (Bm.T @ Pw @ (fm - x_ref) - R @ u_ref)
     F = 2.0 * Bm.T @ Pw @ Am
     Cx, Cu, c = C.A[:, :n], C.A[:, n:], C.b
-    A = np.vstack([successor.A @ Bm, Cu])
-    b = np.concatenate([successor.b - successor.A @ fm, c])
-    Bth = np.vstack([-successor.A @ Am, -Cx])
+    models = [(Am, Bm, fm)] if models is None else models
+    A = np.vstack([successor.A @ Bv for _, Bv, _ in models] + [Cu])
+    b = np.concatenate([successor.b - successor.A @ fv for _, _, fv in models] + [c])
+    Bth = np.vstack([-successor.A @ Av for Av, _, _ in models] + [-Cx])
     scale = np.linalg.norm(np.hstack([A, Bth]), axis=1)
     state_only = np.linalg.norm(A, axis=1) <= ZERO_ROW_TOL * np.maximum(scale, 1.0)
     theta_set = piece

@@ -37,7 +37,7 @@ from pwactl.geometry.polytope import Polytope
 from pwactl.geometry.projection import project
 from pwactl.geometry.tolerances import EMPTY_TOL, MIN_RADIUS, ZERO_ROW_TOL
 
-__all__ = ["pre_set", "lifted_pre_set", "DecoupledInput", "decouple", "adjacent_pairs",
+__all__ = ["pre_set", "lifted_pre_set", "robust_lifted_pre_set", "DecoupledInput", "decouple", "adjacent_pairs",
            "segment_pre_set", "INCIDENCE_SLACK"]
 
 
@@ -53,6 +53,30 @@ def lifted_pre_set(A, B, f, domain: Polytope, constraints: Polytope, target: Pol
     rhs_tgt = target.b - target.A @ f
     lifted = Polytope(np.vstack([rows_dom, rows_tgt]), np.concatenate([domain.b, rhs_tgt]))
     return intersect(lifted, constraints)
+
+
+def robust_lifted_pre_set(models, domain: Polytope, constraints: Polytope,
+                          target: Polytope) -> Polytope:
+    """The lifted polytope of a robust pre-set: the ``(x, u)`` with ``x ∈ domain``,
+    ``(x, u) ∈ constraints`` and ``A_v x + B_v u + f_v ∈ target`` for every vertex model
+    ``(A_v, B_v, f_v)`` of ``models``.
+
+    Its projection onto ``x`` holds the states from which ONE input steers every vertex
+    model into ``target``; with ``target`` already eroded by the disturbance box
+    (:func:`pwactl.geometry.operations.erode_by_box`), every model of the vertices'
+    convex hull plus any disturbance of the box lands in the uneroded target (the
+    successor is affine in the model for fixed ``(x, u)``, so the hull's images lie in
+    the convex target whenever the vertices' do).
+    """
+    n = domain.dim
+    m = constraints.dim - n
+    rows = [np.hstack([domain.A, np.zeros((domain.n_rows, m))])]
+    rhs = [domain.b]
+    for A, B, f in models:
+        B = np.asarray(B, dtype=np.float64).reshape(n, m)
+        rows.append(np.hstack([target.A @ A, target.A @ B]))
+        rhs.append(target.b - target.A @ np.asarray(f, dtype=np.float64).reshape(n))
+    return intersect(Polytope(np.vstack(rows), np.concatenate(rhs)), constraints)
 
 
 def pre_set(problem, phase, mode_index: int, target_piece) -> Polytope:

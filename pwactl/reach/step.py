@@ -30,7 +30,7 @@ from .stop_rules import boxes_meet, drop_slivers
 from .tasks import (COVER_ABSORBED, COVER_KEPT, COVER_PRUNED, PRESET_OK, ModeData, StepGeometry,
                     run_cover_batch, run_preset_batch)
 
-__all__ = ["step_geometry", "target_layer", "next_layer"]
+__all__ = ["step_geometry", "robust_disturbance", "target_layer", "next_layer"]
 
 
 def step_geometry(problem, phase, sc, fast_preset=True) -> StepGeometry:
@@ -55,10 +55,22 @@ def step_geometry(problem, phase, sc, fast_preset=True) -> StepGeometry:
         mid = Az @ c_z + Bz @ c_u + fz
         rad = np.abs(Az) @ r_z + np.abs(Bz) @ r_u
         dec = decouple(dom, Cz, n, problem.m) if fast_preset else None
-        modes.append(ModeData(i, Az, Bz, fz, dom, mid - rad, mid + rad, dec))
+        vertices = None
+        if phase.uncertainty is not None:  # robust: every vertex model, scaled
+            vertices = tuple(sc.dynamics(*v) for v in phase.uncertainty.vertex_models[i])
+        modes.append(ModeData(i, Az, Bz, fz, dom, mid - rad, mid + rad, dec, vertices))
     rows = phase.synthesis.max_rows
     return StepGeometry(n, tuple(modes), Cz, default_max_rows(n) if rows is None else rows,
-                        phase.synthesis.sliver_ratio, phase.synthesis.margin)
+                        phase.synthesis.sliver_ratio, phase.synthesis.margin,
+                        robust_disturbance(phase, sc))
+
+
+def robust_disturbance(phase, sc):
+    """The box ``W`` of a robust phase in scaled coordinates, ``(lo, hi)``; None for a
+    nominal phase."""
+    if phase.uncertainty is None:
+        return None
+    return phase.uncertainty.w_lo / sc.sx, phase.uncertainty.w_hi / sc.sx
 
 
 def target_layer(problem, phase, sc) -> list:

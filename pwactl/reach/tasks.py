@@ -26,12 +26,12 @@ import numpy as np
 
 from pwactl.geometry.lp import lp_counts
 from pwactl.geometry.operations import (bounding_box, chebyshev_ball, clear_box_cache,
-                                        inset_rhs)
+                                        erode_by_box, inset_rhs)
 from pwactl.geometry.polytope import Polytope
 from pwactl.geometry.projection import project
 from pwactl.geometry.tolerances import EMPTY_TOL, MIN_RADIUS
 
-from .preset import lifted_pre_set
+from .preset import lifted_pre_set, robust_lifted_pre_set
 from .preset import segment_pre_set
 from .sampling import has_uncovered_sample
 from .simplify import inner_simplify
@@ -61,6 +61,7 @@ class ModeData:
     img_lo: np.ndarray
     img_hi: np.ndarray
     decoupled: object = None  # a preset.DecoupledInput: fast exact pre-set (m = 1)
+    vertices: tuple | None = None  # robust phase: the scaled (A, B, f) vertex models
 
 
 @dataclass(frozen=True, eq=False)
@@ -78,6 +79,8 @@ class StepGeometry:
     max_rows: int | None = None
     sliver_ratio: float = 0.0
     margin: float = 0.0
+    #: robust phase: the scaled disturbance box ``(lo, hi)`` every target is eroded by
+    disturbance: tuple | None = None
 
 
 class PresetOutcome(NamedTuple):
@@ -118,8 +121,15 @@ def preset_task(geom: StepGeometry, slot: int, A, b, lo, hi):
         return PresetOutcome(PRESET_EMPTY, *none)
     if geom.margin > 0.0:  # steer that deep into the piece (SynthesisOptions.margin)
         b = inset_rhs(A, b, geom.margin)
+    if geom.disturbance is not None:  # robust: whatever the disturbance, still inside
+        b = erode_by_box(A, b, *geom.disturbance)
     target = Polytope(A, b, normalise=False)
-    if md.decoupled is not None:
+    if md.vertices is not None:  # robust: one input for every vertex model
+        lifted = robust_lifted_pre_set(md.vertices, md.domain, geom.constraints, target)
+        if chebyshev_ball(lifted)[1] < -EMPTY_TOL:
+            return PresetOutcome(PRESET_EMPTY, *none)
+        Q = project(lifted, list(range(n)))
+    elif md.decoupled is not None:
         tc, tr = chebyshev_ball(target)
         Q = segment_pre_set(md.A, md.B, md.f, md.decoupled, target, tc, tr)
     else:
