@@ -107,7 +107,9 @@ class PhaseData:
         The law's regions.
     M, t : numpy.ndarray
         Closed loop of region r: ``x+ = M[r] x + t[r]`` with
-        ``M = A + B F``, ``t = B G + f`` of the region's mode.
+        ``M = A + B F``, ``t = B G + f`` of the region's mode.  For a clipped
+        law (``law.bounds`` set) this is the loop of the unclipped gain only;
+        its checks (:mod:`pwactl.verify.clipped`) do not use it.
     lo, hi : numpy.ndarray, shape (R, n)
         Bounding boxes of the regions (computed here, not read).
     """
@@ -127,6 +129,8 @@ class PhaseData:
     ohi: np.ndarray = None
     _own: dict = field(default=None, repr=False)
     _piece_boxes: dict = field(default=None, repr=False)
+    _inputs: object = field(default=None, repr=False)
+    _urows: tuple = field(default=None, repr=False)
 
     def pieces(self, layer):
         """The stored layer pieces of ``layer`` (empty when unknown)."""

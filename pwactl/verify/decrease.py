@@ -41,6 +41,7 @@ from __future__ import annotations
 import numpy as np
 
 from pwactl.geometry.operations import intersect, preimage
+from .clipped import clipped_decrease_evaluate, is_clipped
 from .cover_search import bounded_covers
 from .coverage import undecided_failure
 from .exact import confirmed_hole, max_over, outside_depth, rows_certified
@@ -64,6 +65,8 @@ def decrease_evaluate(ctx, phase, r):
     """Region ``r``'s image lies in the target (layer 1) or in the union of the
     regions of lower layers and the target (layer > 1)."""
     pd = ctx.phases[phase]
+    if is_clipped(pd):  # piecewise affine on the region: its own exact test
+        return clipped_decrease_evaluate(ctx, phase, r)
     j = int(pd.law.layer[r])
     M, t = pd.M[r], pd.t[r]
     if not np.all(np.isfinite(M)):

@@ -18,6 +18,7 @@ import numpy as np
 from pwactl.geometry.operations import chebyshev_ball
 from pwactl.geometry.tolerances import MIN_RADIUS
 
+from .clipped import clipped_inputs_evaluate, is_clipped
 from .exact import exact_chebyshev, inside_depth, max_over
 from .report import Failure
 
@@ -37,6 +38,12 @@ def regions_evaluate(ctx, phase, r):
     F, G = np.asarray(pd.law.F[r]), np.asarray(pd.law.G[r])
     if F.shape != (m, n) or G.shape != (m,) or not (np.all(np.isfinite(F)) and np.all(np.isfinite(G))):
         return -np.inf, Failure(r, f"law not finite or of wrong shape (F {F.shape}, G {G.shape})")
+    if is_clipped(pd):
+        Fb, Gb, side = pd.law.bounds.rows_of(r)
+        if m != 1 or not (np.all(np.isfinite(Fb)) and np.all(np.isfinite(Gb))) \
+                or not np.all(np.isin(side, (-1, 1))):
+            return -np.inf, Failure(r, "clipped law's input bounds not finite, of wrong side, "
+                                    f"or the system has {m} inputs (one needed)")
     centre, radius = chebyshev_ball(pd.polys[r])
     if radius <= MIN_RADIUS:  # confirm with the exact LP and the ball's centre evaluated
         centre, radius = exact_chebyshev(pd.polys[r])
@@ -97,8 +104,11 @@ def inputs_evaluate(ctx, phase, r):
     re-normalised after the substitution, so the margin is the constraint's own slack
     at ``(x, u(x))`` in those units (for a bound ``|w| <= 1``: a fraction of the input's
     half-range).  Normalising ``Cx + Cu F``, which is round-off (~1e-11) where the input
-    saturates, would turn round-off into O(1) "distances"."""
+    saturates, would turn round-off into O(1) "distances".  A clipped law's input is
+    projected onto ``U(x)``: :func:`pwactl.verify.clipped.clipped_inputs_evaluate`."""
     pd = ctx.phases[phase]
+    if is_clipped(pd):
+        return clipped_inputs_evaluate(ctx, phase, r)
     C, d = _input_rows(ctx, phase, r)
     if C.shape[0] == 0:
         return np.inf, None

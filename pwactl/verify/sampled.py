@@ -5,10 +5,12 @@ exact checks do not, but they test the same claims by independent means.
   the law found by a first-hit search in stored order, the dynamics of the
   mode whose domain contains the state (the plant, not the region's label) —
   and check the target is reached within the layer index of the start.
+  The law's input is the controller's: :func:`pwactl.law.table.law_inputs`
+  (clipped to a clipped law's bounds), projected onto the admissible inputs.
 - QP: at random states of a region, solve (in the file's own units) the region's one-step QP directly
   with cvxpy + Clarabel (cost ``(x+ - x_ref)'P(x+ - x_ref) + (u - u_ref)'R(u - u_ref)``,
   ``x+`` in the stored successor piece (the target for layer 1), the phase's
-  (x, u) constraints) and compare with the law's u.
+  (x, u) constraints) and compare with the law's u (the controller's, as above).
 
 States are drawn region by region (regions chosen uniformly, then a short
 hit-and-run walk from the Chebyshev centre), so small regions are visited too.
@@ -23,6 +25,7 @@ from pwactl.geometry.chords import chord_limits
 from pwactl.geometry.operations import chebyshev_ball
 from pwactl.geometry.tolerances import CROSSCHECK_TOL, SIM_CONTAIN_TOL
 
+from .clipped import law_input_w
 from .report import Failure
 
 __all__ = ["draw_samples", "closed_loop_items", "closed_loop_evaluate", "qp_items", "qp_evaluate",
@@ -112,7 +115,10 @@ def closed_loop_evaluate(ctx, phase, s):
             return -np.inf, Failure(r0, f"no phase mode's domain contains the state after {k} "
                                     f"steps", list(x0), what="sample", other=s)
         md = ctx.problem.modes[i]
-        u = pd.law.F[r] @ x + pd.law.G[r]
+        u = law_input_w(ctx, phase, r, x)[0]
+        if not np.all(np.isfinite(u)):
+            return -np.inf, Failure(r0, f"no admissible input after {k} steps", list(x0),
+                                    what="sample", other=s)
         x = md.A @ x + md.B @ u + md.f
     if target.contains_point(x, SIM_CONTAIN_TOL):
         return 0.0, None
@@ -185,8 +191,7 @@ def qp_evaluate(ctx, phase, s):
         return -np.inf, Failure(r, "stored successor index names no piece", list(z),
                                 what="sample", other=s)
     x = ctx.scaling.to_x(z)
-    law = ctx.raw_laws[phase]
-    u_law = law.F[r] @ x + law.G[r]
+    u_law = ctx.scaling.cu + ctx.scaling.su * law_input_w(ctx, phase, r, z)[0]
     u_qp, J, status = _qp_solve(ctx, phase, r, x)
     if u_qp is None:
         return -np.inf, Failure(r, f"one-step QP is {status} at a state of the region", list(z),

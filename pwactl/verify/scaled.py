@@ -50,7 +50,12 @@ def _law(sc, law):
     G = np.asarray(law.G)
     Fz = (1.0 / sc.su)[None, :, None] * F * sc.sx[None, None, :]
     Gz = ((F @ sc.cx) + G - sc.cu[None, :]) / sc.su[None, :]
-    return replace(law, regions=regions, F=Fz, G=Gz)
+    bounds = law.bounds
+    if bounds is not None:  # a clipped law's bounds are affine laws of one input too
+        Fb, Gb = np.asarray(bounds.F), np.asarray(bounds.G)
+        bounds = replace(bounds, F=Fb * sc.sx[None, :] / sc.su[0],
+                         G=(Fb @ sc.cx + Gb - sc.cu[0]) / sc.su[0])
+    return replace(law, regions=regions, F=Fz, G=Gz, bounds=bounds)
 
 
 def _layers(sc, pl):
