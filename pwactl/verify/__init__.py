@@ -8,6 +8,8 @@ image in the target or in lower layers), ``coverage`` (no holes in the
 claimed K_N), ``overlaps`` (layer order keeps minimum time), ``handover``
 (X_set,this ⊆ K_N,next), ``volume`` (reported volume re-estimated).
 Sampled cross-checks (``samples > 0``): ``closed_loop`` and ``qp``.
+A clipped law (one input, gain clipped to stored bounds) gets its own exact
+``inputs`` and ``decrease`` (:mod:`pwactl.verify.clipped`).
 
 Speed without samples: per-row LPs are taken in the order of a certified
 outer box's slack and stop once the rest provably hold

@@ -21,13 +21,14 @@ pieces) is then decided by LPs over the region:
   the bound was pruned) is such a term, usually proved by the region's certified
   box alone.
 - exact (when no tried term proves it): ``max_R (α z + c u) = max over the terms
-  T of the other form of max_R min_{s in T} (α z + c s)``, one HiGHS LP per term
-  (hypograph variable).  A value above ``VERIFY_TOL`` is a failure only at a
+  T of the other form of max_R min_{s in T} (α z + c s)``, one LP per term
+  (hypograph variable; DAQP with its dual bound, else HiGHS).  A value above ``VERIFY_TOL`` is a failure only at a
   witness checked by evaluating the law as the controller does
   (:func:`pwactl.law.table.law_inputs`, then the projection).
 
 ``inputs`` reduces to ``U(x)`` non-empty on the region (the projection then
-puts u in it): one LP per pair of a lower and an upper row of ``U(x)``.  Units:
+puts u in it; the projection being the interval clip, ``decrease`` rests on
+this): one LP per pair of a lower and an upper row of ``U(x)``.  Units:
 a successor row's value is the distance of the successor state from the facet
 (unit rows in scaled state coordinates, as for region laws); an ``inputs`` pair's
 value is the weighted mean of the two rows' scaled violations, which every
@@ -162,9 +163,9 @@ _T_FLOOR = -10.0
 
 def _max_min(P, C, d, box, sbox, tol):
     """``max_{z in P} min_k (C_k z - d_k)`` (hypograph variable ``t``, floored at
-    ``_T_FLOOR``): ``(bound, z, exact)``.  A DAQP optimum with a weak-duality bound
-    ``<= tol`` is accepted (``bound`` is that certificate, ``z`` None); otherwise HiGHS
-    gives the value and its maximiser (``exact`` True).  ``-inf`` when ``P`` is empty."""
+    ``_T_FLOOR``): ``(value, z)``.  A DAQP optimum with a weak-duality bound ``<= tol``
+    is accepted (``value`` is that bound, ``z`` None); otherwise HiGHS gives the value and
+    its maximiser.  ``-inf`` when ``P`` is empty."""
     n = P.dim
     k = C.shape[0]
     A = np.vstack([np.hstack([P.A, np.zeros((P.n_rows, 1))]), np.hstack([-C, np.ones((k, 1))]),
@@ -179,15 +180,15 @@ def _max_min(P, C, d, box, sbox, tol):
         if res.status == OPTIMAL:
             bound = _dual_bound(lifted, cost, res, lbox)
             if bound <= tol:
-                return bound, None, False
+                return bound, None
     res = solve_lp(-cost, A, b, backend="highs")
     if res.status == INFEASIBLE:
-        return -np.inf, None, True
+        return -np.inf, None
     if res.status == UNBOUNDED:
-        return np.inf, None, True
+        return np.inf, None
     if res.status != OPTIMAL:
         raise SolverError(f"clipped-law row LP: status {res.status}")
-    return -float(res.fun), np.asarray(res.x[:n], dtype=np.float64), True
+    return -float(res.fun), np.asarray(res.x[:n], dtype=np.float64)
 
 
 def _row_value(ctx, phase, r, z, alpha, c, beta):
@@ -220,7 +221,7 @@ def _decide_row(ctx, phase, r, alpha, c, beta, forms, tol, cent, stats):
     stats["by_exact"] += 1
     best, zbest = -np.inf, None
     for _h, S in exact:  # the exact value: the worst term of the other form
-        v, z, _exact = _max_min(P, C[S], d[S], box, sbox[S], tol)
+        v, z = _max_min(P, C[S], d[S], box, sbox[S], tol)
         stats["exact_lps"] += 1
         if v > best:
             best, zbest = v, z

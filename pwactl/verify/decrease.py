@@ -29,6 +29,11 @@ layers ``1 .. j-1`` and the target (note ``via_lower_pieces``); only then does
 the full union test over the lower-layer regions whose box meets the image's
 box decide, and only it reports decrease failures.
 
+A clipped law's input is piecewise affine on its region (gain clipped to its
+bounds, then projected onto U(x)): its regions are decided by
+:func:`pwactl.verify.clipped.clipped_decrease_evaluate` (into the stored
+successor piece, exactly), not by the closed loop ``M x + t`` below.
+
 A failure is reported only when confirmed (:mod:`pwactl.verify.exact`): for
 a single set, by an exact HiGHS LP and its maximiser evaluated; for the union,
 at a witness ``x`` inside ``R`` (within ``VERIFY_TOL``) whose successor
