@@ -29,6 +29,11 @@ layers ``1 .. j-1`` and the target (note ``via_lower_pieces``); only then does
 the full union test over the lower-layer regions whose box meets the image's
 box decide, and only it reports decrease failures.
 
+A clipped law's input is piecewise affine on its region (gain clipped to its
+bounds, then projected onto U(x)): its regions are decided by
+:func:`pwactl.verify.clipped.clipped_decrease_evaluate` (into the stored
+successor piece, exactly), not by the closed loop ``M x + t`` below.
+
 A failure is reported only when confirmed (:mod:`pwactl.verify.exact`): for
 a single set, by an exact HiGHS LP and its maximiser evaluated; for the union,
 at a witness ``x`` inside ``R`` (within ``VERIFY_TOL``) whose successor
@@ -41,6 +46,7 @@ from __future__ import annotations
 import numpy as np
 
 from pwactl.geometry.operations import intersect, preimage
+from .clipped import clipped_decrease_evaluate, is_clipped
 from .cover_search import bounded_covers
 from .coverage import undecided_failure
 from .exact import confirmed_hole, max_over, outside_depth, rows_certified
@@ -64,6 +70,8 @@ def decrease_evaluate(ctx, phase, r):
     """Region ``r``'s image lies in the target (layer 1) or in the union of the
     regions of lower layers and the target (layer > 1)."""
     pd = ctx.phases[phase]
+    if is_clipped(pd):  # piecewise affine on the region: its own exact test
+        return clipped_decrease_evaluate(ctx, phase, r)
     j = int(pd.law.layer[r])
     M, t = pd.M[r], pd.t[r]
     if not np.all(np.isfinite(M)):
