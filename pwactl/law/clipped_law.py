@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pwactl.geometry.lp import OPTIMAL, solve_lp_ineq
+from pwactl.geometry.lp import OPTIMAL, solve_lp, solve_lp_ineq
 from pwactl.geometry.errors import SolverError
 from pwactl.geometry.tolerances import BOUND_PRUNE_TOL, ZERO_ROW_TOL
 
@@ -58,8 +58,13 @@ def _reaches(sign, coef, const, piece_z, limit):
         return True
     extreme = const
     if np.any(coef != 0.0):  # upper: min (coef z + const) ; lower: max (coef z + const)
-        res = solve_lp_ineq(sign * coef, np.ascontiguousarray(piece_z.A),
-                            np.ascontiguousarray(piece_z.b))
+        A, b = np.ascontiguousarray(piece_z.A), np.ascontiguousarray(piece_z.b)
+        res = solve_lp_ineq(sign * coef, A, b)
+        if res.status == OPTIMAL and sign * (limit - (sign * res.fun + const)) > BOUND_PRUNE_TOL:
+            return True  # keeping a bound is always sound; only dropping one needs HiGHS
+        # dropping is the unsafe direction: DAQP's optimum on badly scaled bounds (rows of
+        # norm ~1e5 were seen off by 1.8) is not trusted for it
+        res = solve_lp(sign * coef, A, b, backend="highs")
         if res.status != OPTIMAL:
             raise SolverError(f"bound LP over a law piece: status {res.status}")
         extreme = sign * res.fun + const
