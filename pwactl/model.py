@@ -16,7 +16,7 @@ from scipy.linalg import expm
 from pwactl.geometry.polytope import Polytope
 
 __all__ = ["Mode", "Cost", "CoverSet", "StopRules", "Phase", "Simulation", "Problem",
-           "zoh_discretize"]
+           "Uncertainty", "zoh_discretize"]
 
 
 def zoh_discretize(Ac, Bc, fc, Ts):
@@ -143,6 +143,71 @@ class SynthesisOptions:
     law: str = "regions"
 
 
+def _readonly(a, shape=None):
+    a = np.array(a, dtype=np.float64)
+    if shape is not None:
+        a = a.reshape(shape)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class Uncertainty:
+    """A phase's uncertain plant: every discrete model ``x+ = A x + B u + f + w`` with
+    ``(A, B, f)`` in the convex hull of a mode's vertex models and ``w`` in the box
+    ``[w_lo, w_hi]`` (state units).  Built by :func:`pwactl.uncertainty.compile_uncertainty`;
+    the bound and its conservatism are described in ``docs/robust.md``.
+
+    Attributes
+    ----------
+    parameters : dict
+        name -> ``(lo, hi)``, the spec's parameter intervals (user values).
+    disturbance_lo, disturbance_hi : numpy.ndarray, shape (n,)
+        The spec's additive disturbance box per sample (0 where none).
+    vertex_models : tuple
+        Per mode index (``problem.modes`` order) a tuple of discrete ``(A, B, f)``: the
+        model at each vertex of the parameter box (vertex ``v`` sets parameter ``j`` to
+        its upper bound when bit ``j`` of ``v`` is set, parameters in ``parameters``
+        order); the nominal ``(A, B, f)`` alone for a mode no uncertain parameter touches.
+    gap_lo, gap_hi : numpy.ndarray, shape (n,)
+        Bound of the distance between the discretised model at an interior parameter
+        value and the vertex hull, over the phase's states and inputs (0 where exact).
+    gap_levels : tuple
+        How the gap bound converged: per grid level ``(points_per_axis, max_lo, max_hi)``,
+        the grid's extreme errors per state before the safety margin (empty when the gap
+        is exactly zero).
+    """
+
+    parameters: dict
+    disturbance_lo: np.ndarray
+    disturbance_hi: np.ndarray
+    vertex_models: tuple
+    gap_lo: np.ndarray
+    gap_hi: np.ndarray
+    gap_levels: tuple = ()
+
+    def __post_init__(self):
+        for name in ("disturbance_lo", "disturbance_hi", "gap_lo", "gap_hi"):
+            object.__setattr__(self, name, _readonly(getattr(self, name)))
+        object.__setattr__(self, "vertex_models", tuple(
+            tuple((_readonly(A), _readonly(B), _readonly(f, -1)) for A, B, f in models)
+            for models in self.vertex_models))
+        object.__setattr__(self, "parameters", {str(k): (float(lo), float(hi))
+                                                for k, (lo, hi) in self.parameters.items()})
+        object.__setattr__(self, "gap_levels", tuple(
+            (int(g), _readonly(lo), _readonly(hi)) for g, lo, hi in self.gap_levels))
+
+    @property
+    def w_lo(self) -> np.ndarray:
+        """Lower corner of the box ``W`` every robust check erodes by (disturbance + gap)."""
+        return self.disturbance_lo + self.gap_lo
+
+    @property
+    def w_hi(self) -> np.ndarray:
+        """Upper corner of ``W``."""
+        return self.disturbance_hi + self.gap_hi
+
+
 @dataclass(frozen=True, eq=False)
 class Phase:
     """One synthesis phase.
@@ -157,6 +222,9 @@ class Phase:
         The state-only rows of ``constraints`` (the constrained state space).
     U : Polytope
         The input-only rows of ``constraints``.
+    uncertainty : Uncertainty or None
+        The phase's uncertain plant (``[uncertainty]``, or the phase's own
+        ``[phases.NAME.uncertainty]``); None for a nominal phase.
     """
 
     name: str
@@ -169,6 +237,7 @@ class Phase:
     stop: StopRules
     hands_over_to: str | None = None
     synthesis: SynthesisOptions = SynthesisOptions()
+    uncertainty: Uncertainty | None = None
 
 
 @dataclass(frozen=True, eq=False)

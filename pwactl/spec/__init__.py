@@ -13,6 +13,7 @@ from pwactl.model import Problem
 from .source import SpecSource
 from .phases import read_phases, split_rows
 from .simulation import read_simulation
+from .uncertainty import resolve_uncertainty
 from .system import global_constraints, modes as read_modes, parameters, system
 from .validation import build_phase, check_constraint_set, check_covers, check_modes
 from . import values as V
@@ -20,7 +21,7 @@ from . import values as V
 __all__ = ["load_spec", "SpecSource"]
 
 _TOP_KEYS = ("name", "description", "parameters", "system", "modes", "constraints", "phases",
-             "simulation")
+             "simulation", "uncertainty")
 
 
 def load_spec(path):
@@ -67,6 +68,7 @@ def load_spec(path):
     phases = tuple(build_phase(src, d, modes, states, inputs, params) for d in drafts)
     phases = check_covers(src, phases, symbolic,
                           simulation.x0 if simulation is not None else None, states)
+    phases = resolve_uncertainty(src, data, phases, modes, states, inputs, Ts, disc, params)
     return Problem(name=name, states=states, inputs=inputs, units=units, Ts=Ts, modes=modes,
                    phases=phases, parameters=params, simulation=simulation,
                    spec_text=src.text, spec_hash=src.hash, source=str(path),

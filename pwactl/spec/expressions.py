@@ -20,6 +20,7 @@ Both share one walker, so the refusals are identical.
 from __future__ import annotations
 
 import ast
+import functools
 import math
 
 import numpy as np
@@ -68,6 +69,13 @@ def parse_expression(text):
     """
     if not isinstance(text, str):
         raise ExpressionError(f"expected an expression string, got {type(text).__name__}")
+    return _parse(text)
+
+
+@functools.lru_cache(maxsize=4096)
+def _parse(text):
+    """Parse once per text: the uncertain model re-evaluates every mode entry many times
+    (the trees are only read, never changed)."""
     if len(text) > MAX_LENGTH:
         raise ExpressionError(f"expression longer than {MAX_LENGTH} characters")
     if not text.strip():

@@ -17,7 +17,8 @@ from . import values as V
 
 __all__ = ["PhaseDraft", "read_phases", "split_rows", "read_cost"]
 
-_PHASE_KEYS = ("modes", "constraints", "target", "cost", "stop", "hands_over_to", "synthesis")
+_PHASE_KEYS = ("modes", "constraints", "target", "cost", "stop", "hands_over_to", "synthesis",
+               "uncertainty")
 _SYNTH_KEYS = ("sliver_ratio", "max_rows", "margin", "law")
 #: forms of the explicit law (SynthesisOptions.law)
 LAW_FORMS = ("regions", "clipped")
