@@ -18,7 +18,7 @@ import numpy as np
 from pwactl.errors import ResultFileError
 from pwactl.geometry.polytope import Polytope, PolytopeStack
 from pwactl.law.table import InputBounds, PiecewiseAffineLaw
-from pwactl.model import (Cost, CoverSet, Mode, Phase, Problem, Simulation, StopRules,
+from pwactl.model import (Cost, CoverSet, Mode, Phase, Problem, Simulation, StopRules, Uncertainty,
                           SynthesisOptions)
 from pwactl.store.schema import (FORMAT_MARKER, READABLE_MAJORS, SCHEMA_VERSION, STEP_ATTRIBUTE, STEP_FIELDS,
                                  decode_str, decode_str_array, major_of)
@@ -160,7 +160,23 @@ def _read_phase_def(pg):
     return Phase(name=decode_str(pg.attrs["name"]), modes=decode_str_array(pg["modes"][()]),
                  constraints=_poly(pg, "constraints"), X=_poly(pg, "X"), U=_poly(pg, "U"),
                  target=_poly(pg, "target"), cost=cost, stop=stop, hands_over_to=hands,
-                 synthesis=synthesis)
+                 synthesis=synthesis,
+                 uncertainty=_read_uncertainty(pg["uncertainty"]) if "uncertainty" in pg
+                 else None)
+
+
+def _read_uncertainty(ug):
+    names = decode_str_array(ug["parameter_names"][()])
+    lo, hi = _arr(ug, "parameter_lo"), _arr(ug, "parameter_hi")
+    vg = ug["vertex_models"]
+    vertex = tuple(tuple(zip(_arr(vg[k], "A"), _arr(vg[k], "B"), _arr(vg[k], "f")))
+                   for k in sorted(vg))
+    levels = tuple(zip(_arr(ug, "gap_levels_points_per_axis", np.int64).tolist(),
+                       _arr(ug, "gap_levels_lo"), _arr(ug, "gap_levels_hi")))
+    return Uncertainty(parameters={k: (float(a), float(b)) for k, a, b in zip(names, lo, hi)},
+                       disturbance_lo=_arr(ug, "disturbance_lo"),
+                       disturbance_hi=_arr(ug, "disturbance_hi"), vertex_models=vertex,
+                       gap_lo=_arr(ug, "gap_lo"), gap_hi=_arr(ug, "gap_hi"), gap_levels=levels)
 
 
 def _read_simulation(sg):

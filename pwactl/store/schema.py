@@ -9,7 +9,8 @@ file of the major versions in ``READABLE_MAJORS`` (minor versions only add
 datasets or attributes, which an older reader ignores) and refuses every
 other major version.  2.0 added the clipped law's input bounds
 (``law/bound_*``): a 1.x reader would ignore them and evaluate the wrong
-input, so the major version changed; this pwactl still reads 1.x files.
+input, so the major version changed; this pwactl still reads 1.x files.  2.1 added a
+phase's uncertain plant (``model/phases/NNN/uncertainty``; absent: nominal).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ __all__ = ["SCHEMA_VERSION", "READABLE_MAJORS", "FORMAT_MARKER", "STEP_DTYPE", "
            "GZIP_LEVEL", "CHUNK_MIN_ROWS", "major_of", "group_name", "encode_str",
            "decode_str", "encode_str_array", "decode_str_array"]
 
-SCHEMA_VERSION = "2.0"
+SCHEMA_VERSION = "2.1"
 """Version of the layout written by this pwactl."""
 
 READABLE_MAJORS = (1, 2)

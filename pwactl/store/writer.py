@@ -127,6 +127,8 @@ def _write_phase_def(pg, ph):
     _set_opt_attr(yg, "max_rows", ph.synthesis.max_rows, "int")
     yg.attrs["margin"] = np.float64(ph.synthesis.margin)
     yg.attrs["law"] = encode_str(ph.synthesis.law)
+    if ph.uncertainty is not None:
+        _write_uncertainty(pg.create_group("uncertainty"), ph.uncertainty)
     sg = pg.create_group("stop")
     st = ph.stop
     _set_opt_attr(sg, "max_steps", st.max_steps, "int")
@@ -150,6 +152,28 @@ def _write_phase_def(pg, ph):
     else:
         sg.attrs["until_covers"] = encode_str("phase")
         sg.attrs["cover_phase"] = encode_str(cover.phase)
+
+
+def _write_uncertainty(ug, unc):
+    """``phases/NNN/uncertainty``: the parameter box, disturbance, vertex models, gap."""
+    names = list(unc.parameters)
+    ug.create_dataset("parameter_names", data=encode_str_array(names))
+    _put(ug, "parameter_lo", [unc.parameters[k][0] for k in names], "<f8")
+    _put(ug, "parameter_hi", [unc.parameters[k][1] for k in names], "<f8")
+    for key in ("disturbance_lo", "disturbance_hi", "gap_lo", "gap_hi"):
+        _put(ug, key, getattr(unc, key), "<f8")
+    vg = ug.create_group("vertex_models")
+    for i, models in enumerate(unc.vertex_models):
+        mg = vg.create_group(group_name(i))
+        _put(mg, "A", np.array([A for A, _, _ in models]), "<f8")
+        _put(mg, "B", np.array([B for _, B, _ in models]), "<f8")
+        _put(mg, "f", np.array([f for _, _, f in models]), "<f8")
+    n = len(unc.gap_lo)
+    _put(ug, "gap_levels_points_per_axis", [g for g, _, _ in unc.gap_levels], "<i8")
+    _put(ug, "gap_levels_lo", np.array([lo for _, lo, _ in unc.gap_levels]).reshape(-1, n),
+         "<f8")
+    _put(ug, "gap_levels_hi", np.array([hi for _, _, hi in unc.gap_levels]).reshape(-1, n),
+         "<f8")
 
 
 def _write_simulation(sg, sim):
