@@ -287,6 +287,13 @@ class Problem:
         ``"zoh"`` (modes carry ``Ac, Bc, fc``) or ``"discrete"``.
     description : str
         The spec's optional ``description``.
+    input_delay : int
+        ``[system] input_delay``: samples the plant applies each input late.  When > 0 the
+        last ``m * input_delay`` states are the input buffer ``<input>_delay<j>`` (the
+        inputs applied j samples ago, most recent first), ``modes`` are the augmented
+        discrete models (no continuous ``Ac``: the plant is the delay-free system on the
+        first ``n - m * input_delay`` states) and ``simulation.x0`` holds the plant state
+        then the buffer.
     """
 
     name: str
@@ -303,6 +310,7 @@ class Problem:
     source: str
     discretization: str = "zoh"
     description: str = ""
+    input_delay: int = 0
 
     @property
     def n(self) -> int:
@@ -311,6 +319,11 @@ class Problem:
     @property
     def m(self) -> int:
         return len(self.inputs)
+
+    @property
+    def n_plant(self) -> int:
+        """States of the plant itself (without the input-delay buffer)."""
+        return self.n - self.m * self.input_delay
 
     def mode(self, name: str) -> Mode:
         for md in self.modes:

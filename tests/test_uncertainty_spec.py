@@ -150,3 +150,99 @@ def test_cli_check_exits_2_with_one_line(tmp_path, runner):
     assert "Traceback" not in res.output
     err = (res.stderr if hasattr(res, "stderr") else res.output).strip().splitlines()
     assert len(err) == 1 and "uncertainty.parameters.edge" in err[0] and str(p) in err[0]
+
+
+# -- input delay ---------------------------------------------------------------------------
+def delayed(tmp_path, d, extra=""):
+    return toy_with(tmp_path, 'discretization = "zoh"\n',
+                    f'discretization = "zoh"\ninput_delay = {d}\n{extra}')
+
+
+@pytest.mark.parametrize("d", [1, 3])
+def test_delay_trajectory_equals_the_delayed_plant(tmp_path, d):
+    """The augmented discrete model's trajectory equals the original model fed the
+    inputs d samples late (the buffer starting at the inputs applied before t = 0)."""
+    nominal = pwactl.load_spec(TOY)
+    pb = pwactl.load_spec(delayed(tmp_path, d))
+    assert pb.input_delay == d and pb.n == 2 + d and pb.n_plant == 2
+    assert pb.states[2:] == tuple(f"u_delay{j}" for j in range(1, d + 1))
+    rng = np.random.default_rng(d)
+    before = rng.uniform(-1, 1, d)          # u_{-1}, ..., u_{-d}
+    inputs = rng.uniform(-1, 1, 12)
+    x = np.array([-0.5, 0.3])
+    xi = np.r_[x, before]
+    applied = list(before[::-1]) + list(inputs)   # u_{-d}, ..., u_{-1}, u_0, ...
+    for k, u in enumerate(inputs):
+        md_nom = nominal.modes[0 if x[0] <= 0 else 1]
+        md_aug = pb.modes[0 if xi[0] <= 0 else 1]
+        x = md_nom.A @ x + md_nom.B[:, 0] * applied[k] + md_nom.f
+        xi = md_aug.A @ xi + md_aug.B[:, 0] * u + md_aug.f
+        assert np.allclose(xi[:2], x, atol=1e-12)
+        assert np.allclose(xi[2:], applied[k + 1:k + 1 + d][::-1])
+
+
+def test_delay_extends_sets_costs_and_uncertainty(tmp_path):
+    nominal = pwactl.load_spec(TOY)
+    pb = pwactl.load_spec(delayed(tmp_path, 2))
+    ph, ph0 = pb.phase("home"), nominal.phase("home")
+    # the buffer is free within U in X, the joint set and the target; zero weight
+    for b in (-1.0, 1.0):
+        assert ph.X.contains_point([0.1, 0.1, b, -b]) and not ph.X.contains_point([0, 0, 1.2, 0])
+        assert ph.target.contains_point([0.1, 0.1, b, b])
+        assert ph.constraints.contains_point([0.1, 0.1, b, -b, 0.5])
+    assert np.array_equal(ph.cost.Q[:2, :2], ph0.cost.Q) and not np.any(ph.cost.Q[2:])
+    unc, unc0 = ph.uncertainty, ph0.uncertainty
+    assert np.array_equal(unc.w_hi[:2], unc0.w_hi) and not np.any(unc.w_hi[2:])
+    A, B, f = unc.vertex_models[1][3]
+    A0, B0, f0 = unc0.vertex_models[1][3]
+    assert np.array_equal(A[:2, :2], A0) and np.array_equal(A[:2, 3:], B0)
+    assert np.array_equal(B[2:3], [[1.0]]) and np.array_equal(f[:2], f0)
+    assert all(md.Ac is None for md in pb.modes)
+
+
+def test_delay_refusals(tmp_path):
+    err, text = spec_error(delayed(tmp_path, -1))
+    assert err.key == "system.input_delay" and "integer >= 0" in text
+    p = toy_with(tmp_path, 'push = 0.2', 'push = 0.2\nu_delay1 = 1')
+    p.write_text(p.read_text().replace('discretization = "zoh"\n',
+                                       'discretization = "zoh"\ninput_delay = 1\n'))
+    err, text = spec_error(p)
+    assert err.key == "system.input_delay" and "u_delay1" in text
+
+
+def test_delay_round_trips_in_the_result_file(tmp_path):
+    from pwactl.store import read_result, write_result
+
+    pb = pwactl.load_spec(delayed(tmp_path, 1))
+    write_result(tmp_path / "d.h5", pwactl.synthesize(pb, max_steps=1, workers=1), {})
+    back = read_result(tmp_path / "d.h5").problem
+    assert back.input_delay == 1 and back.states == pb.states
+    assert np.array_equal(back.modes[1].A, pb.modes[1].A)
+    assert np.array_equal(back.phases[0].uncertainty.vertex_models[1][2][0],
+                          pb.phases[0].uncertainty.vertex_models[1][2][0])
+
+
+def test_closed_loop_feeds_the_delay_buffer(tmp_path):
+    """run_closed_loop(feed_delay=d) on the delay-free plant with d samples of plant delay
+    gives the policy exactly the augmented model's state (plant state + last d commands)."""
+    from pwactl.sim.closed_loop import run_closed_loop
+    from pwactl.sim.plant import DiscretePlant
+
+    d = 2
+    nominal, pb = pwactl.load_spec(TOY), pwactl.load_spec(delayed(tmp_path, d))
+    seen = []
+    rng = np.random.default_rng(7)
+    commands = rng.uniform(-1, 1, 8)
+
+    def policy(t, xi):
+        seen.append(np.array(xi))
+        return commands[len(seen) - 1:len(seen)]
+
+    u_before = np.array([0.3])
+    run_closed_loop(DiscretePlant(nominal), policy, np.array([-0.4, 0.2]), 0.8, 0.1, u_before,
+                    input_delay=d, feed_delay=d)
+    xi = np.r_[-0.4, 0.2, 0.3, 0.3]
+    for k, u in enumerate(commands):
+        assert np.allclose(seen[k], xi, atol=1e-12)
+        md = pb.modes[0 if xi[0] <= 0 else 1]
+        xi = md.A @ xi + md.B[:, 0] * u + md.f

@@ -67,7 +67,7 @@ class Trace:
     end: dict = field(default_factory=dict)
 
 
-def run_closed_loop(plant, policy, x0, t_end, Ts, u_before, input_delay=0):
+def run_closed_loop(plant, policy, x0, t_end, Ts, u_before, input_delay=0, feed_delay=0):
     """Simulate ``policy`` on ``plant`` from ``x0`` over ``[0, t_end]``.
 
     Parameters
@@ -82,7 +82,11 @@ def run_closed_loop(plant, policy, x0, t_end, Ts, u_before, input_delay=0):
     u_before : array_like
         Input applied before t = 0 (fills the delay line).
     input_delay : int
-        Samples of input delay.
+        Samples of input delay in the plant.
+    feed_delay : int
+        The controller's model delay ``d`` (``Problem.input_delay``): the policy sees the
+        augmented state ``(x, u_{k-1}, ..., u_{k-d})``, the plant state followed by the last
+        ``d`` commanded inputs, most recent first (``u_before`` before t = 0).
 
     Returns
     -------
@@ -92,6 +96,7 @@ def run_closed_loop(plant, policy, x0, t_end, Ts, u_before, input_delay=0):
     x = np.asarray(x0, float).copy()
     u_before = np.asarray(u_before, float).reshape(-1)
     delay_line = [u_before.copy() for _ in range(int(input_delay))]
+    history = [u_before.copy() for _ in range(int(feed_delay))]  # commanded, most recent first
     ts, xs, ms, us, ucs, labels, phases = [], [], [], [], [], [], []
     sample_x, sample_u, sample_phase, sample_mode, sample_label = [x.copy()], [], [], [], []
     mode_sw = []
@@ -99,13 +104,15 @@ def run_closed_loop(plant, policy, x0, t_end, Ts, u_before, input_delay=0):
     end = {"t": K * Ts, "reason": "duration"}
     for k in range(K):
         tk = k * Ts
-        u_cmd = policy(tk, x)
+        u_cmd = policy(tk, np.concatenate([x] + history) if history else x)
         if u_cmd is None:
             end = {"t": tk, **dict(getattr(policy, "end", None) or {"reason": "stopped"})}
             break
         u_cmd = np.asarray(u_cmd, float).reshape(-1)
         delay_line.append(u_cmd)
         u = delay_line.pop(0)
+        if history:
+            history = [u_cmd] + history[:-1]
         label = getattr(policy, "label", "") or ""
         ph = int(getattr(policy, "phase_index", 0))
         x, st = plant.step(x, u, tk, Ts, mode_hint=mode)
@@ -127,7 +134,8 @@ def run_closed_loop(plant, policy, x0, t_end, Ts, u_before, input_delay=0):
         sample_label.append(label)
     tracker = getattr(policy, "tracker", None)
     if tracker is not None and end["reason"] == "duration":
-        tracker.update(K * Ts, x)  # the state after the last sample may still complete a target
+        # the state after the last sample may still complete a target
+        tracker.update(K * Ts, np.concatenate([x] + history) if history else x)
     if not ts:  # ended before the first sample: the trace is x0 alone, no input applied
         nan = np.full((1, u_before.size), np.nan)
         ts, xs, us, ucs = [np.zeros(1)], [x[None, :]], [nan], [nan]

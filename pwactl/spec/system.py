@@ -75,7 +75,8 @@ def system(src, data, params):
     discretization : {"zoh", "discrete"}
     """
     tbl = V.table(src, "system", data.get("system"))
-    V.check_keys(src, "system", tbl, ("states", "inputs", "sample_time", "discretization"),
+    V.check_keys(src, "system", tbl, ("states", "inputs", "sample_time", "discretization",
+                                      "input_delay"),
                  required=("states", "inputs", "sample_time", "discretization"))
     states, su = _variables(src, "system.states", tbl["states"], set(params))
     inputs, iu = _variables(src, "system.inputs", tbl["inputs"], set(params) | set(states))

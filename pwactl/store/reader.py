@@ -211,7 +211,8 @@ def _read_problem(h):
                    spec_hash=decode_str(h["spec"].attrs["spec_hash"]),
                    source=decode_str(g.attrs["source"]),
                    discretization=decode_str(g.attrs["discretization"]),
-                   description=decode_str(g.attrs["description"]))
+                   description=decode_str(g.attrs["description"]),
+                   input_delay=_opt_attr(g, "input_delay", int) or 0)
 
 
 # -- per phase --------------------------------------------------------------------------------

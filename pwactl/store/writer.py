@@ -89,6 +89,8 @@ def _write_model(g, problem):
     g.attrs["source"] = encode_str(problem.source)
     g.attrs["discretization"] = encode_str(getattr(problem, "discretization", "zoh"))
     g.attrs["description"] = encode_str(getattr(problem, "description", ""))
+    if problem.input_delay:
+        g.attrs["input_delay"] = np.int64(problem.input_delay)
     g.create_dataset("states", data=encode_str_array(problem.states))
     g.create_dataset("inputs", data=encode_str_array(problem.inputs))
     _put_json(g, "units", dict(problem.units))
