@@ -6,17 +6,14 @@ the language is documented in ``docs/spec.md``.
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
-
-import numpy as np
 
 from pwactl.model import Problem
 
 from .source import SpecSource
 from .phases import read_phases, split_rows
 from .simulation import read_simulation
-from .delay import augment_problem_parts, buffer_names
+from .delay import apply_input_delay
 from .uncertainty import resolve_uncertainty
 from .system import global_constraints, modes as read_modes, parameters, system
 from .validation import build_phase, check_constraint_set, check_covers, check_modes
@@ -40,7 +37,9 @@ def load_spec(path):
     pwactl.model.Problem
         Discrete modes (exact ZOH when ``discretization = "zoh"``), domains,
         per-phase joint constraint polytopes, targets (intersected with the
-        phase's state constraints), costs, stop rules and the simulation.
+        phase's state constraints), costs, stop rules, each phase's uncertain
+        plant (``Phase.uncertainty``) and the simulation; with an input delay,
+        the augmented problem (:mod:`pwactl.spec.delay`).
 
     Raises
     ------
@@ -76,20 +75,9 @@ def load_spec(path):
     delay = V.integer(src, "system.input_delay", data["system"]["input_delay"], 0) \
         if "input_delay" in data["system"] else 0
     if delay:
-        taken = set(params) | set(states) | set(inputs)
-        clash = [b for b in buffer_names(inputs, delay) if b in taken]
-        if clash:
-            raise src.error("system.input_delay", f"the delay buffer state {clash[0]!r} "
-                            "clashes with a parameter, state or input of that name")
-        u0 = simulation.u0 if simulation is not None else None
-        U0 = split_rows(G0, h0, n)[2]
-        modes, phases, states, units = augment_problem_parts(modes, phases, states, units,
-                                                             inputs, delay, u0)
-        if simulation is not None:
-            from .delay import _point_buffer
-
-            simulation = dataclasses.replace(simulation, x0=np.r_[
-                simulation.x0, _point_buffer(U0, u0, len(inputs), delay)])
+        modes, phases, states, units, simulation = apply_input_delay(
+            src, delay, modes, phases, states, units, inputs, params, simulation,
+            split_rows(G0, h0, n)[2])
     return Problem(name=name, states=states, inputs=inputs, units=units, Ts=Ts, modes=modes,
                    phases=phases, parameters=params, simulation=simulation,
                    spec_text=src.text, spec_hash=src.hash, source=str(path),

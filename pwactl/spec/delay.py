@@ -17,7 +17,10 @@ import numpy as np
 from pwactl.geometry import Polytope
 from pwactl.model import Cost, CoverSet, Mode, Uncertainty
 
-__all__ = ["buffer_names", "augment_model", "augment_problem_parts"]
+from .set_checks import chebyshev
+
+__all__ = ["buffer_names", "augment_model", "augment_problem_parts", "buffer_fill",
+           "apply_input_delay"]
 
 
 def buffer_names(inputs, d):
@@ -64,12 +67,11 @@ def _lift_joint(P, n, m, d, U):
     return Polytope(np.vstack(rows), np.concatenate(b), normalise=False)
 
 
-def _point_buffer(U, u0, m, d):
+def buffer_fill(U, u0, m, d):
+    """The buffer before t = 0: ``u0`` d times, or the Chebyshev centre of U without it."""
     if u0 is not None:
         fill = np.asarray(u0, float)
     else:
-        from .set_checks import chebyshev
-
         fill, _ = chebyshev(U)
     return np.tile(fill, d)
 
@@ -78,7 +80,7 @@ def _cover(cov, n, m, d, U, u0):
     if cov is None or cov.phase is not None:
         return cov
     if cov.points is not None:
-        buf = _point_buffer(U, u0, m, d)
+        buf = buffer_fill(U, u0, m, d)
         return CoverSet(points=np.hstack([cov.points, np.tile(buf, (len(cov.points), 1))]))
     if cov.box is not None:
         return CoverSet(box=_lift_states(cov.box, n, m, d, U))
@@ -140,3 +142,19 @@ def augment_problem_parts(modes, phases, states, units, inputs, d, u0):
             X=_lift_states(ph.X, n, m, d, U), U=U, target=_lift_states(ph.target, n, m, d, U),
             cost=cost, stop=stop, uncertainty=_uncertainty(ph.uncertainty, n, m, d)))
     return tuple(out_modes), tuple(out_phases), tuple(states) + names, out_units
+
+
+def apply_input_delay(src, d, modes, phases, states, units, inputs, params, simulation, U0):
+    """``load_spec``'s delay step: the augmented modes, phases, states, units and the
+    simulation with ``x0`` extended by the buffer (``U0``: the global input set)."""
+    clash = [b for b in buffer_names(inputs, d) if b in set(params) | set(states) | set(inputs)]
+    if clash:
+        raise src.error("system.input_delay", f"the delay buffer state {clash[0]!r} clashes "
+                        "with a parameter, state or input of that name")
+    u0 = simulation.u0 if simulation is not None else None
+    modes, phases, states, units = augment_problem_parts(modes, phases, states, units, inputs,
+                                                         d, u0)
+    if simulation is not None:
+        simulation = dataclasses.replace(simulation, x0=np.r_[
+            simulation.x0, buffer_fill(U0, u0, len(inputs), d)])
+    return modes, phases, states, units, simulation
