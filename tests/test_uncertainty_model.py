@@ -197,6 +197,7 @@ def test_gap_levels_converge(powertrain):
         (_, lo1, hi1), (_, lo2, hi2) = levels[-2], levels[-1]
         size = np.maximum(hi2, -lo2)
         assert np.all(np.abs(hi2 - hi1) <= CONVERGED_REL * size + 1e-12)
+        assert np.all(np.abs(lo2 - lo1) <= CONVERGED_REL * size + 1e-12)
         assert np.all(ph.uncertainty.gap_hi >= hi2) and np.all(ph.uncertainty.gap_lo <= lo2)
 
 
