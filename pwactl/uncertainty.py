@@ -136,19 +136,32 @@ class GapModel:
 
     def errors(self, mode, per_axis):
         """``E(p) = M(p) - sum_v lambda_v(p) M_v`` of ``mode`` on a grid, (G, n, n + m + 1)."""
-        t = self.grid(per_axis)
+        return self._errors_at(mode, self.grid(per_axis), self._models_at_unit)
+
+    def _errors_at(self, mode, t, models_at):
         lam = multilinear_weights(t)                                        # (G, V)
         hull = np.einsum("gv,vij->gij", lam, self._vertex_stacks[mode])
-        true = np.array([_stack(self._models_at_unit(tk)[mode]) for tk in t])
+        true = np.array([_stack(models_at(tk)[mode]) for tk in t])
         return true - hull
 
     def _is_multilinear(self):
-        per_axis = 5
+        """Every error below EXACT_REL of the model on the 5-point grid and at 16 points off
+        every dyadic grid (a golden-ratio sequence), so that no periodic entry hides."""
+        p = len(self.names)
+        golden = (np.sqrt(5.0) - 1.0) / 2.0
+        off = np.mod(np.arange(1, 17)[:, None] * golden ** np.arange(1, p + 1)[None, :], 1.0)
+
+        def uncached(t):
+            values = dict(zip(self.names, (self.lo + t * (self.hi - self.lo)).tolist()))
+            return tuple(self._dynamics_at(values))
+
         for i, stacks in enumerate(self._vertex_stacks):
             if stacks is None:
                 continue
             scale = max(1.0, float(np.abs(stacks).max()))
-            if np.abs(self.errors(i, per_axis)).max() > EXACT_REL * scale:
+            worst = max(np.abs(self.errors(i, 5)).max(),
+                        np.abs(self._errors_at(i, off, uncached)).max())
+            if worst > EXACT_REL * scale:
                 return False
         return True
 

@@ -292,3 +292,11 @@ def test_nominal_file_has_no_uncertainty_group(tmp_path):
         assert h.attrs["schema_version"] == b"2.1"
         assert all("uncertainty" not in h["model/phases"][k] for k in h["model/phases"])
     assert all(ph.uncertainty is None for ph in read_result(tmp_path / "n.h5").problem.phases)
+
+
+def test_discrete_exactness_is_not_fooled_by_the_grid(tmp_path):
+    """An entry that vanishes at every point of the dyadic grids but not between them."""
+    p = tmp_path / "d.toml"
+    p.write_text(DISCRETE.format(entry="0.5 + 0.01*sin(pi*(a - 0.8)/0.05)"))
+    unc = pwactl.load_spec(p).phases[0].uncertainty
+    assert unc.gap_hi[1] > 0 or unc.gap_lo[1] < 0
