@@ -13,6 +13,8 @@ from pwactl.model import Problem
 from .source import SpecSource
 from .phases import read_phases, split_rows
 from .simulation import read_simulation
+from .delay import apply_input_delay
+from .uncertainty import resolve_uncertainty
 from .system import global_constraints, modes as read_modes, parameters, system
 from .validation import build_phase, check_constraint_set, check_covers, check_modes
 from . import values as V
@@ -20,7 +22,7 @@ from . import values as V
 __all__ = ["load_spec", "SpecSource"]
 
 _TOP_KEYS = ("name", "description", "parameters", "system", "modes", "constraints", "phases",
-             "simulation")
+             "simulation", "uncertainty")
 
 
 def load_spec(path):
@@ -35,7 +37,9 @@ def load_spec(path):
     pwactl.model.Problem
         Discrete modes (exact ZOH when ``discretization = "zoh"``), domains,
         per-phase joint constraint polytopes, targets (intersected with the
-        phase's state constraints), costs, stop rules and the simulation.
+        phase's state constraints), costs, stop rules, each phase's uncertain
+        plant (``Phase.uncertainty``) and the simulation; with an input delay,
+        the augmented problem (:mod:`pwactl.spec.delay`).
 
     Raises
     ------
@@ -67,7 +71,14 @@ def load_spec(path):
     phases = tuple(build_phase(src, d, modes, states, inputs, params) for d in drafts)
     phases = check_covers(src, phases, symbolic,
                           simulation.x0 if simulation is not None else None, states)
+    phases = resolve_uncertainty(src, data, phases, modes, states, inputs, Ts, disc, params)
+    delay = V.integer(src, "system.input_delay", data["system"]["input_delay"], 0) \
+        if "input_delay" in data["system"] else 0
+    if delay:
+        modes, phases, states, units, simulation = apply_input_delay(
+            src, delay, modes, phases, states, units, inputs, params, simulation,
+            split_rows(G0, h0, n)[2])
     return Problem(name=name, states=states, inputs=inputs, units=units, Ts=Ts, modes=modes,
                    phases=phases, parameters=params, simulation=simulation,
                    spec_text=src.text, spec_hash=src.hash, source=str(path),
-                   discretization=disc, description=description)
+                   discretization=disc, description=description, input_delay=delay)
