@@ -13,8 +13,8 @@ import numpy as np
 
 from pwactl.errors import PwactlError
 
-__all__ = ["plot_simulation", "plot_states", "plot_tip_in", "plot_sweep", "plot_growth",
-           "plot_slices", "plot_inspect"]
+__all__ = ["plot_simulation", "plot_states", "plot_tip_in", "plot_sweep", "plot_sweep_grid",
+           "plot_growth", "plot_slices", "plot_inspect"]
 
 
 def _pyplot():
@@ -216,24 +216,91 @@ def plot_tip_in(result, path, baselines=()):
     _save(fig, path, plt)
 
 
+_STRATEGY_COLORS = {"supervisor": "tab:blue", "lq": "tab:orange", "existing": "tab:green"}
+
+
+def _strategy_title(s):
+    from pwactl.sim.sweep import STRATEGY_TITLES
+    return STRATEGY_TITLES.get(s, s)
+
+
 def plot_sweep(rows, path):
-    """Traverse time and contact jerk per sweep case (bars; failed cases red)."""
+    """Per sweep case, one bar per strategy: the time the last target was reached, and
+    the contact time and |jerk| at contact where the spec computes them; a red cross
+    marks a strategy that did not reach the target in that case."""
     plt = _pyplot()
-    labels = [r["case"] for r in rows]
-    x = np.arange(len(rows))
-    fig, ax = plt.subplots(2, 1, figsize=(max(6.0, 0.45 * len(rows)), 6.0), sharex=True)
-    tt = [r["traverse_time"] if r["traverse_time"] is not None else 0.0 for r in rows]
-    jk = [abs(r["jerk_at_contact"]) if r.get("jerk_at_contact") is not None else 0.0
-          for r in rows]
-    colors = ["tab:blue" if r["success"] else "tab:red" for r in rows]
-    ax[0].bar(x, tt, color=colors)
-    ax[0].set_ylabel("traverse time [s]")
-    ax[1].bar(x, jk, color=colors)
-    ax[1].set_ylabel("|jerk| at contact [m/s³]")
-    ax[1].set_xticks(x)
-    ax[1].set_xticklabels(labels, rotation=70, ha="right", fontsize=7)
-    ax[0].set_title("robustness sweep (red: last target not reached)", fontsize=9)
+    cases = list(dict.fromkeys(r["case"] for r in rows))
+    strategies = list(dict.fromkeys(r["strategy"] for r in rows))
+    at = {(r["case"], r["strategy"]): r for r in rows}
+    panels = [("target_time", "last target reached [s]")]
+    if any(r.get("contact_time") is not None for r in rows):
+        panels += [("contact_time", "contact time [s]"),
+                   ("jerk_at_contact", "|jerk| at contact")]
+    fig, ax = plt.subplots(len(panels), 1, figsize=(max(6.0, 0.7 * len(cases)),
+                                                    2.4 * len(panels) + 1.2),
+                           sharex=True, squeeze=False)
+    ax = ax[:, 0]
+    x = np.arange(len(cases))
+    w = 0.8 / max(1, len(strategies))
+    for k, s in enumerate(strategies):
+        off = x - 0.4 + w * (k + 0.5)
+        for axis, (key, _) in zip(ax, panels):
+            vals = [at[(c, s)].get(key) if (c, s) in at else None for c in cases]
+            axis.bar(off, [abs(v) if v is not None else 0.0 for v in vals], w,
+                     color=_STRATEGY_COLORS.get(s, f"C{k}"),
+                     label=_strategy_title(s) if axis is ax[0] else None)
+        failed = [i for i, c in enumerate(cases) if (c, s) in at and not at[(c, s)]["success"]]
+        ax[0].plot(off[failed], np.zeros(len(failed)), "x", color="tab:red", ms=7, mew=2)
+    for axis, (_, label) in zip(ax, panels):
+        axis.set_ylabel(label, fontsize=8)
+    ax[-1].set_xticks(x)
+    ax[-1].set_xticklabels(cases, rotation=60, ha="right", fontsize=7)
+    ax[0].legend(fontsize=7, ncol=len(strategies), loc="lower right", bbox_to_anchor=(1, 1))
+    ax[0].set_title("robustness sweep (red x: last target not reached)", fontsize=9, loc="left")
     fig.tight_layout()
+    _save(fig, path, plt)
+
+
+def plot_sweep_grid(grid, path):
+    """One panel per strategy over the two grid parameters (relative change [%]): a
+    square coloured by the contact time (the target time where the spec has no contact
+    metrics) where the last target was reached, a red cross where it was not."""
+    plt = _pyplot()
+    a, b = grid.parameters
+    tip = any(np.isfinite(grid.contact_time[s]).any() for s in grid.strategies)
+    vals = grid.contact_time if tip else grid.target_time
+    shown = [vals[s][grid.success[s]] for s in grid.strategies]
+    shown = np.concatenate([v[np.isfinite(v)] for v in shown]) if shown else np.zeros(0)
+    lo, hi = (float(shown.min()), float(shown.max())) if shown.size else (0.0, 1.0)
+    if hi <= lo:
+        hi = lo + 1e-3
+    pct = 100.0 * (grid.factors - 1.0)
+    step = pct[1] - pct[0]
+    edges = np.concatenate([pct - step / 2, [pct[-1] + step / 2]])
+    n = len(grid.strategies)
+    fig, ax = plt.subplots(1, n, figsize=(3.6 * n + 1.0, 3.8), squeeze=False,
+                           sharey=True, constrained_layout=True)
+    ax = ax[0]
+    mesh = None
+    for axis, s in zip(ax, grid.strategies):
+        # arrays are indexed (a, b); draw a on the x axis, b on the y axis
+        data = np.where(grid.success[s], vals[s], np.nan).T
+        mesh = axis.pcolormesh(edges, edges, np.ma.masked_invalid(data), cmap="viridis",
+                               vmin=lo, vmax=hi, edgecolors="white", linewidth=0.5)
+        reached_nan = grid.success[s] & ~np.isfinite(vals[s])  # reached, no contact time
+        ia, ib = np.nonzero(reached_nan)
+        axis.plot(pct[ia], pct[ib], "o", color="0.4", ms=5)
+        ia, ib = np.nonzero(~grid.success[s])
+        axis.plot(pct[ia], pct[ib], "x", color="tab:red", ms=7, mew=2)
+        ok, tot = grid.counts()[s]
+        axis.set_title(f"{_strategy_title(s)}: {ok}/{tot} reach the target", fontsize=9)
+        axis.set_xlabel(f"{a} change [%]", fontsize=8)
+        axis.set_xlim(edges[0], edges[-1])
+        axis.set_ylim(edges[0], edges[-1])
+        axis.set_aspect("equal")
+    ax[0].set_ylabel(f"{b} change [%]", fontsize=8)
+    cb = fig.colorbar(mesh, ax=list(ax), shrink=0.85)
+    cb.set_label(("contact time" if tip else "last target reached") + " [s]", fontsize=8)
     _save(fig, path, plt)
 
 

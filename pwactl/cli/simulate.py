@@ -3,11 +3,14 @@
 Prints the events (controller switches, mode switches, targets reached, how the run
 ended), the metrics (with a back-up LQ also those of the two baselines, LQ alone and the
 "existing strategy") and the open-loop minimum-time lower limit.  ``--sweep`` runs the
-robustness cases instead.
+robustness cases of ``[simulation.sweep]`` instead, and ``--sweep-grid`` its two-parameter
+grid, each with every strategy side by side (:mod:`pwactl.sim.sweep`).
 """
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 
 import click
@@ -69,6 +72,113 @@ def _print_run(res, baselines):
                    f"{_fmt(m['peak_shaft_torque']):>11}{_fmt(m['acceleration_overshoot']):>11}")
 
 
+_SWEEP_COLUMNS = (("target", "target_time"), ("contact", "contact_time"),
+                  ("rel.speed", "relative_speed_at_contact"), ("jerk", "jerk_at_contact"),
+                  ("peak shaft", "peak_shaft_torque"))
+_CSV_COLUMNS = ("case", "strategy", "input_delay", "success", "target_time",
+                "target_time_in_order", "end", "contact_time", "relative_speed_at_contact",
+                "jerk_at_contact", "peak_shaft_torque", "acceleration_overshoot", "error")
+
+
+def _reached(r):
+    return "error" if r["error"] else "yes" if r["success"] else "no"
+
+
+def _print_sweep(problem, rows, tip_in, defaulted):
+    from pwactl.sim.sweep import STRATEGY_TITLES, summary_line
+
+    cols = _SWEEP_COLUMNS if tip_in else _SWEEP_COLUMNS[:1]
+    width = max([24] + [len(r["case"]) + 2 for r in rows])
+    if defaulted:
+        click.echo(f"{problem.source}: no [simulation.sweep] table: nominal and a one-sample "
+                   "input delay only")
+    click.echo(f"{'case':<{width}}{'strategy':<14}{'reached':>8}"
+               + "".join(f"{h:>11}" for h, _ in cols))
+    last = None
+    for r in rows:
+        label = r["case"] if r["case"] != last else ""
+        last = r["case"]
+        click.echo(f"{label:<{width}}{STRATEGY_TITLES.get(r['strategy'], r['strategy']):<14}"
+                   f"{_reached(r):>8}" + "".join(f"{_fmt(r[k]):>11}" for _, k in cols))
+    for r in rows:
+        if r["error"]:
+            click.echo(f"error: {r['case']} [{r['strategy']}]: {r['error']}")
+    click.echo(summary_line(rows))
+
+
+def _print_grid(grid, tip_in):
+    from pwactl.sim.sweep import STRATEGY_TITLES
+
+    a, b = grid.parameters
+    what = "contact time" if tip_in else "target time"
+    head = f"{a} \\ {b}"
+    for s in grid.strategies:
+        ok, n = grid.counts()[s]
+        click.echo(f"{STRATEGY_TITLES.get(s, s)}: {ok}/{n} grid points reach the target "
+                   f"({what} [s] where reached, '-' where not)")
+        click.echo(f"  {head:>12}" + "".join(f"{f - 1:>+8.0%}" for f in grid.factors))
+        val = grid.contact_time[s] if tip_in else grid.target_time[s]
+        for i, fa in enumerate(grid.factors):
+            cells = "".join(f"{'-' if not grid.success[s][i, j] else _fmt(val[i, j]):>8}"
+                            for j in range(grid.factors.size))
+            click.echo(f"  {fa - 1:>+12.0%}" + cells)
+
+
+def _write_rows_csv(rows, path, extra=()):
+    from pwactl.files import atomic_write
+
+    text = io.StringIO(newline="")
+    w = csv.writer(text)
+    head = [*extra, *_CSV_COLUMNS]
+    w.writerow(head)
+    for r in rows:
+        w.writerow(["" if r.get(k) is None else r[k] if not isinstance(r[k], float)
+                    else f"{r[k]:.10g}" for k in head])
+    atomic_write(path, text.getvalue())
+
+
+def _sweep_command(ctrl, grid, points, workers, x0, t_end, plot_path, csv_path, as_json):
+    from pwactl.sim import run_sweep, run_sweep_grid
+    from pwactl.sim.sweep import sweep_settings, sweep_summary
+
+    pb = ctrl.problem
+    tip_in = pb.simulation is not None and pb.simulation.options.get("metrics") == "tip_in"
+    if grid:
+        res = run_sweep_grid(pb, ctrl, points=points, t_end=t_end, x0=x0, workers=workers)
+        rows = res.rows
+        if plot_path:
+            from pwactl.plot import plot_sweep_grid
+            plot_sweep_grid(res, plot_path)
+        if csv_path:
+            for r in rows:
+                r.update({res.parameters[0]: r["overrides"][res.parameters[0]],
+                          res.parameters[1]: r["overrides"][res.parameters[1]]})
+            _write_rows_csv(rows, csv_path, extra=res.parameters)
+        if as_json:
+            click.echo(json.dumps({
+                "parameters": list(res.parameters), "factors": res.factors.tolist(),
+                "values": {n: v.tolist() for n, v in zip(res.parameters, res.values)},
+                "strategies": list(res.strategies),
+                "summary": {s: {"reached": ok, "points": n} for s, (ok, n) in
+                            res.counts().items()},
+                "points": rows}, indent=2))
+        else:
+            _print_grid(res, tip_in)
+        return
+    rows = run_sweep(pb, ctrl, t_end=t_end, x0=x0, workers=workers)
+    if plot_path:
+        from pwactl.plot import plot_sweep
+        plot_sweep(rows, plot_path)
+    if csv_path:
+        _write_rows_csv(rows, csv_path)
+    if as_json:
+        click.echo(json.dumps({"cases": rows, "summary": {
+            s: {"reached": ok, "cases": n} for s, (ok, n) in sweep_summary(rows).items()}},
+            indent=2))
+    else:
+        _print_sweep(pb, rows, tip_in, sweep_settings(pb) is None)
+
+
 @click.command("simulate")
 @click.argument("result", type=click.Path(dir_okay=False))
 @click.option("--x0", "x0_text",
@@ -82,42 +192,48 @@ def _print_run(res, baselines):
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False),
               help="Write the figure [simulation.options] figure selects: every state and input "
                    "(and the phase plane of a 2-D spec), or the tip-in Fig. 3; with --sweep, "
-                   "the sweep plot.")
+                   "the sweep's bars; with --sweep-grid, its success maps.")
 @click.option("--csv", "csv_path", type=click.Path(dir_okay=False),
               help="Write the trace as CSV: time, every state and input, controller, phase, "
-                   "mode (dense on the continuous plant, one row per sample on the discrete map).")
+                   "mode (dense on the continuous plant, one row per sample on the discrete "
+                   "map); with --sweep or --sweep-grid, the table (a row per case and strategy).")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 @click.option("--sweep", is_flag=True,
-              help="Robustness sweep: k, J_l, alpha ±20 %, one-sample delay, initial speeds.")
+              help="Robustness sweep: the cases of [simulation.sweep] (the powertrain: k, J_l, "
+                   "alpha ±20 %, one-sample delay, two initial speeds), every strategy.")
+@click.option("--sweep-grid", is_flag=True,
+              help="The two parameters of [simulation.sweep.grid] (the powertrain: k and J_l, "
+                   "±30 %) on a grid, every strategy.")
+@click.option("--sweep-grid-points", type=click.IntRange(min=2),
+              help="Points per axis of --sweep-grid (default: the spec's, else 7).")
+@click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Local worker processes for --sweep and --sweep-grid (same output).")
 @click.option("--no-open-loop", is_flag=True, help="Skip the open-loop MILP lower limit.")
-def command(result, x0_text, t_end, strategy, plot_path, csv_path, as_json, sweep, no_open_loop):
+def command(result, x0_text, t_end, strategy, plot_path, csv_path, as_json, sweep, sweep_grid,
+            sweep_grid_points, workers, no_open_loop):
     """Simulate the controller in RESULT in closed loop from x0.
 
     The plant is the continuous PWA model for a "zoh" spec and the discrete map for a
     "discrete" one.  With [simulation.lq] the back-up LQ runs outside K_N and after the
     last target; without it the phases' laws run alone and the run ends where the state
     is outside the current phase's K_N (an "end" event) or after the last target.
+
+    --sweep and --sweep-grid run the explicit-law supervisor, LQ alone and the existing
+    strategy (the last two with [simulation.lq]) on perturbed plants; "reached" means
+    the state was in the last phase's target at a sample.
     """
     import pwactl
-    from pwactl.sim import run_sweep, simulate
+    from pwactl.sim import simulate
 
+    if sweep and sweep_grid:
+        raise click.UsageError("give --sweep or --sweep-grid, not both")
+    if sweep_grid_points is not None and not sweep_grid:
+        raise click.UsageError("--sweep-grid-points needs --sweep-grid")
     ctrl = pwactl.load(result)
     x0 = _floats(x0_text, "--x0") if x0_text else None
-    if sweep:
-        from pwactl.plot import plot_sweep
-        rows = run_sweep(ctrl.problem, ctrl, t_end=t_end, x0=x0)
-        if plot_path:
-            plot_sweep(rows, plot_path)
-        if as_json:
-            click.echo(json.dumps({"cases": rows}, indent=2))
-            return
-        click.echo(f"{'case':<28}{'success':>8}{'traverse':>10}{'contact':>10}{'jerk':>10}")
-        for r in rows:
-            click.echo(f"{r['case']:<28}{'yes' if r['success'] else 'no':>8}"
-                       f"{_fmt(r['traverse_time']):>10}{_fmt(r['contact_time']):>10}"
-                       f"{_fmt(r['jerk_at_contact']):>10}")
-        n_ok = sum(r["success"] for r in rows)
-        click.echo(f"success rate: {n_ok}/{len(rows)}")
+    if sweep or sweep_grid:
+        _sweep_command(ctrl, sweep_grid, sweep_grid_points, workers, x0, t_end, plot_path,
+                       csv_path, as_json)
         return
     res = simulate(ctrl, strategy=strategy, x0=x0, t_end=t_end, open_loop=not no_open_loop)
     baselines = [simulate(ctrl, strategy=s, x0=x0, t_end=t_end, open_loop=False)

@@ -13,10 +13,12 @@ from .plant import DiscretePlant, HybridPlant, plant_for
 from .run import STRATEGIES, SimulationResult, simulate, simulate_problem
 from .scenario import InputSaturation, Scenario
 from .supervisor import ExistingStrategy, LQOnly, PhaseSupervisor, TargetTracker
-from .sweep import default_cases, perturbed_problem, run_sweep
+from .sweep import default_cases, perturbed_problem, run_sweep, sweep_summary
+from .sweep_grid import SweepGrid, grid_cases, run_sweep_grid
 
 __all__ = ["simulate", "simulate_problem", "SimulationResult", "STRATEGIES", "HybridPlant",
            "DiscretePlant", "plant_for",
            "AccelerationLQ", "Scenario", "InputSaturation", "PhaseSupervisor", "LQOnly",
            "ExistingStrategy", "TargetTracker", "Trace", "run_closed_loop", "OpenLoopOptimum",
-           "minimum_time_open_loop", "run_sweep", "default_cases", "perturbed_problem"]
+           "minimum_time_open_loop", "run_sweep", "default_cases", "perturbed_problem",
+           "sweep_summary", "run_sweep_grid", "grid_cases", "SweepGrid"]

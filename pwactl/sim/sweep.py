@@ -1,16 +1,23 @@
 """Robustness sweep (the paper's open question): the closed loop on perturbed plants.
 
-Each case recompiles the *stored spec text* with parameter overrides (``k``, ``J_l``,
-``alpha`` by ±20 %, the initial speed parameter) so the plant's continuous modes, domains
-and quasi-steady initial state are those of the perturbed powertrain, while the
-controller (LQ design, explicit laws, targets) stays the nominal one.  One case adds an
-input delay of one sample.  Overrides replace the parameter's line in the spec's
-``[parameters]`` table; a parameter not written there as ``name = value`` on one line
-cannot be perturbed (reported as an error, not skipped silently).
+The cases come from the spec's ``[simulation.sweep]`` table (docs/spec.md): each named
+parameter by -+``relative``, each ``factors`` entry, one case with ``input_delay`` samples
+of delay.  A case recompiles the *stored spec text* with parameter overrides, so the
+plant's continuous modes, domains and initial state are those of the perturbed system,
+while the controller (LQ design, explicit laws, targets) stays the nominal one.  Overrides
+replace the parameter's line in the spec's ``[parameters]`` table; a parameter not written
+there as ``name = value`` on one line cannot be perturbed (an error, not skipped).
+
+Every case runs each strategy (the explicit-law supervisor, LQ alone, the existing
+strategy; the last two only with ``[simulation.lq]``).  A strategy *reaches the target*
+when the state is in the last phase's target at a sample instant, by whatever route (LQ
+alone never visits the earlier phases' targets); ``target_time_in_order`` is the time the
+supervisor's phase sequence saw it (every earlier target first).
 """
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import tempfile
@@ -18,17 +25,17 @@ import tempfile
 from pwactl.errors import SimulationError
 from pwactl.geometry.tolerances import REL_TOL
 
-from .run import simulate_problem
+from .run import STRATEGIES, simulate_problem
+from .scenario import Scenario
 
-__all__ = ["default_cases", "perturbed_problem", "run_sweep"]
+__all__ = ["default_cases", "perturbed_problem", "run_sweep", "run_cases", "sweep_settings",
+           "sweep_strategies", "sweep_summary", "summary_line", "STRATEGY_TITLES", "ROW_METRICS"]
 
-#: Relative perturbation of the plant parameters.
-PERTURBATION = 0.2
-#: Parameters perturbed by default (skipped when the spec has no such parameter).
-PERTURBED_PARAMETERS = ("k", "J_l", "alpha")
-#: Initial-speed parameter and the values swept (the spec's quasi-steady ``fix`` refers to it).
-SPEED_PARAMETER = "omega_l0"
-SPEED_FACTORS = (2.0 / 3.0, 4.0 / 3.0)
+#: How the table and the plots name the strategies.
+STRATEGY_TITLES = {"supervisor": "explicit law", "lq": "LQ", "existing": "existing"}
+#: Contact metrics copied from a run's metrics into its row (None where not computed).
+ROW_METRICS = ("contact_time", "relative_speed_at_contact", "jerk_at_contact",
+               "peak_shaft_torque", "acceleration_overshoot")
 
 
 def _override_text(text, overrides, source):
@@ -60,7 +67,13 @@ def perturbed_problem(problem, overrides):
     try:
         with os.fdopen(fd, "w") as fh:
             fh.write(text)
-        pb = load_spec(tmp)
+        try:
+            pb = load_spec(tmp)
+        except ValueError as exc:  # a SpecError names the temporary file: say which case
+            detail = str(exc).replace(tmp, "the perturbed spec")
+            raise SimulationError(f"{problem.source}: sweep: with "
+                                  f"{', '.join(f'{k} = {v:g}' for k, v in overrides.items())}: "
+                                  f"{detail}") from None
     finally:
         os.unlink(tmp)
     for name, v in overrides.items():
@@ -69,44 +82,174 @@ def perturbed_problem(problem, overrides):
     return pb
 
 
+def sweep_settings(problem):
+    """The compiled ``[simulation.sweep]`` table, or None when the spec has none."""
+    sim = problem.simulation
+    return None if sim is None else sim.options.get("sweep")
+
+
 def default_cases(problem):
-    """``[(label, overrides, input_delay)]``: nominal, ±20 % on k/J_l/alpha, delay, speeds."""
-    par = problem.parameters
-    cases = [("nominal", {}, 0)]
-    for name in PERTURBED_PARAMETERS:
-        if name in par:
-            for s in (-1, 1):
-                f = 1 + s * PERTURBATION
-                cases.append((f"{name} {'+' if s > 0 else '-'}{PERTURBATION:.0%}", {name: par[name] * f}, 0))
-    cases.append(("input delay 1 sample", {}, 1))
-    if SPEED_PARAMETER in par:
-        for f in SPEED_FACTORS:
-            v = par[SPEED_PARAMETER] * f
-            cases.append((f"{SPEED_PARAMETER} = {v:g}", {SPEED_PARAMETER: v}, 0))
+    """``[(label, overrides, input_delay)]`` from ``[simulation.sweep]``.
+
+    Nominal first, then each parameter at ``1 - relative`` and ``1 + relative``, the
+    delayed case, and each ``factors`` entry.  Without the table: nominal and a one-sample
+    input delay.  ``input_delay`` None means the spec's own (``[simulation.options]``).
+    """
+    from pwactl.spec.simulation import SWEEP_DEFAULTS
+
+    cfg = sweep_settings(problem) or SWEEP_DEFAULTS
+    par, rel = problem.parameters, cfg["relative"]
+    cases = [("nominal", {}, None)]
+    for name in cfg["parameters"]:
+        for s in (-1, 1):
+            cases.append((f"{name} {'+' if s > 0 else '-'}{rel:.0%}", {name: par[name] * (1 + s * rel)},
+                          None))
+    if cfg["input_delay"] > 0:
+        d = cfg["input_delay"]
+        cases.append((f"input delay {d} sample{'s' if d > 1 else ''}", {}, d))
+    for name, factors in cfg["factors"].items():
+        for f in factors:
+            cases.append((f"{name} = {par[name] * f:g}", {name: par[name] * f}, None))
     return cases
 
 
-def run_sweep(problem, controller, strategies=("supervisor",), cases=None, t_end=None, x0=None):
-    """Run every case; returns a list of rows (dicts) for the table and the plot.
+def sweep_strategies(problem):
+    """The strategies a sweep runs: all three with a back-up LQ, else the supervisor."""
+    sim = problem.simulation
+    has_lq = sim is not None and sim.lq_Q is not None and sim.lq_R is not None
+    return STRATEGIES if has_lq else ("supervisor",)
 
-    ``success`` means the last phase's target was reached within the run.  ``x0``: the
-    initial state of every case (default: each perturbed spec's own).
-    """
+
+def _first_time_in(target, trace):
+    """First sample instant at which the state is in ``target`` (None if never)."""
+    for t, x in zip(trace.sample_t, trace.sample_x):
+        if target.contains_point(x):
+            return float(t)
+    return None
+
+
+def _case_rows(problem, controller, case, strategies, t_end, x0):
+    label, overrides, delay = case
+    plant = perturbed_problem(problem, overrides)
+    start = x0 if x0 is not None else (plant.simulation.x0 if plant.simulation is not None
+                                       else None)
+    last = problem.phases[-1]
     rows = []
-    given = x0
-    for label, overrides, delay in (default_cases(problem) if cases is None else cases):
-        plant = perturbed_problem(problem, overrides)
-        x0 = given if given is not None else (
-            plant.simulation.x0 if plant.simulation is not None else None)
-        for strat in strategies:
-            res = simulate_problem(problem, controller, strategy=strat, x0=x0, t_end=t_end,
+    for strat in strategies:
+        row = {"case": label, "strategy": strat, "overrides": dict(overrides),
+               "input_delay": delay, "success": False, "target_time": None,
+               "target_time_in_order": None, "end": None, "error": None,
+               **{k: None for k in ROW_METRICS}}
+        try:
+            res = simulate_problem(problem, controller, strategy=strat, x0=start, t_end=t_end,
                                    input_delay=delay, plant_problem=plant, open_loop=False)
-            m = res.metrics
-            done = m["target_times"][res.scenario.phase_names[-1]]
-            rows.append({"case": label if len(strategies) == 1 else f"{label} [{strat}]",
-                         "strategy": strat, "overrides": dict(overrides), "input_delay": delay,
-                         "success": done is not None, "traverse_time": done,
-                         **{k: m.get(k) for k in ("contact_time", "jerk_at_contact",
-                                                  "relative_speed_at_contact",
-                                                  "peak_shaft_torque")}})
+        except SimulationError as exc:  # e.g. the perturbed plant leaves every mode's domain
+            row["error"] = str(exc)
+            rows.append(row)
+            continue
+        m = res.metrics
+        row["input_delay"] = res.scenario.input_delay
+        row["target_time"] = _first_time_in(last.target, res.trace)
+        row["success"] = row["target_time"] is not None
+        row["target_time_in_order"] = m["target_times"][last.name]
+        row["end"] = m["end"]["reason"]
+        row.update({k: m.get(k) for k in ROW_METRICS})
+        rows.append(row)
     return rows
+
+
+def _run_batch(payload):
+    """Worker entry: the rows of a batch of cases (module level, so it pickles by name)."""
+    problem, controller, cases, strategies, t_end, x0 = payload
+    return [_case_rows(problem, controller, c, strategies, t_end, x0) for c in cases]
+
+
+def run_cases(problem, controller, cases, strategies=None, t_end=None, x0=None, workers=1):
+    """Rows of every ``(case, strategy)``, case-major in the order given, on ``workers``.
+
+    Each case is one task (its perturbed problem compiled once for every strategy); the
+    rows do not depend on ``workers``.
+    """
+    strategies = tuple(sweep_strategies(problem) if strategies is None else strategies)
+    for s in strategies:
+        if s not in STRATEGIES:
+            raise SimulationError(f"strategy: expected one of {', '.join(STRATEGIES)}, got {s!r}")
+    cases = list(cases)
+    if workers is None or int(workers) < 1:
+        raise SimulationError(f"workers: expected at least 1, got {workers}")
+    # bad settings fail here, once, not as an error in every row
+    sc = Scenario.from_problem(problem, x0=x0, t_end=t_end)
+    if not (sc.t_end > 0 and math.isfinite(sc.t_end)):
+        raise SimulationError(f"t_end: expected a positive duration, got {sc.t_end}")
+    if not sc.has_lq and set(strategies) - {"supervisor"}:
+        raise SimulationError(f"{problem.source}: simulation.lq: the strategies "
+                              f"{', '.join(s for s in strategies if s != 'supervisor')} run the "
+                              "back-up LQ, and none is configured (give Q and R)")
+    if int(workers) == 1 or len(cases) < 2:
+        per_case = _run_batch((problem, controller, cases, strategies, t_end, x0))
+    else:
+        from pwactl.parallel import batches, make_executor
+
+        chunks = batches(range(len(cases)), int(workers))
+        out = {}
+        ex = make_executor(min(int(workers), len(chunks)))
+        try:
+            with ex.queue() as q:
+                for key, idx in enumerate(chunks):
+                    q.submit(key, _run_batch, (problem, controller, [cases[i] for i in idx],
+                                               strategies, t_end, x0))
+                while len(q):
+                    key, got = q.next_done(lambda: False)
+                    out[key] = got
+        finally:
+            ex.close()
+        per_case = [rows for key in range(len(chunks)) for rows in out[key]]
+    return [r for rows in per_case for r in rows]
+
+
+def run_sweep(problem, controller, strategies=None, cases=None, t_end=None, x0=None,
+              workers=1):
+    """Run every sweep case with every strategy; a list of row dicts, case-major.
+
+    Parameters
+    ----------
+    problem : pwactl.model.Problem
+        The controller's problem (its spec text is recompiled per case).
+    controller : object
+        The explicit controller (``evaluate``) the supervisor runs.
+    strategies : sequence of str, optional
+        Default: :func:`sweep_strategies`.
+    cases : list of (label, overrides, input_delay), optional
+        Default: :func:`default_cases` (the spec's ``[simulation.sweep]``).
+    t_end, x0 : optional
+        Duration and initial state of every case (default: each perturbed spec's own).
+    workers : int
+        Local worker processes (cases run in parallel; the rows are the same).
+
+    Returns
+    -------
+    list of dict
+        ``case``, ``strategy``, ``overrides``, ``input_delay``, ``success`` (the last
+        phase's target reached), ``target_time`` (first sample in it), ``target_time_in_order``,
+        ``end`` (how the run ended), ``error`` (a run that could not continue, else None)
+        and :data:`ROW_METRICS`.
+    """
+    return run_cases(problem, controller, default_cases(problem) if cases is None else cases,
+                     strategies, t_end, x0, workers)
+
+
+def sweep_summary(rows):
+    """``{strategy: (cases reaching the target, cases)}`` in the rows' strategy order."""
+    out = {}
+    for r in rows:
+        ok, n = out.get(r["strategy"], (0, 0))
+        out[r["strategy"]] = (ok + bool(r["success"]), n + 1)
+    return out
+
+
+def summary_line(rows):
+    """``explicit law: k/N cases reach the target; LQ: ...; existing: ...``."""
+    parts = [f"{STRATEGY_TITLES.get(s, s)}: {ok}/{n}"
+             for s, (ok, n) in sweep_summary(rows).items()]
+    return (parts[0] + " cases reach the target" + "".join(f"; {p}" for p in parts[1:])) \
+        if parts else "no cases"

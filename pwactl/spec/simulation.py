@@ -1,5 +1,7 @@
 """Compiling ``[simulation]``: initial state (given or quasi-steady), setpoints, LQ back-up,
-and ``[simulation.options]`` (``figure``, ``metrics``, ``tip_in`` checked; the rest numbers).
+``[simulation.options]`` (``figure``, ``metrics``, ``tip_in`` checked; the rest numbers) and
+``[simulation.sweep]`` (the robustness cases of ``pwactl simulate --sweep``/``--sweep-grid``,
+compiled into ``options["sweep"]`` so that it is stored with the result's options).
 
 A *quasi-steady* initial state is found by one small linear solve: some
 states/inputs are fixed to values, and for each listed linear expression
@@ -19,9 +21,10 @@ from pwactl.model import Simulation
 from .expressions import ExpressionError, affine_form
 from . import values as V
 
-__all__ = ["read_simulation", "quasi_steady", "FIGURE_LAYOUTS", "METRIC_SETS"]
+__all__ = ["read_simulation", "quasi_steady", "FIGURE_LAYOUTS", "METRIC_SETS", "SWEEP_DEFAULTS",
+           "GRID_DEFAULTS"]
 
-_SIM_KEYS = ("duration", "initial_state", "setpoints", "lq", "options")
+_SIM_KEYS = ("duration", "initial_state", "setpoints", "lq", "options", "sweep")
 _LQ_KEYS = ("Q", "R", "Qi", "mode")
 
 
@@ -205,6 +208,8 @@ def _simulation_options(src, key, tbl, states, modes, params):
             out[k] = _choice(src, kk, v, METRIC_SETS)
         elif k == "tip_in":
             out[k] = _tip_in(src, kk, v, states, modes, params)
+        elif k == "sweep":  # the compiled [simulation.sweep] goes under this key
+            raise src.error(kk, "reserved: write the sweep as the table [simulation.sweep]")
         elif k == "acceleration_state" and isinstance(v, str) and v in states:
             out[k] = states.index(v)
         else:
@@ -214,6 +219,76 @@ def _simulation_options(src, key, tbl, states, modes, params):
             raise src.error(f"{key}.{k}", f"{k} = \"tip_in\" needs the table "
                             f"[{key}.tip_in] (motor_speed, load_speed, displacement, gap, "
                             "gear_ratio, contact_mode, load_inertia, load_damping)")
+    return out
+
+
+#: ``[simulation.sweep]`` defaults (docs/spec.md): no parameter cases, one delayed case.
+SWEEP_DEFAULTS = {"parameters": [], "relative": 0.2, "input_delay": 1, "factors": {}}
+#: ``[simulation.sweep.grid]`` defaults: the first two ``parameters``, +-30 %, 7 x 7 points.
+GRID_DEFAULTS = {"relative": 0.3, "points": 7}
+_SWEEP_KEYS = ("parameters", "relative", "input_delay", "factors", "grid")
+_GRID_KEYS = ("parameters", "relative", "points")
+
+
+def _relative(src, key, value, params):
+    rel = V.number(src, key, value, params)
+    if not 0 < rel < 1:
+        raise src.error(key, f"expected a relative perturbation in (0, 1), got {rel:g}")
+    return rel
+
+
+def _sweep(src, key, value, params):
+    """``[simulation.sweep]`` -> a JSON-ready dict (see :data:`SWEEP_DEFAULTS`).
+
+    ``parameters`` each give two cases (x (1 -+ relative)); ``factors`` name -> list gives
+    one case per factor; ``input_delay`` > 0 one delayed case; ``grid`` the two parameters
+    of ``--sweep-grid`` (default: the first two ``parameters``), its range and points.
+    """
+    tbl = V.table(src, key, value)
+    V.check_keys(src, key, tbl, _SWEEP_KEYS)
+    known = sorted(params)
+    out = {k: (list(v) if isinstance(v, list) else dict(v) if isinstance(v, dict) else v)
+           for k, v in SWEEP_DEFAULTS.items()}
+    if "parameters" in tbl:
+        out["parameters"] = list(V.name_list(src, f"{key}.parameters", tbl["parameters"], known,
+                                             "parameter"))
+    if "relative" in tbl:
+        out["relative"] = _relative(src, f"{key}.relative", tbl["relative"], params)
+    if "input_delay" in tbl:
+        out["input_delay"] = V.integer(src, f"{key}.input_delay", tbl["input_delay"])
+    fac = V.table(src, f"{key}.factors", tbl.get("factors"), optional=True)
+    for name, lst in fac.items():
+        kk = f"{key}.factors.{name}"
+        if name not in params:
+            raise src.error(kk, f"unknown parameter {name!r}; parameters are {', '.join(known)}")
+        if not isinstance(lst, list) or not lst:
+            raise src.error(kk, f"expected a non-empty list of factors, got {V.describe(lst)}")
+        out["factors"][name] = [V.number(src, f"{kk}[{j}]", f, params) for j, f in enumerate(lst)]
+    grid = V.table(src, f"{key}.grid", tbl.get("grid"), optional=True)
+    V.check_keys(src, f"{key}.grid", grid, _GRID_KEYS)
+    if "parameters" in grid:
+        names = list(V.name_list(src, f"{key}.grid.parameters", grid["parameters"], known,
+                                 "parameter"))
+        if len(names) != 2:
+            raise src.error(f"{key}.grid.parameters", f"expected two parameter names (the "
+                            f"grid's axes), got {len(names)}")
+    elif len(out["parameters"]) >= 2:
+        names = out["parameters"][:2]
+    elif grid:
+        raise src.error(f"{key}.grid", "missing required key 'parameters' (two parameter "
+                        f"names; the default, the first two of {key}.parameters, needs two "
+                        "there)")
+    else:
+        names = None  # no grid: --sweep-grid says so
+    out["grid"] = None
+    if names is not None:
+        out["grid"] = {"parameters": names, **GRID_DEFAULTS}
+        if "relative" in grid:
+            out["grid"]["relative"] = _relative(src, f"{key}.grid.relative", grid["relative"],
+                                                params)
+        if "points" in grid:
+            out["grid"]["points"] = V.integer(src, f"{key}.grid.points", grid["points"],
+                                              minimum=2)
     return out
 
 
@@ -250,6 +325,8 @@ def read_simulation(src, data, states, inputs, modes, params):
     opts = _simulation_options(src, f"{key}.options",
                                V.table(src, f"{key}.options", tbl.get("options"), optional=True),
                                states, modes, params)
+    if "sweep" in tbl:
+        opts["sweep"] = _sweep(src, f"{key}.sweep", tbl["sweep"], params)
     return Simulation(x0=x0, t_end=t_end, setpoints=setpoints, lq_Q=lq_Q, lq_R=lq_R,
                       lq_Qi=lq_Qi, options=opts, u0=u0, initial_condition=label,
                       initial_mode=qs_mode, lq_mode=lq_mode)
