@@ -278,7 +278,7 @@ def plot_sweep_grid(grid, path):
     step = pct[1] - pct[0]
     edges = np.concatenate([pct - step / 2, [pct[-1] + step / 2]])
     n = len(grid.strategies)
-    fig, ax = plt.subplots(1, n, figsize=(3.6 * n + 1.0, 3.8), squeeze=False,
+    fig, ax = plt.subplots(1, n, figsize=(3.6 * n + 1.0, 4.2), squeeze=False,
                            sharey=True, constrained_layout=True)
     ax = ax[0]
     mesh = None

@@ -190,6 +190,7 @@ def test_sweep_runs_the_three_strategies_on_every_case(runner, tip_in, sweep_row
     for r in rows:
         assert r["error"] is None
         assert r["success"] == (r["target_time"] is not None)
+        assert r["plant_target_time"] == r["target_time"]  # this target has no k, J_l, w0
         assert r["input_delay"] == (1 if r["case"] == "input delay 1 sample" else 0)
     for s in STRATEGIES:
         mine = [r for r in rows if r["strategy"] == s]

@@ -76,8 +76,9 @@ _SWEEP_COLUMNS = (("target", "target_time"), ("contact", "contact_time"),
                   ("rel.speed", "relative_speed_at_contact"), ("jerk", "jerk_at_contact"),
                   ("peak shaft", "peak_shaft_torque"))
 _CSV_COLUMNS = ("case", "strategy", "input_delay", "success", "target_time",
-                "target_time_in_order", "end", "contact_time", "relative_speed_at_contact",
-                "jerk_at_contact", "peak_shaft_torque", "acceleration_overshoot", "error")
+                "target_time_in_order", "plant_target_time", "end", "contact_time",
+                "relative_speed_at_contact", "jerk_at_contact", "peak_shaft_torque",
+                "acceleration_overshoot", "error")
 
 
 def _reached(r):
@@ -87,7 +88,7 @@ def _reached(r):
 def _print_sweep(problem, rows, tip_in, defaulted):
     from pwactl.sim.sweep import STRATEGY_TITLES, summary_line
 
-    cols = _SWEEP_COLUMNS if tip_in else _SWEEP_COLUMNS[:1]
+    cols = (("traverse", "target_time"),) + _SWEEP_COLUMNS[1:] if tip_in else _SWEEP_COLUMNS[:1]
     width = max([24] + [len(r["case"]) + 2 for r in rows])
     if defaulted:
         click.echo(f"{problem.source}: no [simulation.sweep] table: nominal and a one-sample "
@@ -106,6 +107,12 @@ def _print_sweep(problem, rows, tip_in, defaulted):
     click.echo(summary_line(rows))
 
 
+def _grid_cell(reached, value):
+    if not reached:
+        return "-"
+    return _fmt(float(value)) if value == value else "yes"  # reached, no contact switch
+
+
 def _print_grid(grid, tip_in):
     from pwactl.sim.sweep import STRATEGY_TITLES
 
@@ -119,7 +126,7 @@ def _print_grid(grid, tip_in):
         click.echo(f"  {head:>12}" + "".join(f"{f - 1:>+8.0%}" for f in grid.factors))
         val = grid.contact_time[s] if tip_in else grid.target_time[s]
         for i, fa in enumerate(grid.factors):
-            cells = "".join(f"{'-' if not grid.success[s][i, j] else _fmt(val[i, j]):>8}"
+            cells = "".join(f"{_grid_cell(grid.success[s][i, j], val[i, j]):>8}"
                             for j in range(grid.factors.size))
             click.echo(f"  {fa - 1:>+12.0%}" + cells)
 
@@ -149,11 +156,9 @@ def _sweep_command(ctrl, grid, points, workers, x0, t_end, plot_path, csv_path, 
         if plot_path:
             from pwactl.plot import plot_sweep_grid
             plot_sweep_grid(res, plot_path)
-        if csv_path:
-            for r in rows:
-                r.update({res.parameters[0]: r["overrides"][res.parameters[0]],
-                          res.parameters[1]: r["overrides"][res.parameters[1]]})
-            _write_rows_csv(rows, csv_path, extra=res.parameters)
+        if csv_path:  # the two grid parameters' values as the first columns
+            _write_rows_csv([{**r["overrides"], **r} for r in rows], csv_path,
+                            extra=res.parameters)
         if as_json:
             click.echo(json.dumps({
                 "parameters": list(res.parameters), "factors": res.factors.tolist(),

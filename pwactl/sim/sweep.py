@@ -12,7 +12,11 @@ Every case runs each strategy (the explicit-law supervisor, LQ alone, the existi
 strategy; the last two only with ``[simulation.lq]``).  A strategy *reaches the target*
 when the state is in the last phase's target at a sample instant, by whatever route (LQ
 alone never visits the earlier phases' targets); ``target_time_in_order`` is the time the
-supervisor's phase sequence saw it (every earlier target first).
+supervisor's phase sequence saw it (every earlier target first).  The target is the
+controller's (the nominal spec's inequalities, what a robust design guarantees);
+``plant_target_time`` is the same for the perturbed spec's own target, where the target's
+expressions use the perturbed parameters (the powertrain's acceleration and relative
+acceleration bounds depend on k and J_l).
 """
 
 from __future__ import annotations
@@ -102,8 +106,8 @@ def default_cases(problem):
     cases = [("nominal", {}, None)]
     for name in cfg["parameters"]:
         for s in (-1, 1):
-            cases.append((f"{name} {'+' if s > 0 else '-'}{rel:.0%}", {name: par[name] * (1 + s * rel)},
-                          None))
+            label = f"{name} {'+' if s > 0 else '-'}{100 * rel:g}%"
+            cases.append((label, {name: par[name] * (1 + s * rel)}, None))
     if cfg["input_delay"] > 0:
         d = cfg["input_delay"]
         cases.append((f"input delay {d} sample{'s' if d > 1 else ''}", {}, d))
@@ -138,7 +142,8 @@ def _case_rows(problem, controller, case, strategies, t_end, x0):
     for strat in strategies:
         row = {"case": label, "strategy": strat, "overrides": dict(overrides),
                "input_delay": delay, "success": False, "target_time": None,
-               "target_time_in_order": None, "end": None, "error": None,
+               "target_time_in_order": None, "plant_target_time": None, "end": None,
+               "error": None,
                **{k: None for k in ROW_METRICS}}
         try:
             res = simulate_problem(problem, controller, strategy=strat, x0=start, t_end=t_end,
@@ -152,6 +157,8 @@ def _case_rows(problem, controller, case, strategies, t_end, x0):
         row["target_time"] = _first_time_in(last.target, res.trace)
         row["success"] = row["target_time"] is not None
         row["target_time_in_order"] = m["target_times"][last.name]
+        row["plant_target_time"] = row["target_time"] if plant is problem else \
+            _first_time_in(plant.phases[-1].target, res.trace)
         row["end"] = m["end"]["reason"]
         row.update({k: m.get(k) for k in ROW_METRICS})
         rows.append(row)
@@ -231,8 +238,9 @@ def run_sweep(problem, controller, strategies=None, cases=None, t_end=None, x0=N
     list of dict
         ``case``, ``strategy``, ``overrides``, ``input_delay``, ``success`` (the last
         phase's target reached), ``target_time`` (first sample in it), ``target_time_in_order``,
-        ``end`` (how the run ended), ``error`` (a run that could not continue, else None)
-        and :data:`ROW_METRICS`.
+        ``plant_target_time`` (first sample in the perturbed spec's last target), ``end`` (how
+        the run ended), ``error`` (a run that could not continue, else None) and
+        :data:`ROW_METRICS`.
     """
     return run_cases(problem, controller, default_cases(problem) if cases is None else cases,
                      strategies, t_end, x0, workers)
