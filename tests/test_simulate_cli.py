@@ -288,5 +288,5 @@ def test_powertrain_sweep_still_runs(powertrain, tmp_path):
     assert {"k -20%", "J_l +20%", "alpha -20%"} <= set(labels)
     nominal = simulate_json(powertrain)["metrics"]
     assert cases[0]["contact_time"] == nominal["contact_time"]
-    assert cases[0]["success"] == (nominal["target_times"]["contact"] is not None)
+    assert cases[0]["target_time_in_order"] == nominal["target_times"]["contact"]
     assert png.read_bytes()[:8] == PNG
