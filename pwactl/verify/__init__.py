@@ -9,7 +9,9 @@ claimed K_N), ``overlaps`` (layer order keeps minimum time), ``handover``
 (X_set,this ⊆ K_N,next), ``volume`` (reported volume re-estimated).
 Sampled cross-checks (``samples > 0``): ``closed_loop`` and ``qp``.
 A clipped law (one input, gain clipped to stored bounds) gets its own exact
-``inputs`` and ``decrease`` (:mod:`pwactl.verify.clipped`).
+``inputs`` and ``decrease`` (:mod:`pwactl.verify.clipped`).  A robust phase
+(``Phase.uncertainty``) gets ``robust_decrease`` instead of ``decrease``: every
+vertex model and the worst disturbance (:mod:`pwactl.verify.robust`).
 
 Speed without samples: per-row LPs are taken in the order of a certified
 outer box's slack and stop once the rest provably hold

@@ -131,6 +131,7 @@ class PhaseData:
     _piece_boxes: dict = field(default=None, repr=False)
     _inputs: object = field(default=None, repr=False)
     _urows: tuple = field(default=None, repr=False)
+    plant_seed: tuple = None
 
     def pieces(self, layer):
         """The stored layer pieces of ``layer`` (empty when unknown)."""

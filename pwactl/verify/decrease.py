@@ -34,6 +34,9 @@ bounds, then projected onto U(x)): its regions are decided by
 :func:`pwactl.verify.clipped.clipped_decrease_evaluate` (into the stored
 successor piece, exactly), not by the closed loop ``M x + t`` below.
 
+A robust phase (``Phase.uncertainty``) is not checked here but by ``robust_decrease``
+(:mod:`pwactl.verify.robust`: every vertex model, the worst disturbance).
+
 A failure is reported only when confirmed (:mod:`pwactl.verify.exact`): for
 a single set, by an exact HiGHS LP and its maximiser evaluated; for the union,
 at a witness ``x`` inside ``R`` (within ``VERIFY_TOL``) whose successor
@@ -56,8 +59,12 @@ __all__ = ["decrease_items", "decrease_evaluate", "image_margin"]
 
 
 def decrease_items(ctx, phase):
-    """One item per law region."""
-    return list(range(len(ctx.phases[phase].polys)))
+    """One item per law region of a nominal phase; a robust phase's decrease is the
+    ``robust_decrease`` check (:mod:`pwactl.verify.robust`)."""
+    pd = ctx.phases[phase]
+    if getattr(pd.phase, "uncertainty", None) is not None:
+        return []
+    return list(range(len(pd.polys)))
 
 
 def image_margin(P, M, t, Q, box=None, outer=None):

@@ -4,7 +4,8 @@ The spec text stored in the result is written to a temporary file and
 compiled with :func:`pwactl.load_spec`; the compiled problem is compared with
 the problem rebuilt from the file's arrays: names, sample time, every mode's
 discrete ``A, B, f`` and domain, every phase's modes, constraints, target,
-cost and hand-over.  Sets are compared as sets (two containment tests), not
+cost, hand-over and a robust phase's uncertainty (vertex models, disturbance
+box W, parameter box).  Sets are compared as sets (two containment tests), not
 row by row, so a different but equivalent H-representation passes.
 """
 
@@ -87,6 +88,30 @@ def model_differences(stored, compiled):
         for a in ("Q", "R", "P", "x_ref", "u_ref"):
             if not _close(getattr(ps.cost, a), getattr(pc.cost, a)):
                 diffs.append(f"{key}.cost.{a} differs")
+        diffs += _uncertainty_differences(key, getattr(ps, "uncertainty", None),
+                                          getattr(pc, "uncertainty", None))
+    return diffs
+
+
+def _uncertainty_differences(key, us, uc):
+    """A robust phase's claim is about its stored vertex models and disturbance box: they
+    must be the ones the spec compiles to (per mode the same vertex models in the same
+    order, the same W and parameter box)."""
+    if us is None or uc is None:
+        return [] if us is None and uc is None else \
+            [f"{key}.uncertainty: stored {'none' if us is None else 'a robust plant'} vs spec "
+             f"{'none' if uc is None else 'a robust plant'}"]
+    diffs = []
+    if sorted(us.parameters) != sorted(uc.parameters) or not all(
+            _close(us.parameters[k], uc.parameters[k]) for k in us.parameters):
+        diffs.append(f"{key}.uncertainty.parameters differ")
+    for a in ("w_lo", "w_hi"):
+        if not _close(getattr(us, a), getattr(uc, a)):
+            diffs.append(f"{key}.uncertainty.{a} (disturbance + gap bound) differs")
+    vs, vc = us.vertex_models, uc.vertex_models
+    if len(vs) != len(vc) or any(len(a) != len(b) for a, b in zip(vs, vc)) or not all(
+            _close(x, y) for a, b in zip(vs, vc) for ma, mb in zip(a, b) for x, y in zip(ma, mb)):
+        diffs.append(f"{key}.uncertainty.vertex_models differ")
     return diffs
 
 

@@ -51,6 +51,9 @@ class Failure:
         ``"region"``, ``"piece"``, ``"pair"``, ``"sample"``, ``"set"`` or ``"model"``.
     other : int
         Second index (the other region of a pair, the successor ...), -1 if none.
+    detail : dict or None
+        Structured facts of the witness beyond the state (``robust_decrease``: the
+        vertex model, the disturbance corner in state units, the row and its violation).
     """
 
     region: int
@@ -58,10 +61,14 @@ class Failure:
     witness: list | None = None
     what: str = "region"
     other: int = -1
+    detail: dict | None = None
 
     def to_dict(self):
-        return _plain({"what": self.what, "region": self.region, "other": self.other,
-                       "message": self.message, "witness": self.witness})
+        d = {"what": self.what, "region": self.region, "other": self.other,
+             "message": self.message, "witness": self.witness}
+        if self.detail is not None:
+            d["detail"] = self.detail
+        return _plain(d)
 
 
 @dataclass

@@ -15,7 +15,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from . import coverage, decrease, model_check, region_checks, sampled
+from . import coverage, decrease, model_check, region_checks, robust, sampled
 from pwactl.errors import GeometryError, SolverError
 
 from .context import VerifyContext
@@ -31,6 +31,7 @@ EXACT_CHECKS = (
     ("containment", region_checks.regions_items, region_checks.containment_evaluate),
     ("inputs", region_checks.regions_items, region_checks.inputs_evaluate),
     ("decrease", decrease.decrease_items, decrease.decrease_evaluate),
+    ("robust_decrease", robust.robust_decrease_items, robust.robust_decrease_evaluate),
     ("coverage", coverage.coverage_items, coverage.coverage_evaluate),
     ("overlaps", coverage.overlaps_items, coverage.overlaps_evaluate),
     ("handover", coverage.handover_items, coverage.handover_evaluate),
@@ -203,6 +204,14 @@ def _run_check(ctx, name, phase, pool, workers, progress, max_failures=None):
     return res
 
 
+def _applies(ctx, name, phase):
+    """Whether check ``name`` makes a claim about ``phase``: ``decrease`` for a nominal
+    phase, ``robust_decrease`` for a robust one (each phase gets exactly one of them)."""
+    if name in ("decrease", "robust_decrease"):
+        return (name == "robust_decrease") == robust.is_robust(ctx.phases[phase])
+    return True
+
+
 def verify_objects(problem, laws, layers, samples=0, seed=0, workers=1, progress=None,
                    checks=None, source="<memory>", max_failures=None):
     """Verify in-memory result objects.
@@ -261,6 +270,8 @@ def verify_objects(problem, laws, layers, samples=0, seed=0, workers=1, progress
                 Failure(-1, "the result holds no law for any phase", what="set")]))
         for name in names:
             for phase in ctx.phase_names:
+                if not _applies(ctx, name, phase):
+                    continue
                 r = _run_check(ctx, name, phase, pool, workers, progress, max_failures)
                 if r.checked or name not in ("model", "handover"):
                     results.append(r)

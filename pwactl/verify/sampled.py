@@ -7,10 +7,16 @@ exact checks do not, but they test the same claims by independent means.
   and check the target is reached within the layer index of the start.
   The law's input is the controller's: :func:`pwactl.law.table.law_inputs`
   (clipped to a clipped law's bounds), projected onto the admissible inputs.
+  A robust phase's plant is a vertex model (sample ``s`` keeps vertex model
+  ``s mod V`` of the plant's mode throughout) plus, every step, a corner of
+  the disturbance box ``W`` drawn from a generator seeded by (seed, phase, s).
 - QP: at random states of a region, solve (in the file's own units) the region's one-step QP directly
   with cvxpy + Clarabel (cost ``(x+ - x_ref)'P(x+ - x_ref) + (u - u_ref)'R(u - u_ref)``,
   ``x+`` in the stored successor piece (the target for layer 1), the phase's
-  (x, u) constraints) and compare with the law's u (the controller's, as above).
+  (x, u) constraints) and compare with the law's u (the controller's, as above);
+  a different u passes only when it is feasible for the QP and attains its cost.
+  A robust phase's QP has the robust law's constraints: every vertex model's ``x+``
+  in the successor eroded by ``W`` (the cost stays the nominal model's).
 
 States are drawn region by region (regions chosen uniformly, then a short
 hit-and-run walk from the Chebyshev centre), so small regions are visited too.
@@ -65,6 +71,7 @@ def draw_samples(ctx, samples, seed):
             X[s] = c if not (np.isfinite(rad) and rad > 0) else \
                 _hit_and_run(pd.polys[r], c, rng, _WALK_STEPS)
         pd.samples, pd.sample_region = X, regs.astype(np.int64)
+        pd.plant_seed = (int(seed), ctx.phase_names.index(name))  # robust plants' draws
 
 
 def locate(pd, x, tol=SIM_CONTAIN_TOL):
@@ -103,6 +110,8 @@ def closed_loop_evaluate(ctx, phase, s):
         return -np.inf, Failure(int(pd.sample_region[s]), "sampled state not located in any region",
                                 list(x0), what="sample", other=s)
     steps = int(pd.law.layer[r0])
+    unc = pd.phase.uncertainty
+    rng = None if unc is None else np.random.default_rng([*pd.plant_seed, int(s)])
     for k in range(steps):
         if target.contains_point(x, SIM_CONTAIN_TOL):
             return float(steps - k), None
@@ -119,7 +128,12 @@ def closed_loop_evaluate(ctx, phase, s):
         if not np.all(np.isfinite(u)):
             return -np.inf, Failure(r0, f"no admissible input after {k} steps", list(x0),
                                     what="sample", other=s)
-        x = md.A @ x + md.B @ u + md.f
+        if unc is None:
+            x = md.A @ x + md.B @ u + md.f
+        else:  # a vertex model of the plant's mode, a corner of W
+            A, B, f = unc.vertex_models[i][int(s) % len(unc.vertex_models[i])]
+            w = np.where(rng.integers(0, 2, size=x.size) > 0, unc.w_hi, unc.w_lo)
+            x = A @ x + np.asarray(B).reshape(x.size, -1) @ u + np.asarray(f).reshape(-1) + w
     if target.contains_point(x, SIM_CONTAIN_TOL):
         return 0.0, None
     gap = float(np.max(target.A @ x - target.b))
@@ -159,12 +173,29 @@ def _qp_solve(ctx, phase, r, x):
     from pwactl.scaling import Scaling
 
     Sb = inset_rhs(S.A, S.b, ph.synthesis.margin, Scaling.from_problem(prob).sx)
-    u = cp.Variable(prob.m)
-    xp = md.A @ x + md.B @ u + md.f
     C = ph.constraints
-    cons = [S.A @ xp <= Sb, C.A[:, n:] @ u <= C.b - C.A[:, :n] @ x]
-    if ph.U.n_rows:
-        cons.append(ph.U.A @ u <= ph.U.b)
+    m = prob.m
+    # the QP's constraints as rows G u <= h (input box, mixed rows, landing rows)
+    G, h = [C.A[:, n:], ph.U.A], [C.b - C.A[:, :n] @ x, ph.U.b]
+    if ph.uncertainty is None:
+        G.append(S.A @ md.B.reshape(n, m))
+        h.append(Sb - S.A @ (md.A @ x + md.f))
+    else:  # the robust law's landing rows: every vertex model, the successor eroded by W
+        from pwactl.geometry.operations import erode_by_box
+
+        Sb = erode_by_box(S.A, Sb, ph.uncertainty.w_lo, ph.uncertainty.w_hi)
+        for A, B, f in ph.uncertainty.vertex_models[int(ctx.raw_laws[phase].mode[r])]:
+            G.append(S.A @ np.asarray(B).reshape(n, m))
+            h.append(Sb - S.A @ (A @ x + np.asarray(f).reshape(n)))
+    G, h = np.vstack(G).reshape(-1, m), np.concatenate(h)
+    u = cp.Variable(m)
+    xp = md.A @ x + md.B @ u + md.f
+    if ph.uncertainty is None:  # the nominal QP as it always was (same solver input)
+        cons = [S.A @ xp <= Sb, C.A[:, n:] @ u <= C.b - C.A[:, :n] @ x]
+        if ph.U.n_rows:
+            cons.append(ph.U.A @ u <= ph.U.b)
+    else:
+        cons = [G @ u <= h]
     P = 0.5 * (cost.P + cost.P.T)
     R = 0.5 * (cost.R + cost.R.T)
     obj = cp.quad_form(xp - cost.x_ref, cp.psd_wrap(P)) + cp.quad_form(u - cost.u_ref, cp.psd_wrap(R))
@@ -174,6 +205,10 @@ def _qp_solve(ctx, phase, r, x):
         return None, None, qp.status
 
     def J(v):
+        """The QP's cost at ``v``; ``inf`` where ``v`` violates one of its constraints by
+        more than ``CROSSCHECK_TOL`` (relative to the row's right-hand side)."""
+        if np.any(G @ v - h > CROSSCHECK_TOL * (1.0 + np.abs(h))):
+            return np.inf
         e = md.A @ x + md.B @ v + md.f - cost.x_ref
         w = v - cost.u_ref
         return float(e @ P @ e + w @ R @ w)
@@ -203,7 +238,8 @@ def qp_evaluate(ctx, phase, s):
         return margin, None
     j_law, j_qp = J(u_law), J(u_qp)
     if j_law <= j_qp + CROSSCHECK_TOL * (1.0 + abs(j_qp)):
-        return 0.0, None  # degenerate QP: a different minimiser of the same cost
+        return 0.0, None  # degenerate QP: a different (feasible) minimiser of the same cost
+    why = "infeasible for the QP" if j_law == np.inf else f"cost {j_law:.6g} vs {j_qp:.6g}"
     return margin, Failure(r, f"law u {np.array2string(u_law, precision=6)} differs from the QP's "
-                           f"{np.array2string(u_qp, precision=6)} (cost {j_law:.6g} vs {j_qp:.6g})",
+                           f"{np.array2string(u_qp, precision=6)} ({why})",
                            list(z), what="sample", other=s)

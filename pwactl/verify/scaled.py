@@ -41,7 +41,22 @@ def _phase(sc, ph):
                    R=sc.su[:, None] * c.R * sc.su[None, :],
                    x_ref=sc.to_z(c.x_ref), u_ref=(c.u_ref - sc.cu) / sc.su)
     return replace(ph, constraints=sc.joint_set(ph.constraints), X=sc.state_set(ph.X),
-                   U=sc.input_set(ph.U), target=sc.state_set(ph.target), cost=cost)
+                   U=sc.input_set(ph.U), target=sc.state_set(ph.target), cost=cost,
+                   uncertainty=_uncertainty(sc, getattr(ph, "uncertainty", None)))
+
+
+def _uncertainty(sc, unc):
+    """A robust phase's vertex models and disturbance box in scaled coordinates: the
+    models like the modes, the boxes (additive on the state) divided by ``sx``."""
+    if unc is None:
+        return None
+    models = tuple(tuple(sc.dynamics(A, B, f) for A, B, f in per_mode)
+                   for per_mode in unc.vertex_models)
+    return replace(unc, vertex_models=models,
+                   disturbance_lo=np.asarray(unc.disturbance_lo, float) / sc.sx,
+                   disturbance_hi=np.asarray(unc.disturbance_hi, float) / sc.sx,
+                   gap_lo=np.asarray(unc.gap_lo, float) / sc.sx,
+                   gap_hi=np.asarray(unc.gap_hi, float) / sc.sx)
 
 
 def _law(sc, law):
