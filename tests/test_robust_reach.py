@@ -5,8 +5,8 @@
 
 One input must steer both vertex models (lam = 0.5 and 0.9) for every w, so
 K_j = {|x1| <= 1 + 0.8 j, |x2| <= min(10, 0.9^-j)} (the nominal lam = 0.7 would
-give 1 + j and 0.7^-j).  The model is attached by hand (``Phase.uncertainty``),
-independently of the spec language.  The brute-force check: at sampled states of
+give 1 + j and 0.7^-j).  The model is attached by hand (``Phase.uncertainty``)
+and, separately, written in the spec language (``[uncertainty]``).  The brute-force check: at sampled states of
 every piece one LP in u (all vertex models, all disturbance vertices, the
 successor's rows) must be feasible.
 """
@@ -64,11 +64,24 @@ def _robust(problem):
         dataclasses.replace(ph, uncertainty=unc) for ph in problem.phases))
 
 
-@pytest.fixture(scope="module")
-def robust_result(tmp_path_factory):
+#: the same uncertainty in the spec language (``lam`` enters A affinely: no ZOH gap)
+SPEC_UNCERTAIN = SPEC.replace('A = [[1, 0], [0, 0.7]]', 'A = [[1, 0], [0, "lam"]]').replace(
+    "[system]", "[parameters]\nlam = 0.7\n\n[uncertainty]\n"
+    "parameters = { lam = [0.5, 0.9] }\ndisturbance = { x1 = [-0.2, 0.2] }\n\n[system]")
+
+
+@pytest.fixture(scope="module", params=["hand-built", "spec"])
+def robust_result(request, tmp_path_factory):
     spec = tmp_path_factory.mktemp("robust") / "robust.toml"
-    spec.write_text(SPEC)
-    problem = _robust(pwactl.load_spec(spec))
+    if request.param == "spec":
+        spec.write_text(SPEC_UNCERTAIN)
+        problem = pwactl.load_spec(spec)
+        unc = problem.phases[0].uncertainty
+        assert np.all(unc.gap_lo == 0) and np.all(unc.gap_hi == 0)
+        assert len(unc.vertex_models[0]) == 2
+    else:
+        spec.write_text(SPEC)
+        problem = _robust(pwactl.load_spec(spec))
     return problem, pwactl.synthesize(problem, workers=1)
 
 
@@ -155,3 +168,38 @@ def test_robust_law_lands_every_model(robust_result):
             for w in itertools.product(*zip(unc.w_lo, unc.w_hi)):
                 Xp = X @ A.T + u @ B.reshape(2, 1).T + f + np.array(w)
                 assert np.all(Xp @ succ.A.T <= succ.b + 1e-7)
+
+
+def test_cli_verify_proves_robust_and_catches_a_nominal_law(tmp_path, runner):
+    """``pwactl synth`` + ``pwactl verify`` of the spec-language problem; then the same file
+    with the law replaced by the nominal model's law of the same pieces must fail."""
+    import h5py
+
+    from pwactl.cli import main
+    from pwactl.law.region_law import explicit_law
+
+    spec = tmp_path / "robust.toml"
+    # a lazy input (R = 100): the nominal law stops right at its successor's facet, which a
+    # vertex model or the disturbance then crosses
+    spec.write_text(SPEC_UNCERTAIN.replace("R = 0.1", "R = 100"))
+    out = tmp_path / "robust.h5"
+    assert runner.invoke(main, ["synth", str(spec), "-o", str(out), "--workers", "1"]).exit_code == 0
+    res = runner.invoke(main, ["verify", str(out), "--json", str(tmp_path / "v.json")])
+    assert res.exit_code == 0, res.output
+    assert "robust_decrease" in res.output
+    ctrl = pwactl.load(out)
+    nominal = dataclasses.replace(ctrl.problem, phases=tuple(
+        dataclasses.replace(ph, uncertainty=None) for ph in ctrl.problem.phases))
+    law = explicit_law(nominal, ctrl.layers["go"])
+    assert len(law) == len(ctrl.laws["go"])  # clipped: one region per piece either way
+    with h5py.File(out, "r+") as h:
+        g = h["phases/000/law"]
+        for key, value in (("F", law.F), ("G", law.G), ("bound_F", law.bounds.F),
+                           ("bound_G", law.bounds.G), ("bound_side", law.bounds.side),
+                           ("bound_offsets", law.bounds.offsets)):
+            dtype = g[key].dtype
+            del g[key]
+            g.create_dataset(key, data=np.asarray(value, dtype=dtype))
+    res = runner.invoke(main, ["verify", str(out)])
+    assert res.exit_code == 1, res.output
+    assert "robust_decrease" in res.output and "FAIL" in res.output.upper()
