@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import pwactl
-from milp_oracle import (approach_target_samples, envelope_samples, envelope_vertices,
+from milp_oracle import (envelope_samples, envelope_vertices,
                          first_layer, min_steps, min_steps_big_m, min_steps_checked,
                          phase_model, tip_in_state)
 from problems import double_integrator, pwa_1d
