@@ -2,23 +2,34 @@
 
 Usage::
 
-    python bench/online.py [RESULT.h5] [--points 20000] [--reps 20] [--json FILE]
+    python bench/online.py [RESULT.h5 ...] [--points 20000] [--reps 20] [--per-state 4000]
+                           [--json FILE] [--leaf-rows N] [--max-candidates N]
 
-Law: RESULT.h5, else ``out/powertrain.h5`` if it exists, else a synthetic 4-D
-law (``pwactl.export.synthetic.triangulated_law(n=4, cells=3)``: 2217
-regions, a perturbed Kuhn triangulation in five overlapping layers with
-holes).  The output says which.
+Laws: each RESULT.h5 in turn (in one run, so that a clipped law and the region
+law of the same layers are measured side by side: the first file is the
+baseline of the final comparison), else ``out/powertrain.h5`` if it exists,
+else a synthetic 4-D law (``pwactl.export.synthetic.triangulated_law(n=4,
+cells=3)``: 2217 regions, a perturbed Kuhn triangulation in five overlapping
+layers with holes).  The output says which.
 
-C timings come from a small C driver (``-O2``) that loops over the states
-``reps`` times with ``clock_gettime`` around the loop, so no Python or ctypes
-overhead is included; states are uniform in the law's bounding box (the share
-inside the controllable set is printed).  The Python figure is the batch
-evaluation of the same states: ``ctrl.evaluate(X, phase=...)`` for a result
-file, the same search tree (``pwactl.locate.build_search_tree``) plus ``F x + G``
-for the synthetic law.  A result file's problem gives the export its scaled
-coordinates, admissible inputs and targets (as ``pwactl export`` does).  Every timing is done twice: on states uniform in the
-law's box (mostly outside the controllable set, as a batch sweep would be) and
-on states inside it (those of a running controller).
+Per phase:
+
+- **Tables**: the bytes of the exported C tables, float64 and float32, by part
+  (location tree and region rows, law, a clipped law's bounds, frame/target/inputs).
+- **Mean C time**: a small C driver (``-O2``) loops over the states ``reps``
+  times with ``clock_gettime`` around the loop (no Python or ctypes overhead),
+  on states uniform in the law's box (*box*, mostly outside K_N) and on states
+  inside K_N (*inside*).
+- **Worst C time over states inside K_N** (``--per-state``): that many inside
+  states plus up to 10 states in each region (first hit = that region: the
+  deepest ones included), each timed alone (20 calls in a row, best of 3
+  timings); the 20 slowest are timed again (200 calls, best of 5) and the worst
+  of those is the figure, with the median and the 99.9th percentile.
+- **ctrl.evaluate** of 10^6 states (box and inside), and for a clipped law the
+  share of it spent in ``law_inputs`` (the gain and the clip to the bounds).
+
+A result file's problem gives the export its scaled coordinates, admissible
+inputs and targets (as ``pwactl export`` does).
 """
 
 from __future__ import annotations
@@ -33,8 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-DRIVER = r"""
-#define _POSIX_C_SOURCE 199309L
+DRIVER = r"""#define _POSIX_C_SOURCE 199309L
 #include <stdio.h>
 #include <stdlib.h>
 #include <time.h>
@@ -46,8 +56,42 @@ static double X[MAXP][PWACTL_N];
 static double now(void)
 {
     struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);  /* CPU time: the machine is shared */
     return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+
+static double T[MAXP];
+
+/* Per-state cost of the tree function (argv[4] "perstate"; "perstate_seq": the sequential
+ * search): each state is evaluated `inner` times in a row and
+ * timed; the smallest of `trials` such timings (the one least disturbed by the rest of the
+ * machine) divided by `inner` is the state's time, written to `out` (ns). */
+static int per_state(size_t np, int inner, int trials, const char *out, int sequential)
+{
+    size_t i;
+    int a, k;
+    double u[PWACTL_M], s = 0.0;
+    long sum = 0;
+    FILE *f;
+    for (i = 0; i < np; ++i) {
+        double best = 1e30;
+        for (k = 0; k < trials; ++k) {
+            double t0 = now(), t;
+            for (a = 0; a < inner; ++a)
+                sum += sequential ? PWACTL_SEQ(X[i], u) : PWACTL_EVAL(X[i], u);
+            t = now() - t0;
+            s += u[0];
+            if (t < best)
+                best = t;
+        }
+        T[i] = 1e9 * best / inner;
+    }
+    f = fopen(out, "wb");
+    if (!f) return 2;
+    fwrite(T, sizeof(double), np, f);
+    fclose(f);
+    printf("checksum %ld %g\n", sum, s);
+    return 0;
 }
 
 int main(int argc, char **argv)
@@ -63,6 +107,8 @@ int main(int argc, char **argv)
     np = fread(X, sizeof(double) * PWACTL_N, MAXP, f);
     fclose(f);
     reps = atoi(argv[2]);
+    if (argc == 6)
+        return per_state(np, reps, atoi(argv[3]), argv[5], argv[4][8] == '_');
     for (i = 0; i < np; ++i) {
         int a = PWACTL_EVAL(X[i], u), b = PWACTL_SEQ(X[i], u);
         mismatch += (a != b);
@@ -87,22 +133,28 @@ int main(int argc, char **argv)
 
 
 def load_law(path):
-    """(name, {phase: law}, evaluate(X, phase) callable, spec_hash, problem or None)."""
+    """(name, {phase: law}, controller or None, spec_hash, problem or None)."""
     import pwactl
 
     if path is not None and Path(path).exists():
         ctrl = pwactl.load(path)
-        laws = {k: ctrl.laws[k] for k in ctrl.phase_names}
-
-        def evaluate(X, phase):
-            return ctrl.evaluate(X, phase=phase).region
-
-        return (f"result file {path}", laws, evaluate, str(ctrl.attrs.get("spec_hash", "")),
+        laws = {k: ctrl.laws[k] for k in ctrl.phase_names if len(ctrl.laws[k])}
+        return (f"result file {path}", laws, ctrl, str(ctrl.attrs.get("spec_hash", "")),
                 ctrl.problem)
     from pwactl.export.synthetic import triangulated_law
-    from pwactl.locate import build_search_tree
 
     law = triangulated_law(n=4, cells=3, m=1, rng=np.random.default_rng(0))
+    return ("synthetic 4-D law (triangulated_law(n=4, cells=3))", {"synthetic": law}, None,
+            "", None)
+
+
+def _evaluator(ctrl, law):
+    """``evaluate(X, phase) -> region``: ``ctrl.evaluate``, or for a bare law its search
+    tree plus ``F x + G``."""
+    if ctrl is not None:
+        return lambda X, phase: ctrl.evaluate(X, phase=phase).region
+    from pwactl.locate import build_search_tree
+
     loc = build_search_tree(law)
 
     def evaluate(X, phase):
@@ -111,16 +163,55 @@ def load_law(path):
         np.einsum("kij,kj->ki", law.F[r[ok]], X[ok])
         return r
 
-    return ("synthetic 4-D law (triangulated_law(n=4, cells=3))", {"synthetic": law}, evaluate,
-            "", None)
+    return evaluate
 
 
-def bench_phase(name, law, evaluate, spec_hash, n_points, reps, workdir, compiler, tree_options,
-                problem=None):
+def _run(exe, pts, *args):
+    run = subprocess.run([str(exe), str(pts), *map(str, args)], check=True, capture_output=True,
+                         text=True)
+    return dict(line.split(" ", 1) for line in run.stdout.strip().splitlines())
+
+
+def region_states(evaluate, name, law, ctrl, per_region, rng):
+    """Up to ``per_region`` states whose first hit is each region (sampled in the region's
+    bounding box), stacked."""
+    if ctrl is None:
+        return np.zeros((0, law.regions.dim))
+    geo = ctrl.law_geometry[name]
+    out = []
+    for r in range(len(law)):
+        lo, hi = geo["bbox_lo"][r], geo["bbox_hi"][r]
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            continue
+        P = rng.uniform(lo, hi, (2000, lo.size))
+        out.append(P[evaluate(P, name) == r][:per_region])
+    return np.vstack(out) if out else np.zeros((0, law.regions.dim))
+
+
+def per_state_times(exe, X, work):
+    """Per-state C time (ns) of the tree function at the states ``X``; the 20 slowest
+    re-timed longer.  Returns (times, confirmed worst time, its state)."""
+    pts, out = Path(work) / "ps.bin", Path(work) / "ps_times.bin"
+    X.astype(np.float64).tofile(pts)
+    _run(exe, pts, 20, 3, "perstate", out)
+    t = np.fromfile(out, dtype=np.float64)
+    slow = np.argsort(t)[-20:]
+    X[slow].astype(np.float64).tofile(pts)
+    _run(exe, pts, 200, 5, "perstate", out)
+    t_slow = np.fromfile(out, dtype=np.float64)
+    t[slow] = t_slow
+    k = slow[int(np.argmax(t_slow))]
+    return t, float(t[k]), X[k]
+
+
+def bench_phase(name, law, ctrl, spec_hash, n_points, reps, n_per_state, workdir, compiler,
+                tree_options, problem=None):
     from pwactl.export import export_c
     from pwactl.export.c_build import C_FLAGS
 
-    out = {"phase": name, "regions": len(law)}
+    evaluate = _evaluator(ctrl, law)
+    out = {"phase": name, "regions": len(law), "clipped": law.bounds is not None,
+           "bound_rows": 0 if law.bounds is None else int(law.bounds.offsets[-1])}
     for f32 in (False, True):
         d = Path(workdir) / f"{name}_{'f32' if f32 else 'f64'}"
         t0 = time.perf_counter()
@@ -128,7 +219,8 @@ def bench_phase(name, law, evaluate, spec_hash, n_points, reps, workdir, compile
                        problem=problem, **tree_options)
         info = res.phases[name]
         key = "float32" if f32 else "float64"
-        out[key] = {"table_bytes": info["table_bytes"], "export_seconds": time.perf_counter() - t0,
+        out[key] = {"table_bytes": info["table_bytes"], "table_parts": info["table_parts"],
+                    "export_seconds": time.perf_counter() - t0,
                     "tree": info["tree"], "tree_build_seconds": info["build_seconds"],
                     "tree_lps": info["lps"]}
         if f32:
@@ -154,9 +246,7 @@ def bench_phase(name, law, evaluate, spec_hash, n_points, reps, workdir, compile
         for label, P in sets.items():
             pts = d / f"points_{label}.bin"
             P.astype(np.float64).tofile(pts)
-            run = subprocess.run([str(exe), str(pts), str(reps)], check=True, capture_output=True,
-                                 text=True)
-            vals = dict(line.split(" ", 1) for line in run.stdout.strip().splitlines())
+            vals = _run(exe, pts, reps)
             c = {"tree_ns": float(vals["tree_ns"]), "sequential_ns": float(vals["sequential_ns"]),
                  "tree_vs_sequential_mismatches": int(vals["mismatch"]),
                  "inside_fraction": int(vals["inside"]) / P.shape[0], "points": int(P.shape[0]),
@@ -165,16 +255,59 @@ def bench_phase(name, law, evaluate, spec_hash, n_points, reps, workdir, compile
             Pb = np.resize(P, (10 ** 6, n))
             t0 = time.perf_counter()
             evaluate(Pb, name)
-            c["python_batch_ns"] = 1e9 * (time.perf_counter() - t0) / Pb.shape[0]
+            c["python_batch_s"] = time.perf_counter() - t0
+            if label == "inside" and ctrl is not None:
+                from pwactl.law.table import law_inputs
+
+                reg = ctrl.evaluate(Pb, phase=name).region
+                ok = reg >= 0
+                t0 = time.perf_counter()
+                law_inputs(law, reg[ok], Pb[ok])
+                c["law_inputs_s"] = time.perf_counter() - t0
             out["c"][label] = c
+        if n_per_state and inside.shape[0]:
+            Xs = np.vstack([inside[:n_per_state],
+                            region_states(evaluate, name, law, ctrl, 10, rng)])
+            t, worst, x_worst = per_state_times(exe, Xs, d)
+            reg_w = int(evaluate(x_worst[None, :], name)[0])
+            out["per_state"] = {"states": int(Xs.shape[0]), "median_ns": float(np.median(t)),
+                                "p999_ns": float(np.quantile(t, 0.999)), "worst_ns": worst,
+                                "worst_state": x_worst.tolist(), "worst_region": reg_w,
+                                "worst_layer": int(law.layer[reg_w]) if reg_w >= 0 else -1}
     return out
+
+
+def _print_phase(r):
+    t = r["float64"]["tree"]
+    kind = f"clipped, {r['bound_rows']} bound rows" if r["clipped"] else "region law"
+    print(f"[{r['phase']}] {r['regions']} regions ({kind}); tree built in "
+          f"{r['float64']['tree_build_seconds']:.1f} s: {t['groups']} groups, "
+          f"{t['nodes']} nodes, depth {t['depth']}, hyperplane evaluations worst "
+          f"{t['worst_evaluations']} (bound) / mean over leaves {t['mean_evaluations']:.1f}")
+    for label, c in r["c"].items():
+        extra = (f"; of which law_inputs {c['law_inputs_s']:.3f} s" if "law_inputs_s" in c else "")
+        print(f"  {label:6s}: C tree {c['tree_ns']:.1f} ns/eval, sequential "
+              f"{c['sequential_ns']:.1f} ns/eval (x{c['speedup']:.1f}); "
+              f"{100 * c['inside_fraction']:.0f}% inside; mismatches "
+              f"{c['tree_vs_sequential_mismatches']}; ctrl.evaluate of 10^6: "
+              f"{c['python_batch_s']:.3f} s{extra}")
+    if "per_state" in r:
+        p = r["per_state"]
+        print(f"  per state inside K_N ({p['states']} states): C tree median {p['median_ns']:.0f} ns, "
+              f"99.9% {p['p999_ns']:.0f} ns, worst {p['worst_ns']:.0f} ns (region "
+              f"{p['worst_region']}, layer {p['worst_layer']})")
+    for key in ("float64", "float32"):
+        parts = ", ".join(f"{k} {v}" for k, v in r[key]["table_parts"].items())
+        print(f"  tables {key}: {r[key]['table_bytes']} B ({parts})")
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("result", nargs="?", default=None)
+    ap.add_argument("results", nargs="*")
     ap.add_argument("--points", type=int, default=20000)
     ap.add_argument("--reps", type=int, default=20)
+    ap.add_argument("--per-state", type=int, default=4000,
+                    help="inside states timed one by one (0: no per-state timing)")
     ap.add_argument("--json", default=None)
     ap.add_argument("--leaf-rows", type=int, default=None, help="tree option (default: builder's)")
     ap.add_argument("--max-candidates", type=int, default=None, help="tree option")
@@ -184,35 +317,40 @@ def main(argv=None):
     compiler = find_c_compiler()
     if compiler is None:
         sys.exit("bench/online.py: no C compiler (gcc or cc) on PATH")
-    path = args.result or ("out/powertrain.h5" if Path("out/powertrain.h5").exists() else None)
-    source, laws, evaluate, spec_hash, problem = load_law(path)
-    report = {"law": source, "compiler": compiler, "phases": []}
-    print(f"law: {source}")
-    with tempfile.TemporaryDirectory() as work:
-        for name, law in laws.items():
-            opts = {k: v for k, v in (("leaf_rows", args.leaf_rows),
-                                      ("max_candidates", args.max_candidates)) if v is not None}
-            r = bench_phase(name, law, evaluate, spec_hash, args.points, args.reps, work, compiler,
-                            opts, problem)
-            report["phases"].append(r)
-            t = r["float64"]["tree"]
-            print(f"[{name}] {r['regions']} regions; tree built in "
-                  f"{r['float64']['tree_build_seconds']:.1f} s: {t['groups']} groups, "
-                  f"{t['nodes']} nodes, depth {t['depth']}, hyperplane evaluations worst "
-                  f"{t['worst_evaluations']} (bound) / mean over leaves {t['mean_evaluations']:.1f}")
-            for label, c in r["c"].items():
-                print(f"  {label:6s}: C tree {c['tree_ns']:.1f} ns/eval, sequential "
-                      f"{c['sequential_ns']:.1f} ns/eval (x{c['speedup']:.1f}); "
-                      f"{100 * c['inside_fraction']:.0f}% inside; mismatches "
-                      f"{c['tree_vs_sequential_mismatches']}; Python batch of 10^6: "
-                      f"{c['python_batch_ns']:.0f} ns/state")
-            print(f"  tables: {r['float64']['table_bytes']} B (float64), "
-                  f"{r['float32']['table_bytes']} B (float32)")
-        total = sum(p["float64"]["table_bytes"] for p in report["phases"])
-        print(f"all phases: tables {total} B (float64)")
+    paths = args.results or [("out/powertrain.h5" if Path("out/powertrain.h5").exists() else None)]
+    opts = {k: v for k, v in (("leaf_rows", args.leaf_rows),
+                              ("max_candidates", args.max_candidates)) if v is not None}
+    reports = []
+    for path in paths:
+        source, laws, ctrl, spec_hash, problem = load_law(path)
+        report = {"law": source, "compiler": compiler, "phases": []}
+        print(f"law: {source}")
+        with tempfile.TemporaryDirectory() as work:
+            for name, law in laws.items():
+                r = bench_phase(name, law, ctrl, spec_hash, args.points, args.reps,
+                                args.per_state, work, compiler, opts, problem)
+                report["phases"].append(r)
+                _print_phase(r)
+        for key in ("float64", "float32"):
+            total = sum(p[key]["table_bytes"] for p in report["phases"])
+            print(f"all phases: tables {total} B ({key})")
+        reports.append(report)
+    if len(reports) > 1:
+        print("\ncomparison (first file = baseline): tables f64 / f32 kB, C worst inside ns, "
+              "C mean inside ns, ctrl.evaluate 10^6 inside s, per phase")
+        for rep in reports:
+            cells = []
+            for p in rep["phases"]:
+                c = p["c"].get("inside", {})
+                w = p.get("per_state", {}).get("worst_ns", float("nan"))
+                cells.append(f"{p['phase']}: {p['float64']['table_bytes'] / 1000:.0f} / "
+                             f"{p['float32']['table_bytes'] / 1000:.0f} kB, {w:.0f} ns, "
+                             f"{c.get('tree_ns', float('nan')):.0f} ns, "
+                             f"{c.get('python_batch_s', float('nan')):.2f} s")
+            print(f"  {rep['law']}: " + "; ".join(cells))
     if args.json:
-        Path(args.json).write_text(json.dumps(report, indent=2))
-    return report
+        Path(args.json).write_text(json.dumps(reports if len(reports) > 1 else reports[0], indent=2))
+    return reports
 
 
 if __name__ == "__main__":

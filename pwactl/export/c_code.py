@@ -72,13 +72,23 @@ def c_identifier(name: str) -> str:
     return s if s and not s[0].isdigit() else "p_" + s
 
 
+#: Region-check rows a leaf may hold before the tree of a clipped law splits it
+#: (``build_search_tree(leaf_rows=...)``, default 24 for a region law).  A clipped law's
+#: regions are whole pieces, nested across layers: small leaves multiply the entries
+#: (powertrain contact, 71 pieces: 16 555 nodes, 1.5 MB of tables, 150 s to build at 24;
+#: 220 nodes, 0.2 MB, 10 s at 256, and a per-state worst case still under 1 us:
+#: bench/online.py, docs/online.md).
+CLIPPED_LEAF_ROWS = 256
+
+
 def prepare_phase(name, law, float32=False, problem=None, **tree_options) -> PhaseExport:
     """Round (optionally) and build the search tree of one phase's law.
 
     ``problem`` (the result's :class:`~pwactl.model.Problem`) gives the coordinates of point
     location (its scaled coordinates), the phase's admissible inputs and its target; without
     it (a bare law) the frame is the identity, the inputs are unconstrained and no state is
-    in a target."""
+    in a target.  A clipped law's tree gets ``leaf_rows = CLIPPED_LEAF_ROWS`` unless
+    ``tree_options`` say otherwise."""
     n, m = law.regions.dim, law.G.shape[1]
     if problem is not None:
         sc = problem_scaling(problem)
@@ -87,6 +97,8 @@ def prepare_phase(name, law, float32=False, problem=None, **tree_options) -> Pha
         ph = None
         sc = Scaling(np.zeros(n), np.ones(n), np.zeros(m), np.ones(m))
     frame = LocateFrame.of_scaling(sc)
+    if law.bounds is not None:
+        tree_options.setdefault("leaf_rows", CLIPPED_LEAF_ROWS)
     if ph is not None:
         inputs = AdmissibleInputs(ph.constraints, n, m, sc)
         target_A, target_b = frame.rows(ph.target.A, ph.target.b)
@@ -137,6 +149,8 @@ class _Tables:
         self.scalar = scalar
         self.parts = []
         self.bytes = 0
+        self.group = "location"
+        self.bytes_by_group = {}
 
     def array(self, name, values, ctype=None, size=None, comment="", double=False):
         values = np.asarray(values).reshape(-1)
@@ -153,6 +167,7 @@ class _Tables:
             items = ["0"]
             comment = (comment + " " if comment else "") + "(empty; one unused element)"
         self.bytes += size * len(items)
+        self.bytes_by_group[self.group] = self.bytes_by_group.get(self.group, 0) + size * len(items)
         lines = []
         for s in range(0, len(items), 8):
             lines.append("    " + ", ".join(items[s:s + 8]) + ",")
@@ -162,20 +177,27 @@ class _Tables:
 
 
 def _phase_code(p: PhaseExport, suffix: str, scalar: str):
-    """Tables and functions of one phase; returns (code, table bytes)."""
+    """Tables and functions of one phase; returns (code, table bytes, bytes by part)."""
     t, law, pool, s = p.tree, p.law, p.tree.pool, p.symbol
     T = _Tables(scalar)
     n = t.dim
     hp = np.hstack([pool.a, pool.b[:, None]]) if pool.count else np.zeros((0, n + 1))
+    T.group = "location"
     T.array(f"{s}_hp", hp, comment=f"{pool.count} hyperplanes: a[0..N-1], b (a'x <= b)")
     rt, rs = _index_type(pool.refs)
     T.array(f"{s}_reg_ref", pool.refs, rt, rs, "region rows: 2*h + flip; flip: -(a'x - b) <= 0")
     ot, os_ = _index_type(pool.offsets)
     T.array(f"{s}_reg_off", pool.offsets, ot, os_, "region r: reg_ref[reg_off[r] .. reg_off[r+1]-1]")
+    T.group = "law"
     T.array(f"{s}_F", law.F, comment="u = F[r] x + G[r]; F[r] is M x N row-major")
     T.array(f"{s}_G", law.G)
     lt, ls = _index_type(law.layer, signed=True)
     T.array(f"{s}_layer", law.layer, lt, ls, "layer (steps to the target) of each region")
+    clip = ""
+    if law.bounds is not None:
+        T.group, T.m = "bounds", law.G.shape[1]
+        clip = _bounds_code(T, s, law.bounds, n)
+    T.group = "location"
     box = np.concatenate([t.box_lo, t.box_hi])
     # a law without regions has the empty box lo = +inf, hi = -inf: no state is in it
     box = np.where(np.isfinite(box), box, np.where(box > 0, _NO_STATE, -_NO_STATE))
@@ -218,6 +240,7 @@ def _phase_code(p: PhaseExport, suffix: str, scalar: str):
     m = law.G.shape[1]
     fn = f"pwactl_eval{suffix}"
     inp = p.inputs
+    T.group = "frame, target, inputs"
     T.array(f"{s}_frame", np.concatenate([p.frame.centre, p.frame.scale]), comment=
             "point-location frame z = (x - centre) / scale: centre[N], scale[N]", double=True)
     T.array(f"{s}_target", np.hstack([p.target_A, p.target_b[:, None]]), double=True,
@@ -264,8 +287,8 @@ static int {s}_hold(int r, {mt} mask, const double z[PWACTL_N])
     return 1;
 }}
 {general}
-/* u = F[r] x + G[r], brought into the admissible inputs; r, or -1 when there is none
- * (u untouched then). */
+/* u = F[r] x + G[r]{", clipped to the region's bounds," if clip else ""} brought into the admissible inputs; r, or -1
+ * when there is none (u untouched then). */
 static int {s}_apply(int r, const double x[PWACTL_N], const double z[PWACTL_N], double u[PWACTL_M])
 {{
     const {scalar} *F = &{s}_F[(unsigned long)r * PWACTL_M * PWACTL_N];
@@ -278,7 +301,7 @@ static int {s}_apply(int r, const double x[PWACTL_N], const double z[PWACTL_N], 
             t += (double)F[i * PWACTL_N + j] * x[j];
         v[i] = t;
     }}
-{admissible}    for (i = 0; i < PWACTL_M; ++i) {{
+{clip}{admissible}    for (i = 0; i < PWACTL_M; ++i) {{
         double t = v[i];
         if (t < {s}_ubox[i])
             t = {s}_ubox[i];
@@ -406,7 +429,47 @@ int pwactl_state_layer{suffix}(const double x[PWACTL_N], int region)
 }}
 """
     assert m >= 1
-    return code, T.bytes
+    return code, T.bytes, dict(T.bytes_by_group)
+
+
+def _bounds_code(T, s, bounds, n):
+    """Tables (appended to ``T``) and statements of a clipped law's bounds: on region ``r``
+    ``v[0]`` is raised to every lower bound row and lowered to every upper one, which is
+    ``clip(v, max lower, min upper)`` (:func:`pwactl.law.table.clip_to_bounds`), in any
+    row order.  The rows are stored lower first per region."""
+    if T.m != 1:
+        raise ValueError(f"a clipped law has one input; this one has {T.m}")
+    R = len(bounds)
+    off, side = np.asarray(bounds.offsets, dtype=np.int64), np.asarray(bounds.side)
+    order, split = [], np.zeros(2 * R + 1, dtype=np.int64)
+    for r in range(R):
+        rows = np.arange(off[r], off[r + 1])
+        lower, upper = rows[side[rows] < 0], rows[side[rows] > 0]
+        split[2 * r] = len(order)
+        order.extend(lower)
+        split[2 * r + 1] = len(order)
+        order.extend(upper)
+    split[2 * R] = len(order)
+    order = np.array(order, dtype=np.int64)
+    rows = (np.hstack([bounds.F[order], bounds.G[order, None]]) if order.size
+            else np.zeros((0, n + 1)))
+    T.array(f"{s}_bnd", rows, comment=f"{order.size} input bound rows (user units): "
+            "F_b[0..N-1], G_b; value F_b x + G_b")
+    bt, bs = _index_type(split)
+    T.array(f"{s}_bnd_off", split, bt, bs, "region r: lower bounds (u >= value) "
+            "bnd_off[2r] .. bnd_off[2r+1]-1, upper (u <= value) .. bnd_off[2r+2]-1")
+    return f"""    {{  /* the clipped law: u = clip(F x + G, max lower, min upper) */
+        unsigned long k, mid = {s}_bnd_off[2 * r + 1], last = {s}_bnd_off[2 * r + 2];
+        for (k = {s}_bnd_off[2 * r]; k < last; ++k) {{
+            const {T.scalar} *a = &{s}_bnd[k * (PWACTL_N + 1)];
+            double t = (double)a[PWACTL_N];
+            for (j = 0; j < PWACTL_N; ++j)
+                t += (double)a[j] * x[j];
+            if (k < mid ? v[0] < t : v[0] > t)
+                v[0] = t;
+        }}
+    }}
+"""
 
 
 def generate_c(phases, spec_hash="", header_name="pwactl_controller", state_names=None,
@@ -426,6 +489,10 @@ def generate_c(phases, spec_hash="", header_name="pwactl_controller", state_name
     header, source : str
     table_bytes : dict
         Bytes of the static tables per phase name.
+    table_parts : dict
+        Per phase name, those bytes by part: ``location`` (hyperplanes, region rows, tree),
+        ``law`` (``F``, ``G``, layers), ``bounds`` (a clipped law's bound rows),
+        ``frame, target, inputs`` (always double).
     """
     if not phases:
         raise ValueError("nothing to export: no phase")
@@ -440,12 +507,13 @@ def generate_c(phases, spec_hash="", header_name="pwactl_controller", state_name
     f32 = phases[0].float32
     scalar = "float" if f32 else "double"
     guard = c_identifier(header_name).upper() + "_H"
-    codes, table_bytes, summary, protos = [], {}, [], []
+    codes, table_bytes, table_parts, summary, protos = [], {}, {}, [], []
     for p in phases:
         suffix = "_" + p.symbol if suffixed else ""
-        code, nbytes = _phase_code(p, suffix, scalar)
+        code, nbytes, parts = _phase_code(p, suffix, scalar)
         codes.append(code)
         table_bytes[p.name] = nbytes
+        table_parts[p.name] = parts
         st = p.tree.stats()
         summary.append(
             f" * phase \"{p.name}\": pwactl_eval{suffix}: {st.regions} regions, "
@@ -455,7 +523,10 @@ def generate_c(phases, spec_hash="", header_name="pwactl_controller", state_name
             f" *   hyperplane evaluations per call: worst {st.worst_evaluations}, mean over leaves "
             f"{st.mean_evaluations:.1f} (+ {2 * n} box comparisons);\n"
             f" *   a state in a band: sequential search, at most {st.band_fallback_rows} rows;\n"
-            f" *   static tables {nbytes} bytes.")
+            + (f" *   clipped law: {int(p.law.bounds.offsets[-1])} input bound rows;\n"
+               if p.law.bounds is not None else "")
+            + f" *   static tables {nbytes} bytes ("
+            + ", ".join(f"{k} {v}" for k, v in parts.items()) + ").")
         protos.append(f"int pwactl_eval{suffix}(const double x[PWACTL_N], double u[PWACTL_M]);\n"
                       f"int pwactl_eval{suffix}_sequential(const double x[PWACTL_N], "
                       f"double u[PWACTL_M]);\n"
@@ -471,7 +542,8 @@ def generate_c(phases, spec_hash="", header_name="pwactl_controller", state_name
         prec = (" * Tables are float (--float32), arithmetic is double.  This is exactly the\n"
                 " * controller of the law with every table entry rounded to float32: a row test\n"
                 f" * a'x - b moves by at most 2^-24 (|x|_2 + |b|) = {FLOAT32_UNIT:.3g} (|x|_2 + |b|), and\n"
-                " * |u_i - u_i(double)| <= (2^-24 + (N+2) 2^-53) (sum_j |F_ij x_j| + |G_i|).\n")
+                " * |u_i - u_i(double)| <= (2^-24 + (N+2) 2^-53) (sum_j |F_ij x_j| + |G_i|), for a\n"
+                " * clipped law the largest of that and the same bound of region r's bound rows.\n")
     else:
         prec = " * Tables and arithmetic are double.\n"
     head = (f"/* {header_name} -- explicit minimum-time controller exported by pwactl {version}.\n"
@@ -485,7 +557,9 @@ def generate_c(phases, spec_hash="", header_name="pwactl_controller", state_name
             " * or -1 when x is outside the controllable set (or has a NaN component, or no\n"
             " * admissible input exists at x).  u is written only when the result is >= 0; on -1\n"
             " * u is untouched.  u is the region's law F[r] x + G[r] where it satisfies the input\n"
-            " * constraints, else its projection onto the admissible inputs at x (clipped to the\n"
+            " * constraints (for a clipped law, F[r] x + G[r] clipped to the largest lower and the\n"
+            " * smallest upper of region r's bound rows F_b x + G_b first), else its projection\n"
+            " * onto the admissible inputs at x (clipped to the\n"
             " * bounds for box inputs; exact active-set projection in the scaled inputs\n"
             " * w = (u - cu) / su where mixed rows couple x and u): never outside them.\n"
             " * *_sequential: the same by first-hit search over all regions (reference).\n"
@@ -508,4 +582,4 @@ def generate_c(phases, spec_hash="", header_name="pwactl_controller", state_name
     source = (head + f"#include <stdint.h>\n#include \"{header_name}.h\"\n\n"
               f"#define PWACTL_TOL {CONTAIN_TOL!r}\n#define PWACTL_FEAS_TOL {FEAS_TOL!r}\n"
               + "".join(codes))
-    return header, source, table_bytes
+    return header, source, table_bytes, table_parts

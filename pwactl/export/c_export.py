@@ -24,8 +24,9 @@ class ExportResult:
     header, source : pathlib.Path
     phases : dict
         Per phase name: ``{"function", "tree" (TreeStats.as_dict()), "table_bytes",
-        "build_seconds", "lps", "box_lo", "box_hi"}`` (the root box of the tree, in the
-        user's units).
+        "table_parts" (those bytes by part, see :func:`~pwactl.export.c_code.generate_c`),
+        "bound_rows" (a clipped law's, else 0), "build_seconds", "lps", "box_lo",
+        "box_hi"}`` (the root box of the tree, in the user's units).
     """
 
     header: Path
@@ -75,7 +76,7 @@ def export_c(laws, out_dir, phase=None, float32=False, spec_hash="", state_names
             log(f"{name}: building the search tree of {len(laws[name])} regions ...")
         prepared.append(prepare_phase(name, laws[name], float32=float32, problem=problem,
                                       **tree_options))
-    header, source, nbytes = generate_c(prepared, spec_hash=spec_hash, header_name=HEADER_NAME,
+    header, source, nbytes, parts = generate_c(prepared, spec_hash=spec_hash, header_name=HEADER_NAME,
                                         state_names=state_names, input_names=input_names,
                                         version=version)
     out = Path(out_dir)
@@ -88,6 +89,9 @@ def export_c(laws, out_dir, phase=None, float32=False, spec_hash="", state_names
     for p in prepared:
         info[p.name] = {"function": "pwactl_eval" + ("_" + p.symbol if suffixed else ""),
                         "tree": p.tree.stats().as_dict(), "table_bytes": nbytes[p.name],
+                        "table_parts": parts[p.name],
+                        "bound_rows": (0 if p.law.bounds is None
+                                       else int(p.law.bounds.offsets[-1])),
                         "build_seconds": p.tree.build_info["seconds"],
                         "lps": p.tree.build_info["lps"],
                         "box_lo": p.frame.to_x(p.tree.box_lo).tolist(),
