@@ -25,8 +25,12 @@ Per phase:
   deepest ones included), each timed alone (20 calls in a row, best of 3
   timings); the 20 slowest are timed again (200 calls, best of 5) and the worst
   of those is the figure, with the median and the 99.9th percentile.
-- **ctrl.evaluate** of 10^6 states (box and inside), and for a clipped law the
-  share of it spent in ``law_inputs`` (the gain and the clip to the bounds).
+- **ctrl.evaluate** of 10^6 states (box and inside; wall and CPU seconds, the
+  kernel runs on every core), and on the inside states the time ``law_inputs``
+  (the gain and, for a clipped law, the clip to the bounds) takes alone.
+
+C times are CPU time of the driver's thread (``CLOCK_THREAD_CPUTIME_ID``): the machine
+is shared, and wall time counts the time other processes run.
 
 A result file's problem gives the export its scaled coordinates, admissible
 inputs and targets (as ``pwactl export`` does).
@@ -198,9 +202,8 @@ def per_state_times(exe, X, work):
     slow = np.argsort(t)[-20:]
     X[slow].astype(np.float64).tofile(pts)
     _run(exe, pts, 200, 5, "perstate", out)
-    t_slow = np.fromfile(out, dtype=np.float64)
-    t[slow] = t_slow
-    k = slow[int(np.argmax(t_slow))]
+    t[slow] = np.fromfile(out, dtype=np.float64)
+    k = int(np.argmax(t))
     return t, float(t[k]), X[k]
 
 
@@ -253,17 +256,18 @@ def bench_phase(name, law, ctrl, spec_hash, n_points, reps, n_per_state, workdir
                  "reps": reps}
             c["speedup"] = c["sequential_ns"] / c["tree_ns"]
             Pb = np.resize(P, (10 ** 6, n))
-            t0 = time.perf_counter()
-            evaluate(Pb, name)
+            t0, c0 = time.perf_counter(), time.process_time()
+            reg = evaluate(Pb, name)
             c["python_batch_s"] = time.perf_counter() - t0
+            c["python_batch_cpu_s"] = time.process_time() - c0
             if label == "inside" and ctrl is not None:
                 from pwactl.law.table import law_inputs
 
-                reg = ctrl.evaluate(Pb, phase=name).region
                 ok = reg >= 0
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 law_inputs(law, reg[ok], Pb[ok])
                 c["law_inputs_s"] = time.perf_counter() - t0
+                c["law_inputs_cpu_s"] = time.process_time() - c0
             out["c"][label] = c
         if n_per_state and inside.shape[0]:
             Xs = np.vstack([inside[:n_per_state],
@@ -285,12 +289,13 @@ def _print_phase(r):
           f"{t['nodes']} nodes, depth {t['depth']}, hyperplane evaluations worst "
           f"{t['worst_evaluations']} (bound) / mean over leaves {t['mean_evaluations']:.1f}")
     for label, c in r["c"].items():
-        extra = (f"; of which law_inputs {c['law_inputs_s']:.3f} s" if "law_inputs_s" in c else "")
+        extra = (f"; of which law_inputs {c['law_inputs_s']:.3f} s ({c['law_inputs_cpu_s']:.3f} s CPU)"
+                 if "law_inputs_s" in c else "")
         print(f"  {label:6s}: C tree {c['tree_ns']:.1f} ns/eval, sequential "
               f"{c['sequential_ns']:.1f} ns/eval (x{c['speedup']:.1f}); "
               f"{100 * c['inside_fraction']:.0f}% inside; mismatches "
               f"{c['tree_vs_sequential_mismatches']}; ctrl.evaluate of 10^6: "
-              f"{c['python_batch_s']:.3f} s{extra}")
+              f"{c['python_batch_s']:.3f} s ({c['python_batch_cpu_s']:.3f} s CPU){extra}")
     if "per_state" in r:
         p = r["per_state"]
         print(f"  per state inside K_N ({p['states']} states): C tree median {p['median_ns']:.0f} ns, "

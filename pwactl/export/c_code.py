@@ -72,23 +72,14 @@ def c_identifier(name: str) -> str:
     return s if s and not s[0].isdigit() else "p_" + s
 
 
-#: Region-check rows a leaf may hold before the tree of a clipped law splits it
-#: (``build_search_tree(leaf_rows=...)``, default 24 for a region law).  A clipped law's
-#: regions are whole pieces, nested across layers: small leaves multiply the entries
-#: (powertrain contact, 71 pieces: 16 555 nodes, 1.5 MB of tables, 150 s to build at 24;
-#: 220 nodes, 0.2 MB, 10 s at 256, and a per-state worst case still under 1 us:
-#: bench/online.py, docs/online.md).
-CLIPPED_LEAF_ROWS = 256
-
-
 def prepare_phase(name, law, float32=False, problem=None, **tree_options) -> PhaseExport:
     """Round (optionally) and build the search tree of one phase's law.
 
     ``problem`` (the result's :class:`~pwactl.model.Problem`) gives the coordinates of point
     location (its scaled coordinates), the phase's admissible inputs and its target; without
     it (a bare law) the frame is the identity, the inputs are unconstrained and no state is
-    in a target.  A clipped law's tree gets ``leaf_rows = CLIPPED_LEAF_ROWS`` unless
-    ``tree_options`` say otherwise."""
+    in a target.  A clipped law's tree gets ``leaf_rows =
+    pwactl.locate.build.CLIPPED_LEAF_ROWS`` unless ``tree_options`` say otherwise."""
     n, m = law.regions.dim, law.G.shape[1]
     if problem is not None:
         sc = problem_scaling(problem)
@@ -97,8 +88,6 @@ def prepare_phase(name, law, float32=False, problem=None, **tree_options) -> Pha
         ph = None
         sc = Scaling(np.zeros(n), np.ones(n), np.zeros(m), np.ones(m))
     frame = LocateFrame.of_scaling(sc)
-    if law.bounds is not None:
-        tree_options.setdefault("leaf_rows", CLIPPED_LEAF_ROWS)
     if ph is not None:
         inputs = AdmissibleInputs(ph.constraints, n, m, sc)
         target_A, target_b = frame.rows(ph.target.A, ph.target.b)

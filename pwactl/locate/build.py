@@ -19,10 +19,19 @@ from .group_tree import GroupBuilder, region_groups
 from .search_tree import SearchTree
 from .tree_builder import _Builder
 
-__all__ = ["build_search_tree"]
+__all__ = ["build_search_tree", "LEAF_ROWS", "CLIPPED_LEAF_ROWS"]
+
+#: Default ``leaf_rows`` of a region law's tree (regions partition each piece).
+LEAF_ROWS = 24
+#: Default ``leaf_rows`` of a clipped law's tree (``law.bounds``: one region per piece).
+#: Its regions are whole pieces, nested across layers, so small leaves multiply the
+#: candidate entries: powertrain contact phase, 71 pieces: 16 555 nodes, 1.5 MB of C
+#: tables and ~150 s to build at 24; 220 nodes, 0.2 MB and ~10 s at 256, with the C
+#: worst case per state inside K_N still under 1 us (docs/online.md).
+CLIPPED_LEAF_ROWS = 256
 
 
-def build_search_tree(regions, tol=CONTAIN_TOL, max_candidates=64, max_depth=60, leaf_rows=24,
+def build_search_tree(regions, tol=CONTAIN_TOL, max_candidates=64, max_depth=60, leaf_rows=None,
                       trim_size=40, seed=0, boxes=None, frame=None) -> SearchTree:
     """Build the point-location tree for the regions of a law.
 
@@ -38,9 +47,10 @@ def build_search_tree(regions, tol=CONTAIN_TOL, max_candidates=64, max_depth=60,
         Splitting hyperplanes scored per node (a seeded sample of the facets).
     max_depth : int
         Bound on the depth.
-    leaf_rows : int
+    leaf_rows : int, optional
         Stop splitting when the leaf's region checks need at most this many row
-        evaluations (all candidates' rows still tested, after trimming).
+        evaluations (all candidates' rows still tested, after trimming).  Default
+        ``CLIPPED_LEAF_ROWS`` for a clipped law (a law with ``bounds``), else ``LEAF_ROWS``.
     trim_size : int
         Trim the candidate list on the node's cell (see
         :mod:`pwactl.locate.tree_builder`) at nodes with at most this many candidates
@@ -66,6 +76,8 @@ def build_search_tree(regions, tol=CONTAIN_TOL, max_candidates=64, max_depth=60,
     pwactl.geometry.errors.GeometryError
         If a region is unbounded.
     """
+    if leaf_rows is None:
+        leaf_rows = CLIPPED_LEAF_ROWS if getattr(regions, "bounds", None) is not None else LEAF_ROWS
     stack = getattr(regions, "regions", regions)
     frame = LocateFrame.identity(stack.dim) if frame is None else frame
     stack = frame.stack(stack)

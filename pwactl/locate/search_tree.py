@@ -145,7 +145,8 @@ class SearchTree:
         r = int(self.entry_region[e])
         refs = self.pool.refs[self.pool.offsets[r]:self.pool.offsets[r + 1]]
         k = np.arange(refs.size)
-        bits = (int(self.entry_mask[e]) >> np.minimum(k, 63)) & 1
+        # in uint64 throughout: a mask with bit 63 set is no int64 (regions of >= 64 rows)
+        bits = (np.uint64(self.entry_mask[e]) >> np.minimum(k, 63).astype(np.uint64)) & np.uint64(1)
         return refs[(k >= 64) | (bits == 1)]
 
     # -- queries ------------------------------------------------------------------
