@@ -152,3 +152,12 @@ def test_cli_eval_uses_the_bounds(clipped_files, tmp_path):
     col = lines[0].index("u")
     u = np.array([float(ln[col]) for ln in lines[1:]])
     assert np.allclose(u[hit], ref[hit], rtol=0, atol=1e-9)
+
+
+def test_cli_export_reports_the_bounds(clipped_files, tmp_path):
+    res = CliRunner().invoke(main, ["export", str(clipped_files["mixed"]), "--c", str(tmp_path / "o")])
+    assert res.exit_code == 0, res.output
+    law = pwactl.load(clipped_files["mixed"]).laws["regulate"]
+    assert f"{int(law.bounds.offsets[-1])} input bound rows (clipped law)" in res.output
+    source = (tmp_path / "o" / "pwactl_controller.c").read_text()
+    assert "regulate_bnd_off" in source and "the clipped law" in source

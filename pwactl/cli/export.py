@@ -25,7 +25,8 @@ def command(result, c_dir, phase, float32):
 
     \b
     Per phase: pwactl_eval(x, u) returns the region (-1 outside; u written
-    only when >= 0, brought into the input constraints like ctrl.evaluate's),
+    only when >= 0, brought into the input constraints like ctrl.evaluate's;
+    for a clipped law F x + G is first clipped to the region's bound rows),
     pwactl_layer(r) a region's layer, pwactl_in_target(x) 1 in the phase's
     target, pwactl_state_layer(x, r) the steps to the target: 0 in the target
     (u is then the law's input when r >= 0, untouched when r = -1), else
@@ -53,5 +54,7 @@ def command(result, c_dir, phase, float32):
         click.echo(f"{name}: {info['function']}: {t['regions']} regions, tree {t['nodes']} nodes, "
                    f"depth {t['depth']}, worst {t['worst_evaluations']} / mean "
                    f"{t['mean_evaluations']:.1f} hyperplane evaluations, "
-                   f"{info['table_bytes']} bytes of tables, built in {info['build_seconds']:.1f} s")
+                   + (f"{info['bound_rows']} input bound rows (clipped law), "
+                      if info["bound_rows"] else "")
+                   + f"{info['table_bytes']} bytes of tables, built in {info['build_seconds']:.1f} s")
     click.echo(f"wrote {out.header} and {out.source}")
