@@ -105,7 +105,9 @@ def test_clipped_float32_is_the_rounded_law_within_the_bound(clipped_files, tmp_
     out = build(tmp_path, ctrl, float32=True)
     assert "static const float" in out.source.read_text()
     parts64 = export_c(ctrl.laws, tmp_path / "c64", problem=ctrl.problem).phases[phase]
-    assert out.phases[phase]["table_parts"]["bounds"] < parts64["table_parts"]["bounds"]
+    # the bound rows stay double (ill-conditioned rows: pwactl.export.float32), the rest shrinks
+    assert out.phases[phase]["table_parts"]["bounds"] == parts64["table_parts"]["bounds"]
+    assert out.phases[phase]["table_parts"]["location"] < parts64["table_parts"]["location"]
     lib = CController(tmp_path / "libctl.so", ctrl.problem.n, 1)
     X = states(ctrl, phase, np.random.default_rng(1))
     U, region = lib.evaluate(X)
@@ -123,9 +125,9 @@ def test_clipped_float32_is_the_rounded_law_within_the_bound(clipped_files, tmp_
     bound = float32_u_bound(law, X[same], ev.region[same])[:, 0]
     assert np.all(err <= bound)
     assert err.max() > 1e-9  # really single precision somewhere
-    # the rounded law's bounds include the bound rows' rounding, not only the gain's
+    # exactly the controller of the rounded law: rounded gains, double bound rows
     r32 = round_law_float32(law)
-    assert not np.array_equal(r32.bounds.F, law.bounds.F)
+    assert not np.array_equal(r32.F, law.F) and r32.bounds is law.bounds
     inp = ctrl.phase_tables(phase).inputs
     ref = reference_u(r32, X, region, inp.lo[0], inp.hi[0])
     hit = region >= 0

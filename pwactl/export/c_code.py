@@ -442,7 +442,9 @@ def _bounds_code(T, s, bounds, n):
     order = np.array(order, dtype=np.int64)
     rows = (np.hstack([bounds.F[order], bounds.G[order, None]]) if order.size
             else np.zeros((0, n + 1)))
-    T.array(f"{s}_bnd", rows, comment=f"{order.size} input bound rows (user units): "
+    # always double, also with --float32: the rows u <= (b - a'(A x + f)) / a'B of successor
+    # facets nearly parallel to B have coefficients ~1e8 that cancel (pwactl.export.float32)
+    T.array(f"{s}_bnd", rows, double=True, comment=f"{order.size} input bound rows (user units): "
             "F_b[0..N-1], G_b; value F_b x + G_b")
     bt, bs = _index_type(split)
     T.array(f"{s}_bnd_off", split, bt, bs, "region r: lower bounds (u >= value) "
@@ -450,10 +452,10 @@ def _bounds_code(T, s, bounds, n):
     return f"""    {{  /* the clipped law: u = clip(F x + G, max lower, min upper) */
         unsigned long k, mid = {s}_bnd_off[2 * r + 1], last = {s}_bnd_off[2 * r + 2];
         for (k = {s}_bnd_off[2 * r]; k < last; ++k) {{
-            const {T.scalar} *a = &{s}_bnd[k * (PWACTL_N + 1)];
-            double t = (double)a[PWACTL_N];
+            const double *a = &{s}_bnd[k * (PWACTL_N + 1)];
+            double t = a[PWACTL_N];
             for (j = 0; j < PWACTL_N; ++j)
-                t += (double)a[j] * x[j];
+                t += a[j] * x[j];
             if (k < mid ? v[0] < t : v[0] > t)
                 v[0] = t;
         }}
@@ -531,8 +533,8 @@ def generate_c(phases, spec_hash="", header_name="pwactl_controller", state_name
         prec = (" * Tables are float (--float32), arithmetic is double.  This is exactly the\n"
                 " * controller of the law with every table entry rounded to float32: a row test\n"
                 f" * a'x - b moves by at most 2^-24 (|x|_2 + |b|) = {FLOAT32_UNIT:.3g} (|x|_2 + |b|), and\n"
-                " * |u_i - u_i(double)| <= (2^-24 + (N+2) 2^-53) (sum_j |F_ij x_j| + |G_i|), for a\n"
-                " * clipped law the largest of that and the same bound of region r's bound rows.\n")
+                " * |u_i - u_i(double)| <= (2^-24 + (N+2) 2^-53) (sum_j |F_ij x_j| + |G_i|); a clipped\n"
+                " * law's bound rows stay double (error (N+2) 2^-53 (|F_b| |x| + |G_b|) each).\n")
     else:
         prec = " * Tables and arithmetic are double.\n"
     head = (f"/* {header_name} -- explicit minimum-time controller exported by pwactl {version}.\n"

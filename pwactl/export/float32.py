@@ -1,22 +1,26 @@
 """Single-precision tables: rounding a law to float32 and the resulting error bound.
 
-``pwactl export --float32`` stores every law table entry (hyperplanes, feedback
-gains, a clipped law's bound rows, box) as a C ``float`` and computes in
-``double``.  The exported code is then *exactly* the controller of the rounded
-law (the search tree is built on the rounded law), and the rounded law differs
-from the double one by at most one float32 rounding (relative ``2**-24``) per
-entry:
+``pwactl export --float32`` stores the hyperplanes, feedback gains and box of
+a law as C ``float`` and computes in ``double``.  A clipped law's bound rows
+stay ``double``: a bound ``u <= (b - a'(A x + f)) / a'B`` from a successor
+facet nearly parallel to ``B`` has coefficients up to ~1e8 that cancel, so
+rounding them to float32 moved the powertrain's input by up to 0.02 Nm at
+sampled states (bound: 380 Nm), against 4e-4 Nm (bound) for the gains.  The
+exported code is then *exactly* the controller of the rounded law (the search
+tree is built on the rounded law), and the rounded law differs from the double
+one by at most one float32 rounding (relative ``2**-24``) per rounded entry:
 
 - a row test ``a'z - b`` (unit-norm ``a``) moves by at most
   ``2**-24 (||z||_2 + |b|)``, so regions can only differ for states that close
   to a facet;
-- an affine value ``F x + G`` (the law, and each bound row ``F_b x + G_b`` of a
-  clipped law) moves by at most ``e(F, G) = (2**-24 + (n+2) 2**-53) (|F| |x| + |G|)``
-  componentwise (the second term covers the double-precision evaluation);
+- ``F x + G`` moves by at most ``e = (2**-24 + (n+2) 2**-53) (|F| |x| + |G|)``
+  componentwise (the second term covers the double-precision evaluation), and a
+  double bound row ``F_b x + G_b`` by its evaluation error
+  ``(n+2) 2**-53 (|F_b| |x| + |G_b|)``;
 - a clipped law's input ``clip(F x + G, max lower, min upper)`` moves by at most
-  the largest ``e`` over the law and the region's bound rows: ``max`` and ``min``
-  of values each moved by at most ``e_k`` move by at most ``max_k e_k``, and the
-  clip is a composition of them.
+  the largest of those over the gain and the region's bound rows: ``max`` and
+  ``min`` of values each moved by at most ``e_k`` move by at most ``max_k e_k``,
+  and the clip is a composition of them.
 
 The projection onto the admissible inputs that follows (box clipping; for one
 input with mixed rows, the projection onto an interval in ``w = (u - cu) / su``)
@@ -27,8 +31,6 @@ over whole pieces); only the distance to the verified double law is bounded.
 """
 
 from __future__ import annotations
-
-from dataclasses import replace
 
 import numpy as np
 
@@ -47,16 +49,13 @@ def _f32(a):
 
 
 def round_law_float32(law: PiecewiseAffineLaw) -> PiecewiseAffineLaw:
-    """The law with regions, ``F``, ``G`` and bound rows rounded to float32 (held as
-    float64)."""
+    """The law with regions, ``F`` and ``G`` rounded to float32 (held as float64); a
+    clipped law's bound rows are kept as they are (double)."""
     st = law.regions
     regions = PolytopeStack(_f32(st.rows), _f32(st.b), st.offsets)
-    bounds = None
-    if law.bounds is not None:
-        bounds = replace(law.bounds, F=_f32(law.bounds.F), G=_f32(law.bounds.G))
     return PiecewiseAffineLaw(phase=law.phase, regions=regions, F=_f32(law.F), G=_f32(law.G),
                               layer=law.layer, mode=law.mode, piece=law.piece,
-                              successor=law.successor, bounds=bounds)
+                              successor=law.successor, bounds=law.bounds)
 
 
 def round_box_outward(lo, hi):
@@ -76,18 +75,19 @@ def float32_row_bound(X, max_abs_b):
     return FLOAT32_UNIT * (np.linalg.norm(X, axis=1) + max_abs_b)
 
 
-def _affine_bound(F, G, X):
-    """``e(F, G)`` at the states ``X``: (N, m) for ``F`` (N, m, n), ``G`` (N, m)."""
+def _affine_bound(F, G, X, unit=FLOAT32_UNIT):
+    """``(unit + (n+2) 2**-53) (|F| |x| + |G|)`` at the states ``X``: (N, m) for ``F``
+    (N, m, n), ``G`` (N, m); ``unit = 0``: the double evaluation's error alone."""
     n = X.shape[1]
-    return (FLOAT32_UNIT + (n + 2) * 2.0 ** -53) * (
+    return (unit + (n + 2) * 2.0 ** -53) * (
         np.einsum("kij,kj->ki", np.abs(F), np.abs(X)) + np.abs(G))
 
 
 def float32_u_bound(law: PiecewiseAffineLaw, X, region):
     """Componentwise bound on ``|u_float32 - u_double|`` for states ``X`` in ``region``: (N, m).
 
-    For a clipped law (``law.bounds``), the largest of the law's and its region's bound
-    rows' bounds.  Rows with ``region < 0`` get NaN.
+    For a clipped law (``law.bounds``), the largest of that and its region's (double)
+    bound rows' evaluation errors.  Rows with ``region < 0`` get NaN.
     """
     X = np.atleast_2d(np.asarray(X, dtype=np.float64))
     region = np.asarray(region, dtype=np.int64)
@@ -106,5 +106,5 @@ def _widen_by_bounds(bounds: InputBounds, X, region, out):
         a, b = off[region[i]], off[region[i] + 1]
         if b > a:
             e = _affine_bound(bounds.F[a:b, None, :], bounds.G[a:b, None],
-                              np.broadcast_to(X[i], (b - a, X.shape[1])))
+                              np.broadcast_to(X[i], (b - a, X.shape[1])), unit=0.0)
             out[i, 0] = max(out[i, 0], float(e.max()))
