@@ -8,6 +8,8 @@ vectorised ``pwactl.law.table.clip_to_bounds``.  Specs: ``tests/specs/pwa_sincos
 ``u + 0.2 v <= 0.8``: a bound of the law and a row of the admissible-input projection).
 """
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from click.testing import CliRunner
@@ -24,10 +26,17 @@ N_STATES = 10_000
 
 
 @pytest.fixture(scope="module")
-def clipped_files(tmp_path_factory, build_result):
+def clipped_files(tmp_path_factory):
+    # pwactl.build.build, not the lazy pwactl.build: once the submodule pwactl.build has been
+    # imported (by another test module), the attribute pwactl.build is that module
+    from pwactl.build import build
+
     d = tmp_path_factory.mktemp("clipped")
-    return {"sincos": build_result("tests/specs/pwa_sincos_clipped.toml", 5, d / "sincos.h5"),
-            "mixed": build_result("tests/specs/locate_mixed_clipped.toml", 5, d / "mixed.h5")}
+    root = Path(__file__).resolve().parent
+    out = {"sincos": d / "sincos.h5", "mixed": d / "mixed.h5"}
+    build(root / "specs" / "pwa_sincos_clipped.toml", out["sincos"], max_steps=5, workers=1)
+    build(root / "specs" / "locate_mixed_clipped.toml", out["mixed"], max_steps=5, workers=1)
+    return out
 
 
 def reference_u(law, X, region, lo, hi):
