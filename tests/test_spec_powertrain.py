@@ -160,7 +160,8 @@ def test_input_bounds_and_stop_rules(problem):
     assert ap.U.contains_point([-200.0], 0) and ap.U.contains_point([150.0], 0)
     assert not ap.U.contains_point([-200.1], 0) and not ap.U.contains_point([150.1], 0)
     assert ap.stop.max_steps == 40 and co.stop.max_steps == 40
-    assert np.allclose(ap.stop.until_covers.points, [problem.simulation.x0])
+    cover = ap.stop.until_covers  # the tip-in envelope: a hull holding x0
+    assert cover.hull_points is not None and cover.polytope.contains_point(problem.simulation.x0)
     assert co.stop.until_covers.phase == "approach"
     for ph in (ap, co):
         assert ph.target.contains_point(ph.cost.x_ref)

@@ -156,15 +156,29 @@ def _daqp(H, c, A_ub, b_ub, A_eq, b_eq, lb, ub):
     return None
 
 
+#: what HiGHS is asked next when it ends without a verdict (status 4: numerical difficulties)
+HIGHS_RETRIES = (("highs-ds", {"presolve": False}), ("highs-ipm", {"presolve": False}))
+
+
 def _highs(c, A_ub, b_ub, A_eq, b_eq, lb, ub):
     from scipy.optimize import linprog
 
-    res = linprog(c, A_ub=A_ub if A_ub.shape[0] else None, b_ub=b_ub if b_ub.size else None,
-                  A_eq=A_eq if A_eq.shape[0] else None, b_eq=b_eq if b_eq.size else None,
-                  bounds=list(zip(np.where(np.isfinite(lb), lb, None),
-                                  np.where(np.isfinite(ub), ub, None))),
-                  method="highs")
-    _COUNTS["highs"] += 1
+    def run(method, options=None):
+        _COUNTS["highs"] += 1
+        return linprog(c, A_ub=A_ub if A_ub.shape[0] else None,
+                       b_ub=b_ub if b_ub.size else None,
+                       A_eq=A_eq if A_eq.shape[0] else None, b_eq=b_eq if b_eq.size else None,
+                       bounds=list(zip(np.where(np.isfinite(lb), lb, None),
+                                       np.where(np.isfinite(ub), ub, None))),
+                       method=method, options=options)
+
+    res = run("highs")
+    # HiGHS' "model status unknown" (numerical trouble, seen on badly scaled 4-5 variable LPs
+    # of long syntheses): the dual simplex without presolve, then the interior point method
+    for method, options in HIGHS_RETRIES:
+        if res.status in (0, 2, 3):
+            break
+        res = run(method, options)
     if res.status == 0:
         dual = None
         if A_ub.shape[0] or A_eq.shape[0]:

@@ -110,6 +110,13 @@ ACTIVE_TOL = 1e-8
 #: more than this on its piece (scaled input units: the box is [-1, 1]); a bound never
 #: tighter than the box is never the active one (the evaluation clips to the box).
 BOUND_PRUNE_TOL = 1e-9
+#: A clipped law's region is its piece cut by every lower/upper bound pair that comes within
+#: this of admitting no input on it (scaled state units: the pair's unit-norm
+#: Fourier-Motzkin row), so the region holds only states the bounds admit an input at.
+PAIR_CUT_TOL = 1e-9
+#: A pair DAQP finds admitting an input by less than this is re-solved by HiGHS before its
+#: cut is left out (leaving one out is the unsafe direction).
+PAIR_CUT_CHECK = 1e-3
 
 # -- point location, volume estimate, LQ (pwactl/law/point_location.py, reach, sim) -----
 #: Absolute margin (state units) by which ``pwactl verify`` widens each region's bounding

@@ -33,7 +33,8 @@ import numpy as np
 
 from pwactl.geometry.lp import OPTIMAL, solve_lp, solve_lp_ineq
 from pwactl.geometry.errors import SolverError
-from pwactl.geometry.tolerances import BOUND_PRUNE_TOL, ZERO_ROW_TOL
+from pwactl.geometry.polytope import Polytope
+from pwactl.geometry.tolerances import BOUND_PRUNE_TOL, PAIR_CUT_CHECK, PAIR_CUT_TOL, ZERO_ROW_TOL
 
 __all__ = ["clipped_piece_law", "input_box"]
 
@@ -71,6 +72,44 @@ def _reaches(sign, coef, const, piece_z, limit):
     return sign * (limit - extreme) > BOUND_PRUNE_TOL
 
 
+def _feasible_part(theta, A, b, B, rows):
+    """``theta`` cut to the states where the rows ``rows`` (indices into ``A w <= b + B z``)
+    admit an input: each pair of a lower and an upper row adds its Fourier-Motzkin
+    combination where it cuts ``theta`` (LP over ``theta``).
+
+    The piece is the pre-set of its successor, so this cuts off only what round-off left
+    outside it: the redundancy LPs of the pre-set may drop a row that is non-redundant by
+    ~1e-6 (scaled), and there the clipped input would leave the successor.  Keeping a cut is
+    always sound, so only a clear verdict (HiGHS' where DAQP's is near) drops one."""
+    a = A.reshape(-1)
+    lower = [r for r in rows if a[r] < 0]
+    upper = [r for r in rows if a[r] > 0]
+    cuts, rhs = [], []
+    TA, Tb = np.ascontiguousarray(theta.A), np.ascontiguousarray(theta.b)
+    for i in lower:
+        for j in upper:
+            # l_i <= h_j  <=>  (a_i B_j - a_j B_i) z <= a_j b_i - a_i b_j   (times -a_i a_j > 0)
+            row = a[i] * B[j] - a[j] * B[i]
+            bound = a[j] * b[i] - a[i] * b[j]
+            norm = np.linalg.norm(row)
+            if norm <= ZERO_ROW_TOL * max(1.0, abs(bound)):
+                continue  # constant: two input-only rows, the box itself
+            row, bound = row / norm, bound / norm
+            res = solve_lp_ineq(-row, TA, Tb)
+            value = -res.fun - bound if res.status == OPTIMAL else np.inf
+            if -PAIR_CUT_CHECK < value <= -PAIR_CUT_TOL:
+                res = solve_lp(-row, TA, Tb, backend="highs")
+                if res.status != OPTIMAL:
+                    raise SolverError(f"feasibility LP over a law piece: status {res.status}")
+                value = -res.fun - bound
+            if value > -PAIR_CUT_TOL:
+                cuts.append(row)
+                rhs.append(bound)
+    if not cuts:
+        return theta
+    return Polytope(np.vstack([theta.A] + cuts), np.concatenate([theta.b, rhs]), normalise=False)
+
+
 def clipped_piece_law(H, f, F, A, b, B, piece_z, C, n):
     """The clipped law of one piece in scaled coordinates.
 
@@ -92,6 +131,9 @@ def clipped_piece_law(H, f, F, A, b, B, piece_z, C, n):
     bounds : tuple of numpy.ndarray
         ``(coef (q, n), const (q,), side (q,) int8)``: ``w <= coef z + const`` where
         ``side = +1``, ``w >= ...`` where ``side = -1``.
+    region : Polytope
+        ``piece_z`` where the stored bounds and the input box admit an input
+        (:func:`_feasible_part`): the law's region.
     """
     h = float(H.reshape(-1)[0])
     K = (-F.reshape(1, n) / h)
@@ -99,14 +141,17 @@ def clipped_piece_law(H, f, F, A, b, B, piece_z, C, n):
     w_lo, w_hi, _ = input_box(C, n)
     a = A.reshape(-1)
     scale = np.maximum(np.linalg.norm(np.hstack([A.reshape(-1, 1), B]), axis=1), 1.0)
-    coefs, consts, sides = [], [], []
+    coefs, consts, sides, kept = [], [], [], []
     for r in np.flatnonzero(np.abs(a) > ZERO_ROW_TOL * scale):
         sign = 1 if a[r] > 0 else -1
         coef, const = B[r] / a[r], float(b[r] / a[r])
+        if np.linalg.norm(B[r]) <= ZERO_ROW_TOL * scale[r]:
+            kept.append(r)  # an input-only row: the projection onto U enforces it
         if _reaches(sign, coef, const, piece_z, w_hi if sign > 0 else w_lo):
             coefs.append(coef)
             consts.append(const)
             sides.append(sign)
+            kept.append(r)
     bounds = (np.array(coefs, dtype=np.float64).reshape(-1, n),
               np.array(consts, dtype=np.float64), np.array(sides, dtype=np.int8))
-    return K, k, bounds
+    return K, k, bounds, _feasible_part(piece_z, A, b, B, sorted(set(kept)))

@@ -159,11 +159,12 @@ def _piece_regions(problem, phase, sc, piece, succ, solve):
     H, f, F, A, b, B, theta = scaled_one_step_mpqp(problem, phase, piece.mode, succ,
                                                    piece.polytope, sc)
     if phase.synthesis.law == "clipped":  # the whole piece is the region (one input)
-        K, k, (coef, const, side) = clipped_piece_law(
-            H, f, F, A, b, B, sc.state_set(piece.polytope), sc.joint_set(phase.constraints), n)
+        K, k, (coef, const, side), region = clipped_piece_law(
+            H, f, F, A, b, B, theta, sc.joint_set(phase.constraints), n)
         Fr, Gr = _law_to_units(sc, K, k)
         Fb, Gb = _law_to_units(sc, coef, const)  # each bound is an affine law of its own
-        P = piece.polytope
+        # the piece itself unless state-only rows or feasibility cuts trimmed it
+        P = piece.polytope if region.n_rows == piece.polytope.n_rows else sc.unscale_set(region)
         return [(P, Fr, Gr, *region_geometry(P, sc.cx, sc.sx), (Fb, Gb, side))]
     sol = solve(H, f, F, A, b, B, theta)
     out = []

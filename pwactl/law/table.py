@@ -66,8 +66,18 @@ class InputBounds:
         return len(self.offsets) - 1
 
 
+#: From this many states on, the bounds are evaluated by the compiled kernel
+#: (:mod:`pwactl.law.clip_kernel`); smaller batches (the supervisor's single states) stay in
+#: numpy and never load numba.  Both sum in the same order: the same inputs.
+CLIP_KERNEL_MIN_BATCH = 20_000
+
+
 def clip_to_bounds(bounds, region, X, U):
     """``U`` (N, 1) clipped to the bounds of ``region`` (N,) at the states ``X`` (N, n)."""
+    if len(region) >= CLIP_KERNEL_MIN_BATCH:
+        from pwactl.law.clip_kernel import clip_kernel
+
+        return clip_kernel(bounds, region, X, U)
     off = bounds.offsets
     start, count = off[region], off[region + 1] - off[region]
     has = np.flatnonzero(count > 0)
@@ -77,7 +87,10 @@ def clip_to_bounds(bounds, region, X, U):
     seg = np.repeat(np.arange(has.size), count)
     first = np.cumsum(count) - count
     rows = start[seg] + (np.arange(seg.size) - first[seg])
-    value = np.einsum("kj,kj->k", bounds.F[rows], X[has][seg]) + bounds.G[rows]
+    Xs = X[has][seg]
+    value = bounds.G[rows].copy()
+    for j in range(X.shape[1]):  # G, then F_j x_j: the kernel's and the C's order
+        value += bounds.F[rows, j] * Xs[:, j]
     lower = bounds.side[rows] < 0
     lo = np.maximum.reduceat(np.where(lower, value, -np.inf), first)
     hi = np.minimum.reduceat(np.where(lower, np.inf, value), first)
