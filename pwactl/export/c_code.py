@@ -150,8 +150,9 @@ class _Tables:
         elif ctype is None:
             items = _fmt(values, self.scalar == "float")
             ctype, size = self.scalar, 4 if self.scalar == "float" else 8
-        else:
-            items = [str(int(x)) for x in values]
+        else:  # integers; unsigned 64-bit masks need the suffix above 2^63 - 1
+            suffix = "u" if ctype.startswith("uint") else ""
+            items = [f"{int(x)}{suffix}" for x in values]
         if not items:  # C forbids empty arrays: one unused element
             items = ["0"]
             comment = (comment + " " if comment else "") + "(empty; one unused element)"
