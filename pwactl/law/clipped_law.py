@@ -33,8 +33,9 @@ import numpy as np
 
 from pwactl.geometry.lp import OPTIMAL, solve_lp, solve_lp_ineq
 from pwactl.geometry.errors import SolverError
+from pwactl.geometry.operations import bounding_box
 from pwactl.geometry.polytope import Polytope
-from pwactl.geometry.tolerances import BOUND_PRUNE_TOL, PAIR_CUT_CHECK, PAIR_CUT_TOL, ZERO_ROW_TOL
+from pwactl.geometry.tolerances import BOUND_PRUNE_TOL, PAIR_BOX_SLACK, PAIR_CUT_CHECK, PAIR_CUT_TOL, ZERO_ROW_TOL
 
 __all__ = ["clipped_piece_law", "input_box"]
 
@@ -82,29 +83,35 @@ def _feasible_part(theta, A, b, B, rows):
     ~1e-6 (scaled), and there the clipped input would leave the successor.  Keeping a cut is
     always sound, so only a clear verdict (HiGHS' where DAQP's is near) drops one."""
     a = A.reshape(-1)
-    lower = [r for r in rows if a[r] < 0]
-    upper = [r for r in rows if a[r] > 0]
+    lower = np.array([r for r in rows if a[r] < 0], dtype=np.int64)
+    upper = np.array([r for r in rows if a[r] > 0], dtype=np.int64)
     cuts, rhs = [], []
+    if not (lower.size and upper.size):
+        return theta
+    ii, jj = (g.ravel() for g in np.meshgrid(lower, upper, indexing="ij"))
+    # l_i <= h_j  <=>  (a_i B_j - a_j B_i) z <= a_j b_i - a_i b_j   (times -a_i a_j > 0)
+    row = a[ii, None] * B[jj] - a[jj, None] * B[ii]
+    bound = a[jj] * b[ii] - a[ii] * b[jj]
+    norm = np.linalg.norm(row, axis=1)
+    live = norm > ZERO_ROW_TOL * np.maximum(1.0, np.abs(bound))  # else: two input-only rows
+    row, bound = row[live] / norm[live, None], bound[live] / norm[live]
+    # a pair that cannot bind on the piece's bounding box cannot bind on the piece
+    lo, hi = bounding_box(theta)
+    slack = PAIR_BOX_SLACK * (1.0 + np.abs(lo) + np.abs(hi))  # LP round-off: an outer box
+    lo, hi = lo - slack, hi + slack
+    reach = np.maximum(row * lo, row * hi).sum(axis=1) - bound
     TA, Tb = np.ascontiguousarray(theta.A), np.ascontiguousarray(theta.b)
-    for i in lower:
-        for j in upper:
-            # l_i <= h_j  <=>  (a_i B_j - a_j B_i) z <= a_j b_i - a_i b_j   (times -a_i a_j > 0)
-            row = a[i] * B[j] - a[j] * B[i]
-            bound = a[j] * b[i] - a[i] * b[j]
-            norm = np.linalg.norm(row)
-            if norm <= ZERO_ROW_TOL * max(1.0, abs(bound)):
-                continue  # constant: two input-only rows, the box itself
-            row, bound = row / norm, bound / norm
-            res = solve_lp_ineq(-row, TA, Tb)
-            value = -res.fun - bound if res.status == OPTIMAL else np.inf
-            if -PAIR_CUT_CHECK < value <= -PAIR_CUT_TOL:
-                res = solve_lp(-row, TA, Tb, backend="highs")
-                if res.status != OPTIMAL:
-                    raise SolverError(f"feasibility LP over a law piece: status {res.status}")
-                value = -res.fun - bound
-            if value > -PAIR_CUT_TOL:
-                cuts.append(row)
-                rhs.append(bound)
+    for k in np.flatnonzero(~(reach <= -PAIR_CUT_TOL)):
+        res = solve_lp_ineq(-row[k], TA, Tb)
+        value = -res.fun - bound[k] if res.status == OPTIMAL else np.inf
+        if -PAIR_CUT_CHECK < value <= -PAIR_CUT_TOL:
+            res = solve_lp(-row[k], TA, Tb, backend="highs")
+            if res.status != OPTIMAL:
+                raise SolverError(f"feasibility LP over a law piece: status {res.status}")
+            value = -res.fun - bound[k]
+        if value > -PAIR_CUT_TOL:
+            cuts.append(row[k])
+            rhs.append(bound[k])
     if not cuts:
         return theta
     return Polytope(np.vstack([theta.A] + cuts), np.concatenate([theta.b, rhs]), normalise=False)
