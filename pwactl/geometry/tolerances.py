@@ -117,9 +117,9 @@ PAIR_CUT_TOL = 1e-9
 #: A pair DAQP finds admitting an input by less than this is re-solved by HiGHS before its
 #: cut is left out (leaving one out is the unsafe direction).
 PAIR_CUT_CHECK = 1e-3
-#: The piece's bounding box (LPs) is widened by this (relative) before it rules out the
-#: pairs that cannot bind on it, so that LP round-off cannot rule out one that does.
-PAIR_BOX_SLACK = 1e-6
+#: Pieces thinner than this (Chebyshev radius, scaled) get their pair cuts by LPs, not from
+#: their vertices (qhull's vertices of a sliver are not reliable).
+VERTEX_MIN_RADIUS = 1e-4
 
 # -- point location, volume estimate, LQ (pwactl/law/point_location.py, reach, sim) -----
 #: Absolute margin (state units) by which ``pwactl verify`` widens each region's bounding

@@ -33,9 +33,9 @@ import numpy as np
 
 from pwactl.geometry.lp import OPTIMAL, solve_lp, solve_lp_ineq
 from pwactl.geometry.errors import SolverError
-from pwactl.geometry.operations import bounding_box
+from pwactl.geometry.operations import chebyshev_ball
 from pwactl.geometry.polytope import Polytope
-from pwactl.geometry.tolerances import BOUND_PRUNE_TOL, PAIR_BOX_SLACK, PAIR_CUT_CHECK, PAIR_CUT_TOL, ZERO_ROW_TOL
+from pwactl.geometry.tolerances import BIG, BOUND_PRUNE_TOL, PAIR_CUT_CHECK, PAIR_CUT_TOL, VERTEX_MIN_RADIUS, ZERO_ROW_TOL
 
 __all__ = ["clipped_piece_law", "input_box"]
 
@@ -73,10 +73,29 @@ def _reaches(sign, coef, const, piece_z, limit):
     return sign * (limit - extreme) > BOUND_PRUNE_TOL
 
 
+def _vertices(P):
+    """The vertices of the polytope ``P`` (qhull, from its Chebyshev centre), or None when
+    they cannot be trusted (thin or unbounded ``P``, qhull error)."""
+    from scipy.spatial import HalfspaceIntersection, QhullError
+
+    centre, radius = chebyshev_ball(P)
+    if not (np.isfinite(radius) and radius > VERTEX_MIN_RADIUS) or P.dim < 2:
+        return None
+    try:
+        V = HalfspaceIntersection(np.hstack([P.A, -P.b[:, None]]), np.asarray(centre, float)
+                                  ).intersections
+    except (QhullError, ValueError):
+        return None
+    if V.shape[0] == 0 or not np.all(np.isfinite(V)) or np.abs(V).max() >= BIG:
+        return None
+    return V
+
+
 def _feasible_part(theta, A, b, B, rows):
     """``theta`` cut to the states where the rows ``rows`` (indices into ``A w <= b + B z``)
     admit an input: each pair of a lower and an upper row adds its Fourier-Motzkin
-    combination where it cuts ``theta`` (LP over ``theta``).
+    combination where it cuts ``theta`` (its largest value over ``theta``: at a vertex,
+    qhull's, or by an LP where the vertices cannot be trusted).
 
     The piece is the pre-set of its successor, so this cuts off only what round-off left
     outside it: the redundancy LPs of the pre-set may drop a row that is non-redundant by
@@ -95,23 +114,24 @@ def _feasible_part(theta, A, b, B, rows):
     norm = np.linalg.norm(row, axis=1)
     live = norm > ZERO_ROW_TOL * np.maximum(1.0, np.abs(bound))  # else: two input-only rows
     row, bound = row[live] / norm[live, None], bound[live] / norm[live]
-    # a pair that cannot bind on the piece's bounding box cannot bind on the piece
-    lo, hi = bounding_box(theta)
-    slack = PAIR_BOX_SLACK * (1.0 + np.abs(lo) + np.abs(hi))  # LP round-off: an outer box
-    lo, hi = lo - slack, hi + slack
-    reach = np.maximum(row * lo, row * hi).sum(axis=1) - bound
     TA, Tb = np.ascontiguousarray(theta.A), np.ascontiguousarray(theta.b)
-    for k in np.flatnonzero(~(reach <= -PAIR_CUT_TOL)):
-        res = solve_lp_ineq(-row[k], TA, Tb)
-        value = -res.fun - bound[k] if res.status == OPTIMAL else np.inf
-        if -PAIR_CUT_CHECK < value <= -PAIR_CUT_TOL:
-            res = solve_lp(-row[k], TA, Tb, backend="highs")
-            if res.status != OPTIMAL:
-                raise SolverError(f"feasibility LP over a law piece: status {res.status}")
-            value = -res.fun - bound[k]
-        if value > -PAIR_CUT_TOL:
-            cuts.append(row[k])
-            rhs.append(bound[k])
+    V = _vertices(theta)
+    if V is not None:  # a linear function's maximum over the piece is at a vertex
+        value = (V @ row.T).max(axis=0) - bound
+        keep = value > -PAIR_CUT_TOL
+        cuts, rhs = list(row[keep]), list(bound[keep])
+    else:  # no vertex enumeration (thin or unbounded piece): one LP per pair
+        for k in range(len(row)):
+            res = solve_lp_ineq(-row[k], TA, Tb)
+            value = -res.fun - bound[k] if res.status == OPTIMAL else np.inf
+            if -PAIR_CUT_CHECK < value <= -PAIR_CUT_TOL:
+                res = solve_lp(-row[k], TA, Tb, backend="highs")
+                if res.status != OPTIMAL:
+                    raise SolverError(f"feasibility LP over a law piece: status {res.status}")
+                value = -res.fun - bound[k]
+            if value > -PAIR_CUT_TOL:
+                cuts.append(row[k])
+                rhs.append(bound[k])
     if not cuts:
         return theta
     return Polytope(np.vstack([theta.A] + cuts), np.concatenate([theta.b, rhs]), normalise=False)
