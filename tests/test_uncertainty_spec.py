@@ -246,3 +246,24 @@ def test_closed_loop_feeds_the_delay_buffer(tmp_path):
         assert np.allclose(seen[k], xi, atol=1e-12)
         md = pb.modes[0 if xi[0] <= 0 else 1]
         xi = md.A @ xi + md.B[:, 0] * u + md.f
+
+
+def test_bundled_robust_powertrain_compiles():
+    """specs/powertrain_robust.toml: J_l -+20 % as invJ_l, two vertex models per mode (J_l
+    enters every mode), a ZOH gap far below the nominal spec's margin once scaled."""
+    from pathlib import Path
+
+    import pwactl
+    from pwactl.scaling import Scaling
+
+    spec = Path(__file__).resolve().parent.parent / "specs" / "powertrain_robust.toml"
+    problem = pwactl.load_spec(spec)
+    sc = Scaling.from_problem(problem)
+    for ph in problem.phases:
+        unc = ph.uncertainty
+        assert set(unc.parameters) == {"invJ_l"}
+        lo, hi = unc.parameters["invJ_l"]
+        assert np.isclose(1 / lo, 1.2 * problem.parameters["J_l"])
+        assert np.isclose(1 / hi, 0.8 * problem.parameters["J_l"])
+        assert all(len(models) == 2 for models in unc.vertex_models)
+        assert np.max(np.maximum(-unc.w_lo, unc.w_hi) / sc.sx) < 1e-5
