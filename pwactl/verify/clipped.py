@@ -240,17 +240,25 @@ def _decide_row(ctx, phase, r, alpha, c, beta, forms, tol, cent, stats):
     return -best, None
 
 
+def layer_and_mode(ctx, pd, r):
+    """``(layer, mode index, Failure or None)`` of region ``r``: a decrease claim needs a
+    layer of at least 1 and a mode the problem has."""
+    j, i = int(pd.law.layer[r]), int(pd.law.mode[r])
+    if j < 1:
+        return j, i, Failure(r, f"layer index {j} < 1")
+    if not 0 <= i < len(ctx.problem.modes):
+        return j, i, Failure(r, "no dynamics for the region (bad mode index)")
+    return j, i, None
+
+
 def clipped_decrease_evaluate(ctx, phase, r):
     """Every state of region ``r`` lands, under its mode and the law's real input, in
     its stored successor piece (the target for layer 1): every row of that set decided
     as in the module docstring; the first confirmed violation fails with its witness."""
     pd = ctx.phases[phase]
-    j = int(pd.law.layer[r])
-    i = int(pd.law.mode[r])
-    if j < 1:
-        return -np.inf, Failure(r, f"layer index {j} < 1")
-    if not 0 <= i < len(ctx.problem.modes):
-        return -np.inf, Failure(r, "no dynamics for the region (bad mode index)")
+    j, i, bad = layer_and_mode(ctx, pd, r)
+    if bad is not None:
+        return -np.inf, bad
     Q = pd.phase.target if j == 1 else pd.successor_set(r)
     if Q is None:
         return -np.inf, Failure(r, "stored successor index names no piece")

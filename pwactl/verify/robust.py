@@ -40,7 +40,7 @@ from pwactl.geometry.operations import erode_by_box
 from pwactl.geometry.polytope import Polytope
 from pwactl.geometry.tolerances import VERIFY_TOL
 
-from .clipped import _decide_row, affine_parts, is_clipped, law_input_w, normal_forms
+from .clipped import _decide_row, affine_parts, is_clipped, law_input_w, layer_and_mode, normal_forms
 from .exact import exact_chebyshev, max_over, outside_depth, rows_certified
 from .report import Failure
 
@@ -103,12 +103,9 @@ def robust_decrease_evaluate(ctx, phase, r):
     """Every vertex model's successor of region ``r``, under the law and the worst
     disturbance, lies in the stored successor piece (the target for layer 1)."""
     pd = ctx.phases[phase]
-    j = int(pd.law.layer[r])
-    i = int(pd.law.mode[r])
-    if j < 1:
-        return -np.inf, Failure(r, f"layer index {j} < 1")
-    if not 0 <= i < len(ctx.problem.modes):
-        return -np.inf, Failure(r, "no dynamics for the region (bad mode index)")
+    j, i, bad = layer_and_mode(ctx, pd, r)
+    if bad is not None:
+        return -np.inf, bad
     models = _models(ctx, pd, i)
     if models is None:
         return -np.inf, Failure(r, f"the phase's uncertainty holds no vertex model of mode {i}")
