@@ -69,3 +69,30 @@ def layers_signature(result, with_lps=True):
             out.append((r.step, r.generated, r.pruned, r.merged, r.pieces, r.total_pieces,
                         r.volume_fraction) + ((r.lps,) if with_lps else ()))
     return out
+
+
+def zoh_double_integrator_spec(name, max_steps, extra=""):
+    """Spec text: the continuous double integrator, ZOH-discretized, one phase ``park``;
+    ``extra`` is appended (e.g. a ``[simulation]`` section)."""
+    return f"""
+name = "{name}"
+[system]
+states = ["p", "v"]
+inputs = ["u"]
+sample_time = 0.5
+discretization = "zoh"
+[modes.free]
+A = [[0, 1], [0, 0]]
+B = [0, 1]
+[constraints]
+states = {{ p = [-4, 4], v = [-2, 2] }}
+inputs = {{ u = [-1, 1] }}
+[phases.park]
+target = ["-0.5 <= p <= 0.5", "-0.5 <= v <= 0.5"]
+[phases.park.cost]
+Q = [1, 1]
+R = 0.1
+[phases.park.stop]
+max_steps = {max_steps}
+until_converged = true
+{extra}"""

@@ -21,33 +21,13 @@ from click.testing import CliRunner
 import pwactl
 from pwactl.cli import main
 from pwactl.sim.openloop import minimum_time_open_loop
+from problems import zoh_double_integrator_spec
 
 SPECS = Path(__file__).resolve().parent.parent / "specs"
 PNG = b"\x89PNG\r\n\x1a\n"
 
 # The continuous double integrator, ZOH-discretized, with no [simulation] section.
-ZOH_SPEC = """
-name = "zoh_double_integrator"
-[system]
-states = ["p", "v"]
-inputs = ["u"]
-sample_time = 0.5
-discretization = "zoh"
-[modes.free]
-A = [[0, 1], [0, 0]]
-B = [0, 1]
-[constraints]
-states = { p = [-4, 4], v = [-2, 2] }
-inputs = { u = [-1, 1] }
-[phases.park]
-target = ["-0.5 <= p <= 0.5", "-0.5 <= v <= 0.5"]
-[phases.park.cost]
-Q = [1, 1]
-R = 0.1
-[phases.park.stop]
-max_steps = 6
-until_converged = true
-"""
+ZOH_SPEC = zoh_double_integrator_spec("zoh_double_integrator", 6)
 
 
 def run(*args):

@@ -18,6 +18,7 @@ import pytest
 
 import pwactl
 from pwactl.cli import main
+from problems import zoh_double_integrator_spec
 
 PNG = b"\x89PNG\r\n\x1a\n"
 J_M, J_L, B_L, K, ALPHA, TS, W0 = 1.0, 4.0, 0.5, 40.0, 0.05, 0.05, 2.0
@@ -112,33 +113,12 @@ CASE_PARAMS = {"k -20%": {"k": 0.8 * K}, "k +20%": {"k": 1.2 * K}, "J_l -20%": {
 STRATEGIES = ["supervisor", "lq", "existing"]
 
 # A ZOH double integrator with [simulation] and neither an LQ nor a [simulation.sweep].
-PLAIN = """
-name = "plain"
-[system]
-states = ["p", "v"]
-inputs = ["u"]
-sample_time = 0.5
-discretization = "zoh"
-[modes.free]
-A = [[0, 1], [0, 0]]
-B = [0, 1]
-[constraints]
-states = { p = [-4, 4], v = [-2, 2] }
-inputs = { u = [-1, 1] }
-[phases.park]
-target = ["-0.5 <= p <= 0.5", "-0.5 <= v <= 0.5"]
-[phases.park.cost]
-Q = [1, 1]
-R = 0.1
-[phases.park.stop]
-max_steps = 4
-until_converged = true
-[simulation]
+PLAIN = zoh_double_integrator_spec("plain", 4, """[simulation]
 duration = 4.0
 [simulation.initial_state]
 kind = "given"
 x0 = [1.5, 0]
-"""
+""")
 
 
 def _synth(runner, d, name, text):
