@@ -17,8 +17,8 @@ from pwactl.version import __version__
 #: public name -> (module, attribute)
 _WHERE = {"load_spec": ("pwactl.spec", "load_spec"),
           "synthesize": ("pwactl.reach.synthesis", "synthesize"),
-          "build": ("pwactl.build", "build"),
-          "resume_build": ("pwactl.build", "resume_build"),
+          "build": ("pwactl.main_job", "build"),
+          "resume_build": ("pwactl.main_job", "resume_build"),
           "load": ("pwactl.controller", "load"),
           "verify": ("pwactl.verify", "verify"),
           "simulate": ("pwactl.sim", "simulate"),

@@ -27,15 +27,11 @@ N_STATES = 10_000
 
 @pytest.fixture(scope="module")
 def clipped_files(tmp_path_factory):
-    # pwactl.build.build, not the lazy pwactl.build: once the submodule pwactl.build has been
-    # imported (by another test module), the attribute pwactl.build is that module
-    from pwactl.build import build
-
     d = tmp_path_factory.mktemp("clipped")
     root = Path(__file__).resolve().parent
     out = {"sincos": d / "sincos.h5", "mixed": d / "mixed.h5"}
-    build(root / "specs" / "pwa_sincos_clipped.toml", out["sincos"], max_steps=5, workers=1)
-    build(root / "specs" / "locate_mixed_clipped.toml", out["mixed"], max_steps=5, workers=1)
+    pwactl.build(root / "specs" / "pwa_sincos_clipped.toml", out["sincos"], max_steps=5, workers=1)
+    pwactl.build(root / "specs" / "locate_mixed_clipped.toml", out["mixed"], max_steps=5, workers=1)
     return out
 
 

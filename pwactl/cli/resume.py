@@ -15,7 +15,7 @@ from .synth import report, run_or_exit, scheduler_option
 @click.pass_context
 def command(ctx, run_dir, workers, scheduler, scheduler_file):
     """Continue the run in RUN_DIR (same spec, same settings) and write its result file."""
-    from pwactl.build import resume_build
+    from pwactl.main_job import resume_build
 
     report(run_or_exit(ctx, lambda: resume_build(run_dir, workers=workers, scheduler=scheduler,
                                                  scheduler_file=scheduler_file,

@@ -84,7 +84,7 @@ def report(built):
 def command(ctx, spec, out, run_dir, resume_run, max_steps, max_regions, time_limit,
             checkpoint_every, workers, scheduler, scheduler_file):
     """Synthesize the minimum-time layers of every phase of SPEC, then the explicit law."""
-    from pwactl.build import build
+    from pwactl.main_job import build
 
     report(run_or_exit(ctx, lambda: build(
         spec, out, run_dir=run_dir, resume=resume_run, max_steps=max_steps,
