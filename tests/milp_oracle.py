@@ -52,6 +52,20 @@ MILP_TIME_LIMIT = 120.0
 PRESOLVE = False
 
 
+
+def _solve(cost, rows, nvar, integrality, lb, ub, x0):
+    """HiGHS' optimum of one formulation, None when it is infeasible; any other status
+    raises."""
+    res = milp(cost, constraints=rows.constraint(nvar), integrality=integrality,
+               bounds=Bounds(lb, ub),
+               options={"time_limit": MILP_TIME_LIMIT, "mip_rel_gap": 0.0, "presolve": PRESOLVE})
+    if res.status == 2:
+        return None
+    if res.status != 0 or res.x is None:
+        raise RuntimeError(f"MILP from x0 = {np.asarray(x0).tolist()}: status {res.status} "
+                           f"({res.message})")
+    return res
+
 def _unit_rows(G, h):
     G = np.asarray(G, dtype=np.float64)
     h = np.asarray(h, dtype=np.float64).reshape(-1)
@@ -241,14 +255,9 @@ def min_steps_big_m(model: PhaseModel, x0, max_steps: int, depth: float = 0.0) -
                 rows.add(cols + [di], coef + [-Mlo], fz[r] - Mlo, np.inf)
     cost = np.zeros(nvar)
     cost[it(0):it(0) + N + 1] = np.arange(N + 1, dtype=np.float64)
-    res = milp(cost, constraints=rows.constraint(nvar), integrality=integrality,
-               bounds=Bounds(lb, ub),
-               options={"time_limit": MILP_TIME_LIMIT, "mip_rel_gap": 0.0, "presolve": PRESOLVE})
-    if res.status == 2:
+    res = _solve(cost, rows, nvar, integrality, lb, ub, x0)
+    if res is None:
         return MinSteps(None)
-    if res.status != 0 or res.x is None:
-        raise RuntimeError(f"MILP from x0 = {np.asarray(x0).tolist()}: status {res.status} "
-                           f"({res.message})")
     v = res.x
     steps = int(round(float(np.dot(np.arange(N + 1), v[it(0):it(0) + N + 1]))))
     modes = tuple(int(np.argmax(v[idl(k, 0):idl(k, 0) + nm])) for k in range(steps))
@@ -344,14 +353,9 @@ def min_steps(model: PhaseModel, x0, max_steps: int, depth: float = 0.0) -> MinS
     for k in range(N):
         for i in range(nm):
             cost[icd(k, i)] = 1.0
-    res = milp(cost, constraints=rows.constraint(nvar), integrality=integrality,
-               bounds=Bounds(lb, ub),
-               options={"time_limit": MILP_TIME_LIMIT, "mip_rel_gap": 0.0, "presolve": PRESOLVE})
-    if res.status == 2:
+    res = _solve(cost, rows, nvar, integrality, lb, ub, x0)
+    if res is None:
         return MinSteps(None)
-    if res.status != 0 or res.x is None:
-        raise RuntimeError(f"MILP from x0 = {np.asarray(x0).tolist()}: status {res.status} "
-                           f"({res.message})")
     v = res.x
     steps = int(round(float(res.fun)))
     modes = tuple(int(np.argmax([v[icd(k, i)] for i in range(nm)])) for k in range(steps))
