@@ -52,7 +52,6 @@ MILP_TIME_LIMIT = 120.0
 PRESOLVE = False
 
 
-
 def _solve(cost, rows, nvar, integrality, lb, ub, x0):
     """HiGHS' optimum of one formulation, None when it is infeasible; any other status
     raises."""
