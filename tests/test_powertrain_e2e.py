@@ -121,3 +121,60 @@ def test_export_c_of_the_powertrain_law_equals_ctrl_evaluate(result, tmp_path):
         np.testing.assert_array_equal(region, ref)
         hit = region >= 0
         assert np.max(np.abs(U[hit] - ev.u[hit])) <= 1e-9 * (1 + np.abs(ev.u[hit]).max())
+
+
+def _band_states(P, frame, rng, per_row=20):
+    """States 0.9 CONTAIN_TOL (scaled) outside each facet of ``P``, near that facet's face:
+    ``eval`` accepts them in ``P``, so every claim on ``P`` must hold there too."""
+    from pwactl.geometry.operations import chebyshev_ball
+    from pwactl.geometry.tolerances import CONTAIN_TOL
+
+    Az, bz = frame.rows(P.A, P.b)
+    c, r = chebyshev_ball(frame.polytope(P))
+    out = []
+    for k in range(Az.shape[0]):
+        others = np.arange(Az.shape[0]) != k
+        for _ in range(per_row):
+            d = rng.normal(size=c.size)
+            d -= (d @ Az[k]) * Az[k]
+            z = c + (bz[k] - Az[k] @ c) * Az[k] + d / np.linalg.norm(d) * r * rng.uniform(0, 3)
+            if np.all(Az[others] @ z <= bz[others]):
+                out.append(z + 0.9 * CONTAIN_TOL * Az[k])
+    return frame.to_x(np.array(out)) if out else np.zeros((0, c.size))
+
+
+def test_every_state_eval_accepts_keeps_the_layer_claim(result):
+    """States just outside a region's rows, within the tolerance ``ctrl.evaluate`` accepts:
+    the discrete model under the law's input must reach a lower layer (or the target).
+    Independent of verify: the model, the law and evaluate only.  A law stored without the
+    inset of ``stored_region`` failed this at 195 of 5 400 such states."""
+    from pwactl.locate.frame import LocateFrame, problem_scaling
+
+    ctrl = pwactl.load(result)
+    pb = ctrl.problem
+    frame = LocateFrame.of_scaling(problem_scaling(pb))
+    rng = np.random.default_rng(0)
+    for name in ctrl.phase_names:
+        law = ctrl.laws[name]
+        checked = 0
+        for r in range(len(law.F)):
+            X = _band_states(law.regions[r], frame, rng)
+            if not len(X):
+                continue
+            ev = ctrl.evaluate(X, phase=name)
+            mine = np.flatnonzero(ev.region == r)
+            md = pb.modes[int(law.mode[r])]
+            succ = X[mine] @ md.A.T + ev.u[mine] @ md.B.T + md.f
+            after = ctrl.evaluate(succ, phase=name)
+            assert np.all((after.layer >= 0) & (after.layer < law.layer[r])), (name, r)
+            checked += mine.size
+        assert checked > 1000, (name, checked)
+
+
+def test_verify_float32_proves_the_single_precision_tables(result):
+    """`pwactl verify --float32` proves the law `pwactl export --float32` writes."""
+    res = CliRunner().invoke(main, ["verify", str(result), "--workers", "2", "--quiet",
+                                    "--float32", "--json", "-"])
+    assert res.exit_code == 0, res.output
+    report = json.loads(res.output)
+    assert report["tables"] == "float32" and report["passed"]

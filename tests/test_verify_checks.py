@@ -10,7 +10,9 @@ import pytest
 from pwactl import load_spec
 from pwactl.geometry.operations import intersect, minimal, preimage
 from pwactl.geometry.polytope import Polytope, PolytopeStack
+from pwactl.law.region_law import stored_region
 from pwactl.law.table import PiecewiseAffineLaw
+from pwactl.scaling import Scaling
 from pwactl.results import PhaseLayers, Piece, StepRow
 from pwactl.verify import verify_objects
 
@@ -62,7 +64,13 @@ def deadbeat():
     rows = tuple(StepRow(j, 1, 0, 0, 1, j, frac if j == 3 else 0.0, "mc:20000:seed=0", 0, 0.0)
                  for j in range(1, 4))
     pl = PhaseLayers(ph.name, tuple(layers), rows, "max_steps", None)
-    return prob, {ph.name: _law(ph.name, regs, lay)}, {ph.name: pl}
+    return prob, {ph.name: _law(ph.name, _as_stored(prob, regs), lay)}, {ph.name: pl}
+
+
+def _as_stored(prob, regs):
+    """Regions as pwactl stores them: inset by what point location accepts."""
+    sc = Scaling.from_problem(prob)
+    return [stored_region(P, sc) for P in regs]
 
 
 def _failed(rep):
@@ -213,7 +221,8 @@ def _slab_law(prob, gains, shift=0.0):
                     regs.append(R)
                     Fs.append(F)
                     Gs.append([G + shift])
-    return _law(ph.name, regs, np.ones(len(regs)), F=np.array(Fs), G=np.array(Gs))
+    return _law(ph.name, _as_stored(prob, regs), np.ones(len(regs)), F=np.array(Fs),
+                G=np.array(Gs))
 
 
 def test_badly_scaled_law_has_no_false_failures():

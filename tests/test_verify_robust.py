@@ -26,7 +26,9 @@ from scipy.optimize import linprog
 import pwactl
 from pwactl.law.region_law import explicit_law
 from pwactl.model import Uncertainty
+from pwactl.scaling import Scaling
 from pwactl.verify import EXACT_CHECKS, verify_objects
+from pwactl.verify.scaled import accepted_set
 
 SPEC = '''
 [system]
@@ -160,8 +162,9 @@ def test_nominal_only_law_fails_with_a_real_witness(case):
     unc = case["robust"].phases[0].uncertainty
     for f in fails:
         x = np.asarray(f.witness)
-        P = law.regions[f.region]
-        assert np.all(P.A @ x <= P.b + 1e-7)
+        P = accepted_set(Scaling.from_problem(case["robust"]), law.regions[f.region])
+        z = Scaling.from_problem(case["robust"]).to_z(x)
+        assert np.all(P.A @ z <= P.b + 1e-7)  # a state evaluate accepts in the region
         d = f.detail
         A, B, fv = unc.vertex_models[0][d["vertex_model"]]
         w = np.asarray(d["disturbance"])

@@ -31,8 +31,10 @@ def _write_json(path, text):
               help="Worker processes for the per-region checks.")
 @click.option("--max-failures", type=click.IntRange(min=0), default=1, show_default=True,
               help="Stop each check at this many certified failures (0: check every item).")
+@click.option("--float32", "float32", is_flag=True,
+              help="Verify the law as `pwactl export --float32` rounds it (what that C runs).")
 @click.option("--quiet", is_flag=True, help="No progress output.")
-def command(result, samples, seed, json_file, workers, max_failures, quiet):
+def command(result, samples, seed, json_file, workers, max_failures, float32, quiet):
     """Verify RESULT (a pwactl result file) with exact LP checks over whole regions.
 
     Checks per phase: stored model = compiled stored spec; regions non-empty and
@@ -59,10 +61,14 @@ def command(result, samples, seed, json_file, workers, max_failures, quiet):
     hand-over) visits at most 400 x (candidate sets + 1) pieces.  A search that
     reaches that cap fails its check as "not decided within the work bound" (no
     witness): verify never passes what it could not prove.  docs/verify.md.
+
+    \b
+    --float32 verifies the law that `pwactl export --float32` writes: regions and
+    gains rounded to float32 as the export rounds them (bound rows stay double).
     """
     report = verify(result, samples=samples, workers=workers, seed=seed,
                     progress=Progress(enabled=not quiet, stream=sys.stderr),
-                    max_failures=max_failures or None)
+                    max_failures=max_failures or None, float32=float32)
     if json_file == "-":
         click.echo(report.to_json())
     else:

@@ -48,11 +48,35 @@ def _f32(a):
     return np.asarray(a, dtype=np.float64).astype(np.float32).astype(np.float64)
 
 
+#: Bound on ``|z|`` (each axis) over the regions, in the frame's scaled coordinates: the
+#: regions lie in the state constraints, which the frame maps into ``[-1, 1]``.
+FRAME_REACH = 1.0 + 1e-3
+
+
+def _rows_inward(A, b):
+    """``(A32, b32)``, float32-representable, with ``{A32 z <= b32 + t} ⊆ {A z <= b + t}``
+    on ``|z| <= FRAME_REACH``: ``a z <= a32 z + |a - a32|_1 FRAME_REACH``, so ``b32`` is
+    ``b`` lowered by that and by the double evaluation's error, then rounded down.  A
+    convex accepted set that stays inside the box on its boundary cannot leave it, so the
+    inclusion holds everywhere."""
+    A32 = _f32(A)
+    n = A.shape[1] if A.ndim == 2 else 0
+    shift = np.abs(A - A32).sum(axis=1) * FRAME_REACH
+    shift += (n + 2) * 2.0 ** -53 * (np.abs(A32).sum(axis=1) * FRAME_REACH + np.abs(b))
+    want = b - shift
+    b32 = want.astype(np.float32)
+    b32 = np.where(b32.astype(np.float64) > want, np.nextafter(b32, np.float32(-np.inf)), b32)
+    return A32, b32.astype(np.float64)
+
+
 def round_law_float32(law: PiecewiseAffineLaw) -> PiecewiseAffineLaw:
     """The law with regions, ``F`` and ``G`` rounded to float32 (held as float64); a
-    clipped law's bound rows are kept as they are (double)."""
+    clipped law's bound rows are kept as they are (double).  Region rows (in the frame's
+    scaled coordinates, where the export rounds them) are rounded *inward*
+    (:func:`_rows_inward`): every state the float tables accept, the double law accepts,
+    so its verified claims hold there (``pwactl verify --float32`` proves them again)."""
     st = law.regions
-    regions = PolytopeStack(_f32(st.rows), _f32(st.b), st.offsets)
+    regions = PolytopeStack(*_rows_inward(st.rows, st.b), st.offsets)
     return PiecewiseAffineLaw(phase=law.phase, regions=regions, F=_f32(law.F), G=_f32(law.G),
                               layer=law.layer, mode=law.mode, piece=law.piece,
                               successor=law.successor, bounds=law.bounds)

@@ -22,7 +22,10 @@ CONTAIN_TOL : float
     ``FEAS_TOL`` so that LP round-off never flips a containment answer.  Point
     location (``ctrl.evaluate``, ``pwactl eval``, the exported C) applies it in
     the problem's scaled coordinates (``pwactl.locate.frame``): there it is a
-    distance in scaled units on every axis, whatever the user's units.
+    distance in scaled units on every axis, whatever the user's units.  Law
+    regions are stored inset by it (``pwactl.law.region_law.stored_region``) and
+    ``pwactl verify`` proves the claims on the regions relaxed by it
+    (``pwactl.verify.scaled.accepted_set``): what is accepted is what is proven.
 MIN_RADIUS : float
     Chebyshev radius below which a polytope counts as lower-dimensional
     (not full-dimensional).  A set whose largest inscribed ball is thinner

@@ -42,7 +42,7 @@ import numpy as np
 
 from pwactl.geometry.operations import chebyshev_ball, erode_by_box, inset_rhs, intersect
 from pwactl.geometry.polytope import Polytope, PolytopeStack
-from pwactl.geometry.tolerances import MIN_RADIUS, ZERO_ROW_TOL
+from pwactl.geometry.tolerances import CONTAIN_TOL, MIN_RADIUS, ZERO_ROW_TOL
 from pwactl.law.clipped_law import clipped_piece_law
 from pwactl.law.table import InputBounds, PiecewiseAffineLaw, region_geometry
 from pwactl.scaling import Scaling
@@ -150,6 +150,18 @@ def _law_to_units(sc: Scaling, K, k):
     return F, G
 
 
+def stored_region(P: Polytope, sc: Scaling) -> Polytope:
+    """``P`` with every row moved inward by ``CONTAIN_TOL`` (a distance in scaled units).
+
+    ``eval``, ``ctrl.evaluate`` and the C code accept a state up to ``CONTAIN_TOL`` outside
+    a stored region, so the region is stored that much smaller: what they accept is then
+    the computed region, over which the law was solved (a clipped law's input can leave
+    its successor fast outside it: ~700x the distance on the powertrain).  ``pwactl
+    verify`` checks the accepted set."""
+    return Polytope(P.A, P.b - CONTAIN_TOL * np.linalg.norm(P.A * sc.sx, axis=1),
+                    normalise=False)
+
+
 def _piece_regions(problem, phase, sc, piece, succ, solve):
     """The law regions of one piece: list of ``(Polytope in x, F, G, centre, radius, lo,
     hi, bounds)`` (centre to hi: :func:`~pwactl.law.table.region_geometry` of the polytope,
@@ -165,6 +177,7 @@ def _piece_regions(problem, phase, sc, piece, succ, solve):
         Fb, Gb = _law_to_units(sc, coef, const)  # each bound is an affine law of its own
         # the piece itself unless state-only rows or feasibility cuts trimmed it
         P = piece.polytope if region.n_rows == piece.polytope.n_rows else sc.unscale_set(region)
+        P = stored_region(P, sc)
         return [(P, Fr, Gr, *region_geometry(P, sc.cx, sc.sx), (Fb, Gb, side))]
     sol = solve(H, f, F, A, b, B, theta)
     out = []
@@ -174,7 +187,7 @@ def _piece_regions(problem, phase, sc, piece, succ, solve):
             continue  # lower-dimensional or empty (scaled units): not a region of the law
         Fr, Gr = _law_to_units(sc, np.asarray(cr.K, dtype=np.float64).reshape(m, n),
                                np.asarray(cr.k, dtype=np.float64).reshape(m))
-        P = sc.unscale_set(cr.polytope)
+        P = stored_region(sc.unscale_set(cr.polytope), sc)
         out.append((P, Fr, Gr, *region_geometry(P, sc.cx, sc.sx), None))
     return out
 

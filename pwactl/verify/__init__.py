@@ -38,6 +38,7 @@ item whose deciding search reaches the cap fails as undecided.  ``docs/verify.md
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 
 from .report import CheckResult, Failure, VerifyReport
 from .runner import EXACT_CHECKS, SAMPLED_CHECKS, Progress, verify_objects
@@ -47,7 +48,7 @@ __all__ = ["verify", "verify_objects", "VerifyReport", "CheckResult", "Failure",
 
 
 def verify(path, samples=0, workers=1, seed=0, progress=None, checks=None,
-           max_failures=1) -> VerifyReport:
+           max_failures=1, float32=False) -> VerifyReport:
     """Verify the result file at ``path``.
 
     Parameters
@@ -70,6 +71,9 @@ def verify(path, samples=0, workers=1, seed=0, progress=None, checks=None,
         a damaged file fails fast, with the first failing item and its witness);
         None: every item of every check is evaluated.  Either way each covering
         search has a work bound (:mod:`pwactl.verify.cover_search`).
+    float32 : bool
+        Verify the laws as ``pwactl export --float32`` rounds them (the law the float32 C
+        code runs, :mod:`pwactl.verify.float32`) instead of the stored double laws.
 
     Returns
     -------
@@ -85,9 +89,15 @@ def verify(path, samples=0, workers=1, seed=0, progress=None, checks=None,
     from pwactl.store.reader import read_result
 
     stored = read_result(path)
-    return verify_objects(stored.problem, stored.laws, stored.layers, samples=samples, seed=seed,
-                          workers=workers, progress=progress, checks=checks, source=str(path),
-                          max_failures=max_failures)
+    laws = stored.laws
+    if float32:
+        from .float32 import float32_laws
+
+        laws = float32_laws(stored.problem, laws)
+    report = verify_objects(stored.problem, laws, stored.layers, samples=samples, seed=seed,
+                            workers=workers, progress=progress, checks=checks,
+                            source=str(path), max_failures=max_failures)
+    return replace(report, tables="float32") if float32 else report
 
 
 class _CallableModule(type(sys.modules[__name__])):

@@ -137,11 +137,15 @@ class VerifyReport:
         The file verified (or ``"<memory>"``).
     seconds : float
         Wall time of the whole verification.
+    tables : str
+        ``"double"``: the stored laws; ``"float32"``: the laws as ``pwactl export
+        --float32`` rounds them (``pwactl verify --float32``).
     """
 
     checks: list
     source: str = "<memory>"
     seconds: float = 0.0
+    tables: str = "double"
 
     @property
     def passed(self) -> bool:
@@ -161,8 +165,8 @@ class VerifyReport:
         raise KeyError((name, phase))
 
     def to_dict(self):
-        return {"source": self.source, "passed": self.passed, "seconds": self.seconds,
-                "checks": [c.to_dict() for c in self.checks]}
+        return {"source": self.source, "tables": self.tables, "passed": self.passed,
+                "seconds": self.seconds, "checks": [c.to_dict() for c in self.checks]}
 
     def to_json(self, indent=2) -> str:
         """The report as a JSON document (same fields as the printed table)."""
@@ -200,6 +204,8 @@ class VerifyReport:
         lines.append(("PASS" if self.passed else "FAIL") +
                      f": {len(self.checks) - len(self.failed)}/{len(self.checks)} checks passed"
                      f" in {self.seconds:.2f} s"
+                     + (" (the float32 tables of pwactl export --float32)"
+                        if self.tables == "float32" else "")
                      + ("" if self.passed else
                         "; failed: " + ", ".join(f"{c.name} [{c.phase}]" for c in self.failed)))
         return "\n".join(lines)

@@ -14,7 +14,8 @@ equivalent ones, so nothing is lost; tolerances then read as fractions of
 each axis' half-range.  The map is computed here from the file's own
 constraint sets by :meth:`pwactl.scaling.Scaling.from_problem` (the same
 map the synthesis uses, recomputed from the file, not read from it).
-Witness points are mapped back to x before they are reported.
+Witness points are mapped back to x before they are reported.  Law regions are
+checked as the sets point location accepts (:func:`accepted_set`).
 """
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from pwactl.geometry.polytope import PolytopeStack
+from pwactl.geometry.polytope import Polytope, PolytopeStack
+from pwactl.geometry.tolerances import CONTAIN_TOL
 from pwactl.scaling import Scaling
 
 __all__ = ["Scaling", "scaled_objects"]
@@ -59,8 +61,17 @@ def _uncertainty(sc, unc):
                    gap_hi=np.asarray(unc.gap_hi, float) / sc.sx)
 
 
+def accepted_set(sc, P):
+    """The states ``eval``/``ctrl.evaluate``/the C code accept in the stored region ``P``,
+    in scaled coordinates: its unit rows relaxed by ``CONTAIN_TOL`` (what the claims must
+    hold on; the synthesis stores regions inset by that much)."""
+    Pz = sc.state_set(P)
+    return Polytope(Pz.A, Pz.b + CONTAIN_TOL, normalise=False)
+
+
 def _law(sc, law):
-    regions = PolytopeStack.from_list([sc.state_set(P) for P in law.regions], dim=len(sc.sx))
+    regions = PolytopeStack.from_list([accepted_set(sc, P) for P in law.regions],
+                                      dim=len(sc.sx))
     F = np.asarray(law.F)
     G = np.asarray(law.G)
     Fz = (1.0 / sc.su)[None, :, None] * F * sc.sx[None, None, :]

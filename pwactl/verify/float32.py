@@ -1,0 +1,34 @@
+"""The law ``pwactl export --float32`` runs, for ``pwactl verify --float32``.
+
+The single-precision export rounds each region's rows (in the point-location frame
+``z = (x - c) / s``, unit rows there) and the gains ``F``, ``G`` to float32, keeps a clipped
+law's bound rows in double, and builds its search tree on the rounded rows, so the C code
+is exactly the controller of the rounded law (:mod:`pwactl.export.float32`).  Verifying that
+rounded law with the ordinary exact checks proves the claims of the float32 code itself,
+not only its distance to the verified double law.  The rounded rows are mapped back to ``x``
+in double (``a_z (x - c)/s <= b_z``), an error of order 1e-16 against ``VERIFY_TOL``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from pwactl.export.float32 import round_law_float32
+from pwactl.geometry.polytope import PolytopeStack
+from pwactl.locate.frame import LocateFrame, problem_scaling
+
+__all__ = ["float32_laws"]
+
+
+def float32_laws(problem, laws):
+    """``{phase: law}`` rounded as ``pwactl export --float32`` rounds them, regions in ``x``."""
+    frame = LocateFrame.of_scaling(problem_scaling(problem))
+    out = {}
+    for name, law in laws.items():
+        rounded = round_law_float32(replace(law, regions=frame.stack(law.regions),
+                                            geometry=None))
+        z = rounded.regions
+        Ax = z.rows / frame.scale
+        bx = z.b + Ax @ frame.centre
+        out[name] = replace(rounded, regions=PolytopeStack(Ax, bx, z.offsets))
+    return out
