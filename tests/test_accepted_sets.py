@@ -9,13 +9,13 @@ from hypothesis import strategies as st
 
 from pwactl.export.float32 import FRAME_REACH, _rows_inward
 from pwactl.geometry.polytope import Polytope
-from pwactl.geometry.tolerances import CONTAIN_TOL
+from pwactl.geometry.tolerances import ACCEPT_SLACK, CONTAIN_TOL
 from pwactl.law.region_law import stored_region
 from pwactl.scaling import Scaling
 from pwactl.verify.scaled import accepted_set
 
 
-def test_accepted_set_of_a_stored_region_is_the_computed_region():
+def test_accepted_set_of_a_stored_region_is_the_computed_region_and_the_slack():
     rng = np.random.default_rng(3)
     sc = Scaling(np.array([300.0, 30.0, 0.0]), np.array([400.0, 25.0, 0.1]),
                  np.zeros(1), np.ones(1))
@@ -23,10 +23,12 @@ def test_accepted_set_of_a_stored_region_is_the_computed_region():
     got = accepted_set(sc, stored_region(P, sc))
     want = sc.state_set(P)
     np.testing.assert_allclose(got.A, want.A, atol=1e-15)
-    np.testing.assert_allclose(got.b, want.b, rtol=0, atol=1e-14)
-    # the stored rows are CONTAIN_TOL inside, as a distance in scaled units
+    np.testing.assert_allclose(got.b, want.b + ACCEPT_SLACK, rtol=0, atol=1e-14)
+    clipped = accepted_set(sc, stored_region(P, sc, slack=0.0))  # a clipped law: no slack
+    np.testing.assert_allclose(clipped.b, want.b, rtol=0, atol=1e-14)
+    # the stored rows are CONTAIN_TOL - ACCEPT_SLACK inside, a distance in scaled units
     Z = sc.state_set(stored_region(P, sc))
-    np.testing.assert_allclose(want.b - Z.b, CONTAIN_TOL, rtol=1e-6)
+    np.testing.assert_allclose(want.b - Z.b, CONTAIN_TOL - ACCEPT_SLACK, rtol=1e-6)
 
 
 @settings(max_examples=200, deadline=None)

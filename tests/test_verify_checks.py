@@ -206,17 +206,23 @@ def test_report_is_deterministic_across_workers(deadbeat):
 
 def _slab_law(prob, gains, shift=0.0):
     """Valid, badly scaled laws: u = F x + G with |F| = g (1e3 .. 3e4 per state unit) on the
-    thin slabs {x in X : -1 <= F x + G <= 1} (width 2/g), so |u| <= 1 holds exactly on every
-    region and is active on both faces; ``shift`` is added to G afterwards (damage)."""
+    thin slabs {x in X : -1 + e <= F x + G <= 1 - e} (width ~2/g), stored as pwactl stores
+    regions; ``e`` is what the gain makes of the ACCEPT_SLACK that point location adds, so
+    |u| <= 1 holds on every accepted state and is nearly active on both faces; ``shift`` is
+    added to G afterwards (damage)."""
     from pwactl.geometry.operations import chebyshev_ball
+    from pwactl.geometry.tolerances import ACCEPT_SLACK
 
     ph = prob.phases[0]
+    reach = float(Scaling.from_problem(prob).sx.max())
     regs, Fs, Gs = [], [], []
     for g in gains:
+        e = 2.0 * g * reach * ACCEPT_SLACK
         for ang in np.linspace(0.2, 2.9, 4):
             F = g * np.array([[np.cos(ang), np.sin(ang)]])
             for G in (-3.0 * g, 0.4, 2.0 * g):
-                R = minimal(intersect(ph.X, Polytope(np.vstack([F, -F]), [1.0 - G, 1.0 + G])))
+                R = minimal(intersect(ph.X, Polytope(np.vstack([F, -F]),
+                                                     [1.0 - e - G, 1.0 - e + G])))
                 if chebyshev_ball(R)[1] > 1e-5:
                     regs.append(R)
                     Fs.append(F)
@@ -233,7 +239,8 @@ def test_badly_scaled_law_has_no_false_failures():
     assert len(law) >= 20
     rep = verify_objects(prob, {"regulate": law}, {}, checks=["regions", "containment", "inputs"])
     assert rep.passed, rep.table()
-    assert abs(rep.check("inputs").worst_margin) < 1e-7  # the bound is active on every region
+    worst = rep.check("inputs").worst_margin  # nearly active: e / 2 on the accepted set
+    assert 0.0 <= worst < 3e4 * 5 * 1e-9 * 1.01
 
 
 def test_badly_scaled_law_real_violation_is_confirmed():

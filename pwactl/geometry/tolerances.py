@@ -22,10 +22,20 @@ CONTAIN_TOL : float
     ``FEAS_TOL`` so that LP round-off never flips a containment answer.  Point
     location (``ctrl.evaluate``, ``pwactl eval``, the exported C) applies it in
     the problem's scaled coordinates (``pwactl.locate.frame``): there it is a
-    distance in scaled units on every axis, whatever the user's units.  Law
-    regions are stored inset by it (``pwactl.law.region_law.stored_region``) and
+    distance in scaled units on every axis, whatever the user's units.
     ``pwactl verify`` proves the claims on the regions relaxed by it
     (``pwactl.verify.scaled.accepted_set``): what is accepted is what is proven.
+ACCEPT_SLACK : float
+    mp-QP law regions are stored inset by ``CONTAIN_TOL - ACCEPT_SLACK``
+    (``pwactl.law.region_law.stored_region``), so point location accepts the
+    computed region relaxed by ``ACCEPT_SLACK`` (scaled units): room for
+    round-off, because a minimum-time law with no margin steers onto region
+    boundaries and a successor 1e-16 outside must still be found in its layer.
+    Clipped-law regions are inset by the whole ``CONTAIN_TOL`` (no slack): just
+    outside them the bound interval can be empty, and the powertrain's input then
+    left its successor 1e5 times faster than the state left the region.  With a
+    clipped law, give the phase a ``margin`` (the powertrain: 5e-6) so that
+    successors land inside their regions rather than on their boundaries.
 MIN_RADIUS : float
     Chebyshev radius below which a polytope counts as lower-dimensional
     (not full-dimensional).  A set whose largest inscribed ball is thinner
@@ -83,6 +93,7 @@ CROSSCHECK_TOL, SIM_CONTAIN_TOL : float
 FEAS_TOL = 1e-9
 REL_TOL = 1e-9
 CONTAIN_TOL = 1e-7
+ACCEPT_SLACK = 1e-9
 MIN_RADIUS = 1e-6
 EMPTY_TOL = 1e-9
 REDUNDANT_TOL = 1e-9

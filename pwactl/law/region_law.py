@@ -42,7 +42,7 @@ import numpy as np
 
 from pwactl.geometry.operations import chebyshev_ball, erode_by_box, inset_rhs, intersect
 from pwactl.geometry.polytope import Polytope, PolytopeStack
-from pwactl.geometry.tolerances import CONTAIN_TOL, MIN_RADIUS, ZERO_ROW_TOL
+from pwactl.geometry.tolerances import ACCEPT_SLACK, CONTAIN_TOL, MIN_RADIUS, ZERO_ROW_TOL
 from pwactl.law.clipped_law import clipped_piece_law
 from pwactl.law.table import InputBounds, PiecewiseAffineLaw, region_geometry
 from pwactl.scaling import Scaling
@@ -150,16 +150,17 @@ def _law_to_units(sc: Scaling, K, k):
     return F, G
 
 
-def stored_region(P: Polytope, sc: Scaling) -> Polytope:
-    """``P`` with every row moved inward by ``CONTAIN_TOL`` (a distance in scaled units).
+def stored_region(P: Polytope, sc: Scaling, slack: float = ACCEPT_SLACK) -> Polytope:
+    """``P`` with every row moved inward by ``CONTAIN_TOL - slack`` (scaled units).
 
     ``eval``, ``ctrl.evaluate`` and the C code accept a state up to ``CONTAIN_TOL`` outside
-    a stored region, so the region is stored that much smaller: what they accept is then
-    the computed region, over which the law was solved (a clipped law's input can leave
-    its successor fast outside it: ~700x the distance on the powertrain).  ``pwactl
-    verify`` checks the accepted set."""
-    return Polytope(P.A, P.b - CONTAIN_TOL * np.linalg.norm(P.A * sc.sx, axis=1),
-                    normalise=False)
+    a stored region, so the region is stored that much smaller: what they accept is the
+    computed region, over which the law was solved, relaxed by ``slack`` for round-off.
+    ``pwactl verify`` checks that accepted set.  A clipped law gets ``slack = 0``: just
+    outside its region the bound interval can be empty, and on the powertrain its input
+    then left the successor 1e5 times faster than the state left the region."""
+    inset = CONTAIN_TOL - slack
+    return Polytope(P.A, P.b - inset * np.linalg.norm(P.A * sc.sx, axis=1), normalise=False)
 
 
 def _piece_regions(problem, phase, sc, piece, succ, solve):
@@ -177,7 +178,7 @@ def _piece_regions(problem, phase, sc, piece, succ, solve):
         Fb, Gb = _law_to_units(sc, coef, const)  # each bound is an affine law of its own
         # the piece itself unless state-only rows or feasibility cuts trimmed it
         P = piece.polytope if region.n_rows == piece.polytope.n_rows else sc.unscale_set(region)
-        P = stored_region(P, sc)
+        P = stored_region(P, sc, slack=0.0)
         return [(P, Fr, Gr, *region_geometry(P, sc.cx, sc.sx), (Fb, Gb, side))]
     sol = solve(H, f, F, A, b, B, theta)
     out = []
