@@ -47,8 +47,14 @@ def _print_run(res, baselines):
     pb, sc = res.problem, res.scenario
     request = "" if sc.a_ref is None else f", request {sc.a_ref:g}"
     plant = "discrete map" if pb.discretization == "discrete" else "continuous plant"
+    cp = res.controller_problem
+    delay = ""
+    if cp is not None and cp.input_delay:  # a delay-free result prints as it always did
+        buffer = ", ".join(f"{k} = {v:.6g}" for k, v in zip(cp.states[cp.n_plant:], sc.buffer0))
+        delay = (f", input delay {sc.input_delay} (delay-aware controller designed for "
+                 f"{cp.input_delay}; buffer {buffer})")
     click.echo(f"{pb.name}: {res.strategy} on the {plant} "
-               f"from x0 = [{', '.join(f'{v:.6g}' for v in sc.x0)}]{request}, {sc.t_end:g} s")
+               f"from x0 = [{', '.join(f'{v:.6g}' for v in sc.x0)}]{request}, {sc.t_end:g} s{delay}")
     click.echo("events:")
     for e in res.events:
         click.echo(f"  {e['t']:8.4f} s  {_event_line(e)}")
@@ -187,10 +193,14 @@ def _sweep_command(ctrl, grid, points, workers, x0, t_end, plot_path, csv_path, 
 @click.command("simulate")
 @click.argument("result", type=click.Path(dir_okay=False))
 @click.option("--x0", "x0_text",
-              help="Initial state, comma-separated (default: the spec's; needed without "
-                   "[simulation]).")
+              help="Initial state, comma-separated: the plant's states, or every state of a "
+                   "delay-aware result (the input buffer too) (default: the spec's; needed "
+                   "without [simulation]).")
 @click.option("--t-end", type=float,
               help="Duration [s] (default: the spec's; needed without [simulation]).")
+@click.option("--input-delay", type=click.IntRange(min=0),
+              help="Samples the plant applies each input late, in all (default: the spec's "
+                   "[simulation.options] input_delay, else [system] input_delay, else 0).")
 @click.option("--strategy", type=click.Choice(["supervisor", "lq", "existing"]),
               default="supervisor", show_default=True,
               help="Closed loop to run; lq and existing need [simulation.lq].")
@@ -214,12 +224,16 @@ def _sweep_command(ctrl, grid, points, workers, x0, t_end, plot_path, csv_path, 
 @click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True,
               help="Local worker processes for --sweep and --sweep-grid (same output).")
 @click.option("--no-open-loop", is_flag=True, help="Skip the open-loop MILP lower limit.")
-def command(result, x0_text, t_end, strategy, plot_path, csv_path, as_json, sweep, sweep_grid,
-            sweep_grid_points, workers, no_open_loop):
+def command(result, x0_text, t_end, input_delay, strategy, plot_path, csv_path, as_json, sweep,
+            sweep_grid, sweep_grid_points, workers, no_open_loop):
     """Simulate the controller in RESULT in closed loop from x0.
 
     The plant is the continuous PWA model for a "zoh" spec and the discrete map for a
-    "discrete" one.  With [simulation.lq] the back-up LQ runs outside K_N and after the
+    "discrete" one.  A delay-aware result ([system] input_delay = d) runs on the
+    delay-free plant, which applies each input d samples late (--input-delay: another
+    total); the controller sees the plant state and its last d commands, and --x0 takes
+    the plant's states (the buffer then holds the input held before t = 0) or every
+    state.  With [simulation.lq] the back-up LQ runs outside K_N and after the
     last target; without it the phases' laws run alone and the run ends where the state
     is outside the current phase's K_N (an "end" event) or after the last target.
 
@@ -234,14 +248,19 @@ def command(result, x0_text, t_end, strategy, plot_path, csv_path, as_json, swee
         raise click.UsageError("give --sweep or --sweep-grid, not both")
     if sweep_grid_points is not None and not sweep_grid:
         raise click.UsageError("--sweep-grid-points needs --sweep-grid")
+    if (sweep or sweep_grid) and input_delay is not None:
+        raise click.UsageError("--input-delay applies to one run; a sweep takes its delays "
+                               "from [simulation.sweep]")
     ctrl = pwactl.load(result)
     x0 = _floats(x0_text, "--x0") if x0_text else None
     if sweep or sweep_grid:
         _sweep_command(ctrl, sweep_grid, sweep_grid_points, workers, x0, t_end, plot_path,
                        csv_path, as_json)
         return
-    res = simulate(ctrl, strategy=strategy, x0=x0, t_end=t_end, open_loop=not no_open_loop)
-    baselines = [simulate(ctrl, strategy=s, x0=x0, t_end=t_end, open_loop=False)
+    res = simulate(ctrl, strategy=strategy, x0=x0, t_end=t_end, input_delay=input_delay,
+                   open_loop=not no_open_loop)
+    baselines = [simulate(ctrl, strategy=s, x0=x0, t_end=t_end, input_delay=input_delay,
+                          open_loop=False)
                  for s in ("lq", "existing") if s != strategy] if res.scenario.has_lq else []
     if csv_path:
         res.write_csv(csv_path)

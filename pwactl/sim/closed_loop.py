@@ -35,6 +35,9 @@ class Trace:
         Index of the current phase (``len(phases)`` after the last target).
     sample_t, sample_x, sample_u : numpy.ndarray
         The same at the sample instants only (K+1 states, K inputs).
+    sample_controller_x : numpy.ndarray, shape (K+1, n + m d)
+        The state the controller saw at each sample: ``sample_x`` followed by the last
+        ``d = feed_delay`` commanded inputs, most recent first (``sample_x`` when d = 0).
     sample_phase, sample_mode : numpy.ndarray of int, shape (K,)
         The phase index and the plant's mode at the start of each sample.
     sample_controller : numpy.ndarray of str, shape (K,)
@@ -61,13 +64,15 @@ class Trace:
     sample_phase: np.ndarray
     sample_mode: np.ndarray
     sample_controller: np.ndarray
+    sample_controller_x: np.ndarray
     mode_switches: list = field(default_factory=list)
     controller_switches: list = field(default_factory=list)
     targets_reached: dict = field(default_factory=dict)
     end: dict = field(default_factory=dict)
 
 
-def run_closed_loop(plant, policy, x0, t_end, Ts, u_before, input_delay=0, feed_delay=0):
+def run_closed_loop(plant, policy, x0, t_end, Ts, u_before, input_delay=0, feed_delay=0,
+                    history=None):
     """Simulate ``policy`` on ``plant`` from ``x0`` over ``[0, t_end]``.
 
     Parameters
@@ -80,13 +85,18 @@ def run_closed_loop(plant, policy, x0, t_end, Ts, u_before, input_delay=0, feed_
     x0 : array_like
     t_end, Ts : float
     u_before : array_like
-        Input applied before t = 0 (fills the delay line).
+        Input commanded before t = 0 (fills the delay line beyond ``history``).
     input_delay : int
-        Samples of input delay in the plant.
+        Samples of input delay in the plant: the input commanded at sample k is applied
+        over sample ``k + input_delay``.
     feed_delay : int
         The controller's model delay ``d`` (``Problem.input_delay``): the policy sees the
         augmented state ``(x, u_{k-1}, ..., u_{k-d})``, the plant state followed by the last
-        ``d`` commanded inputs, most recent first (``u_before`` before t = 0).
+        ``d`` commanded inputs, most recent first.
+    history : array_like, optional
+        The inputs commanded before t = 0, most recent first (``u_{-1}, u_{-2}, ...``,
+        m values each, flattened); older ones, and all without it, are ``u_before``.
+        The plant's delay line and the policy's buffer both start from it.
 
     Returns
     -------
@@ -95,10 +105,15 @@ def run_closed_loop(plant, policy, x0, t_end, Ts, u_before, input_delay=0, feed_
     K = int(round(t_end / Ts))
     x = np.asarray(x0, float).copy()
     u_before = np.asarray(u_before, float).reshape(-1)
-    delay_line = [u_before.copy() for _ in range(int(input_delay))]
-    history = [u_before.copy() for _ in range(int(feed_delay))]  # commanded, most recent first
+    m = u_before.size
+    before = [] if history is None else list(np.asarray(history, float).reshape(-1, m))
+    before += [u_before.copy() for _ in range(max(int(input_delay), int(feed_delay))
+                                              - len(before))]
+    delay_line = [before[j].copy() for j in reversed(range(int(input_delay)))]  # oldest first
+    history = [before[j].copy() for j in range(int(feed_delay))]  # commanded, most recent first
     ts, xs, ms, us, ucs, labels, phases = [], [], [], [], [], [], []
     sample_x, sample_u, sample_phase, sample_mode, sample_label = [x.copy()], [], [], [], []
+    sample_seen = [np.concatenate([x] + history)]
     mode_sw = []
     mode = None
     end = {"t": K * Ts, "reason": "duration"}
@@ -128,6 +143,7 @@ def run_closed_loop(plant, policy, x0, t_end, Ts, u_before, input_delay=0, feed_
         phases.extend([ph] * n_pts)
         mode_sw.extend(st.switches)
         sample_x.append(x.copy())
+        sample_seen.append(np.concatenate([x] + history))
         sample_u.append(u)
         sample_phase.append(ph)
         sample_mode.append(int(st.mode[0]))
@@ -151,6 +167,7 @@ def run_closed_loop(plant, policy, x0, t_end, Ts, u_before, input_delay=0, feed_
                  sample_phase=np.array(sample_phase, dtype=np.int64),
                  sample_mode=np.array(sample_mode, dtype=np.int64),
                  sample_controller=np.array(sample_label, dtype=object),
+                 sample_controller_x=np.array(sample_seen),
                  mode_switches=mode_sw, controller_switches=list(getattr(policy, "switches", [])),
                  targets_reached=dict(tracker.reached) if tracker is not None else {}, end=end)
 

@@ -33,7 +33,10 @@ class SimulationResult:
     Attributes
     ----------
     problem : pwactl.model.Problem
-        The controller's problem (the plant may have been perturbed, see ``plant_parameters``).
+        The nominal problem over the trace's states: the controller's problem, or for a
+        delay-aware controller its delay-free problem (the plant's states, modes with their
+        continuous model, targets over the plant's states).  The plant may have been
+        perturbed, see ``plant_parameters``.
     scenario : pwactl.sim.scenario.Scenario
     strategy : str
         ``"supervisor"``, ``"lq"`` or ``"existing"``.
@@ -48,7 +51,10 @@ class SimulationResult:
     metrics : dict
         See :mod:`pwactl.sim.metrics`.
     open_loop : OpenLoopOptimum or None
-        The minimum-time open-loop optimum from the same initial state.
+        The minimum-time open-loop optimum from the same initial state (of the controller's
+        model: with a delay-aware controller, the delayed system from ``x0`` and the buffer).
+    controller_problem : pwactl.model.Problem or None
+        The controller's problem (augmented by its input delay); ``problem`` when None.
     """
 
     problem: object
@@ -60,6 +66,7 @@ class SimulationResult:
     metrics: dict
     open_loop: OpenLoopOptimum | None = None
     plant_parameters: dict = field(default_factory=dict)
+    controller_problem: object = None
 
     def summary(self):
         """A JSON-ready dict: scenario, events, metrics and the open-loop lower limit."""
@@ -70,13 +77,18 @@ class SimulationResult:
                   "verified": {p.phase: p.verified for p in self.open_loop.phases},
                   "u": self.open_loop.u[:, 0].tolist() if self.problem.m == 1
                   else self.open_loop.u.tolist()}
-        return {"strategy": self.strategy, "plant": _plant_kind(self.problem),
-                "x0": self.scenario.x0.tolist(),
-                "t_end": self.scenario.t_end, "Ts": self.scenario.Ts,
-                "acceleration_request": self.scenario.a_ref,
-                "input_delay": self.scenario.input_delay,
-                "plant_parameters": self.plant_parameters,
-                "events": self.events, "metrics": self.metrics, "open_loop": ol}
+        out = {"strategy": self.strategy, "plant": _plant_kind(self.problem),
+               "x0": self.scenario.x0.tolist(),
+               "t_end": self.scenario.t_end, "Ts": self.scenario.Ts,
+               "acceleration_request": self.scenario.a_ref,
+               "input_delay": self.scenario.input_delay,
+               "plant_parameters": self.plant_parameters,
+               "events": self.events, "metrics": self.metrics, "open_loop": ol}
+        cp = self.controller_problem
+        if cp is not None and cp.input_delay:  # a delay-aware controller: what it saw at t = 0
+            out["controller_input_delay"] = cp.input_delay
+            out["buffer0"] = dict(zip(cp.states[cp.n_plant:], self.scenario.buffer0.tolist()))
+        return out
 
     def write_csv(self, path):
         """The trace as CSV (tmp name, fsync, ``os.replace``).
@@ -137,6 +149,10 @@ def simulate_problem(problem, controller=None, *, strategy="supervisor", x0=None
     The plant is the continuous PWA model for a ``zoh`` spec and the discrete map for a
     ``discrete`` one.  Without ``[simulation.lq]`` the supervisor runs the phases' laws
     alone and ends the run outside ``K_N`` (``"end"`` event) or after the last target.
+    A delay-aware problem (``problem.input_delay = d > 0``) runs on its delay-free plant
+    (recompiled from the spec text), which applies each input ``d`` samples late unless
+    ``input_delay`` says otherwise; the controller sees the plant's state followed by its
+    last ``d`` commanded inputs.
 
     Parameters
     ----------
@@ -146,9 +162,11 @@ def simulate_problem(problem, controller=None, *, strategy="supervisor", x0=None
         ``evaluate(X, phase=name)`` with ``.u``/``.region``; required for ``"supervisor"``.
     strategy : {"supervisor", "lq", "existing"}
     x0, t_end, input_delay : optional overrides of the ``[simulation]`` section (x0 and
-        t_end are required when the spec has none).
+        t_end are required when the spec has none; x0 of the plant's states, or of every
+        state of a delay-aware problem; input_delay: the plant's total delay in samples).
     plant_problem : pwactl.model.Problem, optional
-        Problem whose continuous modes form the plant (a perturbed model); default ``problem``.
+        Problem whose modes form the plant (a perturbed model; a delay-aware one stands for
+        its delay-free plant); default ``problem``'s.
     open_loop : bool
         Also compute the open-loop minimum-time optimum on the discrete model.
 
@@ -156,6 +174,8 @@ def simulate_problem(problem, controller=None, *, strategy="supervisor", x0=None
     -------
     SimulationResult
     """
+    from .recompile import delay_free
+
     if strategy not in STRATEGIES:
         raise SimulationError(f"strategy: expected one of {', '.join(STRATEGIES)}, got {strategy!r}")
     sc = Scenario.from_problem(problem, x0=x0, t_end=t_end, input_delay=input_delay)
@@ -164,7 +184,12 @@ def simulate_problem(problem, controller=None, *, strategy="supervisor", x0=None
     if strategy != "supervisor" and not sc.has_lq:
         raise SimulationError(f"{problem.source}: simulation.lq: strategy {strategy!r} runs the "
                               "back-up LQ, and none is configured (give Q and R)")
-    plant = plant_for(problem if plant_problem is None else plant_problem)
+    view = delay_free(problem)  # the problem over the plant's states
+    plant_pb = view if plant_problem is None else delay_free(plant_problem)
+    if plant_pb.states != view.states:
+        raise SimulationError(f"plant_problem: its states {list(plant_pb.states)} are not the "
+                              f"controller's plant states {list(view.states)}")
+    plant = plant_for(plant_pb)
     lq = sc.make_lq(problem) if sc.has_lq else None
     sat = InputSaturation(problem.phases[-1].U)
     if strategy == "supervisor":
@@ -176,16 +201,18 @@ def simulate_problem(problem, controller=None, *, strategy="supervisor", x0=None
         policy = LQOnly(problem, sc, lq, sat)
     else:
         policy = ExistingStrategy(problem, sc, lq, sat)
-    trace = run_closed_loop(plant, policy, sc.x0, sc.t_end, sc.Ts, sc.u_before, sc.input_delay)
+    trace = run_closed_loop(plant, policy, sc.x0, sc.t_end, sc.Ts, sc.u_before, sc.input_delay,
+                            feed_delay=problem.input_delay, history=sc.buffer0)
     acc = tracked_acceleration(plant, trace, sc)
-    metrics = closed_loop_metrics(problem, plant, trace, sc, acc)
+    metrics = closed_loop_metrics(view, plant, trace, sc, acc)
     if strategy == "supervisor":  # samples a law ran just outside K_N (HOLD_DISTANCE)
         metrics["law_held_samples"] = int(policy.held)
-    ol = minimum_time_open_loop(problem, sc.x0, sc.phase_names, sc.u_before) if open_loop else None
+    ol = minimum_time_open_loop(problem, sc.controller_x0, sc.phase_names, sc.u_before) \
+        if open_loop else None
     params = {} if plant_problem is None else {
         k: v for k, v in plant_problem.parameters.items() if problem.parameters.get(k) != v}
-    return SimulationResult(problem, sc, strategy, trace, acc, _events(problem, trace), metrics,
-                            ol, params)
+    return SimulationResult(view, sc, strategy, trace, acc, _events(view, trace), metrics,
+                            ol, params, controller_problem=problem)
 
 
 def simulate(path_or_controller, **kw):

@@ -18,7 +18,14 @@ laws alone.  The ``[simulation.options]`` keys read here (documented in docs/spe
     The paper's "existing strategy": hold this input for this time [s], then follow the
     request with the LQ; defaults 10 and 0.25 s.
 ``input_delay``
-    Whole samples of input delay in the plant; default 0.
+    Whole samples of input delay in the plant (its total delay); default ``[system]
+    input_delay`` (0 without one).
+
+A delay-aware problem (``[system] input_delay = d > 0``) is simulated on its delay-free
+plant: ``x0`` is the plant's state and ``buffer0`` the inputs commanded before t = 0 (the
+controller's buffer, most recent first), from the compiled ``simulation.x0`` or from a
+given x0 of the plant's states (buffer: ``u_before`` d times) or of every state.  The LQ is
+designed on the delay-free problem's mode and sees the plant's states only.
 
 The acceleration request is ``setpoints["a_l"]`` (or ``"a_request"``, ``"acceleration"``,
 or the only setpoint).  The LQ design mode is ``[simulation.lq] mode``, else the mode that
@@ -27,7 +34,7 @@ contains the last phase's target.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -87,6 +94,8 @@ class Scenario:
 
     ``a_ref`` and ``lq_mode`` are None without a back-up LQ; ``acc_index`` is None when no
     tracked state is named; ``tip_in`` is the ``[simulation.options.tip_in]`` table or None.
+    ``x0`` is the plant's state; ``buffer0`` (empty without a delay-aware controller) the
+    inputs commanded before t = 0, most recent first; ``u_before`` the last of them.
     """
 
     x0: np.ndarray
@@ -96,6 +105,7 @@ class Scenario:
     phase_names: tuple
     input_delay: int
     options: dict
+    buffer0: np.ndarray = field(default_factory=lambda: np.zeros(0))
     figure: str = "states"
     metrics: str = "basic"
     tip_in: dict | None = None
@@ -112,19 +122,33 @@ class Scenario:
         return self.lq_mode is not None
 
     @property
+    def controller_x0(self):
+        """The state the controller sees at t = 0: ``x0`` then ``buffer0``."""
+        return np.r_[self.x0, self.buffer0]
+
+    @property
     def gear_ratio(self):
         return float(self.tip_in["gear_ratio"]) if self.tip_in else 1.0
 
     @classmethod
     def from_problem(cls, problem, x0=None, t_end=None, input_delay=None):
+        """The scenario of ``problem``'s ``[simulation]`` with optional overrides.
+
+        ``x0``: the plant's ``problem.n_plant`` states, or (delay-aware problem) every
+        state, the buffer included; ``input_delay``: the plant's total delay.
+        """
+        from .recompile import delay_free
+
         sim = problem.simulation
         if sim is None and (x0 is None or t_end is None):
             raise SimulationError(f"{problem.source}: simulation: the spec has no [simulation] "
                                   "section; give the initial state and the duration "
                                   "(pwactl simulate --x0 ... --t-end ...)")
+        d, n_plant, m = problem.input_delay, problem.n_plant, problem.m
+        plant_pb = delay_free(problem)  # the LQ is designed on the plant's continuous model
         opts = dict(sim.options) if sim is not None else {}
         tip_in = opts.get("tip_in")
-        acc = _tracked_state(problem, opts, tip_in)
+        acc = _tracked_state(plant_pb, opts, tip_in)
         has_lq = sim is not None and sim.lq_Q is not None and sim.lq_R is not None
         lq_mode = a_ref = None
         if has_lq:
@@ -133,10 +157,10 @@ class Scenario:
                     f"{problem.source}: simulation.options.acceleration_state: the back-up LQ "
                     "tracks the acceleration of one state; name it (or give "
                     "[simulation.options.tip_in] load_speed)")
-            names = [md.name for md in problem.modes]
+            names = [md.name for md in plant_pb.modes]
             lq_mode = names.index(sim.lq_mode) if sim.lq_mode is not None \
-                else _mode_of_set(problem, problem.phases[-1].target)
-            if problem.modes[lq_mode].Ac is None:
+                else _mode_of_set(plant_pb, plant_pb.phases[-1].target)
+            if plant_pb.modes[lq_mode].Ac is None:
                 raise SimulationError(f"{problem.source}: simulation.lq: the back-up LQ tracks an "
                                       "acceleration of the continuous model, and a \"discrete\" "
                                       "spec has none; remove [simulation.lq]")
@@ -144,21 +168,32 @@ class Scenario:
             a_ref = _setpoint(problem)  # the LQ follows it; the overshoot is measured from it
         given = x0 is not None
         x0 = np.asarray(sim.x0 if x0 is None else x0, float).reshape(-1)
-        if x0.size != problem.n or not np.all(np.isfinite(x0)):
-            raise SimulationError(f"x0: expected {problem.n} finite values "
-                                  f"({', '.join(problem.states)}), got {x0.tolist()}")
-        u0 = None if given or sim is None else sim.u0
-        if u0 is None:  # a new x0: the held input is the engine torque state when named
-            tq = (tip_in or {}).get("engine_torque")
-            u0 = x0[[problem.states.index(tq)]] if tq is not None and problem.m == 1 \
-                else np.zeros(problem.m)
+        sizes = (n_plant,) if not d else (n_plant, problem.n)
+        if x0.size not in sizes or not np.all(np.isfinite(x0)):
+            what = f"{n_plant} finite values ({', '.join(problem.states[:n_plant])})"
+            if d:
+                what += f" or {problem.n} (with the buffer {', '.join(problem.states[n_plant:])})"
+            raise SimulationError(f"x0: expected {what}, got {x0.tolist()}")
+        buffer0 = x0[n_plant:]
+        x0 = x0[:n_plant]
+        if buffer0.size:  # the inputs commanded before t = 0: the last one is held
+            u0 = buffer0[:m]
+        else:
+            u0 = None if given or sim is None else sim.u0
+            if u0 is None:  # a new x0: the held input is the engine torque state when named
+                tq = (tip_in or {}).get("engine_torque")
+                u0 = x0[[problem.states.index(tq)]] if tq is not None and m == 1 \
+                    else np.zeros(m)
+            buffer0 = np.tile(np.asarray(u0, float).reshape(-1), d)
         if t_end is None:
             t_end = sim.t_end
-        delay = int(opts.get("input_delay", 0)) if input_delay is None else int(input_delay)
+        delay = int(opts.get("input_delay", d)) if input_delay is None else int(input_delay)
+        if delay < 0:
+            raise SimulationError(f"input_delay: expected an integer >= 0, got {delay}")
         return cls(x0=x0, t_end=float(t_end), Ts=float(problem.Ts),
                    u_before=np.asarray(u0, float).reshape(-1),
                    phase_names=tuple(ph.name for ph in problem.phases), input_delay=delay,
-                   options=opts, figure=opts.get("figure", "states"),
+                   options=opts, buffer0=buffer0, figure=opts.get("figure", "states"),
                    metrics=opts.get("metrics", "basic"), tip_in=tip_in, a_ref=a_ref,
                    acc_index=acc, wheel_radius=float(opts.get("wheel_radius", 1.0)),
                    lq_mode=lq_mode,
@@ -168,11 +203,14 @@ class Scenario:
                                                      DEFAULT_EXISTING_HOLD_TIME)))
 
     def make_lq(self, problem):
-        """A fresh :class:`AccelerationLQ` tracking the request."""
+        """A fresh :class:`AccelerationLQ` tracking the request (on the delay-free
+        problem's mode: it sees the plant's states only)."""
+        from .recompile import delay_free
+
         if not self.has_lq:
             raise SimulationError(f"{problem.source}: simulation.lq: no back-up LQ is configured "
                                   "(give Q and R)")
-        sim, mode = problem.simulation, problem.modes[self.lq_mode]
+        sim, mode = problem.simulation, delay_free(problem).modes[self.lq_mode]
         lq = AccelerationLQ(mode, self.Ts, self.acc_index, self.wheel_radius,
                             sim.lq_Q, sim.lq_R, 0.0 if sim.lq_Qi is None else sim.lq_Qi)
         lq.a_ref = self.a_ref

@@ -10,6 +10,9 @@
 - :class:`ExistingStrategy` — the paper's "existing strategy": hold a low positive torque for
   a fixed time, then follow the request with the LQ (baseline).
 
+A delay-aware problem's policies see its augmented state (the plant's, then the last
+commanded inputs): the laws and the targets are over it, the LQ takes the plant's part.
+
 The explicit controller only needs ``evaluate(X, phase=name)`` returning an object with
 arrays ``u`` (N, m; NaN outside) and ``region`` (N,; -1 outside ``K_N``) — the protocol of
 :meth:`pwactl.store.Controller.evaluate`.  Every policy tracks the phase targets the same way
@@ -89,10 +92,12 @@ class _Policy:
         self.label = None
         self.switches = []  # (t, from_label, to_label)
         self.end = None  # why the policy ended the run (returned None), see run_closed_loop
+        self.n_plant = problem.n_plant  # the LQ sees the plant's states, not the delay buffer
 
     def _run_lq(self, t, x, label):
         if self.lq is None:
             return None
+        x = np.asarray(x, float)[:self.n_plant]
         if self.label is None or not self._is_lq(self.label):
             self.lq.reset_bumpless(x, self.u_prev)
         return self._commit(t, label, self.lq.control(x, self.saturate))

@@ -22,13 +22,10 @@ acceleration bounds depend on k and J_l).
 from __future__ import annotations
 
 import math
-import os
-import re
-import tempfile
 
 from pwactl.errors import SimulationError
-from pwactl.geometry.tolerances import REL_TOL
 
+from .recompile import plant_problem, recompiled
 from .run import STRATEGIES, simulate_problem
 from .scenario import Scenario
 
@@ -42,48 +39,12 @@ ROW_METRICS = ("contact_time", "relative_speed_at_contact", "jerk_at_contact",
                "peak_shaft_torque", "acceleration_overshoot")
 
 
-def _override_text(text, overrides, source):
-    lines = text.splitlines(keepends=True)
-    start = next((k for k, ln in enumerate(lines) if re.match(r"^\s*\[parameters\]\s*(#.*)?$", ln)),
-                 None)
-    if start is None:
-        raise SimulationError(f"{source}: sweep: the stored spec has no [parameters] table to override")
-    end = next((k for k in range(start + 1, len(lines)) if re.match(r"^\s*\[", lines[k])), len(lines))
-    for name, value in overrides.items():
-        pat = re.compile(rf"^\s*{re.escape(name)}\s*=")
-        hits = [k for k in range(start + 1, end) if pat.match(lines[k])]
-        if len(hits) != 1:
-            raise SimulationError(f"{source}: sweep: parameters.{name}: expected one line "
-                                  f"'{name} = ...' in [parameters] to override, found {len(hits)}")
-        lines[hits[0]] = f"{name} = {float(value)!r}  # sweep override\n"
-    return "".join(lines)
-
-
 def perturbed_problem(problem, overrides):
-    """The problem recompiled from its stored spec text with ``overrides`` (name -> value)."""
-    if not overrides:
-        return problem
-    if not problem.spec_text:
-        raise SimulationError(f"{problem.source}: sweep: the problem carries no spec text to recompile")
-    from pwactl.spec import load_spec
-    text = _override_text(problem.spec_text, overrides, problem.source)
-    fd, tmp = tempfile.mkstemp(prefix=".pwactl-sweep-", suffix=".toml")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        try:
-            pb = load_spec(tmp)
-        except ValueError as exc:  # a SpecError names the temporary file: say which case
-            detail = str(exc).replace(tmp, "the perturbed spec")
-            raise SimulationError(f"{problem.source}: sweep: with "
-                                  f"{', '.join(f'{k} = {v:g}' for k, v in overrides.items())}: "
-                                  f"{detail}") from None
-    finally:
-        os.unlink(tmp)
-    for name, v in overrides.items():
-        if abs(pb.parameters[name] - float(v)) > REL_TOL * max(1.0, abs(float(v))):
-            raise SimulationError(f"sweep: override of {name} did not take effect")
-    return pb
+    """The problem recompiled from its stored spec text with ``overrides`` (name -> value).
+
+    A delay-aware problem stays delay-aware; :func:`pwactl.sim.recompile.plant_problem` is
+    the delay-free plant a case simulates."""
+    return recompiled(problem, overrides)
 
 
 def sweep_settings(problem):
@@ -97,7 +58,9 @@ def default_cases(problem):
 
     Nominal first, then each parameter at ``1 - relative`` and ``1 + relative``, the
     delayed case, and each ``factors`` entry.  Without the table: nominal and a one-sample
-    input delay.  ``input_delay`` None means the spec's own (``[simulation.options]``).
+    input delay.  ``input_delay`` None means the spec's own (``[simulation.options]``, else
+    ``[system] input_delay``); a delay-aware result's delayed case adds the table's
+    ``input_delay`` to its designed delay (label ``input delay +1 sample``).
     """
     from pwactl.spec.simulation import SWEEP_DEFAULTS
 
@@ -110,7 +73,13 @@ def default_cases(problem):
             cases.append((label, {name: par[name] * (1 + s * rel)}, None))
     if cfg["input_delay"] > 0:
         d = cfg["input_delay"]
-        cases.append((f"input delay {d} sample{'s' if d > 1 else ''}", {}, d))
+        samples = f"{d} sample{'s' if d > 1 else ''}"
+        if problem.input_delay:
+            opts = problem.simulation.options if problem.simulation is not None else {}
+            base = int(opts.get("input_delay", problem.input_delay))
+            cases.append((f"input delay +{samples}", {}, base + d))
+        else:
+            cases.append((f"input delay {samples}", {}, d))
     for name, factors in cfg["factors"].items():
         for f in factors:
             cases.append((f"{name} = {par[name] * f:g}", {name: par[name] * f}, None))
@@ -124,9 +93,9 @@ def sweep_strategies(problem):
     return STRATEGIES if has_lq else ("supervisor",)
 
 
-def _first_time_in(target, trace):
+def _first_time_in(target, times, states):
     """First sample instant at which the state is in ``target`` (None if never)."""
-    for t, x in zip(trace.sample_t, trace.sample_x):
+    for t, x in zip(times, states):
         if target.contains_point(x):
             return float(t)
     return None
@@ -134,10 +103,11 @@ def _first_time_in(target, trace):
 
 def _case_rows(problem, controller, case, strategies, t_end, x0):
     label, overrides, delay = case
-    plant = perturbed_problem(problem, overrides)
+    plant = plant_problem(problem, overrides)  # delay-free: the plant's own states
     start = x0 if x0 is not None else (plant.simulation.x0 if plant.simulation is not None
                                        else None)
     last = problem.phases[-1]
+    nominal_plant = plant is problem or not overrides
     rows = []
     for strat in strategies:
         row = {"case": label, "strategy": strat, "overrides": dict(overrides),
@@ -152,13 +122,14 @@ def _case_rows(problem, controller, case, strategies, t_end, x0):
             row["error"] = str(exc)
             rows.append(row)
             continue
-        m = res.metrics
+        m, tr = res.metrics, res.trace
         row["input_delay"] = res.scenario.input_delay
-        row["target_time"] = _first_time_in(last.target, res.trace)
+        # the controller's target is over the state it sees (with the delay buffer)
+        row["target_time"] = _first_time_in(last.target, tr.sample_t, tr.sample_controller_x)
         row["success"] = row["target_time"] is not None
         row["target_time_in_order"] = m["target_times"][last.name]
-        row["plant_target_time"] = row["target_time"] if plant is problem else \
-            _first_time_in(plant.phases[-1].target, res.trace)
+        row["plant_target_time"] = row["target_time"] if nominal_plant else \
+            _first_time_in(plant.phases[-1].target, tr.sample_t, tr.sample_x)
         row["end"] = m["end"]["reason"]
         row.update({k: m.get(k) for k in ROW_METRICS})
         rows.append(row)
