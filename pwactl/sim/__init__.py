@@ -2,7 +2,8 @@
 
 :func:`simulate` runs the phases' explicit laws (with the paper's LQ back-up where
 ``[simulation.lq]`` gives one) or a baseline on the spec's plant: the continuous PWA model
-of a ``zoh`` spec, the discrete map of a ``discrete`` one.  It returns a
+of a ``zoh`` spec, the discrete map of a ``discrete`` one (for a delay-aware result, the
+delay-free plant recompiled from the spec text, applying the inputs late).  It returns a
 :class:`SimulationResult` with the trace, events, metrics and the open-loop optimum.
 """
 
@@ -10,6 +11,7 @@ from .closed_loop import Trace, run_closed_loop
 from .lq import AccelerationLQ
 from .openloop import OpenLoopOptimum, minimum_time_open_loop
 from .plant import DiscretePlant, HybridPlant, plant_for
+from .recompile import delay_free
 from .run import STRATEGIES, SimulationResult, simulate, simulate_problem
 from .scenario import InputSaturation, Scenario
 from .supervisor import ExistingStrategy, LQOnly, PhaseSupervisor, TargetTracker
@@ -21,4 +23,4 @@ __all__ = ["simulate", "simulate_problem", "SimulationResult", "STRATEGIES", "Hy
            "AccelerationLQ", "Scenario", "InputSaturation", "PhaseSupervisor", "LQOnly",
            "ExistingStrategy", "TargetTracker", "Trace", "run_closed_loop", "OpenLoopOptimum",
            "minimum_time_open_loop", "run_sweep", "default_cases", "perturbed_problem",
-           "sweep_summary", "run_sweep_grid", "grid_cases", "SweepGrid"]
+           "sweep_summary", "run_sweep_grid", "grid_cases", "SweepGrid", "delay_free"]
