@@ -320,3 +320,5 @@ def test_sweep_runs_the_designed_delay_and_adds_the_extra_one(results):
         nominal.metrics["target_times"]["park"]
     res = run("simulate", h5, "--sweep")
     assert res.exit_code == 0 and "input delay +1 sample" in res.output
+    bad = run("simulate", h5, "--sweep", "--input-delay", "2")
+    assert bad.exit_code == 2 and "--input-delay" in bad.output
