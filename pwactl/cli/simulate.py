@@ -54,7 +54,8 @@ def _print_run(res, baselines):
         delay = (f", input delay {sc.input_delay} (delay-aware controller designed for "
                  f"{cp.input_delay}; buffer {buffer})")
     click.echo(f"{pb.name}: {res.strategy} on the {plant} "
-               f"from x0 = [{', '.join(f'{v:.6g}' for v in sc.x0)}]{request}, {sc.t_end:g} s{delay}")
+               f"from x0 = [{', '.join(f'{v:.6g}' for v in sc.x0)}]{request}, {sc.t_end:g} s"
+               + delay)
     click.echo("events:")
     for e in res.events:
         click.echo(f"  {e['t']:8.4f} s  {_event_line(e)}")
