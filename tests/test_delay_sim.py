@@ -322,3 +322,31 @@ def test_sweep_runs_the_designed_delay_and_adds_the_extra_one(results):
     assert res.exit_code == 0 and "input delay +1 sample" in res.output
     bad = run("simulate", h5, "--sweep", "--input-delay", "2")
     assert bad.exit_code == 2 and "--input-delay" in bad.output
+
+
+def test_sweep_case_runs_the_perturbed_delay_free_plant_late(tmp_path):
+    """A parameter case of a delay-aware result: the plant is the spec recompiled with the
+    override and no delay, and its samples follow x+ = A x + B' u_{k-1} (B' perturbed)."""
+    from pwactl.sim.recompile import plant_problem
+    from pwactl.sim.sweep import run_cases
+
+    text = spec_text(1).replace("B = [0, 1]", 'B = [0, "gain"]')
+    text = text.replace("[system]", "[parameters]\ngain = 1.0\n[system]", 1) \
+        + '[simulation.sweep]\nparameters = ["gain"]\n'
+    spec, h5 = tmp_path / "g.toml", tmp_path / "g.h5"
+    spec.write_text(text)
+    res = run("synth", spec, "-o", h5, "--workers", "1")
+    assert res.exit_code == 0, res.output
+    ctrl = pwactl.load(h5)
+    plant = plant_problem(ctrl.problem, {"gain": 0.8})
+    assert plant.input_delay == 0 and plant.n == 2 and plant.parameters["gain"] == 0.8
+    rows = run_cases(ctrl.problem, ctrl, [("gain -20%", {"gain": 0.8}, None)])
+    assert rows[0]["input_delay"] == 1 and rows[0]["error"] is None
+    tr = pwactl.sim.simulate_problem(ctrl.problem, ctrl, plant_problem=plant,
+                                     open_loop=False).trace
+    x = np.array([3.0, 0.0])
+    for k in range(tr.sample_u.shape[0]):
+        assert tr.sample_u[k, 0] == pytest.approx(tr.sample_controller_x[k, 2], abs=1e-12)
+        x = A @ x + 0.8 * B * tr.sample_u[k, 0]
+        assert np.allclose(tr.sample_x[k + 1], x, atol=1e-7)
+    assert rows[0]["success"] == (rows[0]["target_time"] is not None)
