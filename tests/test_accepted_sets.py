@@ -24,8 +24,6 @@ def test_accepted_set_of_a_stored_region_is_the_computed_region_and_the_slack():
     want = sc.state_set(P)
     np.testing.assert_allclose(got.A, want.A, atol=1e-15)
     np.testing.assert_allclose(got.b, want.b + ACCEPT_SLACK, rtol=0, atol=1e-14)
-    clipped = accepted_set(sc, stored_region(P, sc, slack=0.0))  # a clipped law: no slack
-    np.testing.assert_allclose(clipped.b, want.b, rtol=0, atol=1e-14)
     # the stored rows are CONTAIN_TOL - ACCEPT_SLACK inside, a distance in scaled units
     Z = sc.state_set(stored_region(P, sc))
     np.testing.assert_allclose(want.b - Z.b, CONTAIN_TOL - ACCEPT_SLACK, rtol=1e-6)

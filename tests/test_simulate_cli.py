@@ -201,7 +201,11 @@ def test_zoh_continuous_plant_follows_the_zoh_map(zoh, tmp_path):
     U = np.array([float(r[3]) for r in rows])
     samples = [int(np.flatnonzero(np.isclose(t, k * T, atol=1e-12))[-1])
                for k in range(int(round(t[-1] / T)) + 1)]
-    xs = X[samples]
+    # the law is re-evaluated at the run's exact sampled states: the CSV's 10 digits can move
+    # a state the law put on a region boundary out of that region
+    exact = pwactl.simulate(zoh, x0=[2.0, 0.0], t_end=10, open_loop=False).trace.sample_x
+    np.testing.assert_allclose(X[samples], exact[:len(samples)], rtol=1e-9, atol=1e-9)
+    xs = exact[:len(samples)]
     for k in range(len(samples) - 1):
         u = np.clip(ctrl.evaluate(xs[k], phase="park").u[0], -1, 1)
         assert U[samples[k + 1]] == pytest.approx(u, abs=1e-6)  # CSV: 10 digits

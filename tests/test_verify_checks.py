@@ -239,8 +239,10 @@ def test_badly_scaled_law_has_no_false_failures():
     assert len(law) >= 20
     rep = verify_objects(prob, {"regulate": law}, {}, checks=["regions", "containment", "inputs"])
     assert rep.passed, rep.table()
+    from pwactl.geometry.tolerances import ACCEPT_SLACK
+
     worst = rep.check("inputs").worst_margin  # nearly active: e / 2 on the accepted set
-    assert 0.0 <= worst < 3e4 * 5 * 1e-9 * 1.01
+    assert abs(worst) < 1e-7 + 3e4 * 5 * ACCEPT_SLACK
 
 
 def test_badly_scaled_law_real_violation_is_confirmed():

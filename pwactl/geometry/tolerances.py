@@ -26,74 +26,22 @@ CONTAIN_TOL : float
     ``pwactl verify`` proves the claims on the regions relaxed by it
     (``pwactl.verify.scaled.accepted_set``): what is accepted is what is proven.
 ACCEPT_SLACK : float
-    mp-QP law regions are stored inset by ``CONTAIN_TOL - ACCEPT_SLACK``
+    Law regions are stored inset by ``CONTAIN_TOL - ACCEPT_SLACK``
     (``pwactl.law.region_law.stored_region``), so point location accepts the
-    computed region relaxed by ``ACCEPT_SLACK`` (scaled units): room for
-    round-off, because a minimum-time law with no margin steers onto region
-    boundaries and a successor 1e-16 outside must still be found in its layer.
-    Clipped-law regions are inset by the whole ``CONTAIN_TOL`` (no slack): just
-    outside them the bound interval can be empty, and the powertrain's input then
-    left its successor 1e5 times faster than the state left the region.  With a
-    clipped law, give the phase a ``margin`` (the powertrain: 5e-6) so that
-    successors land inside their regions rather than on their boundaries.
-MIN_RADIUS : float
-    Chebyshev radius below which a polytope counts as lower-dimensional
-    (not full-dimensional).  A set whose largest inscribed ball is thinner
-    than this is treated as empty by operations that only care about
-    full-dimensional pieces (set difference, covering, merging, synthesis).
-EMPTY_TOL : float
-    A polytope is empty when the LP ``max r s.t. A x + r <= b`` has optimum
-    below ``-EMPTY_TOL`` (infeasible by more than round-off).
-REDUNDANT_TOL : float
-    A row ``a x <= b_i`` is redundant when ``max a x`` over the other rows is
-    ``<= b_i + REDUNDANT_TOL``; weakly redundant rows (touching the polytope
-    in a lower-dimensional face) are removed too.
-MERGE_TOL : float
-    Slack allowed when deciding that a union of polytopes is convex
-    (the envelope candidate may exceed the union by at most this distance).
-    Equal to ``MIN_RADIUS``: the minimal forms the envelope test rests on come
-    from DAQP's redundancy LPs, accurate to about 1e-6 where rows are nearly
-    parallel (a row non-redundant by 1e-6 was seen dropped), so a finer
-    tolerance made the test answer "not convex" for convex unions.
-ZERO_ROW_TOL : float
-    A row of ``A`` with Euclidean norm below this is considered zero and
-    replaced by the trivial statement ``0 <= b``.
-DUPLICATE_TOL : float
-    Two normalised rows are duplicates when their normals differ by less
-    than this in each component (then the one with the larger ``b`` goes).
-BIG : float
-    Bound used to box LPs that must stay bounded (e.g. the Chebyshev LP of
-    an unbounded set); a value hitting it is reported as unbounded.
-RAY_PARALLEL_TOL : float
-    A direction is parallel to a row (the ray never meets its hyperplane) when
-    ``|a d|`` is at most this (:func:`pwactl.geometry.chords.chord_limits`).
-LP_ITER_LIMIT : int
-    Iteration limit handed to the active-set LP backend before it falls
-    back to HiGHS.
-ODE_RTOL, ODE_ATOL : float
-    Relative and absolute tolerances of the ODE integrator used by
-    ``pwactl simulate`` for the continuous-time plant.
-MPQP_STEP, MPQP_MIN_STEP : float
-    Distances (parameter units) by which the mp-QP solver steps across a
-    facet of a critical region to find the neighbour: ``MPQP_STEP`` first,
-    then smaller ones down to ``MPQP_MIN_STEP`` when the region found does
-    not touch the facet.  ``MPQP_MIN_STEP`` stays ten times ``CONTAIN_TOL``.
-LICQ_TOL : float
-    An active set satisfies LICQ when the smallest eigenvalue of the Gram
-    matrix of its (unit-norm) constraint rows exceeds this.
-ACTIVE_TOL : float
-    Relative slack (and multiplier) below which a constraint counts as active
-    (strongly active) at a QP solution in the mp-QP solver: slack <=
-    ``ACTIVE_TOL * (1 + |rhs|)``.
-CROSSCHECK_TOL, SIM_CONTAIN_TOL : float
-    ``pwactl verify --samples``: agreement of the law's u with a direct QP
-    solve (relative), and the containment slack of the sampled closed loop.
+    computed region relaxed by ``ACCEPT_SLACK`` (scaled units), and ``pwactl
+    verify`` proves the claims there.  The slack is room for round-off: a
+    minimum-time law with no margin steers onto region boundaries, and a
+    successor 1e-16 outside must still be found in its layer.  It must stay tiny:
+    just outside a clipped-law region the bound interval can be empty, and the
+    powertrain's input then left its successor 2e5 times faster than the state
+    left the region (a slack of 1e-9 failed ``decrease`` by 2.3e-4; 1e-12 is
+    absorbed by its 5e-6 margin).
 """
 
 FEAS_TOL = 1e-9
 REL_TOL = 1e-9
 CONTAIN_TOL = 1e-7
-ACCEPT_SLACK = 1e-9
+ACCEPT_SLACK = 1e-12
 MIN_RADIUS = 1e-6
 EMPTY_TOL = 1e-9
 REDUNDANT_TOL = 1e-9

@@ -155,10 +155,9 @@ def stored_region(P: Polytope, sc: Scaling, slack: float = ACCEPT_SLACK) -> Poly
 
     ``eval``, ``ctrl.evaluate`` and the C code accept a state up to ``CONTAIN_TOL`` outside
     a stored region, so the region is stored that much smaller: what they accept is the
-    computed region, over which the law was solved, relaxed by ``slack`` for round-off.
-    ``pwactl verify`` checks that accepted set.  A clipped law gets ``slack = 0``: just
-    outside its region the bound interval can be empty, and on the powertrain its input
-    then left the successor 1e5 times faster than the state left the region."""
+    computed region, over which the law was solved, relaxed by ``slack`` for round-off
+    (``pwactl.geometry.tolerances``, ``ACCEPT_SLACK``).  ``pwactl verify`` checks that
+    accepted set."""
     inset = CONTAIN_TOL - slack
     return Polytope(P.A, P.b - inset * np.linalg.norm(P.A * sc.sx, axis=1), normalise=False)
 
@@ -178,7 +177,7 @@ def _piece_regions(problem, phase, sc, piece, succ, solve):
         Fb, Gb = _law_to_units(sc, coef, const)  # each bound is an affine law of its own
         # the piece itself unless state-only rows or feasibility cuts trimmed it
         P = piece.polytope if region.n_rows == piece.polytope.n_rows else sc.unscale_set(region)
-        P = stored_region(P, sc, slack=0.0)
+        P = stored_region(P, sc)
         return [(P, Fr, Gr, *region_geometry(P, sc.cx, sc.sx), (Fb, Gb, side))]
     sol = solve(H, f, F, A, b, B, theta)
     out = []
