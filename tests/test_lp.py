@@ -1,5 +1,7 @@
 """The LP core agrees with HiGHS (scipy.optimize.linprog) on tiny LPs, statuses included."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import assume, given
@@ -7,7 +9,8 @@ from hypothesis import strategies as st
 from scipy.optimize import linprog
 
 from pwactl.geometry import lp
-from pwactl.geometry.lp import lp_counts, reset_lp_counts, solve_lp, solve_lp_ineq, solve_qp
+from pwactl.geometry.lp import (INFEASIBLE, OPTIMAL, lp_counts, reset_lp_counts, solve_lp,
+                                solve_lp_ineq, solve_qp)
 
 from strategies import geometry_settings
 
@@ -169,3 +172,21 @@ def test_general_wrapper_with_bounds_and_equalities_agrees_with_highs(prob, seed
     assert res.status == status
     if status == "optimal":
         assert res.fun == pytest.approx(ref.fun, rel=1e-6, abs=1e-6)
+
+
+def test_highs_status_unknown_on_an_infeasible_lp_is_decided_by_the_relaxation():
+    """A 5-variable LP of a robust delay-aware synthesis: HiGHS answers "model status
+    unknown" with every method, yet the LP is infeasible by 5e-4 (the relaxed LP's optimum
+    and, independently, clarabel say so).  It must come back INFEASIBLE, not raise."""
+    import cvxpy as cp
+
+    data = np.load(Path(__file__).parent / "data" / "highs_unknown_lp.npz")
+    c, A, b = data["c"], data["A"], data["b"]
+    z = cp.Variable(c.size)
+    prob = cp.Problem(cp.Minimize(c @ z), [A @ z <= b])
+    prob.solve(solver="CLARABEL")
+    assert prob.status == "infeasible"
+    assert solve_lp(c, A, b, backend="highs").status == INFEASIBLE
+    assert solve_lp(c, A, b).status == INFEASIBLE
+    # relaxed by 1e-3 it is feasible, and then solved
+    assert solve_lp(c, A, b + 1e-3, backend="highs").status == OPTIMAL

@@ -179,6 +179,8 @@ def _highs(c, A_ub, b_ub, A_eq, b_eq, lb, ub):
         if res.status in (0, 2, 3):
             break
         res = run(method, options)
+    if res.status not in (0, 2, 3) and _infeasible_by(A_ub, b_ub, A_eq, b_eq, lb, ub) > FEAS_TOL:
+        return LPResult(INFEASIBLE, None, np.inf, None, "highs")
     if res.status == 0:
         dual = None
         if A_ub.shape[0] or A_eq.shape[0]:
@@ -195,6 +197,30 @@ def _highs(c, A_ub, b_ub, A_eq, b_eq, lb, ub):
         return LPResult(UNBOUNDED, None, -np.inf, None, "highs")
     raise SolverError(f"HiGHS failed on an LP with {c.size} variables and "
                       f"{A_ub.shape[0] + A_eq.shape[0]} rows: {res.message}")
+
+
+def _infeasible_by(A_ub, b_ub, A_eq, b_eq, lb, ub) -> float:
+    """How far the constraints are from feasible: ``min t`` with every row relaxed by ``t``
+    (``t >= -1``; always feasible and bounded), or ``-inf`` when HiGHS cannot solve even that.
+
+    HiGHS answered "model status unknown" after every retry on a 5-variable LP of a robust
+    synthesis that is infeasible by 5e-4 (this LP finds that at once); the answer is then
+    INFEASIBLE, proven by this LP's optimum."""
+    from scipy.optimize import linprog
+
+    n = A_ub.shape[1] if A_ub.ndim == 2 else A_eq.shape[1]
+    rows = [np.hstack([A_ub, -np.ones((A_ub.shape[0], 1))])]
+    rhs = [b_ub]
+    if A_eq.shape[0]:
+        rows += [np.hstack([A_eq, -np.ones((A_eq.shape[0], 1))]),
+                 np.hstack([-A_eq, -np.ones((A_eq.shape[0], 1))])]
+        rhs += [b_eq, -b_eq]
+    _COUNTS["highs"] += 1
+    res = linprog(np.r_[np.zeros(n), 1.0], A_ub=np.vstack(rows), b_ub=np.concatenate(rhs),
+                  bounds=list(zip(np.where(np.isfinite(lb), lb, None),
+                                  np.where(np.isfinite(ub), ub, None))) + [(-1.0, None)],
+                  method="highs")
+    return float(res.fun) if res.status == 0 else -np.inf
 
 
 def solve_lp(c, A_ub=None, b_ub=None, A_eq=None, b_eq=None, lb=None, ub=None,
