@@ -183,3 +183,50 @@ def test_unknown_law_form_is_exit_2(tmp_path, runner):
     assert "phases.regulate.synthesis.law" in res.output and "'clipped'" in res.output
     assert "Traceback" not in res.output
     assert not (tmp_path / "o.h5").exists()
+
+
+def _clip_all(Z, gain, coefs, consts, sides):
+    """``min(max(w_u, lower), upper)`` at the states ``Z`` (the law's clip, written out)."""
+    w = Z @ gain[0] + gain[1]
+    v = Z @ coefs.T + consts
+    lo = np.max(np.where(sides < 0, v, -np.inf), axis=1, initial=-np.inf)
+    hi = np.min(np.where(sides > 0, v, np.inf), axis=1, initial=np.inf)
+    return np.minimum(np.maximum(w, lo), hi)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_dominated_bounds_are_dropped_and_the_law_kept(seed):
+    """Bounds that another bound of their side (or, a lower bound, the gain) beats on the
+    whole piece are dropped, every bound that is the active one somewhere (found by dense
+    sampling) is kept, and the clip is unchanged at every sampled state, also where the
+    bounds admit no input."""
+    from pwactl.geometry.polytope import Polytope
+    from pwactl.law.clipped_law import _undominated
+
+    rng = np.random.default_rng(seed)
+    piece = Polytope(np.vstack([np.eye(2), -np.eye(2)]), np.ones(4))
+    gain = (rng.normal(size=2) * 0.3, np.array(0.0))
+    coefs = rng.normal(size=(10, 2))
+    consts = rng.normal(size=10)
+    sides = np.array([-1] * 5 + [1] * 5, dtype=np.int8)
+    consts[sides < 0] -= 1.5          # lower bounds mostly below the upper ones
+    consts[sides > 0] += 1.5
+    coefs[4], consts[4] = coefs[0], consts[0] - 0.5     # dominated by lower bound 0
+    coefs[9], consts[9] = coefs[5], consts[5] + 0.5     # dominated by upper bound 5
+    keep = _undominated(coefs, consts, sides, gain, piece)
+    assert not keep[4] and not keep[9]
+    g = np.linspace(-1.0, 1.0, 201)
+    Z = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
+    v = Z @ coefs.T + consts
+    w = Z @ gain[0] + gain[1]
+    for i in range(10):   # active somewhere by a clear margin: must be kept
+        s = sides[i]
+        others = [k for k in np.flatnonzero(sides == s) if k != i]
+        # s v_k - s v_i > 0: bound i is the tighter one (a larger lower, a smaller upper)
+        rivals = np.column_stack([v[:, others]] + ([w] if s < 0 else []))
+        beats = np.min(s * rivals, axis=1) - s * v[:, i] > 1e-6
+        if beats.any():
+            assert keep[i], i
+    full = _clip_all(Z, gain, coefs, consts, sides)
+    kept = _clip_all(Z, gain, coefs[keep], consts[keep], sides[keep])
+    assert np.array_equal(full, kept)

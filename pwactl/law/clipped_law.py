@@ -20,7 +20,10 @@ constraints.  The evaluation projects every law's input onto the admissible
 inputs (docs/hdf5-layout.md, Evaluation semantics), so a bound that never
 comes inside the input box on ``S`` by more than ``BOUND_PRUNE_TOL`` (one LP
 over ``S``) is never the active one and is not stored; the input box's own
-rows are such bounds.
+rows are such bounds.  A bound that another bound of the same side beats by
+``BOUND_PRUNE_TOL`` everywhere on ``S`` (a lower bound below another one or below the
+unconstrained minimiser, an upper bound above another one; one LP over
+``S`` per pair) is never the active one either and is not stored (:func:`_undominated`).
 
 Everything is computed in the scaled coordinates of
 :class:`pwactl.scaling.Scaling`; the gain and the bounds are stored in the
@@ -31,7 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pwactl.geometry.lp import OPTIMAL, solve_lp, solve_lp_ineq
+from pwactl.geometry.lp import OPTIMAL, UNBOUNDED, solve_lp, solve_lp_ineq
 from pwactl.geometry.errors import SolverError
 from pwactl.geometry.operations import chebyshev_ball
 from pwactl.geometry.polytope import Polytope
@@ -71,6 +74,63 @@ def _reaches(sign, coef, const, piece_z, limit):
             raise SolverError(f"bound LP over a law piece: status {res.status}")
         extreme = sign * res.fun + const
     return sign * (limit - extreme) > BOUND_PRUNE_TOL
+
+
+def _undominated(coefs, consts, sides, gain, piece_z):
+    """Which bounds (``w <= coef z + const`` where ``side > 0``, ``>=``
+    where ``side < 0``) are never the active one on the scaled piece, by domination.
+
+    Bound ``i`` is dominated by ``k`` of its side when ``s (b_i - b_k) >= BOUND_PRUNE_TOL``
+    on the whole piece (``s = side``, ``b = coef z + const``: a lower bound below another,
+    an upper bound above another).  The unconstrained minimiser
+    ``gain = (K, k)`` dominates lower bounds the same way: one below it never raises
+    ``max(w_u, lower)``.  Not upper bounds: one above the gain is still the active one
+    wherever a lower bound exceeds it, and round-off leaves such states in the region
+    (an upper bound dropped so made ``pwactl verify`` fail on the powertrain).  Every
+    drop keeps the law the same function at every state.  Domination by that margin is a
+    strict order, so every dominated bound is dropped at once (a chain of them ends at a
+    kept one or at the gain).  The piece's vertices (qhull) or DAQP may only keep
+    a bound; a drop is decided by HiGHS, its status checked.
+    """
+    q = len(sides)
+    keep = np.ones(q, dtype=bool)
+    if q == 0:
+        return keep
+    A, b = np.ascontiguousarray(piece_z.A), np.ascontiguousarray(piece_z.b)
+    V = _vertices(piece_z)
+    for side in (-1, 1):
+        idx = np.flatnonzero(sides == side)
+        if idx.size == 0:
+            continue
+        cand_c, cand_d = coefs[idx], consts[idx]
+        if side < 0:  # the gain last: it only dominates lower bounds
+            cand_c = np.vstack([cand_c, gain[0].reshape(1, -1)])
+            cand_d = np.concatenate([cand_d, gain[1].reshape(1)])
+        # D[i, k] = s (b_k - b_i): max over the piece <= -tol means k dominates i
+        Dc = side * (cand_c[None, :, :] - coefs[idx, None, :])
+        Dd = side * (cand_d[None, :] - consts[idx, None])
+        if V is not None:
+            screen = np.tensordot(Dc, V, axes=([2], [1])).max(axis=2) + Dd
+        else:  # no trusted vertices: every pair goes to the LPs
+            screen = np.full(Dd.shape, -np.inf)
+        screen[np.arange(idx.size), np.arange(idx.size)] = np.inf
+        for a in range(idx.size):
+            for c in np.argsort(screen[a], kind="stable"):
+                if screen[a, c] > -BOUND_PRUNE_TOL:
+                    break  # at the vertices nothing beats this bound by the margin
+                if V is None:
+                    res = solve_lp_ineq(-Dc[a, c], A, b)
+                    if res.status == OPTIMAL and -res.fun + Dd[a, c] > -BOUND_PRUNE_TOL:
+                        continue
+                res = solve_lp(-Dc[a, c], A, b, backend="highs")
+                if res.status == UNBOUNDED:
+                    continue
+                if res.status != OPTIMAL:
+                    raise SolverError(f"bound dominance LP over a law piece: status {res.status}")
+                if -res.fun + Dd[a, c] <= -BOUND_PRUNE_TOL:
+                    keep[idx[a]] = False
+                    break
+    return keep
 
 
 def _vertices(P):
@@ -179,6 +239,10 @@ def clipped_piece_law(H, f, F, A, b, B, piece_z, C, n):
             consts.append(const)
             sides.append(sign)
             kept.append(r)
-    bounds = (np.array(coefs, dtype=np.float64).reshape(-1, n),
-              np.array(consts, dtype=np.float64), np.array(sides, dtype=np.int8))
+    coefs = np.array(coefs, dtype=np.float64).reshape(-1, n)
+    consts, sides = np.array(consts, dtype=np.float64), np.array(sides, dtype=np.int8)
+    live = _undominated(coefs, consts, sides, (K.reshape(-1), k), piece_z)
+    bounds = (coefs[live], consts[live], sides[live])
+    # the region's pair cuts from every bound that reaches, dominated or not: the region
+    # stays the set where they all admit an input
     return K, k, bounds, _feasible_part(piece_z, A, b, B, sorted(set(kept)))
