@@ -21,9 +21,8 @@ inputs (docs/hdf5-layout.md, Evaluation semantics), so a bound that never
 comes inside the input box on ``S`` by more than ``BOUND_PRUNE_TOL`` (one LP
 over ``S``) is never the active one and is not stored; the input box's own
 rows are such bounds.  A bound that another bound of the same side beats by
-``BOUND_PRUNE_TOL`` everywhere on ``S`` (a lower bound below another one or below the
-unconstrained minimiser, an upper bound above another one; one LP over
-``S`` per pair) is never the active one either and is not stored (:func:`_undominated`).
+``BOUND_PRUNE_TOL`` everywhere on ``S`` (a lower bound below another one, an upper
+bound above another one; one LP over ``S`` per pair) is never the active one either and is not stored (:func:`_undominated`).
 
 Everything is computed in the scaled coordinates of
 :class:`pwactl.scaling.Scaling`; the gain and the bounds are stored in the
@@ -76,21 +75,21 @@ def _reaches(sign, coef, const, piece_z, limit):
     return sign * (limit - extreme) > BOUND_PRUNE_TOL
 
 
-def _undominated(coefs, consts, sides, gain, piece_z):
-    """Which bounds (``w <= coef z + const`` where ``side > 0``, ``>=``
-    where ``side < 0``) are never the active one on the scaled piece, by domination.
+def _undominated(coefs, consts, sides, piece_z):
+    """Which bounds (``w <= coef z + const`` where ``side > 0``, ``>=`` where ``side < 0``)
+    another bound does not dominate on the scaled piece: (q,) bool.
 
     Bound ``i`` is dominated by ``k`` of its side when ``s (b_i - b_k) >= BOUND_PRUNE_TOL``
     on the whole piece (``s = side``, ``b = coef z + const``: a lower bound below another,
-    an upper bound above another).  The unconstrained minimiser
-    ``gain = (K, k)`` dominates lower bounds the same way: one below it never raises
-    ``max(w_u, lower)``.  Not upper bounds: one above the gain is still the active one
-    wherever a lower bound exceeds it, and round-off leaves such states in the region
-    (an upper bound dropped so made ``pwactl verify`` fail on the powertrain).  Every
-    drop keeps the law the same function at every state.  Domination by that margin is a
-    strict order, so every dominated bound is dropped at once (a chain of them ends at a
-    kept one or at the gain).  The piece's vertices (qhull) or DAQP may only keep
-    a bound; a drop is decided by HiGHS, its status checked.
+    an upper bound above another): the clip is the same function at every state, also
+    where the bounds admit no input.  Bounds the unconstrained minimiser dominates are
+    kept: the stored bounds alone keep every state's successor in its piece, whatever the
+    gain (``pwactl verify`` relies on this for a damaged gain), and an upper bound above
+    the gain is still the active one where a lower bound exceeds it, which round-off
+    leaves in the region.  Domination by that margin is a strict order, so every
+    dominated bound is dropped at once (a chain of them ends at a kept one).  The piece's
+    vertices (qhull) or DAQP may only keep a bound; a drop is decided by HiGHS, its status
+    checked.
     """
     q = len(sides)
     keep = np.ones(q, dtype=bool)
@@ -102,13 +101,9 @@ def _undominated(coefs, consts, sides, gain, piece_z):
         idx = np.flatnonzero(sides == side)
         if idx.size == 0:
             continue
-        cand_c, cand_d = coefs[idx], consts[idx]
-        if side < 0:  # the gain last: it only dominates lower bounds
-            cand_c = np.vstack([cand_c, gain[0].reshape(1, -1)])
-            cand_d = np.concatenate([cand_d, gain[1].reshape(1)])
         # D[i, k] = s (b_k - b_i): max over the piece <= -tol means k dominates i
-        Dc = side * (cand_c[None, :, :] - coefs[idx, None, :])
-        Dd = side * (cand_d[None, :] - consts[idx, None])
+        Dc = side * (coefs[None, idx, :] - coefs[idx, None, :])
+        Dd = side * (consts[None, idx] - consts[idx, None])
         if V is not None:
             screen = np.tensordot(Dc, V, axes=([2], [1])).max(axis=2) + Dd
         else:  # no trusted vertices: every pair goes to the LPs
@@ -241,7 +236,7 @@ def clipped_piece_law(H, f, F, A, b, B, piece_z, C, n):
             kept.append(r)
     coefs = np.array(coefs, dtype=np.float64).reshape(-1, n)
     consts, sides = np.array(consts, dtype=np.float64), np.array(sides, dtype=np.int8)
-    live = _undominated(coefs, consts, sides, (K.reshape(-1), k), piece_z)
+    live = _undominated(coefs, consts, sides, piece_z)
     bounds = (coefs[live], consts[live], sides[live])
     # the region's pair cuts from every bound that reaches, dominated or not: the region
     # stays the set where they all admit an input
