@@ -196,8 +196,7 @@ def _clip_all(Z, gain, coefs, consts, sides):
 
 @pytest.mark.parametrize("seed", range(6))
 def test_dominated_bounds_are_dropped_and_the_law_kept(seed):
-    """Bounds that another bound of their side (or, a lower bound, the gain) beats on the
-    whole piece are dropped, every bound that is the active one somewhere (found by dense
+    """Bounds that another bound of their side beats on the whole piece are dropped, every bound that is the active one somewhere (found by dense
     sampling) is kept, and the clip is unchanged at every sampled state, also where the
     bounds admit no input."""
     from pwactl.geometry.polytope import Polytope
@@ -213,7 +212,7 @@ def test_dominated_bounds_are_dropped_and_the_law_kept(seed):
     consts[sides > 0] += 1.5
     coefs[4], consts[4] = coefs[0], consts[0] - 0.5     # dominated by lower bound 0
     coefs[9], consts[9] = coefs[5], consts[5] + 0.5     # dominated by upper bound 5
-    keep = _undominated(coefs, consts, sides, gain, piece)
+    keep = _undominated(coefs, consts, sides, piece)
     assert not keep[4] and not keep[9]
     g = np.linspace(-1.0, 1.0, 201)
     Z = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
@@ -223,10 +222,26 @@ def test_dominated_bounds_are_dropped_and_the_law_kept(seed):
         s = sides[i]
         others = [k for k in np.flatnonzero(sides == s) if k != i]
         # s v_k - s v_i > 0: bound i is the tighter one (a larger lower, a smaller upper)
-        rivals = np.column_stack([v[:, others]] + ([w] if s < 0 else []))
+        rivals = v[:, others]
         beats = np.min(s * rivals, axis=1) - s * v[:, i] > 1e-6
         if beats.any():
             assert keep[i], i
     full = _clip_all(Z, gain, coefs, consts, sides)
     kept = _clip_all(Z, gain, coefs[keep], consts[keep], sides[keep])
     assert np.array_equal(full, kept)
+
+
+def test_compiled_law_equals_the_numpy_path(sincos_pair):
+    """A batch large enough for the compiled kernel gives bit for bit the inputs of the
+    numpy path (small batches), for the clipped and the region law."""
+    from pwactl.law.table import CLIP_KERNEL_MIN_BATCH, law_inputs
+
+    rng = np.random.default_rng(4)
+    for ctrl in sincos_pair:
+        law = next(iter(ctrl.laws.values()))
+        N = CLIP_KERNEL_MIN_BATCH + 5000
+        region = rng.integers(0, len(law), N)
+        X = rng.normal(size=(N, law.regions.dim))
+        big = law_inputs(law, region, X)
+        parts = [law_inputs(law, region[s:s + 7000], X[s:s + 7000]) for s in range(0, N, 7000)]
+        assert np.array_equal(big, np.vstack(parts))

@@ -66,7 +66,7 @@ class InputBounds:
         return len(self.offsets) - 1
 
 
-#: From this many states on, the bounds are evaluated by the compiled kernel
+#: From this many states on, the law is evaluated by the compiled kernel
 #: (:mod:`pwactl.law.clip_kernel`); smaller batches (the supervisor's single states) stay in
 #: numpy and never load numba.  Both sum in the same order: the same inputs.
 CLIP_KERNEL_MIN_BATCH = 20_000
@@ -74,10 +74,6 @@ CLIP_KERNEL_MIN_BATCH = 20_000
 
 def clip_to_bounds(bounds, region, X, U):
     """``U`` (N, 1) clipped to the bounds of ``region`` (N,) at the states ``X`` (N, n)."""
-    if len(region) >= CLIP_KERNEL_MIN_BATCH:
-        from pwactl.law.clip_kernel import clip_kernel
-
-        return clip_kernel(bounds, region, X, U)
     off = bounds.offsets
     start, count = off[region], off[region + 1] - off[region]
     has = np.flatnonzero(count > 0)
@@ -105,7 +101,14 @@ def law_inputs(law, region, X):
     projection onto the admissible inputs."""
     X = np.asarray(X, dtype=np.float64)
     region = np.asarray(region, dtype=np.int64)
-    U = np.einsum("pij,pj->pi", law.F[region], X) + law.G[region]
+    if region.size >= CLIP_KERNEL_MIN_BATCH:
+        from pwactl.law.clip_kernel import law_kernel
+
+        return law_kernel(law, region, X)
+    U = law.G[region].copy()
+    Fr = law.F[region]
+    for j in range(X.shape[1]):  # G, then F_j x_j: the kernel's and the C's order
+        U += Fr[:, :, j] * X[:, j, None]
     if law.bounds is not None and region.size:
         U = clip_to_bounds(law.bounds, region, X, U)
     return U
