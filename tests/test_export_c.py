@@ -207,3 +207,51 @@ def test_cli_export_bad_file(tmp_path):
     res = CliRunner().invoke(main, ["export", str(bad), "--c", str(tmp_path / "o")])
     assert res.exit_code == 2
     assert "bad.h5" in res.output
+
+
+@needs_cc
+@pytest.mark.parametrize("width", [8, 64])
+def test_narrow_masks_equal_the_python_tree(tmp_path, width, monkeypatch):
+    """The C's mask walk (set bits, then every row from the last bit on) tests what the
+    Python tree tests: the same regions at every state, with regions of up to 90 rows."""
+    import pwactl.locate.build as tree_build
+    from test_search_tree import first_hit, many_row_law
+
+    monkeypatch.setattr(tree_build, "MASK_WIDTHS", (width,))
+    law = many_row_law(np.random.default_rng(1))
+    build(tmp_path, {"synthetic": law}, leaf_rows=24)
+    lib = CController(tmp_path / "libctl.so", 2, 1)
+    X = np.random.default_rng(2).uniform(-3.5, 3.5, (N_STATES, 2))
+    tree = prepare_phase("synthetic", law, leaf_rows=24).tree
+    assert tree.mask_bits == width
+    _, region = lib.evaluate(X, "tree")
+    assert np.array_equal(region, tree.locate(X))
+    M = margins(law, X)
+    clear = np.abs(M - CONTAIN_TOL).min(axis=1) > 1e-6
+    assert np.array_equal(region[clear], first_hit(law, X)[clear])
+
+
+@needs_cc
+@pytest.mark.parametrize("paired", [False, True])
+def test_entry_pairs_equal_the_python_tree(tmp_path, paired, monkeypatch):
+    """Leaf entries written as they are or as indices into distinct (region, mask) pairs
+    (built here with numpy's unique, not the exporter's code): the C answers as the
+    Python tree."""
+    import pwactl.export.c_code as c_code
+    from test_search_tree import many_row_law
+
+    def pairs(region, mask, mask_bytes):
+        if not paired:
+            return region, mask, None
+        key, first, inv = np.unique(np.column_stack([region, mask.astype(np.int64)]), axis=0,
+                                    return_index=True, return_inverse=True)
+        return region[first], mask[first], inv.reshape(-1)
+
+    monkeypatch.setattr(c_code, "_entry_tables", pairs)
+    law = many_row_law(np.random.default_rng(3))
+    out = build(tmp_path, {"synthetic": law}, leaf_rows=24)
+    assert ("_ent_pair" in out.source.read_text()) == paired
+    lib = CController(tmp_path / "libctl.so", 2, 1)
+    X = np.random.default_rng(4).uniform(-3.5, 3.5, (N_STATES, 2))
+    _, region = lib.evaluate(X, "tree")
+    assert np.array_equal(region, prepare_phase("synthetic", law, leaf_rows=24).tree.locate(X))

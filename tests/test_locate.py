@@ -172,13 +172,22 @@ def test_inputs_respect_mixed_rows(mixed):
     inner = ctrl.evaluate(C)
     same = inner.region == np.arange(len(law))
     assert same.mean() > 0.5
-    raw = np.einsum("rij,rj->ri", law.F, C) + law.G
+    raw = _gain(law.F, law.G, C)
     admissible = (np.abs(raw[:, 0]) <= 1.0) & (raw[:, 0] + 0.2 * C[:, 1] <= 0.8)
     keep = same & admissible
     assert keep.sum() >= 5
     np.testing.assert_array_equal(inner.u[keep], raw[keep])
     # elsewhere the law's input was off by round-off only (the centre is in its region)
     assert np.max(np.abs(inner.u[same] - raw[same])) <= 1e-12
+
+
+def _gain(F, G, X):
+    """``F x + G`` per state, summed as the exported C sums it: ``G``, then ``F_j x_j`` in
+    order (so equal bit for bit, not only up to round-off)."""
+    out = G.copy()
+    for j in range(X.shape[1]):
+        out = out + F[:, :, j] * X[:, j, None]
+    return out
 
 
 @needs_cc
@@ -212,7 +221,7 @@ def test_states_in_the_target_have_layer_zero(di, tmp_path):
     law = ctrl.laws["regulate"]
     hit = res.region >= 0
     assert hit.mean() > 0.5                                 # the target is not invariant: (1, 1)
-    raw = np.einsum("kij,kj->ki", law.F[res.region[hit]], inside[hit]) + law.G[res.region[hit]]
+    raw = _gain(law.F[res.region[hit]], law.G[res.region[hit]], inside[hit])
     np.testing.assert_array_equal(res.u[hit], np.clip(raw, -1, 1))
     assert np.all(np.isnan(res.u[~hit]))
     far = ctrl.evaluate(outside)

@@ -192,3 +192,40 @@ def test_tree_in_a_scaled_frame_equals_the_sequential_search_there():
     ref = locate_sequential(frame.stack(stack), frame.to_z(X))
     np.testing.assert_array_equal(tree.locate(X), ref)
     assert (ref >= 0).mean() > 0.2
+
+
+def _polygon(radius, centre, facets, phase):
+    """A regular polygon with ``facets`` facets (many rows per region)."""
+    t = phase + 2 * np.pi * np.arange(facets) / facets
+    A = np.column_stack([np.cos(t), np.sin(t)])
+    return Polytope(A, radius + A @ np.asarray(centre, dtype=float))
+
+
+def many_row_law(rng):
+    """Nested and overlapping polygons of 12 to 90 rows in four layers."""
+    polys, layers = [], []
+    for k, (rad, facets) in enumerate([(0.6, 12), (1.1, 40), (1.7, 90), (2.4, 70)]):
+        for c in ([0.0, 0.0], [0.8, -0.5]):
+            polys.append(_polygon(rad, c, facets, 0.1 * k))
+            layers.append(k + 1)
+    return law_from_regions(polys, layers, 1, rng)
+
+
+@pytest.mark.parametrize("width", [8, 16, 32, 64])
+def test_every_mask_width_equals_the_first_hit(width, monkeypatch):
+    """Whatever mask width the tree stores (the last bit standing for every row from it
+    on), the tree answers as the first-hit search, and an entry tests at most its
+    region's rows."""
+    import pwactl.locate.build as build
+
+    monkeypatch.setattr(build, "MASK_WIDTHS", (width,))
+    rng = np.random.default_rng(width)
+    law = many_row_law(rng)
+    tree = build_search_tree(law, leaf_rows=24)
+    assert tree.mask_bits == width
+    assert np.all(tree.entry_mask < np.uint64(2) ** np.uint64(width) if width < 64 else True)
+    X = rng.uniform(-3.5, 3.5, (20000, 2))
+    check_against_reference(law, tree, X)
+    rows = np.diff(tree.pool.offsets)
+    for e in range(tree.entry_region.size):
+        assert tree.entry_rows(e).size <= rows[tree.entry_region[e]]

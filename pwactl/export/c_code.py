@@ -127,6 +127,24 @@ def _index_type(values, signed=False):
     return ("uint16_t", 2) if hi <= 65535 else ("uint32_t", 4)
 
 
+def _entry_tables(region, mask, mask_bytes):
+    """``(regions, masks, pair)``: the leaf entries as they are (``pair`` None), or, when
+    that takes fewer bytes, the distinct (region, mask) pairs (first-seen order) and each
+    entry's index ``pair`` into them (entries repeat across leaves: neighbouring cells
+    test the same rows of a region)."""
+    keys = {}
+    pair = np.array([keys.setdefault((int(r), int(m)), len(keys))
+                     for r, m in zip(region, mask)], dtype=np.int64)
+    first = np.zeros(len(keys), dtype=np.int64)
+    first[pair[::-1]] = np.arange(pair.size)[::-1]
+    region_bytes = _index_type(region)[1]
+    direct = region.size * (region_bytes + mask_bytes)
+    paired = pair.size * _index_type(pair)[1] + first.size * (region_bytes + mask_bytes)
+    if paired >= direct:
+        return region, mask, None
+    return region[first], mask[first], pair
+
+
 def _fmt(v, as_float):
     if as_float:
         return [f"{float(np.float32(x))!r}f" if np.isfinite(x) else "0.0f" for x in v]
@@ -218,14 +236,24 @@ def _phase_code(p: PhaseExport, suffix: str, scalar: str):
             comment="s (a'x - b) > ext: no region of the group holds x")
     lot, los = _index_type(t.leaf_offsets)
     T.array(f"{s}_leaf_off", t.leaf_offsets, lot, los, "leaf l: entries leaf_off[l] .. leaf_off[l+1]-1")
-    ert, ers = _index_type(t.entry_region)
-    T.array(f"{s}_ent_region", t.entry_region, ert, ers, "candidate regions per leaf, ascending")
-    rows_max = int(np.diff(pool.offsets).max(initial=0))
-    mt, ms = next((c, b) for lim, c, b in ((8, "uint8_t", 1), (16, "uint16_t", 2),
-                                           (32, "uint32_t", 4), (10 ** 9, "uint64_t", 8))
-                  if rows_max <= lim)
-    T.array(f"{s}_ent_mask", t.entry_mask, mt, ms,
-            "bit k: test row k of the region (others hold on the leaf cell); rows >= 64 always")
+    W = int(t.mask_bits)
+    mt, ms = {8: ("uint8_t", 1), 16: ("uint16_t", 2), 32: ("uint32_t", 4),
+              64: ("uint64_t", 8)}[W]
+    mask_doc = (f"bit k < {W - 1}: test row k of the region (others hold on the leaf cell); "
+                f"bit {W - 1}: test rows >= {W - 1}")
+    ent_region, ent_mask, pair = _entry_tables(t.entry_region, t.entry_mask, ms)
+    ert, ers = _index_type(ent_region)
+    if pair is None:
+        T.array(f"{s}_ent_region", ent_region, ert, ers, "candidate regions per leaf, ascending")
+        T.array(f"{s}_ent_mask", ent_mask, mt, ms, mask_doc)
+        entry = "e"
+    else:
+        pt_, ps_ = _index_type(pair)
+        T.array(f"{s}_ent_pair", pair, pt_, ps_, "candidate per leaf entry (ascending regions): "
+                "an index into the distinct (region, mask) pairs ent_region, ent_mask")
+        T.array(f"{s}_ent_region", ent_region, ert, ers, "region of each distinct pair")
+        T.array(f"{s}_ent_mask", ent_mask, mt, ms, mask_doc)
+        entry = f"{s}_ent_pair[e]"
     R = len(law)
     m = law.G.shape[1]
     fn = f"pwactl_eval{suffix}"
@@ -258,22 +286,34 @@ static double {s}_plane(unsigned long h, const double z[PWACTL_N])
     return v - (double)a[PWACTL_N];
 }}
 
-/* 1 when the rows of region r selected by mask hold: s (a'z - b) <= PWACTL_TOL (NaN fails). */
+/* 1 when region row q holds: s (a'z - b) <= PWACTL_TOL (NaN fails). */
+static int {s}_row(unsigned long q, const double z[PWACTL_N])
+{{
+    unsigned long ref = {s}_reg_ref[q];
+    double v = {s}_plane(ref >> 1, z);
+    if (ref & 1u)
+        v = -v;
+    return v <= PWACTL_TOL;
+}}
+
+/* 1 when the rows of region r selected by mask hold: bit k < {W - 1} selects row k (visited by
+ * its set bits), bit {W - 1} every row from {W - 1} on. */
 static int {s}_hold(int r, {mt} mask, const double z[PWACTL_N])
 {{
     unsigned long k, first = {s}_reg_off[r], count = {s}_reg_off[r + 1] - first;
-    for (k = 0; k < count; ++k) {{
-        unsigned long ref;
-        double v;
-        if (k < {8 * ms} && !((mask >> k) & 1u))
-            continue;
-        ref = {s}_reg_ref[first + k];
-        v = {s}_plane(ref >> 1, z);
-        if (ref & 1u)
-            v = -v;
-        if (!(v <= PWACTL_TOL))
+    {mt} low = ({mt})(mask & ({mt})~(({mt})1 << {W - 1}));
+    while (low) {{
+        k = (unsigned long)PWACTL_CTZ(low);
+        if (k >= count)
+            break;  /* the sequential search's all-ones mask */
+        low = ({mt})(low & (low - 1u));
+        if (!{s}_row(first + k, z))
             return 0;
     }}
+    if ((mask >> {W - 1}) & 1u)
+        for (k = {W - 1}; k < count; ++k)
+            if (!{s}_row(first + k, z))
+                return 0;
     return 1;
 }}
 {general}
@@ -378,8 +418,8 @@ static int {s}_tree(const double z[PWACTL_N])
         leaf = -leaf - 1;
         last = {s}_leaf_off[leaf + 1];
         for (e = {s}_leaf_off[leaf]; e < last; ++e)
-            if ({s}_hold((int){s}_ent_region[e], {s}_ent_mask[e], z))
-                return (int){s}_ent_region[e];
+            if ({s}_hold((int){s}_ent_region[{entry}], {s}_ent_mask[{entry}], z))
+                return (int){s}_ent_region[{entry}];
     }}
     return -1;
 }}
@@ -461,6 +501,26 @@ def _bounds_code(T, s, bounds, n):
                 v[0] = t;
         }}
     }}
+"""
+
+
+#: Index of the lowest set bit of a non-zero mask: the compiler's instruction where it has
+#: one, else a loop (C99 has no such function).
+_CTZ = """
+#if defined(__GNUC__) || defined(__clang__)
+#define PWACTL_CTZ(v) __builtin_ctzll((unsigned long long)(v))
+#else
+static int pwactl_ctz(unsigned long long v)
+{
+    int k = 0;
+    while (!(v & 1u)) {
+        v >>= 1;
+        ++k;
+    }
+    return k;
+}
+#define PWACTL_CTZ(v) pwactl_ctz((unsigned long long)(v))
+#endif
 """
 
 
@@ -573,5 +633,5 @@ def generate_c(phases, spec_hash="", header_name="pwactl_controller", state_name
               + "\n#ifdef __cplusplus\n}\n#endif\n\n#endif\n")
     source = (head + f"#include <stdint.h>\n#include \"{header_name}.h\"\n\n"
               f"#define PWACTL_TOL {CONTAIN_TOL!r}\n#define PWACTL_FEAS_TOL {FEAS_TOL!r}\n"
-              + "".join(codes))
+              + _CTZ + "".join(codes))
     return header, source, table_bytes, table_parts

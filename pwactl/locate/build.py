@@ -8,6 +8,7 @@ trees: vertex classification, cells, trimming, exactness) and
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -19,7 +20,7 @@ from .group_tree import GroupBuilder, region_groups
 from .search_tree import SearchTree
 from .tree_builder import _Builder
 
-__all__ = ["build_search_tree", "LEAF_ROWS", "CLIPPED_LEAF_ROWS"]
+__all__ = ["build_search_tree", "LEAF_ROWS", "CLIPPED_LEAF_ROWS", "MASK_WIDTHS", "MASK_SLACK"]
 
 #: Default ``leaf_rows`` of a region law's tree (regions partition each piece).
 LEAF_ROWS = 24
@@ -29,6 +30,51 @@ LEAF_ROWS = 24
 #: tables and ~150 s to build at 24; 220 nodes, 0.2 MB and ~10 s at 256, with the C
 #: worst case per state inside K_N still under 1 us (docs/online.md).
 CLIPPED_LEAF_ROWS = 256
+#: Widths (bits) a leaf entry's row mask may take: the narrowest one whose rows tested
+#: over all entries stay within ``1 + MASK_SLACK`` times those of the widest is used.
+MASK_WIDTHS = (8, 16, 32, 64)
+MASK_SLACK = 0.05
+
+
+def _entry_masks(pool, leaves):
+    """``(pool, entry_region, entry_mask, leaf_offsets, mask_bits)`` of the region leaves.
+
+    Each region's rows are reordered by how many entries test them (most first; the pool's
+    hyperplanes are unchanged, only the order of a region's references), so the rows a
+    leaf must test gather in the low bits.  A mask of ``W`` bits then says: bit ``k < W - 1``
+    set, test row ``k``; bit ``W - 1`` set, test every row ``k >= W - 1`` (set when any of
+    them is open).  The narrowest width of :data:`MASK_WIDTHS` whose tested rows stay
+    within ``MASK_SLACK`` of the 64-bit ones is chosen (else the widest): the masks dominated the tables
+    (powertrain approach, 57 545 entries: 460 kB as 64-bit words)."""
+    R = pool.offsets.size - 1
+    nrows = np.diff(pool.offsets)
+    used = [np.zeros(int(k), dtype=np.int64) for k in nrows]
+    for entries in leaves:
+        for i, keep in entries:
+            used[i] += np.asarray(keep, dtype=bool)
+    perm = [np.argsort(-u, kind="stable") for u in used]
+    refs = np.concatenate([pool.refs[pool.offsets[r]:pool.offsets[r + 1]][perm[r]]
+                           for r in range(R)] + [np.zeros(0, np.int64)]).astype(np.int64)
+    region, leaf_offsets, opened = [], [0], []
+    for entries in leaves:
+        for i, keep in entries:
+            region.append(i)
+            opened.append(np.asarray(keep, dtype=bool)[perm[i]])
+        leaf_offsets.append(len(region))
+
+    def tested(w):  # rows the entries test with masks of w bits
+        return sum(int(o[:w - 1].sum()) + (o.size - (w - 1) if o[w - 1:].any() else 0)
+                   for o in opened)
+
+    rows_by_width = {w: tested(w) for w in sorted(set(MASK_WIDTHS) | {64})}
+    width = next((w for w in MASK_WIDTHS if rows_by_width[w] <= (1.0 + MASK_SLACK)
+                  * rows_by_width[64]), MASK_WIDTHS[-1])
+    masks = np.zeros(len(opened), dtype=np.uint64)
+    for e, o in enumerate(opened):
+        bits = np.flatnonzero(o[:width - 1]).tolist() + ([width - 1] if o[width - 1:].any() else [])
+        masks[e] = np.uint64(sum(1 << k for k in bits))
+    return (replace(pool, refs=refs), np.array(region, dtype=np.int64), masks,
+            np.array(leaf_offsets, dtype=np.int64), int(width), rows_by_width)
 
 
 def build_search_tree(regions, tol=CONTAIN_TOL, max_candidates=64, max_depth=60, leaf_rows=None,
@@ -102,20 +148,15 @@ def build_search_tree(regions, tol=CONTAIN_TOL, max_candidates=64, max_depth=60,
     group_hull_ext = np.concatenate([h[1] for h in hulls] + [np.zeros(0)])
     group_leaf_offsets = np.concatenate([[0], np.cumsum([len(l) for l in gb.leaves])])
     group_entry = np.array([g for l in gb.leaves for g in l], dtype=np.int64)
-    entry_region, entry_mask, leaf_offsets = [], [], [0]
-    for entries in b.leaves:
-        for i, keep in entries:
-            entry_region.append(i)
-            bits = np.asarray(keep, dtype=bool).copy()
-            bits[64:] = False
-            entry_mask.append(sum(1 << int(k) for k in np.flatnonzero(bits)))
-        leaf_offsets.append(len(entry_region))
+    pool, entry_region, entry_mask, leaf_offsets, mask_bits, rows_by_width = _entry_masks(
+        b.pool, b.leaves)
     i64 = np.int64
     info = {"seconds": time.perf_counter() - t0, "lps": sum(lp_counts().values()) - lp0,
             "trimmed_cells": b.trims + gb.trims, "groups": G, "max_candidates": max_candidates,
             "seed": seed, "leaf_rows": leaf_rows, "trim_size": trim_size,
-            "dropped_empty_regions": int(np.count_nonzero(~b.alive))}
-    return SearchTree(pool=b.pool, tol=float(tol), box_lo=b.box[0], box_hi=b.box[1],
+            "dropped_empty_regions": int(np.count_nonzero(~b.alive)),
+            "mask_bits": mask_bits, "entry_rows_by_mask_bits": rows_by_width}
+    return SearchTree(pool=pool, tol=float(tol), box_lo=b.box[0], box_hi=b.box[1],
                       node_plane=np.array(b.node_plane, dtype=i64),
                       node_band=b.band[np.array(b.node_plane, dtype=i64)],
                       node_child=np.array(b.node_child, dtype=i64).reshape(-1, 2),
@@ -125,6 +166,6 @@ def build_search_tree(regions, tol=CONTAIN_TOL, max_candidates=64, max_depth=60,
                       group_hull_offsets=group_hull_offsets, group_hull_ref=group_hull_ref,
                       group_hull_ext=group_hull_ext,
                       leaf_offsets=np.array(leaf_offsets, dtype=i64),
-                      entry_region=np.array(entry_region, dtype=i64),
-                      entry_mask=np.array(entry_mask, dtype=np.uint64), build_info=info,
+                      entry_region=entry_region,
+                      entry_mask=entry_mask, mask_bits=mask_bits, build_info=info,
                       frame=frame)

@@ -22,9 +22,10 @@ levels (:mod:`pwactl.locate.group_tree` says why):
   at ``group_root[g]``;
 - **region leaves** ``l``: entries ``leaf_offsets[l]:leaf_offsets[l+1]``, each
   a candidate region ``entry_region[e]`` (ascending, i.e. in layer order) and
-  a row mask ``entry_mask[e]``: bit ``k`` set means row ``k`` of the region
-  must be tested (rows implied by the leaf cell are cleared; rows ``k >= 64``
-  are always tested).  The first entry whose tested rows all hold wins.  No
+  a row mask ``entry_mask[e]`` of ``mask_bits`` (``W``) bits: bit ``k < W - 1``
+  set means row ``k`` of the region must be tested, bit ``W - 1`` set that every
+  row ``k >= W - 1`` must be (rows implied by the leaf cell are cleared; a region's
+  rows are ordered so that the tested ones come first, :func:`.build._entry_masks`).  The first entry whose tested rows all hold wins.  No
   winner in any group of the group leaf means "outside" (-1).
 
 Coordinates: every table is in the tree's ``frame`` (:mod:`pwactl.locate.frame`),
@@ -127,6 +128,7 @@ class SearchTree:
     leaf_offsets: np.ndarray
     entry_region: np.ndarray
     entry_mask: np.ndarray
+    mask_bits: int = 64
     build_info: dict = field(default_factory=dict)
     frame: LocateFrame | None = None
 
@@ -144,10 +146,19 @@ class SearchTree:
         """Pool references of the rows entry ``e`` tests (in the region's row order)."""
         r = int(self.entry_region[e])
         refs = self.pool.refs[self.pool.offsets[r]:self.pool.offsets[r + 1]]
-        k = np.arange(refs.size)
-        # in uint64 throughout: a mask with bit 63 set is no int64 (regions of >= 64 rows)
-        bits = (np.uint64(self.entry_mask[e]) >> np.minimum(k, 63).astype(np.uint64)) & np.uint64(1)
-        return refs[(k >= 64) | (bits == 1)]
+        top = self.mask_bits - 1
+        k = np.minimum(np.arange(refs.size), top).astype(np.uint64)
+        # in uint64 throughout: a mask with bit 63 set is no int64
+        bits = (np.uint64(self.entry_mask[e]) >> k) & np.uint64(1)
+        return refs[bits == 1]
+
+    def _entry_row_lists(self):
+        """``(offsets (E + 1,), refs)``: every entry's tested rows as pool references, CSR
+        (what its mask selects; the compiled search reads them instead of the masks)."""
+        lists = [self.entry_rows(e) for e in range(self.entry_region.size)]
+        off = np.concatenate([[0], np.cumsum([r.size for r in lists])]).astype(np.int64)
+        refs = np.concatenate(lists + [np.zeros(1, np.int64)]).astype(np.int64)
+        return off, refs
 
     # -- queries ------------------------------------------------------------------
     def kernel_arrays(self):
@@ -175,7 +186,7 @@ class SearchTree:
                      "ghext": arr(self.group_hull_ext, f8, 1),
                      "loff": arr(self.leaf_offsets, i8, 1),
                      "ereg": arr(self.entry_region, i8, 1),
-                     "emask": arr(self.entry_mask, np.uint64, 1),
+                     **dict(zip(("erows_off", "erows"), self._entry_row_lists())),
                      "pa": arr(self.pool.a, f8, (1, n)), "pb": arr(self.pool.b, f8, 1),
                      "refs": arr(self.pool.refs, i8, 1), "roff": arr(self.pool.offsets, i8, 1)}
             self.build_info["_kernel"] = cache

@@ -29,12 +29,11 @@ def _plane(a, b, h, x):
 
 
 @njit(cache=True, nogil=True)
-def _holds(r, mask, x, pa, pb, refs, roff, tol):
-    first = roff[r]
-    for k in range(roff[r + 1] - first):
-        if k < 64 and ((mask >> np.uint64(k)) & np.uint64(1)) == 0:
-            continue
-        ref = refs[first + k]
+def _holds(first, last, x, pa, pb, refs, tol):
+    """Whether the rows ``refs[first:last]`` hold at ``x``: a region's rows, or the rows an
+    entry tests (its mask's selection, listed)."""
+    for k in range(first, last):
+        ref = refs[k]
         v = _plane(pa, pb, ref >> 1, x)
         if ref & 1:
             v = -v
@@ -68,9 +67,8 @@ def _in_box(x, lo, hi):
 
 @njit(cache=True, nogil=True)
 def _sequential(x, pa, pb, refs, roff, tol):
-    ones = ~np.uint64(0)
     for r in range(roff.shape[0] - 1):
-        if _holds(r, ones, x, pa, pb, refs, roff, tol):
+        if _holds(roff[r], roff[r + 1], x, pa, pb, refs, tol):
             return r
     return -1
 
@@ -89,7 +87,7 @@ def _outside_hull(x, g, ghoff, ghref, ghext, pa, pb):
 
 @njit(cache=True, nogil=True)
 def _locate_one(x, lo, hi, na, nb, nband, child, root, gloff, gent, groot, glo, ghi, ghoff,
-                ghref, ghext, loff, ereg, emask, pa, pb, refs, roff, tol):
+                ghref, ghext, loff, ereg, eoff, erows, pa, pb, refs, roff, tol):
     """(region or -1, 1 if the band fallback answered)."""
     if not _in_box(x, lo, hi):
         return -1, 0
@@ -106,17 +104,18 @@ def _locate_one(x, lo, hi, na, nb, nband, child, root, gloff, gent, groot, glo, 
             return _sequential(x, pa, pb, refs, roff, tol), 1
         leaf = -c - 1
         for e in range(loff[leaf], loff[leaf + 1]):
-            if _holds(ereg[e], emask[e], x, pa, pb, refs, roff, tol):
+            if _holds(eoff[e], eoff[e + 1], x, pa, pb, erows, tol):
                 return ereg[e], 0
     return -1, 0
 
 
 @njit(cache=True, nogil=True, parallel=True)
 def _locate(X, lo, hi, na, nb, nband, child, root, gloff, gent, groot, glo, ghi, ghoff, ghref,
-            ghext, loff, ereg, emask, pa, pb, refs, roff, tol, out, near_out):
+            ghext, loff, ereg, eoff, erows, pa, pb, refs, roff, tol, out, near_out):
     for i in prange(X.shape[0]):
         r, near = _locate_one(X[i], lo, hi, na, nb, nband, child, root, gloff, gent, groot, glo,
-                              ghi, ghoff, ghref, ghext, loff, ereg, emask, pa, pb, refs, roff, tol)
+                              ghi, ghoff, ghref, ghext, loff, ereg, eoff, erows, pa, pb, refs,
+                              roff, tol)
         out[i] = r
         near_out[i] = near == 1
 
@@ -143,7 +142,7 @@ def locate_tree(tree, X):
     _locate(X, k["lo"], k["hi"], k["na"], k["nb"], k["nband"], k["child"], np.int64(tree.root),
             k["gloff"], k["gent"], k["groot"], k["glo"], k["ghi"], k["ghoff"], k["ghref"],
             k["ghext"], k["loff"], k["ereg"],
-            k["emask"], k["pa"], k["pb"], k["refs"], k["roff"], np.float64(tree.tol), out, near)
+            k["erows_off"], k["erows"], k["pa"], k["pb"], k["refs"], k["roff"], np.float64(tree.tol), out, near)
     return out, near
 
 
