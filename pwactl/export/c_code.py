@@ -159,9 +159,13 @@ class _Tables:
         self.group = "location"
         self.bytes_by_group = {}
 
-    def array(self, name, values, ctype=None, size=None, comment="", double=False):
+    def array(self, name, values, ctype=None, size=None, comment="", double=False,
+              single=False):
         values = np.asarray(values).reshape(-1)
-        if double:   # frame, target and input tables: always double; +-inf as +-DBL_MAX
+        if single:  # values that are float32 already (the tree's bands): float in either mode
+            items = _fmt(values, True)
+            ctype, size = "float", 4
+        elif double:   # frame, target and input tables: always double; +-inf as +-DBL_MAX
             values = np.clip(np.asarray(values, dtype=np.float64), -_DBL_MAX, _DBL_MAX)
             items = [repr(float(x)) for x in values]
             ctype, size = "double", 8
@@ -212,7 +216,7 @@ def _phase_code(p: PhaseExport, suffix: str, scalar: str):
     T.array(f"{s}_box", box, comment="root box: lo[N], hi[N] (in z)")
     pt, ps = _index_type(t.node_plane)
     T.array(f"{s}_node_plane", t.node_plane, pt, ps, "node -> hyperplane; a'x <= b goes left")
-    T.array(f"{s}_node_band", t.node_band,
+    T.array(f"{s}_node_band", t.node_band, single=True,
             comment="|a'x - b| <= band: x is in the plane's band, located sequentially")
     ct, cs = _index_type(t.node_child, signed=True)
     T.array(f"{s}_node_child", t.node_child, ct, cs, "left, right: >= 0 node, < 0 leaf (-c-1)")

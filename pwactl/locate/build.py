@@ -36,6 +36,15 @@ MASK_WIDTHS = (8, 16, 32, 64)
 MASK_SLACK = 0.05
 
 
+def _float32_up(v):
+    """``v`` rounded up to float32 (as float64): the bands are stored as float in the C, and a
+    wider band only hands more states to the sequential search, which answers them exactly."""
+    v = np.asarray(v, dtype=np.float64)
+    f = v.astype(np.float32)
+    f = np.where(f.astype(np.float64) < v, np.nextafter(f, np.float32(np.inf)), f)
+    return f.astype(np.float64)
+
+
 def _entry_masks(pool, leaves):
     """``(pool, entry_region, entry_mask, leaf_offsets, mask_bits)`` of the region leaves.
 
@@ -158,7 +167,7 @@ def build_search_tree(regions, tol=CONTAIN_TOL, max_candidates=64, max_depth=60,
             "mask_bits": mask_bits, "entry_rows_by_mask_bits": rows_by_width}
     return SearchTree(pool=pool, tol=float(tol), box_lo=b.box[0], box_hi=b.box[1],
                       node_plane=np.array(b.node_plane, dtype=i64),
-                      node_band=b.band[np.array(b.node_plane, dtype=i64)],
+                      node_band=_float32_up(b.band[np.array(b.node_plane, dtype=i64)]),
                       node_child=np.array(b.node_child, dtype=i64).reshape(-1, 2),
                       root=int(root), group_leaf_offsets=group_leaf_offsets.astype(i64),
                       group_entry=group_entry, group_root=group_root, group_lo=group_lo,
