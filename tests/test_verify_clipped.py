@@ -19,7 +19,9 @@ import pytest
 
 import pwactl
 from pwactl.cli import main
+from pwactl.scaling import Scaling
 from pwactl.store.reader import read_result
+from pwactl.verify.scaled import accepted_set
 
 ROOT = Path(__file__).resolve().parent.parent
 #: bundled spec, its phase, steps kept (None: the spec's own stop)
@@ -243,7 +245,9 @@ def test_damaged_bound_fails_decrease_with_a_real_witness(files, tmp_path, runne
     law, box = damaged.laws[phase], _box(damaged.problem, phase)
     x = np.array(f["witness"])[None, :]
     r = int(f["region"])
-    assert np.max(law.regions[r].A @ x[0] - law.regions[r].b) <= 1e-6
+    sc = Scaling.from_problem(damaged.problem)  # a state evaluate accepts in region r
+    acc = accepted_set(sc, law.regions[r])
+    assert np.max(acc.A @ sc.to_z(x[0]) - acc.b) <= 1e-7
     assert _successor_gap(damaged, phase, r, x, _oracle_u(law, box, r, x))[0] > 0.0
 
 
