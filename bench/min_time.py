@@ -38,13 +38,13 @@ from milp_oracle import (all_phases_box, approach_target_samples, envelope_sampl
                          first_layer, min_steps_checked, phase_model)
 
 
-def with_settings(problem, sliver_ratio=None, max_rows=None, margin=None):
-    """The problem with other synthesis settings in its approach and contact phases."""
+def with_settings(problem, **settings):
+    """The problem with other synthesis settings (``SynthesisOptions`` fields; None: the
+    spec's) in its approach and contact phases."""
     phases = []
     for ph in problem.phases:
         opt = ph.synthesis
-        kw = {k: v for k, v in (("sliver_ratio", sliver_ratio), ("max_rows", max_rows),
-                                ("margin", margin)) if v is not None}
+        kw = {k: v for k, v in settings.items() if v is not None}
         phases.append(dataclasses.replace(ph, synthesis=dataclasses.replace(opt, **kw)))
     return dataclasses.replace(problem, phases=tuple(phases))
 
@@ -98,17 +98,23 @@ def main(argv=None):
     ap.add_argument("--sliver-ratio", type=float)
     ap.add_argument("--max-rows", type=int)
     ap.add_argument("--margin", type=float)
+    ap.add_argument("--approx-depth", type=float)
+    ap.add_argument("--row-growth", type=float)
+    ap.add_argument("--exact-steps", type=int)
     ap.add_argument("--horizon", type=int, default=30, help="MILP horizon (steps)")
     ap.add_argument("--phases", default="approach,contact", help="phases to measure")
     ap.add_argument("--verbose", action="store_true")
     ap.add_argument("--save", help="pickle the SynthesisResult here (to re-measure with --load)")
     ap.add_argument("--load", help="measure this pickled SynthesisResult instead of synthesizing")
     a = ap.parse_args(argv)
-    pb = with_settings(pwactl.load_spec(a.spec), a.sliver_ratio, a.max_rows, a.margin)
+    pb = with_settings(pwactl.load_spec(a.spec), sliver_ratio=a.sliver_ratio,
+                       max_rows=a.max_rows, margin=a.margin, approx_depth=a.approx_depth,
+                       row_growth=a.row_growth, exact_steps=a.exact_steps)
     for ph in pb.phases:
         s = ph.synthesis
         print(f"{ph.name}: sliver_ratio {s.sliver_ratio:g}, max_rows {s.max_rows}, "
-              f"margin {s.margin:g}")
+              f"margin {s.margin:g}, approx_depth {s.approx_depth}, row_growth "
+              f"{s.row_growth:g}, exact_steps {s.exact_steps}")
     if a.load:
         with open(a.load, "rb") as fh:
             res = pickle.load(fh)

@@ -141,6 +141,9 @@ class SynthesisOptions:
     max_rows: int | None = None
     margin: float = 0.0
     law: str = "regions"
+    approx_depth: float | None = None
+    row_growth: float = 3.0
+    exact_steps: int = 0
 
 
 def _readonly(a, shape=None):

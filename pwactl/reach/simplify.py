@@ -80,27 +80,22 @@ def _exact_dual(AS, a, y):
     return out
 
 
-def _tighten(P, S, centre):
-    """Inner polytope ``{A_S x <= b_S - t}`` inside ``P`` with small ``t >= 0``.
-
-    For a dropped row ``i`` let ``y_i >= 0`` be the optimal dual of
-    ``max a_i x s.t. A_S x <= b_S`` (so ``A_S' y_i = a_i``).  Then
-    ``a_i x <= y_i'(b_S - t) <= b_i`` on the result whenever
-    ``y_i' t >= y_i' b_S - b_i`` (the protrusion of ``O`` beyond row ``i``): one
-    LP in ``t`` minimising the relative tightening ``sum t_k / (b_k - a_k c)``.
-    Returns ``(Q, worst relative tightening)`` or ``(None, inf)``.
-    """
+def _certificates(P, S):
+    """For the rows ``S`` of ``P`` kept: ``(keep mask, Y, need, extra)`` where, for every
+    dropped row ``i`` that ``{A_S x <= b_S}`` protrudes beyond, ``Y`` holds the exact dual
+    ``y_i`` of ``max a_i x s.t. A_S x <= b_S`` and ``need`` the protrusion
+    ``y_i' b_S - b_i``; ``extra`` the dropped rows without an exact dual (kept as they
+    are).  None when an LP fails."""
     A, b = P.A, P.b
     keep = np.zeros(A.shape[0], dtype=bool)
     keep[S] = True
     AS, bS = A[keep], b[keep]
-    depth = bS - AS @ centre
     Y, need, extra = [], [], []
     for i in np.flatnonzero(~keep):
         a, bi = A[i], b[i]
         res = solve_lp(-a, AS, bS)
         if res.status != OPTIMAL or res.dual is None:
-            return None, np.inf
+            return None
         y = _exact_dual(AS, a, np.asarray(res.dual[:AS.shape[0]]))
         if y is None:  # no exact certificate: keep the row itself (still sound)
             extra.append(i)
@@ -109,14 +104,56 @@ def _tighten(P, S, centre):
         if gap > 0:
             Y.append(y)
             need.append(gap)
+    return keep, np.array(Y).reshape(-1, AS.shape[0]), np.array(need), extra
+
+
+def _smallest_largest_tightening(Y, need, depth):
+    """``min max_k t_k`` over the tightenings ``t`` of :func:`_tighten` (one LP); inf when
+    it fails."""
+    k = Y.shape[1]
+    c = np.zeros(k + 1)
+    c[-1] = 1.0
+    rows = np.vstack([np.hstack([-Y, np.zeros((Y.shape[0], 1))]),
+                      np.hstack([np.eye(k), -np.ones((k, 1))])])
+    rhs = np.concatenate([-need, np.zeros(k)])
+    res = solve_lp(c, rows, rhs, lb=np.zeros(k + 1), ub=np.append(depth, np.inf))
+    return float(res.x[-1]) if res.status == OPTIMAL else np.inf
+
+
+def _tighten(P, S, centre, limit=None, fallback=False):
+    """Inner polytope ``{A_S x <= b_S - t}`` inside ``P`` with small ``t >= 0``.
+
+    For a dropped row ``i`` let ``y_i >= 0`` be the optimal dual of
+    ``max a_i x s.t. A_S x <= b_S`` (so ``A_S' y_i = a_i``).  Then
+    ``a_i x <= y_i'(b_S - t) <= b_i`` on the result whenever
+    ``y_i' t >= y_i' b_S - b_i`` (the protrusion of ``O`` beyond row ``i``): one
+    LP in ``t`` minimising the relative tightening ``sum t_k / (b_k - a_k c)``.
+    ``limit``: also ``t <= limit`` (unit rows: then every point of ``P`` at least
+    ``limit`` inside it stays in the result); when that is infeasible, None, or with
+    ``fallback`` the smallest limit that is feasible (one more LP).
+    Returns ``(Q, largest tightening t)`` or ``(None, inf)``.
+    """
+    A, b = P.A, P.b
+    cert = _certificates(P, S)
+    if cert is None:
+        return None, np.inf
+    keep, Y, need, extra = cert
+    AS, bS = A[keep], b[keep]
+    depth = bS - AS @ centre
     t = np.zeros(AS.shape[0])
-    if Y:
-        res = solve_lp(1.0 / depth, -np.array(Y), -np.array(need), lb=np.zeros(t.size), ub=depth)
+    if Y.shape[0]:
+        ub = depth if limit is None else np.minimum(depth, limit)
+        res = solve_lp(1.0 / depth, -Y, -need, lb=np.zeros(t.size), ub=ub)
+        if res.status != OPTIMAL and limit is not None and fallback:
+            least = _smallest_largest_tightening(Y, need, depth)
+            if np.isfinite(least):
+                ub = np.minimum(depth, least * (1.0 + 1e-6) + 1e-12)
+                res = solve_lp(1.0 / depth, -Y, -need, lb=np.zeros(t.size), ub=ub)
         if res.status != OPTIMAL:
             return None, np.inf
         t = np.maximum(res.x, 0.0)
     Q = Polytope(np.vstack([AS, A[extra]]), np.concatenate([bS - t, b[extra]]), normalise=False)
-    return Q, float(np.max(t / depth, initial=0.0))
+    return Q, float(np.max(t, initial=0.0))
 
 
 def protrusion_rows(P: Polytope, k: int, centre):
@@ -150,15 +187,19 @@ def protrusion_rows(P: Polytope, k: int, centre):
     return np.sort(np.array(S[:k]))
 
 
-def inner_simplify(P: Polytope, max_rows: int, centre=None):
-    """A polytope inside ``P`` with at most ``MAX_GROWTH * max_rows`` rows, or ``P`` itself.
+def inner_simplify(P: Polytope, max_rows: int, centre=None, depth=None, growth=MAX_GROWTH):
+    """A polytope inside ``P`` with at most ``growth * max_rows`` rows, or ``P`` itself.
 
     Tries ``max_rows`` rows chosen by :func:`protrusion_rows`, then 1.5 times
-    as many, ... up to ``MAX_GROWTH * max_rows``, and accepts the first that
-    keeps at least ``MIN_KEPT`` of the sample points; when none does, the one
-    that keeps most (so the row count stays bounded — the loss is returned
-    and reported in the step diagnostics).  ``P`` itself only when it has at
-    most ``max_rows`` rows or no approximation could be built.
+    as many, ... up to ``growth * max_rows``, and accepts the first that is
+    close enough to ``P``: with ``depth`` None, one that keeps at least
+    ``MIN_KEPT`` of the sample points; with ``depth`` (scaled units), one that
+    tightens no kept row by more than ``depth``, so that it contains every
+    point of ``P`` at least ``depth`` inside ``P``.  ``P`` itself when it has
+    at most ``max_rows`` rows, when the growth reaches its row count, or when no
+    approximation could be built; otherwise, when none is accepted, the
+    ``growth * max_rows`` one that keeps most samples (so the row count stays
+    bounded — the loss is returned and reported in the step diagnostics).
 
     Returns
     -------
@@ -177,17 +218,24 @@ def inner_simplify(P: Polytope, max_rows: int, centre=None):
     from .sampling import sample_points
 
     pts = sample_points(P.A, P.b, centre, count=KEEP_SAMPLES, seed=0)
+    cap = int(growth * max_rows)
     k = max_rows
     best = (P, 0.0, -1.0)
-    while k < m and k <= MAX_GROWTH * max_rows:
-        Q, worst = _tighten(P, protrusion_rows(P, k, centre), centre)
+    while k < m:
+        S = protrusion_rows(P, k, centre)
+        # at the cap: the smallest depth that these rows allow (bounded rows, no guarantee)
+        Q, _ = _tighten(P, S, centre, limit=depth, fallback=k >= cap)
         if Q is not None:
             kept = float(Q.contains_points(pts, tol=0.0).mean())
-            if kept >= MIN_KEPT:
+            if depth is not None or kept >= MIN_KEPT:
                 return Q, 1.0 - kept
             if kept > best[2]:
                 best = (Q, 1.0 - kept, kept)
-        k = int(np.ceil(1.5 * k))
+        if k >= cap:
+            break
+        k = min(int(np.ceil(1.5 * k)), cap)
+    if k >= m:
+        return P, 0.0  # the growth reached the exact piece: no approximation needed
     if best[2] > 0.0:
         return best[0], best[1]
     return P, 0.0

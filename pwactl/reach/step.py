@@ -14,6 +14,7 @@ Everything is in scaled coordinates (:class:`pwactl.scaling.Scaling`).
 
 from __future__ import annotations
 
+import dataclasses
 from itertools import product
 
 import numpy as np
@@ -62,7 +63,8 @@ def step_geometry(problem, phase, sc, fast_preset=True) -> StepGeometry:
     rows = phase.synthesis.max_rows
     return StepGeometry(n, tuple(modes), Cz, default_max_rows(n) if rows is None else rows,
                         phase.synthesis.sliver_ratio, phase.synthesis.margin,
-                        robust_disturbance(phase, sc))
+                        phase.synthesis.approx_depth, phase.synthesis.row_growth,
+                        phase.synthesis.exact_steps, robust_disturbance(phase, sc))
 
 
 def robust_disturbance(phase, sc):
@@ -107,6 +109,8 @@ def next_layer(geom: StepGeometry, layers, rules, run, work, workers=1):
         ``seconds``, which are the caller's.
     """
     n = geom.n
+    if len(layers) <= geom.exact_steps:  # an early layer: every later one is built on it
+        geom = dataclasses.replace(geom, max_rows=None)
     prev = layers[-1]
     tasks = list(product(range(len(prev)), range(len(geom.modes))))  # task t: (piece, slot)
     todo = [(t, slot, np.array(prev[s].polytope.A), np.array(prev[s].polytope.b), prev[s].lo,

@@ -79,6 +79,11 @@ class StepGeometry:
     max_rows: int | None = None
     sliver_ratio: float = 0.0
     margin: float = 0.0
+    #: :func:`pwactl.reach.simplify.inner_simplify`'s ``depth`` and ``growth``
+    approx_depth: float | None = None
+    row_growth: float = 3.0
+    #: layers 1..exact_steps keep the exact pre-sets (no row budget)
+    exact_steps: int = 0
     #: robust phase: the scaled disturbance box ``(lo, hi)`` every target is eroded by
     disturbance: tuple | None = None
 
@@ -142,7 +147,7 @@ def preset_task(geom: StepGeometry, slot: int, A, b, lo, hi):
         return PresetOutcome(PRESET_THIN if r > -EMPTY_TOL else PRESET_EMPTY, *none)
     loss = 0.0
     if geom.max_rows is not None and Q.n_rows > geom.max_rows:
-        Q, loss = inner_simplify(Q, geom.max_rows, centre)
+        Q, loss = inner_simplify(Q, geom.max_rows, centre, geom.approx_depth, geom.row_growth)
         if loss > 0.0:
             r = chebyshev_ball(Q)[1]
             if not r > MIN_RADIUS:

@@ -19,7 +19,8 @@ __all__ = ["PhaseDraft", "read_phases", "split_rows", "read_cost"]
 
 _PHASE_KEYS = ("modes", "constraints", "target", "cost", "stop", "hands_over_to", "synthesis",
                "uncertainty")
-_SYNTH_KEYS = ("sliver_ratio", "max_rows", "margin", "law")
+_SYNTH_KEYS = ("sliver_ratio", "max_rows", "margin", "law", "approx_depth", "row_growth",
+               "exact_steps")
 #: forms of the explicit law (SynthesisOptions.law)
 LAW_FORMS = ("regions", "clipped")
 _COST_KEYS = ("Q", "R", "P", "x_ref", "u_ref")
@@ -182,7 +183,21 @@ def _synthesis(src, key, tbl, n, m, params):
                             f"got {law!r}")
         if law == "clipped" and m != 1:
             raise src.error(f"{key}.law", f"'clipped' needs exactly one input; the system has {m}")
-    return SynthesisOptions(float(ratio), rows, float(margin), law)
+    depth = None
+    if "approx_depth" in tbl:
+        depth = V.number(src, f"{key}.approx_depth", tbl["approx_depth"], params)
+        if not 0.0 < depth < 0.1:
+            raise src.error(f"{key}.approx_depth", f"expected a distance in (0, 0.1) (scaled "
+                            f"units: the constraint box is [-1, 1] per axis), got {depth:g}")
+    growth = 3.0
+    if "row_growth" in tbl:
+        growth = V.number(src, f"{key}.row_growth", tbl["row_growth"], params)
+        if not 1.0 <= growth <= 100.0:
+            raise src.error(f"{key}.row_growth", f"expected a factor in [1, 100], got {growth:g}")
+    exact = 0
+    if "exact_steps" in tbl:
+        exact = V.integer(src, f"{key}.exact_steps", tbl["exact_steps"], 0)
+    return SynthesisOptions(float(ratio), rows, float(margin), law, depth, float(growth), exact)
 
 
 def read_phases(src, data, states, inputs, mode_names, G0, h0, params):
