@@ -39,8 +39,12 @@ __all__ = ["inner_simplify", "spread_rows", "protrusion_rows", "MIN_KEPT", "MAX_
 MIN_KEPT = 0.95
 #: Sample points used to estimate that fraction (boundary-biased: pessimistic).
 KEEP_SAMPLES = 400
-#: Largest row count of an approximation, in units of the budget ``max_rows``.
+#: Largest row count of an approximation, in units of the budget ``max_rows`` (default of
+#: ``[phases.NAME.synthesis] row_growth``).
 MAX_GROWTH = 3
+#: With a depth bound, the first try keeps this fraction of the rows (measured on the
+#: powertrain: a 1e-5 bound keeps 80-100 % of a pre-set's rows).
+DEPTH_FIRST_TRY = 0.6
 
 
 def default_max_rows(n: int) -> int:
@@ -220,6 +224,8 @@ def inner_simplify(P: Polytope, max_rows: int, centre=None, depth=None, growth=M
     pts = sample_points(P.A, P.b, centre, count=KEEP_SAMPLES, seed=0)
     cap = int(growth * max_rows)
     k = max_rows
+    if depth is not None:  # a depth-bounded piece keeps most rows: skip the small tries
+        k = min(cap, max(max_rows, int(np.ceil(DEPTH_FIRST_TRY * m))))
     best = (P, 0.0, -1.0)
     while k < m:
         S = protrusion_rows(P, k, centre)

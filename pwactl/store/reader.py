@@ -156,7 +156,10 @@ def _read_phase_def(pg):
         yg = pg["synthesis"]
         synthesis = SynthesisOptions(float(yg.attrs["sliver_ratio"]),
                                      _opt_attr(yg, "max_rows", int), float(yg.attrs["margin"]),
-                                     _opt_attr(yg, "law", str) or "regions")
+                                     _opt_attr(yg, "law", str) or "regions",
+                                     _opt_attr(yg, "approx_depth", float),
+                                     _opt_attr(yg, "row_growth", float) or 3.0,
+                                     _opt_attr(yg, "exact_steps", int) or 0)
     return Phase(name=decode_str(pg.attrs["name"]), modes=decode_str_array(pg["modes"][()]),
                  constraints=_poly(pg, "constraints"), X=_poly(pg, "X"), U=_poly(pg, "U"),
                  target=_poly(pg, "target"), cost=cost, stop=stop, hands_over_to=hands,

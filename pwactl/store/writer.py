@@ -129,6 +129,9 @@ def _write_phase_def(pg, ph):
     _set_opt_attr(yg, "max_rows", ph.synthesis.max_rows, "int")
     yg.attrs["margin"] = np.float64(ph.synthesis.margin)
     yg.attrs["law"] = encode_str(ph.synthesis.law)
+    _set_opt_attr(yg, "approx_depth", ph.synthesis.approx_depth, "float")  # absent: None
+    yg.attrs["row_growth"] = np.float64(ph.synthesis.row_growth)
+    yg.attrs["exact_steps"] = np.int64(ph.synthesis.exact_steps)
     if ph.uncertainty is not None:
         _write_uncertainty(pg.create_group("uncertainty"), ph.uncertainty)
     sg = pg.create_group("stop")
