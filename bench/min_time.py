@@ -14,8 +14,13 @@ Prints the synthesis' wall time (``pwactl.synthesize`` alone, no law), pieces pe
 and per phase the agreement table and ratio.
 
     PYTHONPATH=. python bench/min_time.py [--samples 30] [--workers 2] \
-        [--sliver-ratio R] [--max-rows N] [--margin M] [--seed 0] [--verbose] \
-        [--save RESULT.pkl | --load RESULT.pkl]
+        [--sliver-ratio R] [--max-rows N] [--margin M] [--approx-depth D] \
+        [--row-growth G] [--exact-steps E] [--spec FILE] [--phases approach,contact] \
+        [--seed 0] [--verbose] [--save RESULT.pkl | --load RESULT.pkl]
+
+The setting flags replace ``[phases.*.synthesis]`` keys in both phases (docs/spec.md);
+a per-phase experiment is a copy of the spec with its own sections (``--spec``).
+Figures and their reading: docs/min-time-layers.md.
 """
 
 from __future__ import annotations

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import pwactl
-from milp_oracle import (envelope_samples, envelope_vertices,
+from milp_oracle import (all_phases_box, envelope_samples, envelope_vertices,
                          first_layer, min_steps, min_steps_big_m, min_steps_checked,
                          phase_model, tip_in_state)
 from problems import double_integrator, pwa_1d
@@ -262,3 +262,38 @@ def _piece_boxes(layers):
                 corners.append(c)
             out.append(np.array(corners))
     return out
+
+
+@pytest.mark.slow
+def test_powertrain_contact_approximated_layers_are_the_milp_minimum():
+    """The powertrain's contact phase with the spec's own synthesis settings (exact layers
+    1-4, then pieces approximated within 1e-5): sampled states of layers 5-7 are in their
+    minimum-time layer.  With the earlier 95 %-of-samples acceptance these layers were one
+    step above the minimum at most such states (docs/min-time-layers.md)."""
+    pb = pwactl.load_spec(ROOT / "specs" / "powertrain.toml")
+    phases = []
+    for ph in pb.phases:
+        steps = 7 if ph.name == "contact" else 1
+        phases.append(dataclasses.replace(ph, stop=dataclasses.replace(ph.stop, max_steps=steps)))
+    pb = dataclasses.replace(pb, phases=tuple(phases))
+    assert pb.phase("contact").synthesis.approx_depth == 1e-5
+    res = pwactl.synthesize(pb, workers=1)
+    layers = res.phase("contact").layers
+    assert len(layers) == 8
+    model = phase_model(pb, "contact", all_phases_box(pb))
+    rng = np.random.default_rng(5)
+    boxes = _piece_boxes(layers)
+    first = [sum(len(L) for L in layers[:j]) for j in range(len(layers))]
+    checked = {5: 0, 6: 0, 7: 0}
+    for want in checked:
+        lo, hi = boxes[first[want]]  # the layer's first (largest) piece
+        for x in rng.uniform(lo, hi, size=(20000, 4)):
+            if first_layer(layers, x) != want:
+                continue
+            got, agreed = min_steps_checked(model, x, want)
+            assert agreed, x
+            assert got.steps == want, (x, want, got.steps)
+            checked[want] += 1
+            if checked[want] == 4:
+                break
+    assert all(v == 4 for v in checked.values()), checked

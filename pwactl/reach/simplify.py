@@ -14,8 +14,15 @@ therefore replaced by a polytope *inside* it with fewer rows:
    per dropped row plus one LP for the tightening);
 3. accept when at least ``MIN_KEPT`` of ``KEEP_SAMPLES`` seeded sample points
    of ``P`` (half near its boundary, so the estimate is pessimistic) lie in
-   the result, otherwise retry with 1.5 times as many rows (up to all of
-   them: no approximation).
+   the result — or, with a depth bound ``d`` (``[phases.NAME.synthesis]
+   approx_depth``), when no kept row is tightened by more than ``d``, so every
+   point ``d`` inside ``P`` is kept — otherwise retry with 1.5 times as many
+   rows (up to ``row_growth`` times the budget, or all of them: no
+   approximation).
+
+A sample fraction lets each piece lose facets that minimum-time trajectories
+ride along (they are bang-bang); the depth bound does not
+(docs/min-time-layers.md).
 
 Soundness: the approximation lies inside the exact pre-set, so every state
 of a piece can still be steered into its successor (the law stays
@@ -124,6 +131,20 @@ def _smallest_largest_tightening(Y, need, depth):
     return float(res.x[-1]) if res.status == OPTIMAL else np.inf
 
 
+def _meet_certificates(t, Y, need):
+    """``t`` raised until ``Y t >= need`` holds in floating point: the LP meets its rows
+    only to its feasibility tolerance, and a piece could then stick out of ``P`` by ~1e-6
+    (scaled), more than a small ``margin``.  Each short row raises only its largest
+    multiplier's ``t_k`` (the least move); raising never breaks another row (``Y >= 0``)."""
+    t = t.copy()
+    for i in np.flatnonzero(need - Y @ t > 0.0):
+        short = need[i] - Y[i] @ t
+        if short > 0.0:
+            k = int(np.argmax(Y[i]))
+            t[k] += short / Y[i, k] * (1.0 + 1e-9) + 1e-15
+    return t
+
+
 def _tighten(P, S, centre, limit=None, fallback=False):
     """Inner polytope ``{A_S x <= b_S - t}`` inside ``P`` with small ``t >= 0``.
 
@@ -155,7 +176,9 @@ def _tighten(P, S, centre, limit=None, fallback=False):
                 res = solve_lp(1.0 / depth, -Y, -need, lb=np.zeros(t.size), ub=ub)
         if res.status != OPTIMAL:
             return None, np.inf
-        t = np.maximum(res.x, 0.0)
+        t = _meet_certificates(np.maximum(res.x, 0.0), Y, need)
+        if np.any(t > depth):
+            return None, np.inf
     Q = Polytope(np.vstack([AS, A[extra]]), np.concatenate([bS - t, b[extra]]), normalise=False)
     return Q, float(np.max(t, initial=0.0))
 
@@ -194,16 +217,18 @@ def protrusion_rows(P: Polytope, k: int, centre):
 def inner_simplify(P: Polytope, max_rows: int, centre=None, depth=None, growth=MAX_GROWTH):
     """A polytope inside ``P`` with at most ``growth * max_rows`` rows, or ``P`` itself.
 
-    Tries ``max_rows`` rows chosen by :func:`protrusion_rows`, then 1.5 times
-    as many, ... up to ``growth * max_rows``, and accepts the first that is
+    Tries ``max_rows`` rows chosen by :func:`protrusion_rows` (with ``depth``:
+    ``DEPTH_FIRST_TRY`` of P's rows), then 1.5 times as many, ... up to
+    ``growth * max_rows``, and accepts the first that is
     close enough to ``P``: with ``depth`` None, one that keeps at least
     ``MIN_KEPT`` of the sample points; with ``depth`` (scaled units), one that
     tightens no kept row by more than ``depth``, so that it contains every
     point of ``P`` at least ``depth`` inside ``P``.  ``P`` itself when it has
     at most ``max_rows`` rows, when the growth reaches its row count, or when no
     approximation could be built; otherwise, when none is accepted, the
-    ``growth * max_rows`` one that keeps most samples (so the row count stays
-    bounded — the loss is returned and reported in the step diagnostics).
+    ``growth * max_rows`` one that keeps most samples (with ``depth``: that
+    moves its rows least), so the row count stays bounded — the loss is
+    returned and reported in the step diagnostics.
 
     Returns
     -------
