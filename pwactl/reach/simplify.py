@@ -14,8 +14,15 @@ therefore replaced by a polytope *inside* it with fewer rows:
    per dropped row plus one LP for the tightening);
 3. accept when at least ``MIN_KEPT`` of ``KEEP_SAMPLES`` seeded sample points
    of ``P`` (half near its boundary, so the estimate is pessimistic) lie in
-   the result, otherwise retry with 1.5 times as many rows (up to all of
-   them: no approximation).
+   the result — or, with a depth bound ``d`` (``[phases.NAME.synthesis]
+   approx_depth``), when no kept row is tightened by more than ``d``, so every
+   point ``d`` inside ``P`` is kept — otherwise retry with 1.5 times as many
+   rows (up to ``row_growth`` times the budget, or all of them: no
+   approximation).
+
+A sample fraction lets each piece lose facets that minimum-time trajectories
+ride along (they are bang-bang); the depth bound does not
+(docs/min-time-layers.md).
 
 Soundness: the approximation lies inside the exact pre-set, so every state
 of a piece can still be steered into its successor (the law stays
@@ -39,8 +46,12 @@ __all__ = ["inner_simplify", "spread_rows", "protrusion_rows", "MIN_KEPT", "MAX_
 MIN_KEPT = 0.95
 #: Sample points used to estimate that fraction (boundary-biased: pessimistic).
 KEEP_SAMPLES = 400
-#: Largest row count of an approximation, in units of the budget ``max_rows``.
+#: Largest row count of an approximation, in units of the budget ``max_rows`` (default of
+#: ``[phases.NAME.synthesis] row_growth``).
 MAX_GROWTH = 3
+#: With a depth bound, the first try keeps this fraction of the rows (measured on the
+#: powertrain: a 1e-5 bound keeps 80-100 % of a pre-set's rows).
+DEPTH_FIRST_TRY = 0.6
 
 
 def default_max_rows(n: int) -> int:
@@ -80,27 +91,22 @@ def _exact_dual(AS, a, y):
     return out
 
 
-def _tighten(P, S, centre):
-    """Inner polytope ``{A_S x <= b_S - t}`` inside ``P`` with small ``t >= 0``.
-
-    For a dropped row ``i`` let ``y_i >= 0`` be the optimal dual of
-    ``max a_i x s.t. A_S x <= b_S`` (so ``A_S' y_i = a_i``).  Then
-    ``a_i x <= y_i'(b_S - t) <= b_i`` on the result whenever
-    ``y_i' t >= y_i' b_S - b_i`` (the protrusion of ``O`` beyond row ``i``): one
-    LP in ``t`` minimising the relative tightening ``sum t_k / (b_k - a_k c)``.
-    Returns ``(Q, worst relative tightening)`` or ``(None, inf)``.
-    """
+def _certificates(P, S):
+    """For the rows ``S`` of ``P`` kept: ``(keep mask, Y, need, extra)`` where, for every
+    dropped row ``i`` that ``{A_S x <= b_S}`` protrudes beyond, ``Y`` holds the exact dual
+    ``y_i`` of ``max a_i x s.t. A_S x <= b_S`` and ``need`` the protrusion
+    ``y_i' b_S - b_i``; ``extra`` the dropped rows without an exact dual (kept as they
+    are).  None when an LP fails."""
     A, b = P.A, P.b
     keep = np.zeros(A.shape[0], dtype=bool)
     keep[S] = True
     AS, bS = A[keep], b[keep]
-    depth = bS - AS @ centre
     Y, need, extra = [], [], []
     for i in np.flatnonzero(~keep):
         a, bi = A[i], b[i]
         res = solve_lp(-a, AS, bS)
         if res.status != OPTIMAL or res.dual is None:
-            return None, np.inf
+            return None
         y = _exact_dual(AS, a, np.asarray(res.dual[:AS.shape[0]]))
         if y is None:  # no exact certificate: keep the row itself (still sound)
             extra.append(i)
@@ -109,14 +115,72 @@ def _tighten(P, S, centre):
         if gap > 0:
             Y.append(y)
             need.append(gap)
+    return keep, np.array(Y).reshape(-1, AS.shape[0]), np.array(need), extra
+
+
+def _smallest_largest_tightening(Y, need, depth):
+    """``min max_k t_k`` over the tightenings ``t`` of :func:`_tighten` (one LP); inf when
+    it fails."""
+    k = Y.shape[1]
+    c = np.zeros(k + 1)
+    c[-1] = 1.0
+    rows = np.vstack([np.hstack([-Y, np.zeros((Y.shape[0], 1))]),
+                      np.hstack([np.eye(k), -np.ones((k, 1))])])
+    rhs = np.concatenate([-need, np.zeros(k)])
+    res = solve_lp(c, rows, rhs, lb=np.zeros(k + 1), ub=np.append(depth, np.inf))
+    return float(res.x[-1]) if res.status == OPTIMAL else np.inf
+
+
+def _meet_certificates(t, Y, need):
+    """``t`` raised until ``Y t >= need`` holds in floating point: the LP meets its rows
+    only to its feasibility tolerance, and a piece could then stick out of ``P`` by ~1e-6
+    (scaled), more than a small ``margin``.  Each short row raises only its largest
+    multiplier's ``t_k`` (the least move); raising never breaks another row (``Y >= 0``)."""
+    t = t.copy()
+    for i in np.flatnonzero(need - Y @ t > 0.0):
+        short = need[i] - Y[i] @ t
+        if short > 0.0:
+            k = int(np.argmax(Y[i]))
+            t[k] += short / Y[i, k] * (1.0 + 1e-9) + 1e-15
+    return t
+
+
+def _tighten(P, S, centre, limit=None, fallback=False):
+    """Inner polytope ``{A_S x <= b_S - t}`` inside ``P`` with small ``t >= 0``.
+
+    For a dropped row ``i`` let ``y_i >= 0`` be the optimal dual of
+    ``max a_i x s.t. A_S x <= b_S`` (so ``A_S' y_i = a_i``).  Then
+    ``a_i x <= y_i'(b_S - t) <= b_i`` on the result whenever
+    ``y_i' t >= y_i' b_S - b_i`` (the protrusion of ``O`` beyond row ``i``): one
+    LP in ``t`` minimising the relative tightening ``sum t_k / (b_k - a_k c)``.
+    ``limit``: also ``t <= limit`` (unit rows: then every point of ``P`` at least
+    ``limit`` inside it stays in the result); when that is infeasible, None, or with
+    ``fallback`` the smallest limit that is feasible (one more LP).
+    Returns ``(Q, largest tightening t)`` or ``(None, inf)``.
+    """
+    A, b = P.A, P.b
+    cert = _certificates(P, S)
+    if cert is None:
+        return None, np.inf
+    keep, Y, need, extra = cert
+    AS, bS = A[keep], b[keep]
+    depth = bS - AS @ centre
     t = np.zeros(AS.shape[0])
-    if Y:
-        res = solve_lp(1.0 / depth, -np.array(Y), -np.array(need), lb=np.zeros(t.size), ub=depth)
+    if Y.shape[0]:
+        ub = depth if limit is None else np.minimum(depth, limit)
+        res = solve_lp(1.0 / depth, -Y, -need, lb=np.zeros(t.size), ub=ub)
+        if res.status != OPTIMAL and limit is not None and fallback:
+            least = _smallest_largest_tightening(Y, need, depth)
+            if np.isfinite(least):
+                ub = np.minimum(depth, least * (1.0 + 1e-6) + 1e-12)
+                res = solve_lp(1.0 / depth, -Y, -need, lb=np.zeros(t.size), ub=ub)
         if res.status != OPTIMAL:
             return None, np.inf
-        t = np.maximum(res.x, 0.0)
+        t = _meet_certificates(np.maximum(res.x, 0.0), Y, need)
+        if np.any(t > depth):
+            return None, np.inf
     Q = Polytope(np.vstack([AS, A[extra]]), np.concatenate([bS - t, b[extra]]), normalise=False)
-    return Q, float(np.max(t / depth, initial=0.0))
+    return Q, float(np.max(t, initial=0.0))
 
 
 def protrusion_rows(P: Polytope, k: int, centre):
@@ -150,15 +214,21 @@ def protrusion_rows(P: Polytope, k: int, centre):
     return np.sort(np.array(S[:k]))
 
 
-def inner_simplify(P: Polytope, max_rows: int, centre=None):
-    """A polytope inside ``P`` with at most ``MAX_GROWTH * max_rows`` rows, or ``P`` itself.
+def inner_simplify(P: Polytope, max_rows: int, centre=None, depth=None, growth=MAX_GROWTH):
+    """A polytope inside ``P`` with at most ``growth * max_rows`` rows, or ``P`` itself.
 
-    Tries ``max_rows`` rows chosen by :func:`protrusion_rows`, then 1.5 times
-    as many, ... up to ``MAX_GROWTH * max_rows``, and accepts the first that
-    keeps at least ``MIN_KEPT`` of the sample points; when none does, the one
-    that keeps most (so the row count stays bounded — the loss is returned
-    and reported in the step diagnostics).  ``P`` itself only when it has at
-    most ``max_rows`` rows or no approximation could be built.
+    Tries ``max_rows`` rows chosen by :func:`protrusion_rows` (with ``depth``:
+    ``DEPTH_FIRST_TRY`` of P's rows), then 1.5 times as many, ... up to
+    ``growth * max_rows``, and accepts the first that is
+    close enough to ``P``: with ``depth`` None, one that keeps at least
+    ``MIN_KEPT`` of the sample points; with ``depth`` (scaled units), one that
+    tightens no kept row by more than ``depth``, so that it contains every
+    point of ``P`` at least ``depth`` inside ``P``.  ``P`` itself when it has
+    at most ``max_rows`` rows, when the growth reaches its row count, or when no
+    approximation could be built; otherwise, when none is accepted, the
+    ``growth * max_rows`` one that keeps most samples (with ``depth``: that
+    moves its rows least), so the row count stays bounded — the loss is
+    returned and reported in the step diagnostics.
 
     Returns
     -------
@@ -177,17 +247,26 @@ def inner_simplify(P: Polytope, max_rows: int, centre=None):
     from .sampling import sample_points
 
     pts = sample_points(P.A, P.b, centre, count=KEEP_SAMPLES, seed=0)
+    cap = int(growth * max_rows)
     k = max_rows
+    if depth is not None:  # a depth-bounded piece keeps most rows: skip the small tries
+        k = min(cap, max(max_rows, int(np.ceil(DEPTH_FIRST_TRY * m))))
     best = (P, 0.0, -1.0)
-    while k < m and k <= MAX_GROWTH * max_rows:
-        Q, worst = _tighten(P, protrusion_rows(P, k, centre), centre)
+    while k < m:
+        S = protrusion_rows(P, k, centre)
+        # at the cap: the smallest depth that these rows allow (bounded rows, no guarantee)
+        Q, _ = _tighten(P, S, centre, limit=depth, fallback=k >= cap)
         if Q is not None:
             kept = float(Q.contains_points(pts, tol=0.0).mean())
-            if kept >= MIN_KEPT:
+            if depth is not None or kept >= MIN_KEPT:
                 return Q, 1.0 - kept
             if kept > best[2]:
                 best = (Q, 1.0 - kept, kept)
-        k = int(np.ceil(1.5 * k))
+        if k >= cap:
+            break
+        k = min(int(np.ceil(1.5 * k)), cap)
+    if k >= m:
+        return P, 0.0  # the growth reached the exact piece: no approximation needed
     if best[2] > 0.0:
         return best[0], best[1]
     return P, 0.0
