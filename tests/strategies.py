@@ -23,6 +23,7 @@ import os
 
 import numpy as np
 from hypothesis import HealthCheck, reject, settings
+from hypothesis.control import currently_in_test_context
 from hypothesis import strategies as st
 from scipy.optimize import linprog
 from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
@@ -152,8 +153,15 @@ def highs_chebyshev(A, b, big=1e6):
     norms = np.linalg.norm(A, axis=1)
     c = np.zeros(n + 1)
     c[-1] = -1
-    res = linprog(c, A_ub=np.hstack([A, norms[:, None]]), b_ub=b,
-                  bounds=[(None, None)] * n + [(None, big)], method="highs")
+    for method in ("highs", "highs-ds", "highs-ipm"):
+        res = linprog(c, A_ub=np.hstack([A, norms[:, None]]), b_ub=b,
+                      bounds=[(None, None)] * n + [(None, big)], method=method)
+        if res.status in (0, 2, 3):
+            break
+    if res.status == 4 and currently_in_test_context():
+        # HiGHS "model status unknown" with every method (seen on a slab with a 1e-9
+        # coefficient): the oracle cannot decide this example, so it is discarded
+        reject()
     assert res.status == 0, res.message
     return res.x[:n], res.x[n]
 
