@@ -249,8 +249,8 @@ def test_closed_loop_feeds_the_delay_buffer(tmp_path):
 
 
 def test_bundled_robust_powertrain_compiles():
-    """specs/powertrain_robust.toml: J_l -+20 % as invJ_l, two vertex models per mode (J_l
-    enters every mode), a ZOH gap far below the nominal spec's margin once scaled."""
+    """specs/powertrain_robust.toml: J_l -+20 % as invJ_l and k -+5 %, four vertex models per
+    mode (invJ_l enters every mode), a ZOH gap far below the nominal spec's margin once scaled."""
     from pathlib import Path
 
     import pwactl
@@ -259,11 +259,18 @@ def test_bundled_robust_powertrain_compiles():
     spec = Path(__file__).resolve().parent.parent / "specs" / "powertrain_robust.toml"
     problem = pwactl.load_spec(spec)
     sc = Scaling.from_problem(problem)
+    J_l, k = problem.parameters["J_l"], problem.parameters["k"]
     for ph in problem.phases:
         unc = ph.uncertainty
-        assert set(unc.parameters) == {"invJ_l"}
+        assert set(unc.parameters) == {"invJ_l", "k"}
         lo, hi = unc.parameters["invJ_l"]
-        assert np.isclose(1 / lo, 1.2 * problem.parameters["J_l"])
-        assert np.isclose(1 / hi, 0.8 * problem.parameters["J_l"])
-        assert all(len(models) == 2 for models in unc.vertex_models)
+        assert np.isclose(1 / lo, 1.2 * J_l) and np.isclose(1 / hi, 0.8 * J_l)
+        assert np.allclose(unc.parameters["k"], (0.95 * k, 1.05 * k))
+        assert all(len(models) == 4 for models in unc.vertex_models)
+        # vertex v sets parameter j high where bit j is set (invJ_l bit 0, k bit 1): vertices
+        # 0 and 2 differ in k alone, which moves co+ but not the backlash mode
+        names = [m.name for m in problem.modes]
+        co_plus, bl = unc.vertex_models[names.index("co+")], unc.vertex_models[names.index("bl")]
+        assert not np.allclose(co_plus[0][0], co_plus[2][0])
+        assert np.allclose(bl[0][0], bl[2][0]) and not np.allclose(bl[0][0], bl[1][0])
         assert np.max(np.maximum(-unc.w_lo, unc.w_hi) / sc.sx) < 1e-5
