@@ -229,3 +229,55 @@ def test_every_mask_width_equals_the_first_hit(width, monkeypatch):
     rows = np.diff(tree.pool.offsets)
     for e in range(tree.entry_region.size):
         assert tree.entry_rows(e).size <= rows[tree.entry_region[e]]
+
+
+def clipped_many_row_law(rng):
+    """:func:`many_row_law` as a clipped law: one region per piece (each its own
+    (layer, piece) run) and one lower input bound row per region."""
+    from dataclasses import replace
+
+    from pwactl.law.table import InputBounds
+
+    law = many_row_law(rng)
+    R = len(law)
+    bounds = InputBounds(F=rng.normal(size=(R, 2)), G=rng.normal(size=R),
+                         side=np.full(R, -1, dtype=np.int8),
+                         offsets=np.arange(R + 1, dtype=np.int64))
+    return replace(law, bounds=bounds, piece=np.arange(R))
+
+
+def test_clipped_law_tree_has_a_group_per_piece_and_equals_the_first_hit():
+    """A clipped law's many-row pieces are groups of their own (their box and hull rows
+    reject a state outside them), and the tree built with the clipped defaults (split
+    only for a real decrease of the rows, a few forced planes) answers as the first-hit
+    search, on random states and on states on the pieces' facets."""
+    import pwactl.locate.build as build
+
+    rng = np.random.default_rng(11)
+    law = clipped_many_row_law(rng)
+    tree = build_search_tree(law)
+    assert tree.stats().groups == len(law)
+    assert tree.build_info["split_gain"] == build.CLIPPED_SPLIT_GAIN
+    assert tree.build_info["max_must"] == build.CLIPPED_MAX_MUST
+    assert tree.build_info["leaf_rows"] == build.CLIPPED_LEAF_ROWS
+    X = rng.uniform(-3.5, 3.5, (20000, 2))
+    P = law.regions[4]                       # the 90-row polygon centred at 0
+    t = rng.uniform(0, 1, (2000, 1))
+    # points on its facets: around each facet's midpoint a_k b_k
+    k = rng.integers(0, P.A.shape[0], 2000)
+    on = P.A[k] * P.b[k, None]
+    tang = np.column_stack([-P.A[k, 1], P.A[k, 0]])
+    F = on + (t - 0.5) * 0.05 * tang
+    check_against_reference(law, tree, np.vstack([X, F]))
+
+
+@pytest.mark.parametrize("kw", [{"split_gain": 0.5}, {"max_must": 1},
+                                {"split_gain": 0.8, "max_must": 2, "leaf_rows": 24}])
+def test_tree_options_keep_the_first_hit(kw):
+    """The stop rule and the forced-plane cap change the tree's shape, never its answers."""
+    rng = np.random.default_rng(5)
+    law = many_row_law(rng)
+    tree = build_search_tree(law, **kw)
+    for key, v in kw.items():
+        assert tree.build_info[key] == v
+    check_against_reference(law, tree, rng.uniform(-3.5, 3.5, (20000, 2)))

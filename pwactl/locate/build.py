@@ -20,7 +20,8 @@ from .group_tree import GroupBuilder, region_groups
 from .search_tree import SearchTree
 from .tree_builder import _Builder
 
-__all__ = ["build_search_tree", "LEAF_ROWS", "CLIPPED_LEAF_ROWS", "MASK_WIDTHS", "MASK_SLACK"]
+__all__ = ["build_search_tree", "LEAF_ROWS", "CLIPPED_LEAF_ROWS", "CLIPPED_SPLIT_GAIN",
+           "CLIPPED_MAX_MUST", "MASK_WIDTHS", "MASK_SLACK"]
 
 #: Default ``leaf_rows`` of a region law's tree (regions partition each piece).
 LEAF_ROWS = 24
@@ -30,6 +31,15 @@ LEAF_ROWS = 24
 #: tables and ~150 s to build at 24; 220 nodes, 0.2 MB and ~10 s at 256, with the C
 #: worst case per state inside K_N still under 1 us (docs/online.md).
 CLIPPED_LEAF_ROWS = 256
+#: A clipped law's tree splits a cell by the trimmed cost only when the worst child tests at
+#: most this fraction of the cell's rows.  A piece's rows that cross the cell stay open in
+#: both children, so "any decrease" (region laws: 1.0) crept to ``max_depth`` on the
+#: powertrain's many-row pieces (contact: 14 595 nodes, 641 s).
+CLIPPED_SPLIT_GAIN = 0.8
+#: A clipped law's node forces at most this many of its first candidate's open rows into
+#: the planes it scores (region laws: all of them).  With pieces of up to 725 rows every
+#: forced plane cost two trims of the cell at every node.
+CLIPPED_MAX_MUST = 4
 #: Widths (bits) a leaf entry's row mask may take: the narrowest one whose rows tested
 #: over all entries stay within ``1 + MASK_SLACK`` times those of the widest is used.
 MASK_WIDTHS = (8, 16, 32, 64)
@@ -87,7 +97,8 @@ def _entry_masks(pool, leaves):
 
 
 def build_search_tree(regions, tol=CONTAIN_TOL, max_candidates=64, max_depth=60, leaf_rows=None,
-                      trim_size=40, seed=0, boxes=None, frame=None) -> SearchTree:
+                      trim_size=40, seed=0, boxes=None, frame=None, split_gain=None,
+                      max_must=None) -> SearchTree:
     """Build the point-location tree for the regions of a law.
 
     Parameters
@@ -115,6 +126,14 @@ def build_search_tree(regions, tol=CONTAIN_TOL, max_candidates=64, max_depth=60,
     boxes : tuple of arrays, optional
         Per-region bounding boxes ``(lo, hi)``, shape (R, n) each (as stored in a
         result file); only their overall extent is used, to scale coordinates.
+    split_gain : float, optional
+        A split scored by the trimmed cost is taken only when its worst child tests at
+        most this fraction of the node's rows (sample-weighted cost aside).  Default
+        ``CLIPPED_SPLIT_GAIN`` for a clipped law, else 1.0 (any decrease).
+    max_must : int, optional
+        At most this many of the first candidate's open rows are forced into the scored
+        planes and the shortlist of a node.  Default ``CLIPPED_MAX_MUST`` for a clipped law,
+        else unlimited.
     frame : LocateFrame, optional
         The coordinates containment is tested in (:mod:`pwactl.locate.frame`; the
         controller passes the problem's scaled coordinates); default the identity.
@@ -131,8 +150,9 @@ def build_search_tree(regions, tol=CONTAIN_TOL, max_candidates=64, max_depth=60,
     pwactl.geometry.errors.GeometryError
         If a region is unbounded.
     """
+    clipped = getattr(regions, "bounds", None) is not None
     if leaf_rows is None:
-        leaf_rows = CLIPPED_LEAF_ROWS if getattr(regions, "bounds", None) is not None else LEAF_ROWS
+        leaf_rows = CLIPPED_LEAF_ROWS if clipped else LEAF_ROWS
     stack = getattr(regions, "regions", regions)
     frame = LocateFrame.identity(stack.dim) if frame is None else frame
     stack = frame.stack(stack)
@@ -140,7 +160,12 @@ def build_search_tree(regions, tol=CONTAIN_TOL, max_candidates=64, max_depth=60,
         boxes = frame.boxes(*boxes)
     t0 = time.perf_counter()
     lp0 = sum(lp_counts().values())
-    b = _Builder(stack, tol, max_candidates, max_depth, leaf_rows, trim_size, seed, boxes)
+    if split_gain is None:
+        split_gain = CLIPPED_SPLIT_GAIN if clipped else 1.0
+    if max_must is None:
+        max_must = CLIPPED_MAX_MUST if clipped else None
+    b = _Builder(stack, tol, max_candidates, max_depth, leaf_rows, trim_size, seed, boxes,
+                 split_gain, max_must)
     starts = region_groups(regions if hasattr(regions, "regions") else None, b.alive)
     G = starts.size - 1
     gb = GroupBuilder(b, starts)
@@ -163,6 +188,7 @@ def build_search_tree(regions, tol=CONTAIN_TOL, max_candidates=64, max_depth=60,
     info = {"seconds": time.perf_counter() - t0, "lps": sum(lp_counts().values()) - lp0,
             "trimmed_cells": b.trims + gb.trims, "groups": G, "max_candidates": max_candidates,
             "seed": seed, "leaf_rows": leaf_rows, "trim_size": trim_size,
+            "split_gain": split_gain, "max_must": max_must,
             "dropped_empty_regions": int(np.count_nonzero(~b.alive)),
             "mask_bits": mask_bits, "entry_rows_by_mask_bits": rows_by_width}
     return SearchTree(pool=pool, tol=float(tol), box_lo=b.box[0], box_hi=b.box[1],

@@ -51,8 +51,16 @@ def region_groups(law, alive) -> np.ndarray:
     information (a bare stack), or when the runs average fewer than
     ``MIN_GROUP_SIZE`` regions, all regions form one group (the group tree is then
     a single leaf and the region tree does all the work).  Regions whose expanded
-    set is empty (``~alive``) stay inside their run (their region tree drops them)."""
+    set is empty (``~alive``) stay inside their run (their region tree drops them).
+
+    A clipped law (``law.bounds``) has one region per piece, of up to hundreds of rows:
+    every region is a group of its own, so that the group's box and hull rows reject a
+    state outside it in a few tests (in one flat region tree, a state outside a piece
+    tested on average half of its open rows before the first that fails: powertrain
+    contact, 56 pieces of up to 725 rows, 3.7 us per state inside K_N)."""
     R = alive.size
+    if getattr(law, "bounds", None) is not None:
+        return np.arange(R + 1, dtype=np.int64)
     layer = getattr(law, "layer", None)
     piece = getattr(law, "piece", None)
     if R == 0:
@@ -73,7 +81,8 @@ class GroupBuilder(_Builder):
     def __init__(self, base: _Builder, starts: np.ndarray):
         for name in ("pool", "tol", "n", "max_candidates", "max_depth", "rng",
                      "centre", "scale", "box", "band", "good_split",
-                     "GA", "Gb", "nrows", "node_plane", "node_child", "S", "min_gain"):
+                     "GA", "Gb", "nrows", "node_plane", "node_child", "S", "min_gain",
+                     "max_must", "split_gain"):
             setattr(self, name, getattr(base, name))
         self.base = base
         self.starts = starts

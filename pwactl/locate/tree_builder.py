@@ -30,7 +30,8 @@ overlapping, layer-ordered regions and built from vertices instead of LPs
    and a candidate with no row left covers ``C``: the list ends with it (every
    later region is shadowed — first hit wins).
 5. A node becomes a leaf when its leaf would test at most ``leaf_rows`` rows,
-   when no split lowers the worst child's rows, or at ``max_depth``.
+   when no split lowers the worst child's rows to ``split_gain`` times the node's
+   (1.0 for region laws: any decrease), or at ``max_depth``.
 
 Guarantee: for every state ``x`` in the root box that stays outside the band
 of every plane on its path, every region whose expanded set contains ``x`` is
@@ -63,7 +64,8 @@ SAMPLE_PER_REGION = 8
 
 
 class _Builder:
-    def __init__(self, stack, tol, max_candidates, max_depth, leaf_rows, trim_size, seed, boxes):
+    def __init__(self, stack, tol, max_candidates, max_depth, leaf_rows, trim_size, seed, boxes,
+                 split_gain=1.0, max_must=None):
         self.pool = pool_hyperplanes(stack)
         self.tol = float(tol)
         self.n = stack.rows.shape[1] if stack.rows.ndim == 2 else 0
@@ -71,6 +73,7 @@ class _Builder:
         self.max_depth = int(max_depth)
         self.leaf_rows = int(leaf_rows)
         self.trim_size = int(trim_size)
+        self.split_gain = float(split_gain)
         self.rng = np.random.default_rng(seed)
         R = self.pool.offsets.size - 1
         self.rows = [self.pool.region_rows(r) for r in range(R)]
@@ -109,6 +112,8 @@ class _Builder:
         self.min_gain = 0.95          # (group tree: or cut the sampled expected cost by 5 %)
         self.good_split = 0.75        # a count split this balanced is taken without cover scoring
         self.cover_candidates = 6     # planes scored by the trimmed cost otherwise
+        # at most this many forced planes per node (None: all the first candidate's open rows)
+        self.max_must = None if max_must is None else int(max_must)
         self.node_plane, self.node_child, self.leaves = [], [], []
         self._leaf_ids = {}
         self.leaf_refs = 0
@@ -196,6 +201,8 @@ class _Builder:
             return planes, None, None
         if planes.size > self.max_candidates:
             keep = np.intersect1d(planes, must)
+            if self.max_must is not None and keep.size > self.max_must:  # a seeded sample
+                keep = np.sort(self.rng.choice(keep, self.max_must, replace=False))
             rest = np.setdiff1d(planes, keep)
             take = max(self.max_candidates - keep.size, 0)
             planes = np.union1d(keep, self.rng.choice(rest, min(take, rest.size), replace=False))
@@ -239,7 +246,12 @@ class _Builder:
         # and weigh each child's cost by the sample states in it (a split that only
         # cuts away empty space pays off when states fall there)
         short = np.argsort(score, kind="stable")[:self.cover_candidates]
-        short = np.union1d(short, np.flatnonzero(np.isin(planes, must)))
+        short_must = np.flatnonzero(np.isin(planes, must))
+        # of the first candidate's open rows, the best-scoring few (a region with hundreds
+        # of open rows would otherwise cost two trims per row at every node)
+        if self.max_must is not None:
+            short_must = short_must[np.argsort(score[short_must], kind="stable")[:self.max_must]]
+        short = np.union1d(short, short_must)
         P = self.S[pts]
         best_cost = None
         for k in short:
@@ -251,7 +263,7 @@ class _Builder:
                 costs.append(self._trim(cand[mask], sub)[2])
             nl = int(np.count_nonzero(P @ self.pool.a[h] - self.pool.b[h] <= 0))
             expected = nl * costs[0] + (P.shape[0] - nl) * costs[1]
-            gain = max(costs) < cost or (self.weigh_by_samples
+            gain = max(costs) < self.split_gain * cost or (self.weigh_by_samples
                                          and expected < P.shape[0] * cost * self.min_gain)
             c = (expected, max(costs), sum(costs))
             if gain and (best_cost is None or c < best_cost):
