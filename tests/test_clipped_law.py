@@ -245,3 +245,42 @@ def test_compiled_law_equals_the_numpy_path(sincos_pair):
         big = law_inputs(law, region, X)
         parts = [law_inputs(law, region[s:s + 7000], X[s:s + 7000]) for s in range(0, N, 7000)]
         assert np.array_equal(big, np.vstack(parts))
+
+
+def _cube_with_extra_rows():
+    """The cube [-1, 1]^3 with one needed cut (x + y <= 1.5) and rows that change nothing: a
+    plane touching a vertex, a strictly redundant one, a scaled duplicate."""
+    from pwactl.geometry.polytope import Polytope
+
+    A = np.vstack([np.eye(3), -np.eye(3), [[1, 1, 0]], [[1, 1, 1]], [[1, 0, 0]], [[0, 2, 0]]])
+    b = np.r_[np.ones(6), 1.5, 3.0, 2.0, 2.0]
+    return Polytope(A, b)
+
+
+def test_irredundant_region_drops_rows_that_change_nothing():
+    """The law region keeps only the rows that bound it, and accepts the same states."""
+    from pwactl.law.clipped_law import _irredundant
+
+    P = _cube_with_extra_rows()
+    Q = _irredundant(P)
+    assert Q.n_rows == 7
+    X = np.random.default_rng(3).uniform(-1.2, 1.2, size=(20000, 3))
+    X[:2000, 0] = 1.5 - X[:2000, 1]  # on the cut
+    inside_P = np.all(X @ P.A.T <= P.b + 1e-12, axis=1)
+    inside_Q = np.all(X @ Q.A.T <= Q.b + 1e-12, axis=1)
+    assert np.array_equal(inside_P, inside_Q)
+
+
+def test_irredundant_region_restores_a_row_the_fast_pass_dropped(monkeypatch):
+    """A row the fast redundancy pass drops wrongly comes back: each drop is certified by an
+    LP against the rows kept."""
+    import pwactl.law.clipped_law as cl
+    from pwactl.geometry.polytope import Polytope
+
+    P = _cube_with_extra_rows()
+    # a fast pass that also drops the needed cut x + y <= 1.5
+    monkeypatch.setattr(cl, "minimal", lambda poly: Polytope(poly.A[:6], poly.b[:6]))
+    Q = cl._irredundant(P)
+    cut = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
+    assert np.any(np.all(np.isclose(Q.A, cut), axis=1))
+    assert not np.all(Q.A @ np.array([1.0, 1.0, 0.0]) <= Q.b)  # (1, 1, 0) is cut off

@@ -35,9 +35,9 @@ import numpy as np
 
 from pwactl.geometry.lp import OPTIMAL, UNBOUNDED, solve_lp, solve_lp_ineq
 from pwactl.geometry.errors import SolverError
-from pwactl.geometry.operations import chebyshev_ball
+from pwactl.geometry.operations import chebyshev_ball, minimal
 from pwactl.geometry.polytope import Polytope
-from pwactl.geometry.tolerances import BIG, BOUND_PRUNE_TOL, PAIR_CUT_CHECK, PAIR_CUT_TOL, VERTEX_MIN_RADIUS, ZERO_ROW_TOL
+from pwactl.geometry.tolerances import BIG, BOUND_PRUNE_TOL, PAIR_CUT_CHECK, PAIR_CUT_TOL, REDUNDANT_TOL, VERTEX_MIN_RADIUS, ZERO_ROW_TOL
 
 __all__ = ["clipped_piece_law", "input_box"]
 
@@ -192,6 +192,40 @@ def _feasible_part(theta, A, b, B, rows):
     return Polytope(np.vstack([theta.A] + cuts), np.concatenate([theta.b, rhs]), normalise=False)
 
 
+def _irredundant(P):
+    """``P`` without its redundant rows, each drop certified by HiGHS.
+
+    :func:`~pwactl.geometry.operations.minimal` proposes the rows to keep (fast, DAQP and
+    vertex filters); every row it drops is then checked against the kept rows alone by a
+    HiGHS LP, ``max a_i z <= b_i + REDUNDANT_TOL``, and kept where that fails or the LP
+    does not end optimal.  Keeping a row only shrinks the set, so one pass certifies every
+    drop: the result lies within ``REDUNDANT_TOL`` of ``P``.  The pieces' depth-bounded
+    approximations and the pair cuts leave most rows touching the region at a face only
+    (powertrain contact: 553 rows, 92 irredundant)."""
+    if P.n_rows == 0:
+        return P
+    M = minimal(P)
+    if M.n_rows == 0 or M.n_rows >= P.n_rows or not np.all(np.isfinite(M.b)):
+        return P  # empty, unbounded or nothing dropped: keep P as it is
+    An = P.A / np.linalg.norm(P.A, axis=1)[:, None]
+    bn = P.b / np.linalg.norm(P.A, axis=1)
+    KA, Kb = np.ascontiguousarray(M.A), np.ascontiguousarray(M.b)
+    kept_by_m = np.zeros(P.n_rows, dtype=bool)
+    for r in range(M.n_rows):  # rows of P that minimal kept (its rows are P's, normalised)
+        hit = np.flatnonzero((np.abs(An @ M.A[r] - 1.0) <= 1e-12)
+                             & (np.abs(bn - M.b[r]) <= 1e-12 * max(1.0, abs(M.b[r]))))
+        kept_by_m[hit[:1]] = True
+    restore = []
+    for i in np.flatnonzero(~kept_by_m):
+        res = solve_lp(-An[i], KA, Kb, backend="highs")
+        if res.status != OPTIMAL or -res.fun > bn[i] + REDUNDANT_TOL:
+            restore.append(i)
+    if restore:
+        KA = np.vstack([KA, An[restore]])
+        Kb = np.concatenate([Kb, bn[restore]])
+    return Polytope(KA, Kb, normalise=False)
+
+
 def clipped_piece_law(H, f, F, A, b, B, piece_z, C, n):
     """The clipped law of one piece in scaled coordinates.
 
@@ -215,7 +249,8 @@ def clipped_piece_law(H, f, F, A, b, B, piece_z, C, n):
         ``side = +1``, ``w >= ...`` where ``side = -1``.
     region : Polytope
         ``piece_z`` where the stored bounds and the input box admit an input
-        (:func:`_feasible_part`): the law's region.
+        (:func:`_feasible_part`, its redundant rows dropped by
+        :func:`_irredundant`): the law's region.
     """
     h = float(H.reshape(-1)[0])
     K = (-F.reshape(1, n) / h)
@@ -240,4 +275,4 @@ def clipped_piece_law(H, f, F, A, b, B, piece_z, C, n):
     bounds = (coefs[live], consts[live], sides[live])
     # the region's pair cuts from every bound that reaches, dominated or not: the region
     # stays the set where they all admit an input
-    return K, k, bounds, _feasible_part(piece_z, A, b, B, sorted(set(kept)))
+    return K, k, bounds, _irredundant(_feasible_part(piece_z, A, b, B, sorted(set(kept))))
