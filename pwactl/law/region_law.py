@@ -175,8 +175,10 @@ def _piece_regions(problem, phase, sc, piece, succ, solve):
             H, f, F, A, b, B, theta, sc.joint_set(phase.constraints), n)
         Fr, Gr = _law_to_units(sc, K, k)
         Fb, Gb = _law_to_units(sc, coef, const)  # each bound is an affine law of its own
-        # the piece itself unless state-only rows or feasibility cuts trimmed it
-        P = piece.polytope if region.n_rows == piece.polytope.n_rows else sc.unscale_set(region)
+        # the piece itself (its rows in the user's units, no round trip) unless state-only
+        # rows (stacked onto theta), feasibility cuts or dropped redundant rows changed it
+        untouched = region is theta and theta.n_rows == piece.polytope.n_rows
+        P = piece.polytope if untouched else sc.unscale_set(region)
         P = stored_region(P, sc)
         return [(P, Fr, Gr, *region_geometry(P, sc.cx, sc.sx), (Fb, Gb, side))]
     sol = solve(H, f, F, A, b, B, theta)
