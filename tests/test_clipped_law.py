@@ -284,3 +284,33 @@ def test_irredundant_region_restores_a_row_the_fast_pass_dropped(monkeypatch):
     cut = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
     assert np.any(np.all(np.isclose(Q.A, cut), axis=1))
     assert not np.all(Q.A @ np.array([1.0, 1.0, 0.0]) <= Q.b)  # (1, 1, 0) is cut off
+
+
+def test_stored_region_is_the_computed_one_when_row_counts_tie(sincos_pair, monkeypatch):
+    """A law region with as many rows as its piece but other rows (cuts added, redundant rows
+    dropped) is stored as computed, not replaced by the piece."""
+    import pwactl.law.region_law as rl
+    from pwactl.geometry.polytope import Polytope
+    from pwactl.scaling import Scaling
+
+    _, clipped = sincos_pair
+    problem, layers = clipped.problem, clipped.layers["steer"]
+    phase = next(ph for ph in problem.phases if ph.name == "steer")
+    sc = Scaling.from_problem(problem)
+    piece = layers.layers[2][0]
+    succ = layers.layers[1][piece.successor].polytope
+    real = rl.clipped_piece_law
+    moved = {}
+
+    def tightened(*args):
+        K, k, bounds, region = real(*args)
+        b = region.b.copy()
+        b[0] -= 1e-3  # same rows count, one row moved inward
+        moved["region"] = Polytope(region.A, b, normalise=False)
+        return K, k, bounds, moved["region"]
+
+    monkeypatch.setattr(rl, "clipped_piece_law", tightened)
+    (P, *_), = rl._piece_regions(problem, phase, sc, piece, succ, solve=None)
+    assert moved["region"].n_rows == piece.polytope.n_rows
+    expect = rl.stored_region(sc.unscale_set(moved["region"]), sc)
+    assert np.allclose(P.A, expect.A) and np.allclose(P.b, expect.b)
