@@ -18,6 +18,7 @@ import pwactl
 from pwactl.cli import main
 from pwactl.export import export_c
 from pwactl.export.c_build import CController, build_shared_library, find_c_compiler
+from pwactl.export.c_code import prepare_phase
 from pwactl.export.float32 import float32_u_bound, round_law_float32
 from pwactl.geometry.tolerances import CONTAIN_TOL
 
@@ -110,7 +111,8 @@ def test_clipped_float32_is_the_rounded_law_within_the_bound(clipped_files, tmp_
     out = build(tmp_path, ctrl, float32=True)
     assert "static const float" in out.source.read_text()
     parts64 = export_c(ctrl.laws, tmp_path / "c64", problem=ctrl.problem).phases[phase]
-    # the bound rows stay double (ill-conditioned rows: pwactl.export.float32), the rest shrinks
+    # the explicit bound rows stay double (ill-conditioned rows: pwactl.export.float32) and
+    # the others are references in both precisions; the rest shrinks
     assert out.phases[phase]["table_parts"]["bounds"] == parts64["table_parts"]["bounds"]
     assert out.phases[phase]["table_parts"]["location"] < parts64["table_parts"]["location"]
     lib = CController(tmp_path / "libctl.so", ctrl.problem.n, 1)
@@ -127,12 +129,15 @@ def test_clipped_float32_is_the_rounded_law_within_the_bound(clipped_files, tmp_
     same = ~near & (ev.region >= 0)
     assert same.mean() > 0.3 and np.array_equal(region[same], ev.region[same])
     err = np.abs(U[same, 0] - ev.u[same, 0])
-    bound = float32_u_bound(law, X[same], ev.region[same])[:, 0]
+    # exactly the controller of the rounded law: rounded gains, double bound rows (a law
+    # without margin keeps them as stored; tests/test_bound_refs.py covers references)
+    r32 = prepare_phase(phase, law, float32=True, problem=ctrl.problem).law
+    assert np.array_equal(r32.bounds.F, law.bounds.F) and np.array_equal(r32.bounds.G, law.bounds.G)
+    assert not np.array_equal(r32.F, law.F)
+    assert np.array_equal(round_law_float32(law).F, r32.F)
+    bound = float32_u_bound(law, X[same], ev.region[same], rounded=r32)[:, 0]
     assert np.all(err <= bound)
     assert err.max() > 1e-9  # really single precision somewhere
-    # exactly the controller of the rounded law: rounded gains, double bound rows
-    r32 = round_law_float32(law)
-    assert not np.array_equal(r32.F, law.F) and r32.bounds is law.bounds
     inp = ctrl.phase_tables(phase).inputs
     ref = reference_u(r32, X, region, inp.lo[0], inp.hi[0])
     hit = region >= 0

@@ -38,7 +38,10 @@ from pwactl.locate.inputs import AdmissibleInputs
 from pwactl.scaling import Scaling
 
 from .c_inputs import input_projection_code
-from .float32 import FLOAT32_UNIT, round_box_outward, round_law_float32
+from pwactl.locate.hyperplanes import pool_hyperplanes
+
+from .bound_refs import bounds_from_rows, merge_shift, reference_bounds
+from .float32 import FLOAT32_UNIT, round_box_outward, rounded_law
 
 __all__ = ["PhaseExport", "prepare_phase", "generate_c"]
 
@@ -58,6 +61,8 @@ class PhaseExport:
     inputs: AdmissibleInputs
     target_A: np.ndarray
     target_b: np.ndarray
+    bound_refs: object = None
+    row_codes: np.ndarray | None = None
 
 
 #: Stands in for an infinite group-box bound in the tables (float32-representable).
@@ -94,13 +99,26 @@ def prepare_phase(name, law, float32=False, problem=None, **tree_options) -> Pha
     else:
         inputs = AdmissibleInputs(Polytope(np.zeros((0, n + m)), np.zeros(0)), n, m, sc)
         target_A, target_b = np.zeros((0, n)), np.zeros(0)
+    law_z = replace(law, regions=frame.stack(law.regions))
+    refs = reference_bounds(law_z, problem, frame)
     if float32:
         # rounded in the frame's coordinates, where the tables live (the tree is built on
-        # the rounded rows, so the code is exactly the controller of the rounded law)
-        law = round_law_float32(replace(law, regions=frame.stack(law.regions)))
+        # the rounded rows, and referenced bounds are recomputed from them, so the code is
+        # exactly the controller of the rounded law)
+        law, refs = rounded_law(law_z, refs, frame)
+        law_z = law
         tree = replace(build_search_tree(law, **tree_options), frame=frame)
     else:
         tree = build_search_tree(law, frame=frame, **tree_options)
+        if refs is not None:  # the bounds the code computes (its intervals hold the stored ones)
+            bounds, refs = bounds_from_rows(law_z, refs, frame, merge=merge_shift(tree.pool))
+            law = replace(law, bounds=bounds)
+    row_codes = None
+    if refs is not None:
+        pool = pool_hyperplanes(law_z.regions)  # the tree's pool, before it orders each region's rows
+        if not (np.array_equal(pool.a, tree.pool.a) and np.array_equal(pool.b, tree.pool.b)):
+            raise AssertionError("the search tree's hyperplanes are not the law's rows")
+        row_codes = pool.refs
     if float32:
         # every bound that rejects states is rounded outward, so the float tables reject
         # nothing the double ones accept
@@ -116,7 +134,8 @@ def prepare_phase(name, law, float32=False, problem=None, **tree_options) -> Pha
                        group_hi=np.where(finite, ghi, tree.group_hi),
                        group_hull_ext=ext32.astype(np.float64))
     return PhaseExport(name=name, symbol=c_identifier(name), law=law, tree=tree, float32=float32,
-                       frame=frame, inputs=inputs, target_A=target_A, target_b=target_b)
+                       frame=frame, inputs=inputs, target_A=target_A, target_b=target_b,
+                       bound_refs=refs, row_codes=row_codes)
 
 
 def _index_type(values, signed=False):
@@ -208,7 +227,8 @@ def _phase_code(p: PhaseExport, suffix: str, scalar: str):
     clip = ""
     if law.bounds is not None:
         T.group, T.m = "bounds", law.G.shape[1]
-        clip = _bounds_code(T, s, law.bounds, n)
+        clip = _bounds_code(T, s, law.bounds, n, refs=p.bound_refs, row_codes=p.row_codes,
+                            mode=law.mode)
     T.group = "location"
     box = np.concatenate([t.box_lo, t.box_hi])
     # a law without regions has the empty box lo = +inf, hi = -inf: no state is in it
@@ -466,25 +486,36 @@ int pwactl_state_layer{suffix}(const double x[PWACTL_N], int region)
     return code, T.bytes, dict(T.bytes_by_group)
 
 
-def _bounds_code(T, s, bounds, n):
-    """Tables (appended to ``T``) and statements of a clipped law's bounds: on region ``r``
-    ``v[0]`` is raised to every lower bound row and lowered to every upper one, which is
-    ``clip(v, max lower, min upper)`` (:func:`pwactl.law.table.clip_to_bounds`), in any
-    row order.  The rows are stored lower first per region."""
-    if T.m != 1:
-        raise ValueError(f"a clipped law has one input; this one has {T.m}")
+def _split_by_side(bounds, keep):
+    """``(order, split)``: the bounds with ``keep`` set, lower first per region, and the
+    ``2R+1`` offsets of each region's lower and upper runs in ``order``."""
     R = len(bounds)
     off, side = np.asarray(bounds.offsets, dtype=np.int64), np.asarray(bounds.side)
     order, split = [], np.zeros(2 * R + 1, dtype=np.int64)
     for r in range(R):
         rows = np.arange(off[r], off[r + 1])
-        lower, upper = rows[side[rows] < 0], rows[side[rows] > 0]
+        rows = rows[keep[rows]]
         split[2 * r] = len(order)
-        order.extend(lower)
+        order.extend(rows[side[rows] < 0])
         split[2 * r + 1] = len(order)
-        order.extend(upper)
+        order.extend(rows[side[rows] > 0])
     split[2 * R] = len(order)
-    order = np.array(order, dtype=np.int64)
+    return np.array(order, dtype=np.int64), split
+
+
+def _bounds_code(T, s, bounds, n, refs=None, row_codes=None, mode=None):
+    """Tables (appended to ``T``) and statements of a clipped law's bounds: on region ``r``
+    ``v[0]`` becomes ``clip(v, max lower, min upper)`` (:func:`pwactl.law.table.clip_to_bounds`).
+
+    A bound that ``refs`` (:class:`pwactl.export.bound_refs.BoundReferences`) references is
+    computed from its successor's row in the hyperplane table (``row_codes``: each stacked
+    region row's ``2 h + flip``) under the region's mode; the others are stored rows
+    ``F_b, G_b``."""
+    if T.m != 1:
+        raise ValueError(f"a clipped law has one input; this one has {T.m}")
+    K = len(bounds.side)
+    referenced = np.zeros(K, dtype=bool) if refs is None else refs.row >= 0
+    order, split = _split_by_side(bounds, ~referenced)
     rows = (np.hstack([bounds.F[order], bounds.G[order, None]]) if order.size
             else np.zeros((0, n + 1)))
     # always double, also with --float32: the rows u <= (b - a'(A x + f)) / a'B of successor
@@ -494,16 +525,73 @@ def _bounds_code(T, s, bounds, n):
     bt, bs = _index_type(split)
     T.array(f"{s}_bnd_off", split, bt, bs, "region r: lower bounds (u >= value) "
             "bnd_off[2r] .. bnd_off[2r+1]-1, upper (u <= value) .. bnd_off[2r+2]-1")
-    return f"""    {{  /* the clipped law: u = clip(F x + G, max lower, min upper) */
-        unsigned long k, mid = {s}_bnd_off[2 * r + 1], last = {s}_bnd_off[2 * r + 2];
-        for (k = {s}_bnd_off[2 * r]; k < last; ++k) {{
+    explicit = f"""        for (k = {s}_bnd_off[2 * r]; k < {s}_bnd_off[2 * r + 2]; ++k) {{
             const double *a = &{s}_bnd[k * (PWACTL_N + 1)];
             double t = a[PWACTL_N];
             for (j = 0; j < PWACTL_N; ++j)
                 t += a[j] * x[j];
-            if (k < mid ? v[0] < t : v[0] > t)
-                v[0] = t;
+            if (k < {s}_bnd_off[2 * r + 1]) {{
+                if (t > lo)
+                    lo = t;
+            }} else if (t < hi)
+                hi = t;
         }}
+"""
+    by_ref = ""
+    if referenced.any():
+        rorder, rsplit = _split_by_side(bounds, referenced)
+        codes = row_codes[refs.row[rorder]]
+        ct, cs = _index_type(codes)
+        T.array(f"{s}_bref", codes, ct, cs, f"{rorder.size} input bounds by reference: 2*h + flip "
+                "of the successor row s (a'z+ - b) <= -mu (hyperplane h of the table above)")
+        rt, rs = _index_type(rsplit)
+        T.array(f"{s}_bref_off", rsplit, rt, rs, "region r: lower bounds bref_off[2r] .. "
+                "bref_off[2r+1]-1, upper .. bref_off[2r+2]-1")
+        T.array(f"{s}_bref_mu", refs.offset, double=True, comment="region r: offset mu of its "
+                "successor rows")
+        modes = sorted(refs.dynamics)
+        dyn = np.concatenate([np.concatenate([refs.dynamics[i][0].reshape(-1), refs.dynamics[i][1],
+                                              refs.dynamics[i][2]]) for i in modes])
+        T.array(f"{s}_dyn", dyn, double=True, comment="scaled dynamics z+ = A z + B w + f of "
+                "each mode: A[N*N] row-major, B[N], f[N]")
+        slot = {i: k for k, i in enumerate(modes)}
+        mode_slot = np.array([slot.get(int(i), 0) for i in np.asarray(mode)],
+                             dtype=np.int64)
+        mt, ms = _index_type(mode_slot)
+        T.array(f"{s}_dyn_of", mode_slot, mt, ms, "region r: its mode's entry in dyn")
+        T.array(f"{s}_win", [refs.cu, refs.su], double=True, comment="u = cu + su w")
+        by_ref = f"""        if ({s}_bref_off[2 * r] < {s}_bref_off[2 * r + 2]) {{
+            const double *D = &{s}_dyn[(unsigned long){s}_dyn_of[r] * (PWACTL_N * PWACTL_N + 2 * PWACTL_N)];
+            double y[PWACTL_N], mu = {s}_bref_mu[r];
+            for (i = 0; i < PWACTL_N; ++i) {{  /* y = A z + f */
+                y[i] = D[PWACTL_N * PWACTL_N + PWACTL_N + i];
+                for (j = 0; j < PWACTL_N; ++j)
+                    y[i] += D[i * PWACTL_N + j] * z[j];
+            }}
+            for (k = {s}_bref_off[2 * r]; k < {s}_bref_off[2 * r + 2]; ++k) {{
+                unsigned long ref = {s}_bref[k];
+                const {T.scalar} *a = &{s}_hp[(ref >> 1) * (PWACTL_N + 1)];
+                double sg = (ref & 1u) ? -1.0 : 1.0, num = sg * (double)a[PWACTL_N] - mu, den = 0.0, t;
+                for (j = 0; j < PWACTL_N; ++j) {{
+                    num -= sg * (double)a[j] * y[j];
+                    den += sg * (double)a[j] * D[PWACTL_N * PWACTL_N + j];
+                }}
+                t = {s}_win[0] + {s}_win[1] * (num / den);
+                if (k < {s}_bref_off[2 * r + 1]) {{
+                    if (t > lo)
+                        lo = t;
+                }} else if (t < hi)
+                    hi = t;
+            }}
+        }}
+"""
+    return f"""    {{  /* the clipped law: u = clip(F x + G, max lower, min upper) */
+        unsigned long k;
+        double lo = -{_DBL_MAX!r}, hi = {_DBL_MAX!r};
+{explicit}{by_ref}        if (v[0] < lo)
+            v[0] = lo;
+        if (v[0] > hi)
+            v[0] = hi;
     }}
 """
 
@@ -579,7 +667,9 @@ def generate_c(phases, spec_hash="", header_name="pwactl_controller", state_name
             f" *   hyperplane evaluations per call: worst {st.worst_evaluations}, mean over leaves "
             f"{st.mean_evaluations:.1f} (+ {2 * n} box comparisons);\n"
             f" *   a state in a band: sequential search, at most {st.band_fallback_rows} rows;\n"
-            + (f" *   clipped law: {int(p.law.bounds.offsets[-1])} input bound rows;\n"
+            + (f" *   clipped law: {int(p.law.bounds.offsets[-1])} input bound rows, "
+               f"{0 if p.bound_refs is None else p.bound_refs.count} of them computed from "
+               "successor rows;\n"
                if p.law.bounds is not None else "")
             + f" *   static tables {nbytes} bytes ("
             + ", ".join(f"{k} {v}" for k, v in parts.items()) + ").")
@@ -599,7 +689,9 @@ def generate_c(phases, spec_hash="", header_name="pwactl_controller", state_name
                 " * controller of the law with every table entry rounded to float32: a row test\n"
                 f" * a'x - b moves by at most 2^-24 (|x|_2 + |b|) = {FLOAT32_UNIT:.3g} (|x|_2 + |b|), and\n"
                 " * |u_i - u_i(double)| <= (2^-24 + (N+2) 2^-53) (sum_j |F_ij x_j| + |G_i|); a clipped\n"
-                " * law's bound rows stay double (error (N+2) 2^-53 (|F_b| |x| + |G_b|) each).\n")
+                " * law's stored bound rows stay double (error (N+2) 2^-53 (|F_b| |x| + |G_b|) each),\n"
+                " * its bounds by reference are computed from the rounded successor rows\n"
+                " * (pwactl.export.bound_refs; pwactl verify --float32 proves this law).\n")
     else:
         prec = " * Tables and arithmetic are double.\n"
     head = (f"/* {header_name} -- explicit minimum-time controller exported by pwactl {version}.\n"
@@ -614,7 +706,10 @@ def generate_c(phases, spec_hash="", header_name="pwactl_controller", state_name
             " * admissible input exists at x).  u is written only when the result is >= 0; on -1\n"
             " * u is untouched.  u is the region's law F[r] x + G[r] where it satisfies the input\n"
             " * constraints (for a clipped law, F[r] x + G[r] clipped to the largest lower and the\n"
-            " * smallest upper of region r's bound rows F_b x + G_b first), else its projection\n"
+            " * smallest upper of region r's bounds first: stored rows F_b x + G_b, and bounds\n"
+            " * by reference w <> (s b - mu - s a'(A z + f)) / (s a'B), u = cu + su w, from a\n"
+            " * successor row s (a'z - b) <= 0 of the hyperplane table under the region's mode),\n"
+            " * else its projection\n"
             " * onto the admissible inputs at x (clipped to the\n"
             " * bounds for box inputs; exact active-set projection in the scaled inputs\n"
             " * w = (u - cu) / su where mixed rows couple x and u): never outside them.\n"

@@ -1,11 +1,17 @@
 """Single-precision tables: rounding a law to float32 and the resulting error bound.
 
 ``pwactl export --float32`` stores the hyperplanes, feedback gains and box of
-a law as C ``float`` and computes in ``double``.  A clipped law's bound rows
-stay ``double``: a bound ``u <= (b - a'(A x + f)) / a'B`` from a successor
-facet nearly parallel to ``B`` has coefficients up to ~1e8 that cancel, so
-rounding them to float32 moved the powertrain's input by up to 0.02 Nm at
-sampled states (bound: 380 Nm), against 4e-4 Nm (bound) for the gains.  The
+a law as C ``float`` and computes in ``double``.  A clipped law's bounds are
+mostly references to its successors' rows (:mod:`pwactl.export.bound_refs`):
+those are then computed from the *rounded* rows, in double, and the rounded law
+holds them recomputed so (:func:`rounded_law`).  The bounds left explicit stay
+``double``: a bound ``u <= (b - a'(A x + f)) / a'B`` from a successor facet
+nearly parallel to ``B`` has coefficients up to ~1e8 that cancel, so rounding
+them to float32 moved the powertrain's input by up to 0.02 Nm at sampled states.
+Rounding the unit row instead moves the successor's row test by ~1e-7 (well
+inside the phase's margin), but the input at which the successor meets that
+facet by up to 0.04 Nm on the powertrain (1e-4 of its range): the rounded
+law's own claims are proven again by ``pwactl verify --float32``.  The
 exported code is then *exactly* the controller of the rounded law (the search
 tree is built on the rounded law), and the rounded law differs from the double
 one by at most one float32 rounding (relative ``2**-24``) per rounded entry:
@@ -16,7 +22,9 @@ one by at most one float32 rounding (relative ``2**-24``) per rounded entry:
 - ``F x + G`` moves by at most ``e = (2**-24 + (n+2) 2**-53) (|F| |x| + |G|)``
   componentwise (the second term covers the double-precision evaluation), and a
   double bound row ``F_b x + G_b`` by its evaluation error
-  ``(n+2) 2**-53 (|F_b| |x| + |G_b|)``;
+  ``(n+2) 2**-53 (|F_b| |x| + |G_b|)``, plus, for a recomputed one, the
+  difference of the two bounds at ``x`` (:func:`float32_u_bound` with
+  ``rounded``);
 - a clipped law's input ``clip(F x + G, max lower, min upper)`` moves by at most
   the largest of those over the gain and the region's bound rows: ``max`` and
   ``min`` of values each moved by at most ``e_k`` move by at most ``max_k e_k``,
@@ -32,13 +40,15 @@ over whole pieces); only the distance to the verified double law is bounded.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from pwactl.geometry.polytope import PolytopeStack
 from pwactl.law.table import InputBounds, PiecewiseAffineLaw
 
-__all__ = ["FLOAT32_UNIT", "round_law_float32", "float32_row_bound", "float32_u_bound",
-           "round_box_outward"]
+__all__ = ["FLOAT32_UNIT", "round_law_float32", "rounded_law", "float32_row_bound",
+           "float32_u_bound", "round_box_outward"]
 
 FLOAT32_UNIT = 2.0 ** -24
 """Unit roundoff of IEEE single precision (round to nearest)."""
@@ -82,6 +92,23 @@ def round_law_float32(law: PiecewiseAffineLaw) -> PiecewiseAffineLaw:
                               successor=law.successor, bounds=law.bounds)
 
 
+def rounded_law(law_z, refs, frame):
+    """``(law, refs)``: the law ``pwactl export --float32`` runs, from ``law_z`` (regions in
+    ``frame``'s coordinates) and its bound references (None: none): rows, ``F`` and ``G``
+    rounded (:func:`round_law_float32`), every referenced bound recomputed from the
+    rounded row it references (:func:`pwactl.export.bound_refs.bounds_from_rows`)."""
+    from pwactl.locate.hyperplanes import pool_hyperplanes
+
+    from .bound_refs import bounds_from_rows, merge_shift
+
+    law = round_law_float32(law_z)
+    if refs is None:
+        return law, None
+    bounds, refs = bounds_from_rows(law, refs, frame, exact=law_z.regions,
+                                    merge=merge_shift(pool_hyperplanes(law.regions)))
+    return replace(law, bounds=bounds), refs
+
+
 def round_box_outward(lo, hi):
     """``(lo, hi)`` rounded outward to float32-representable values (as float64)."""
     lo = np.asarray(lo, dtype=np.float64)
@@ -107,11 +134,13 @@ def _affine_bound(F, G, X, unit=FLOAT32_UNIT):
         np.einsum("kij,kj->ki", np.abs(F), np.abs(X)) + np.abs(G))
 
 
-def float32_u_bound(law: PiecewiseAffineLaw, X, region):
+def float32_u_bound(law: PiecewiseAffineLaw, X, region, rounded=None):
     """Componentwise bound on ``|u_float32 - u_double|`` for states ``X`` in ``region``: (N, m).
 
     For a clipped law (``law.bounds``), the largest of that and its region's (double)
-    bound rows' evaluation errors.  Rows with ``region < 0`` get NaN.
+    bound rows' evaluation errors; with ``rounded`` (the law :func:`rounded_law` gives, its
+    bounds recomputed from rounded rows), each bound's error also counts the difference of
+    its two values at the state.  Rows with ``region < 0`` get NaN.
     """
     X = np.atleast_2d(np.asarray(X, dtype=np.float64))
     region = np.asarray(region, dtype=np.int64)
@@ -120,15 +149,19 @@ def float32_u_bound(law: PiecewiseAffineLaw, X, region):
     r = region[ok]
     out[ok] = _affine_bound(law.F[r], law.G[r], X[ok])
     if law.bounds is not None:
-        _widen_by_bounds(law.bounds, X, region, out)
+        other = None if rounded is None else rounded.bounds
+        _widen_by_bounds(law.bounds, X, region, out, other)
     return out
 
 
-def _widen_by_bounds(bounds: InputBounds, X, region, out):
+def _widen_by_bounds(bounds: InputBounds, X, region, out, other=None):
     off = bounds.offsets
     for i in np.flatnonzero(region >= 0):
         a, b = off[region[i]], off[region[i] + 1]
         if b > a:
-            e = _affine_bound(bounds.F[a:b, None, :], bounds.G[a:b, None],
-                              np.broadcast_to(X[i], (b - a, X.shape[1])), unit=0.0)
+            x = np.broadcast_to(X[i], (b - a, X.shape[1]))
+            e = _affine_bound(bounds.F[a:b, None, :], bounds.G[a:b, None], x, unit=0.0)[:, 0]
+            if other is not None and other is not bounds:
+                e = e + _affine_bound(other.F[a:b, None, :], other.G[a:b, None], x, unit=0.0)[:, 0]
+                e = e + np.abs((bounds.F[a:b] - other.F[a:b]) @ X[i] + bounds.G[a:b] - other.G[a:b])
             out[i, 0] = max(out[i, 0], float(e.max()))

@@ -83,6 +83,16 @@ PAIR_CUT_CHECK = 1e-3
 #: their vertices (qhull's vertices of a sliver are not reliable).
 VERTEX_MIN_RADIUS = 1e-4
 
+# -- referenced bounds of the exported clipped law (pwactl/export/bound_refs.py) -------
+#: A clipped law's bound row is exported as a reference to its successor's row when the
+#: bound the row gives (under the region's mode, shifted by the region's one offset) agrees
+#: with the stored bound within this over the frame's box, measured as the successor's row
+#: test ``a'z+ - b`` (scaled state units, where the phase's margin is >= 1e-6).
+REF_TOL = 1e-10
+#: A row whose input coefficient ``a'B_z`` is below this (unit rows, scaled inputs) stays an
+#: explicit bound: its side is then too close to round-off to take from a computed sign.
+REF_MIN_SLOPE = 1e-9
+
 # -- point location, volume estimate, LQ (pwactl/law/point_location.py, reach, sim) -----
 #: Absolute margin (state units) by which ``pwactl verify`` widens each region's bounding
 #: box before bucketing sample points, so that points accepted by the
