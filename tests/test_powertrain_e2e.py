@@ -87,6 +87,8 @@ def test_export_c_of_the_powertrain_law_equals_ctrl_evaluate(result, tmp_path):
     """`pwactl export` of both phases compiles warning-free; on 10^4 states per phase (half in
     the box, half inside K_N) the C tree, the C sequential search and ctrl.evaluate agree."""
     from pwactl.export.c_build import CController, build_shared_library, find_c_compiler
+    from pwactl.export.c_code import prepare_phase
+    from pwactl.export.float32 import float32_u_bound
     from pwactl.law.point_location import locate_sequential
     from pwactl.locate.frame import LocateFrame, problem_scaling
 
@@ -120,7 +122,13 @@ def test_export_c_of_the_powertrain_law_equals_ctrl_evaluate(result, tmp_path):
         np.testing.assert_array_equal(region, ev.region)
         np.testing.assert_array_equal(region, ref)
         hit = region >= 0
-        assert np.max(np.abs(U[hit] - ev.u[hit])) <= 1e-9 * (1 + np.abs(ev.u[hit]).max())
+        # the code computes most bounds from successor rows (pwactl.export.bound_refs), with
+        # the region's offset lowered by ~1e-15: the input moves by at most the two bounds'
+        # difference plus their evaluation errors (the stored rows' coefficients reach 1e8)
+        exported = prepare_phase(name, law, problem=ctrl.problem).law
+        bound = float32_u_bound(law, X[hit], region[hit], rounded=exported, unit=0.0)
+        assert np.all(np.abs(U[hit] - ev.u[hit]) <= bound + 1e-9 * (1 + np.abs(ev.u[hit])))
+        assert np.max(np.abs(U[hit] - ev.u[hit])) <= 1e-4  # Nm, of a 350 Nm range
 
 
 def _band_states(P, frame, rng, per_row=20):

@@ -64,6 +64,10 @@ class BoundReferences:
         Mode index -> ``(A_z (n, n), B_z (n,), f_z (n,))``, scaled.
     cu, su : float
         The input's scaling ``u = cu + su w``.
+    inv : numpy.ndarray, shape (K,), optional
+        Per referenced bound, the stored reciprocal ``1 / a'B_z`` (rounded to float32 for
+        ``--float32``; :func:`bounds_from_rows` sets it), so the code multiplies instead of
+        computing ``a'B_z`` and dividing.
     """
 
     row: np.ndarray
@@ -72,6 +76,7 @@ class BoundReferences:
     dynamics: dict
     cu: float
     su: float
+    inv: np.ndarray | None = None
 
     @property
     def count(self) -> int:
@@ -150,7 +155,7 @@ def reference_bounds(law_z, problem, frame) -> BoundReferences | None:
     return BoundReferences(row=rows, offset=offset, error=error, dynamics=dynamics, cu=cu, su=su)
 
 
-def bounds_from_rows(law_z, refs: BoundReferences, frame, exact=None, merge=0.0):
+def bounds_from_rows(law_z, refs: BoundReferences, frame, exact=None, merge=0.0, float32=False):
     """``(bounds, refs)``: the bounds the export computes, in double, user units: every
     referenced one from the row it references in ``law_z``'s regions, the others as
     stored; and the references that remain (a rounded row whose slope ``a'B_z`` falls
@@ -168,7 +173,13 @@ def bounds_from_rows(law_z, refs: BoundReferences, frame, exact=None, merge=0.0)
     row nearly parallel to ``B`` (most are) moved its bound by ~1e-4 of the input range,
     emptied the interval near the region's boundary, and the clip then left the successor
     by 2e-4.  A region whose offset cannot be lowered (a phase without margin: its law
-    already steers onto the accepted sets' boundaries) keeps its stored bounds."""
+    already steers onto the accepted sets' boundaries) keeps its stored bounds.
+
+    The code evaluates a referenced bound as ``w = (b - mu - a'(A_z z + f_z)) * inv`` with
+    the stored reciprocal ``inv = (1 + e) / a'B_z`` (``float32``: rounded to float32,
+    ``|e| <= 2^-24``; else ``|e| <= 2^-53``), so the computed bound is that, and the offset
+    is lowered by ``|e| / (1 - |e|)`` times the largest ``|b - mu - a'(A_z z + f_z)|`` over
+    the box as well: ``(num + d)(1 + e) >= num`` then holds on either side."""
     B = law_z.bounds
     F, G = B.F.copy(), B.G.copy()
     row = refs.row.copy()
@@ -178,6 +189,8 @@ def bounds_from_rows(law_z, refs: BoundReferences, frame, exact=None, merge=0.0)
     moved = (n + 2) * 2.0 ** -53 * (np.abs(st.rows).sum(axis=1) * _REACH + np.abs(st.b)) + merge
     if exact is not None:
         moved = moved + exact.b - st.b + np.abs(exact.rows - st.rows).sum(axis=1) * _REACH
+    inv = np.zeros(len(B.side))
+    eps = (2.0 ** -24 if float32 else 2.0 ** -53) + 2.0 ** -52  # the reciprocal, the product
     for r in range(len(law_z)):
         k0, k1 = int(B.offsets[r]), int(B.offsets[r + 1])
         ks = np.arange(k0, k1)[row[k0:k1] >= 0]
@@ -191,18 +204,24 @@ def bounds_from_rows(law_z, refs: BoundReferences, frame, exact=None, merge=0.0)
         ks, a, b, den = ks[good], a[good], b[good], den[good]
         if ks.size == 0:
             continue
-        lowered = refs.offset[r] - float(np.max(moved[row[ks]] + refs.error[ks]))
+        y_max = np.abs(Az).sum(axis=1) * _REACH + np.abs(fz)      # |A_z z + f_z| on the box
+        num_max = np.abs(b) + abs(refs.offset[r]) + 1.0 + np.abs(a) @ y_max
+        lowered = refs.offset[r] - float(np.max(moved[row[ks]] + refs.error[ks]
+                                                + eps / (1.0 - eps) * num_max))
         if lowered < _LOWEST_OFFSET:  # no margin to lower into: keep the stored bounds
             row[ks] = -1
             continue
         offset[r] = lowered
-        c = -(a @ Az) / den[:, None]                      # w <> c'z + d
-        d = (b - offset[r] - a @ fz) / den
+        q = 1.0 / den
+        q = q.astype(np.float32).astype(np.float64) if float32 else q
+        inv[ks] = q
+        c = -q[:, None] * (a @ Az)                        # w <> c'z + d
+        d = q * (b - offset[r] - a @ fz)
         F[ks] = refs.su * c / frame.scale[None, :]        # u <> F x + G
         G[ks] = refs.cu + refs.su * d - F[ks] @ frame.centre
     out = InputBounds(F=F, G=G, side=B.side, offsets=B.offsets)
     return out, BoundReferences(row=row, offset=offset, error=refs.error, dynamics=refs.dynamics,
-                                cu=refs.cu, su=refs.su)
+                                cu=refs.cu, su=refs.su, inv=inv)
 
 
 def merge_shift(pool) -> float:

@@ -549,11 +549,13 @@ def _bounds_code(T, s, bounds, n, refs=None, row_codes=None, mode=None):
                 "bref_off[2r+1]-1, upper .. bref_off[2r+2]-1")
         T.array(f"{s}_bref_mu", refs.offset, double=True, comment="region r: offset mu of its "
                 "successor rows")
+        T.array(f"{s}_bref_inv", refs.inv[rorder], comment="per bound by reference: 1 / (s a'B) "
+                "of its row under the region's mode")
         modes = sorted(refs.dynamics)
         dyn = np.concatenate([np.concatenate([refs.dynamics[i][0].reshape(-1), refs.dynamics[i][1],
                                               refs.dynamics[i][2]]) for i in modes])
         T.array(f"{s}_dyn", dyn, double=True, comment="scaled dynamics z+ = A z + B w + f of "
-                "each mode: A[N*N] row-major, B[N], f[N]")
+                "each mode: A[N*N] row-major, B[N] (unused: bref_inv holds 1 / a'B), f[N]")
         slot = {i: k for k, i in enumerate(modes)}
         mode_slot = np.array([slot.get(int(i), 0) for i in np.asarray(mode)],
                              dtype=np.int64)
@@ -571,12 +573,10 @@ def _bounds_code(T, s, bounds, n, refs=None, row_codes=None, mode=None):
             for (k = {s}_bref_off[2 * r]; k < {s}_bref_off[2 * r + 2]; ++k) {{
                 unsigned long ref = {s}_bref[k];
                 const {T.scalar} *a = &{s}_hp[(ref >> 1) * (PWACTL_N + 1)];
-                double sg = (ref & 1u) ? -1.0 : 1.0, num = sg * (double)a[PWACTL_N] - mu, den = 0.0, t;
-                for (j = 0; j < PWACTL_N; ++j) {{
+                double sg = (ref & 1u) ? -1.0 : 1.0, num = sg * (double)a[PWACTL_N] - mu, t;
+                for (j = 0; j < PWACTL_N; ++j)
                     num -= sg * (double)a[j] * y[j];
-                    den += sg * (double)a[j] * D[PWACTL_N * PWACTL_N + j];
-                }}
-                t = {s}_win[0] + {s}_win[1] * (num / den);
+                t = {s}_win[0] + {s}_win[1] * (num * (double){s}_bref_inv[k]);
                 if (k < {s}_bref_off[2 * r + 1]) {{
                     if (t > lo)
                         lo = t;

@@ -105,7 +105,7 @@ def rounded_law(law_z, refs, frame):
     if refs is None:
         return law, None
     bounds, refs = bounds_from_rows(law, refs, frame, exact=law_z.regions,
-                                    merge=merge_shift(pool_hyperplanes(law.regions)))
+                                    merge=merge_shift(pool_hyperplanes(law.regions)), float32=True)
     return replace(law, bounds=bounds), refs
 
 
@@ -134,20 +134,22 @@ def _affine_bound(F, G, X, unit=FLOAT32_UNIT):
         np.einsum("kij,kj->ki", np.abs(F), np.abs(X)) + np.abs(G))
 
 
-def float32_u_bound(law: PiecewiseAffineLaw, X, region, rounded=None):
+def float32_u_bound(law: PiecewiseAffineLaw, X, region, rounded=None, unit=FLOAT32_UNIT):
     """Componentwise bound on ``|u_float32 - u_double|`` for states ``X`` in ``region``: (N, m).
 
     For a clipped law (``law.bounds``), the largest of that and its region's (double)
     bound rows' evaluation errors; with ``rounded`` (the law :func:`rounded_law` gives, its
     bounds recomputed from rounded rows), each bound's error also counts the difference of
-    its two values at the state.  Rows with ``region < 0`` get NaN.
+    its two values at the state.  ``unit = 0`` with ``rounded`` the float64 export's law
+    (``prepare_phase(...).law``): the same bound for the float64 code, whose gains are the
+    stored ones.  Rows with ``region < 0`` get NaN.
     """
     X = np.atleast_2d(np.asarray(X, dtype=np.float64))
     region = np.asarray(region, dtype=np.int64)
     out = np.full((X.shape[0], law.G.shape[1]), np.nan)
     ok = np.flatnonzero(region >= 0)
     r = region[ok]
-    out[ok] = _affine_bound(law.F[r], law.G[r], X[ok])
+    out[ok] = _affine_bound(law.F[r], law.G[r], X[ok], unit=unit)
     if law.bounds is not None:
         other = None if rounded is None else rounded.bounds
         _widen_by_bounds(law.bounds, X, region, out, other)

@@ -12,7 +12,9 @@ __all__ = ["law_kernel"]
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def _law(F, G, bF, bG, side, offsets, region, X, clipped):
+def _law(F, G, bF, bG, offsets, mid, region, X, clipped):
+    """Bounds of region ``r``: lower rows ``offsets[r]:mid[r]``, upper ``mid[r]:offsets[r+1]``
+    (sorted so, no branch on the side per row)."""
     N, n, m = X.shape[0], X.shape[1], G.shape[1]
     out = np.empty((N, m))
     for i in prange(N):
@@ -24,14 +26,16 @@ def _law(F, G, bF, bG, side, offsets, region, X, clipped):
             out[i, q] = v
         if clipped:
             lo, hi = -np.inf, np.inf
-            for k in range(offsets[r], offsets[r + 1]):
+            for k in range(offsets[r], mid[r]):
                 v = bG[k]
                 for j in range(n):
                     v += bF[k, j] * X[i, j]
-                if side[k] < 0:
-                    lo = max(lo, v)
-                else:
-                    hi = min(hi, v)
+                lo = max(lo, v)
+            for k in range(mid[r], offsets[r + 1]):
+                v = bG[k]
+                for j in range(n):
+                    v += bF[k, j] * X[i, j]
+                hi = min(hi, v)
             out[i, 0] = min(max(out[i, 0], lo), hi)
     return out
 
@@ -42,10 +46,17 @@ def law_kernel(law, region, X):
     f64 = np.float64
     b = law.bounds
     n = X.shape[1]
+    if b is not None:
+        off = np.asarray(b.offsets, dtype=np.int64)
+        owner = np.repeat(np.arange(off.size - 1), np.diff(off))
+        side = np.asarray(b.side)
+        order = np.lexsort((side > 0, owner))  # per region: lower bounds, then upper
+        bF, bG = b.F[order], b.G[order]
+        mid = off[:-1] + np.bincount(owner[side < 0], minlength=off.size - 1)
+    else:
+        bF, bG, off, mid = np.zeros((0, n)), np.zeros(0), np.zeros(1, np.int64), np.zeros(0, np.int64)
     return _law(np.ascontiguousarray(law.F, dtype=f64), np.ascontiguousarray(law.G, dtype=f64),
-                np.ascontiguousarray(b.F if b is not None else np.zeros((0, n)), dtype=f64),
-                np.ascontiguousarray(b.G if b is not None else np.zeros(0), dtype=f64),
-                np.ascontiguousarray(b.side if b is not None else np.zeros(0), dtype=np.int8),
-                np.ascontiguousarray(b.offsets if b is not None else np.zeros(1), dtype=np.int64),
+                np.ascontiguousarray(bF, dtype=f64), np.ascontiguousarray(bG, dtype=f64),
+                np.ascontiguousarray(off, dtype=np.int64), np.ascontiguousarray(mid, dtype=np.int64),
                 np.ascontiguousarray(region, dtype=np.int64), np.ascontiguousarray(X, dtype=f64),
                 b is not None)

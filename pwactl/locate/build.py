@@ -55,12 +55,13 @@ def _float32_up(v):
     return f.astype(np.float64)
 
 
-def _entry_masks(pool, leaves):
+def _entry_masks(pool, leaves, first_rows=None):
     """``(pool, entry_region, entry_mask, leaf_offsets, mask_bits)`` of the region leaves.
 
     Each region's rows are reordered by how many entries test them (most first; the pool's
     hyperplanes are unchanged, only the order of a region's references), so the rows a
-    leaf must test gather in the low bits.  A mask of ``W`` bits then says: bit ``k < W - 1``
+    leaf must test gather in the low bits; ``first_rows`` (per region, positions in its
+    rows) go before them (a clipped law: the rows that end most failing tests).  A mask of ``W`` bits then says: bit ``k < W - 1``
     set, test row ``k``; bit ``W - 1`` set, test every row ``k >= W - 1`` (set when any of
     them is open).  The narrowest width of :data:`MASK_WIDTHS` whose tested rows stay
     within ``MASK_SLACK`` of the 64-bit ones is chosen (else the widest): the masks dominated the tables
@@ -72,6 +73,9 @@ def _entry_masks(pool, leaves):
         for i, keep in entries:
             used[i] += np.asarray(keep, dtype=bool)
     perm = [np.argsort(-u, kind="stable") for u in used]
+    if first_rows is not None:  # these rows first (they end most failing tests), then by use
+        perm = [np.concatenate([f, p[~np.isin(p, f)]]) if f.size else p
+                for f, p in zip(first_rows, perm)]
     refs = np.concatenate([pool.refs[pool.offsets[r]:pool.offsets[r + 1]][perm[r]]
                            for r in range(R)] + [np.zeros(0, np.int64)]).astype(np.int64)
     region, leaf_offsets, opened = [], [0], []
@@ -182,8 +186,12 @@ def build_search_tree(regions, tol=CONTAIN_TOL, max_candidates=64, max_depth=60,
     group_hull_ext = np.concatenate([h[1] for h in hulls] + [np.zeros(0)])
     group_leaf_offsets = np.concatenate([[0], np.cumsum([len(l) for l in gb.leaves])])
     group_entry = np.array([g for l in gb.leaves for g in l], dtype=np.int64)
+    # a clipped law's regions (whole pieces, nested across layers) test first the rows
+    # that reject most states of later regions
+    first_rows = ([gb.rejecting_rows(r, hull=hulls[r]) for r in range(len(b.alive))]
+                  if clipped else None)  # (a clipped law: one group per region)
     pool, entry_region, entry_mask, leaf_offsets, mask_bits, rows_by_width = _entry_masks(
-        b.pool, b.leaves)
+        b.pool, b.leaves, first_rows)
     i64 = np.int64
     info = {"seconds": time.perf_counter() - t0, "lps": sum(lp_counts().values()) - lp0,
             "trimmed_cells": b.trims + gb.trims, "groups": G, "max_candidates": max_candidates,

@@ -36,6 +36,10 @@ __all__ = ["region_groups", "GroupBuilder"]
 MIN_GROUP_SIZE = 4
 #: At most this many hull rows per group (the most selective on the sample states).
 HULL_MAX_ROWS = 6
+#: States uniform in a group's (a region's) box that choose its hull rows (the rows its
+#: test tries first), and their generator's seed.
+REJECT_SAMPLES = 4000
+HULL_SEED = 24
 #: A boundary row is a hull row when the group's regions reach past it by at most this many
 #: times the plane's band (true boundary rows: about half a band).
 HULL_REACH = 10.0
@@ -72,6 +76,21 @@ def region_groups(law, alive) -> np.ndarray:
     if (change.size + 1) * MIN_GROUP_SIZE > R:
         return np.array([0, R], dtype=np.int64)
     return np.concatenate([[0], change, [R]]).astype(np.int64)
+
+
+def _greedy_cover(rejects, most):
+    """Up to ``most`` columns of the (states, rows) bool matrix ``rejects``, each the one that
+    rejects the most states the columns before it let through (stops when none does)."""
+    order = []
+    left = rejects
+    while len(order) < most and left.shape[0]:
+        counts = np.count_nonzero(left, axis=0)
+        best = int(np.argmax(counts))
+        if counts[best] == 0:
+            break
+        order.append(best)
+        left = left[~left[:, best]]
+    return np.array(order, dtype=np.int64)
 
 
 class GroupBuilder(_Builder):
@@ -142,14 +161,35 @@ class GroupBuilder(_Builder):
         # rows the group reaches far beyond are internal facets that pooled apart: useless
         useful = ext <= HULL_REACH * self.band[refs // 2]
         refs, a, b, ext = refs[useful], a[useful], b[useful], ext[useful]
-        # most selective first on the sample states inside other regions that fall in the
-        # group's box (those that reach the test in a running controller), at most HULL_MAX_ROWS
+        # chosen greedily on states uniform in the group's box (where the states that reach
+        # the test lie: in a running controller, those of nested later layers): each pick
+        # rejects the most states the picks before it let through, at most HULL_MAX_ROWS
         lo, hi = V.min(axis=0), V.max(axis=0)
-        S = self.S[self.base.S_inner:]
-        S = S[np.all((S >= lo) & (S <= hi), axis=1)]
-        rejects = np.count_nonzero(S @ a.T - b > ext, axis=0)
-        order = np.argsort(-rejects, kind="stable")[:HULL_MAX_ROWS]
+        S = np.random.default_rng([HULL_SEED, g]).uniform(lo, hi, (REJECT_SAMPLES, self.n))
+        order = _greedy_cover(S @ a.T - b > ext, HULL_MAX_ROWS)
         return refs[order].astype(np.int64), ext[order]
+
+    def rejecting_rows(self, r, most=None, hull=None):
+        """Positions (in the pool's row order of region ``r``) of up to ``most``
+        (HULL_MAX_ROWS) rows chosen greedily to reject states uniform in ``r``'s box (the
+        states of nested later layers that reach ``r``'s test lie there) that its group's
+        ``hull`` rows ``(refs, ext)`` let through: testing them first ends most failing
+        tests of ``r`` at once."""
+        most = HULL_MAX_ROWS if most is None else most
+        V = self.base.V[r]
+        if V is None or not self.base.alive[r]:
+            return np.zeros(0, dtype=np.int64)
+        lo, hi = V.min(axis=0), V.max(axis=0)
+        S = np.random.default_rng([HULL_SEED, r]).uniform(lo, hi, (REJECT_SAMPLES, self.n))
+        if hull is not None and hull[0].size:  # only the states the hull test lets through
+            hs = np.where(hull[0] % 2 == 1, -1.0, 1.0)
+            ha, hb = self.pool.a[hull[0] // 2] * hs[:, None], self.pool.b[hull[0] // 2] * hs
+            S = S[np.all(S @ ha.T - hb <= hull[1], axis=1)]
+        p = self.pool
+        refs = p.refs[p.offsets[r]:p.offsets[r + 1]]
+        sgn = np.where(refs % 2 == 1, -1.0, 1.0)
+        a, b = p.a[refs // 2] * sgn[:, None], p.b[refs // 2] * sgn
+        return _greedy_cover(S @ a.T - b > self.tol, most)
 
     def _extent(self, planes):
         mn, mx = self.base._extent(planes)

@@ -189,6 +189,13 @@ class SearchTree:
                      **dict(zip(("erows_off", "erows"), self._entry_row_lists())),
                      "pa": arr(self.pool.a, f8, (1, n)), "pb": arr(self.pool.b, f8, 1),
                      "refs": arr(self.pool.refs, i8, 1), "roff": arr(self.pool.offsets, i8, 1)}
+            # the entries' rows oriented and contiguous: a leaf's test reads them in order
+            # instead of through the hyperplane table (bitwise the same values: negation is exact)
+            er = cache["erows"]
+            sgn = np.where(er % 2 == 1, -1.0, 1.0)
+            cache["ea"] = np.ascontiguousarray(sgn[:, None] * cache["pa"][er // 2]) if er.size \
+                else np.zeros((1, n))
+            cache["eb"] = np.ascontiguousarray(sgn * cache["pb"][er // 2]) if er.size else np.zeros(1)
             self.build_info["_kernel"] = cache
         return cache
 

@@ -43,6 +43,20 @@ def _holds(first, last, x, pa, pb, refs, tol):
 
 
 @njit(cache=True, nogil=True)
+def _holds_dense(first, last, x, ea, eb, tol):
+    """:func:`_holds` on rows stored oriented and in order (``ea[k] x - eb[k] <= tol``)."""
+    n = x.shape[0]
+    for k in range(first, last):
+        v = 0.0
+        for j in range(n):
+            v += ea[k, j] * x[j]
+        v -= eb[k]
+        if not (v <= tol):
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
 def _descend(x, c, na, nb, nband, child):
     """Leaf code reached from ``c`` (``-leaf - 1``), or 1 when ``x`` is in a band."""
     n = x.shape[0]
@@ -87,7 +101,7 @@ def _outside_hull(x, g, ghoff, ghref, ghext, pa, pb):
 
 @njit(cache=True, nogil=True)
 def _locate_one(x, lo, hi, na, nb, nband, child, root, gloff, gent, groot, glo, ghi, ghoff,
-                ghref, ghext, loff, ereg, eoff, erows, pa, pb, refs, roff, tol):
+                ghref, ghext, loff, ereg, eoff, ea, eb, pa, pb, refs, roff, tol):
     """(region or -1, 1 if the band fallback answered)."""
     if not _in_box(x, lo, hi):
         return -1, 0
@@ -104,17 +118,17 @@ def _locate_one(x, lo, hi, na, nb, nband, child, root, gloff, gent, groot, glo, 
             return _sequential(x, pa, pb, refs, roff, tol), 1
         leaf = -c - 1
         for e in range(loff[leaf], loff[leaf + 1]):
-            if _holds(eoff[e], eoff[e + 1], x, pa, pb, erows, tol):
+            if _holds_dense(eoff[e], eoff[e + 1], x, ea, eb, tol):
                 return ereg[e], 0
     return -1, 0
 
 
 @njit(cache=True, nogil=True, parallel=True)
 def _locate(X, lo, hi, na, nb, nband, child, root, gloff, gent, groot, glo, ghi, ghoff, ghref,
-            ghext, loff, ereg, eoff, erows, pa, pb, refs, roff, tol, out, near_out):
+            ghext, loff, ereg, eoff, ea, eb, pa, pb, refs, roff, tol, out, near_out):
     for i in prange(X.shape[0]):
         r, near = _locate_one(X[i], lo, hi, na, nb, nband, child, root, gloff, gent, groot, glo,
-                              ghi, ghoff, ghref, ghext, loff, ereg, eoff, erows, pa, pb, refs,
+                              ghi, ghoff, ghref, ghext, loff, ereg, eoff, ea, eb, pa, pb, refs,
                               roff, tol)
         out[i] = r
         near_out[i] = near == 1
@@ -142,7 +156,8 @@ def locate_tree(tree, X):
     _locate(X, k["lo"], k["hi"], k["na"], k["nb"], k["nband"], k["child"], np.int64(tree.root),
             k["gloff"], k["gent"], k["groot"], k["glo"], k["ghi"], k["ghoff"], k["ghref"],
             k["ghext"], k["loff"], k["ereg"],
-            k["erows_off"], k["erows"], k["pa"], k["pb"], k["refs"], k["roff"], np.float64(tree.tol), out, near)
+            k["erows_off"], k["ea"], k["eb"], k["pa"], k["pb"], k["refs"], k["roff"],
+            np.float64(tree.tol), out, near)
     return out, near
 
 
