@@ -204,22 +204,25 @@ class Controller:
             if todo.size == 0:
                 break
             law, tables = self.laws[name], self.phase_tables(name)
-            Zt = Z2 if todo.size == N else Z2[todo]
+            every = todo.size == N  # the whole batch: no gathers (10^6 states: ~5 % of the time)
+            Zt, Xt = (Z2, X2) if every else (Z2[todo], X2[todo])
             if name in self._locators or todo.size >= TREE_MIN_BATCH:
                 r = self.locator(name).locate_scaled(Zt)
             else:  # a few states (the supervisor's steps): no tree build for them
                 r = locate_sequential(tables.scaled_regions, Zt)
             hit = np.flatnonzero(r >= 0)
-            rr = r[hit]
-            uh = law_inputs(law, rr, X2[todo[hit]])
-            uh, ok = tables.inputs.project(Zt[hit], uh)
+            all_hit = hit.size == r.size
+            uh = law_inputs(law, r if all_hit else r[hit], Xt if all_hit else Xt[hit])
+            uh, ok = tables.inputs.project(Zt if all_hit else Zt[hit], uh)
             r[hit[~ok]] = -1
             in_target = tables.in_target(Zt)
             covered = (r >= 0) | in_target
-            hit, uh = hit[ok], uh[ok]
-            u[todo[hit]] = uh
+            if not ok.all():
+                hit, uh = hit[ok], uh[ok]
+            at = todo[hit] if not (every and hit.size == N) else slice(None)
+            u[at] = uh
             region[todo] = np.where(covered, r, -1)
-            layer[todo[hit]] = law.layer[r[hit]]
+            layer[at] = law.layer[r[hit]]
             layer[todo[in_target]] = 0
             which[todo[covered]] = self.phase_names.index(name)
             todo = todo[~covered]

@@ -123,8 +123,8 @@ def reference_bounds(law_z, problem, frame) -> BoundReferences | None:
     for r in range(len(law_z)):
         k0, k1 = int(B.offsets[r]), int(B.offsets[r + 1])
         P = succ[r]
-        if k1 == k0 or P < 0:
-            continue
+        if k1 == k0 or P < 0 or st.offsets[P + 1] == st.offsets[P]:
+            continue  # no bound, no successor region, or one without rows: stored rows
         i = int(law_z.mode[r])
         if i not in dynamics:
             md = problem.modes[i]

@@ -11,6 +11,25 @@ from numba import njit, prange
 __all__ = ["law_kernel"]
 
 
+#: Loops over the state's coordinates run to this constant (``j < n`` guarded), then on to
+#: ``n``: LLVM unrolls a constant trip count, and the bounds' loop ran 3x faster than with
+#: ``range(n)`` (docs/online.md).  The sums keep their order.
+UNROLL = 8
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _affine(F, G, k, X, i):
+    """``G[k] + F[k, 0] X[i, 0] + ... + F[k, n-1] X[i, n-1]``, summed in that order."""
+    n = X.shape[1]
+    v = G[k]
+    for j in range(UNROLL):
+        if j < n:
+            v += F[k, j] * X[i, j]
+    for j in range(UNROLL, n):
+        v += F[k, j] * X[i, j]
+    return v
+
+
 @njit(cache=True, nogil=True, parallel=True)
 def _law(F, G, bF, bG, offsets, mid, region, X, clipped):
     """Bounds of region ``r``: lower rows ``offsets[r]:mid[r]``, upper ``mid[r]:offsets[r+1]``
@@ -27,15 +46,9 @@ def _law(F, G, bF, bG, offsets, mid, region, X, clipped):
         if clipped:
             lo, hi = -np.inf, np.inf
             for k in range(offsets[r], mid[r]):
-                v = bG[k]
-                for j in range(n):
-                    v += bF[k, j] * X[i, j]
-                lo = max(lo, v)
+                lo = max(lo, _affine(bF, bG, k, X, i))
             for k in range(mid[r], offsets[r + 1]):
-                v = bG[k]
-                for j in range(n):
-                    v += bF[k, j] * X[i, j]
-                hi = min(hi, v)
+                hi = min(hi, _affine(bF, bG, k, X, i))
             out[i, 0] = min(max(out[i, 0], lo), hi)
     return out
 

@@ -42,39 +42,41 @@ def _holds(first, last, x, pa, pb, refs, tol):
     return True
 
 
-@njit(cache=True, nogil=True)
-def _holds_dense(first, last, x, ea, eb, tol):
-    """:func:`_holds` on rows stored oriented and in order (``ea[k] x - eb[k] <= tol``)."""
-    n = x.shape[0]
-    for k in range(first, last):
-        v = 0.0
-        for j in range(n):
-            v += ea[k, j] * x[j]
-        v -= eb[k]
-        if not (v <= tol):
-            return False
-    return True
+#: Loops over the state's coordinates run to this constant (``j < n`` guarded), then on to
+#: ``n``: LLVM unrolls a constant trip count (:mod:`pwactl.law.clip_kernel`).
+UNROLL = 8
 
 
-@njit(cache=True, nogil=True)
-def _descend(x, c, na, nb, nband, child):
-    """Leaf code reached from ``c`` (``-leaf - 1``), or 1 when ``x`` is in a band."""
-    n = x.shape[0]
+@njit(cache=True, nogil=True, inline="always")
+def _dot(a, k, X, i):
+    """``a[k] . X[i]``, summed in coordinate order from 0.0 (as the exported C)."""
+    n = X.shape[1]
+    v = 0.0
+    for j in range(UNROLL):
+        if j < n:
+            v += a[k, j] * X[i, j]
+    for j in range(UNROLL, n):
+        v += a[k, j] * X[i, j]
+    return v
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _descend(X, i, c, na, nb, nband, child):
+    """Leaf code reached from ``c`` (``-leaf - 1``) by state ``X[i]``, or 1 when it is in a
+    band."""
     while c >= 0:
-        v = 0.0
-        for j in range(n):
-            v += na[c, j] * x[j]
-        v -= nb[c]
+        v = _dot(na, c, X, i) - nb[c]
         if v <= nband[c] and v >= -nband[c]:
             return 1
         c = child[c, 1] if v > 0.0 else child[c, 0]
     return c
 
 
-@njit(cache=True, nogil=True)
-def _in_box(x, lo, hi):
-    for j in range(x.shape[0]):
-        if not (x[j] >= lo[j] and x[j] <= hi[j]):
+@njit(cache=True, nogil=True, inline="always")
+def _in_box(X, i, lo, hi, g):
+    """Whether state ``X[i]`` is in the box ``[lo[g], hi[g]]``."""
+    for j in range(X.shape[1]):
+        if not (X[i, j] >= lo[g, j] and X[i, j] <= hi[g, j]):
             return False
     return True
 
@@ -87,11 +89,12 @@ def _sequential(x, pa, pb, refs, roff, tol):
     return -1
 
 
-@njit(cache=True, nogil=True)
-def _outside_hull(x, g, ghoff, ghref, ghext, pa, pb):
+@njit(cache=True, nogil=True, inline="always")
+def _outside_hull(X, i, g, ghoff, ghref, ghext, pa, pb):
     for q in range(ghoff[g], ghoff[g + 1]):
         ref = ghref[q]
-        v = _plane(pa, pb, ref >> 1, x)
+        h = ref >> 1
+        v = _dot(pa, h, X, i) - pb[h]
         if ref & 1:
             v = -v
         if v > ghext[q]:
@@ -99,26 +102,38 @@ def _outside_hull(x, g, ghoff, ghref, ghext, pa, pb):
     return False
 
 
-@njit(cache=True, nogil=True)
-def _locate_one(x, lo, hi, na, nb, nband, child, root, gloff, gent, groot, glo, ghi, ghoff,
+@njit(cache=True, nogil=True, inline="always")
+def _entry_holds(X, i, first, last, ea, eb, tol):
+    """Whether the rows an entry tests, stored oriented and in order
+    (``ea[k] x - eb[k] <= tol``), hold at state ``X[i]``."""
+    for k in range(first, last):
+        if not (_dot(ea, k, X, i) - eb[k] <= tol):
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _locate_one(X, i, lo, hi, na, nb, nband, child, root, gloff, gent, groot, glo, ghi, ghoff,
                 ghref, ghext, loff, ereg, eoff, ea, eb, pa, pb, refs, roff, tol):
-    """(region or -1, 1 if the band fallback answered)."""
-    if not _in_box(x, lo, hi):
+    """(region or -1, 1 if the band fallback answered) of state ``X[i]``.  The helpers are
+    inlined and read ``X[i, j]`` in place: a row view per call costs measurably
+    (docs/online.md)."""
+    if not _in_box(X, i, lo, hi, 0):  # the root box (lo, hi: one row)
         return -1, 0
-    c = _descend(x, root, na, nb, nband, child)
+    c = _descend(X, i, root, na, nb, nband, child)
     if c > 0:
-        return _sequential(x, pa, pb, refs, roff, tol), 1
+        return _sequential(X[i], pa, pb, refs, roff, tol), 1
     gl = -c - 1
     for k in range(gloff[gl], gloff[gl + 1]):
         g = gent[k]
-        if not _in_box(x, glo[g], ghi[g]) or _outside_hull(x, g, ghoff, ghref, ghext, pa, pb):
+        if not _in_box(X, i, glo, ghi, g) or _outside_hull(X, i, g, ghoff, ghref, ghext, pa, pb):
             continue
-        c = _descend(x, groot[g], na, nb, nband, child)
+        c = _descend(X, i, groot[g], na, nb, nband, child)
         if c > 0:
-            return _sequential(x, pa, pb, refs, roff, tol), 1
+            return _sequential(X[i], pa, pb, refs, roff, tol), 1
         leaf = -c - 1
         for e in range(loff[leaf], loff[leaf + 1]):
-            if _holds_dense(eoff[e], eoff[e + 1], x, ea, eb, tol):
+            if _entry_holds(X, i, eoff[e], eoff[e + 1], ea, eb, tol):
                 return ereg[e], 0
     return -1, 0
 
@@ -127,7 +142,7 @@ def _locate_one(x, lo, hi, na, nb, nband, child, root, gloff, gent, groot, glo, 
 def _locate(X, lo, hi, na, nb, nband, child, root, gloff, gent, groot, glo, ghi, ghoff, ghref,
             ghext, loff, ereg, eoff, ea, eb, pa, pb, refs, roff, tol, out, near_out):
     for i in prange(X.shape[0]):
-        r, near = _locate_one(X[i], lo, hi, na, nb, nband, child, root, gloff, gent, groot, glo,
+        r, near = _locate_one(X, i, lo, hi, na, nb, nband, child, root, gloff, gent, groot, glo,
                               ghi, ghoff, ghref, ghext, loff, ereg, eoff, ea, eb, pa, pb, refs,
                               roff, tol)
         out[i] = r
@@ -153,8 +168,8 @@ def locate_tree(tree, X):
     out = np.empty(X.shape[0], dtype=np.int64)
     near = np.empty(X.shape[0], dtype=np.bool_)
     k = tree.kernel_arrays()
-    _locate(X, k["lo"], k["hi"], k["na"], k["nb"], k["nband"], k["child"], np.int64(tree.root),
-            k["gloff"], k["gent"], k["groot"], k["glo"], k["ghi"], k["ghoff"], k["ghref"],
+    _locate(X, k["lo"].reshape(1, -1), k["hi"].reshape(1, -1), k["na"], k["nb"], k["nband"],
+            k["child"], np.int64(tree.root), k["gloff"], k["gent"], k["groot"], k["glo"], k["ghi"], k["ghoff"], k["ghref"],
             k["ghext"], k["loff"], k["ereg"],
             k["erows_off"], k["ea"], k["eb"], k["pa"], k["pb"], k["refs"], k["roff"],
             np.float64(tree.tol), out, near)
