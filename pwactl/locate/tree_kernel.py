@@ -43,7 +43,9 @@ def _holds(first, last, x, pa, pb, refs, tol):
 
 
 #: Loops over the state's coordinates run to this constant (``j < n`` guarded), then on to
-#: ``n``: LLVM unrolls a constant trip count (:mod:`pwactl.law.clip_kernel`).
+#: ``n``: LLVM unrolls a constant trip count (:mod:`pwactl.law.clip_kernel`).  The loop is
+#: written here again, not imported: numba's cache (``cache=True``) checks only the cached
+#: function's own file, so an edit of an imported kernel would leave this one stale.
 UNROLL = 8
 
 
