@@ -204,7 +204,7 @@ class Controller:
             if todo.size == 0:
                 break
             law, tables = self.laws[name], self.phase_tables(name)
-            every = todo.size == N  # the whole batch: no gathers (10^6 states: ~5 % of the time)
+            every = todo.size == N  # the whole batch in this phase: no gathers of it
             Zt, Xt = (Z2, X2) if every else (Z2[todo], X2[todo])
             if name in self._locators or todo.size >= TREE_MIN_BATCH:
                 r = self.locator(name).locate_scaled(Zt)
