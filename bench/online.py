@@ -27,7 +27,8 @@ Per phase:
   of those is the figure, with the median and the 99.9th percentile.
 - **ctrl.evaluate** of 10^6 states (box and inside; wall and CPU seconds, the
   kernel runs on every core), and on the inside states the time ``law_inputs``
-  (the gain and, for a clipped law, the clip to the bounds) takes alone.
+  (the gain and, for a clipped law, the clip to the bounds) takes alone: the fastest of
+  ``PYTHON_CALLS`` calls each.
 
 C times are CPU time of the driver's thread (``CLOCK_THREAD_CPUTIME_ID``): the machine
 is shared, and wall time counts the time other processes run.
@@ -207,6 +208,23 @@ def per_state_times(exe, X, work):
     return t, float(t[k]), X[k]
 
 
+#: Python calls timed per figure: the fastest counts (the first may compile a kernel, and
+#: the shared machine's load varies one call by up to 2x).
+PYTHON_CALLS = 3
+
+
+def _best_call(f, *args):
+    """``(result, wall s, CPU s)`` of the fastest of ``PYTHON_CALLS`` calls ``f(*args)``."""
+    best = None
+    for _ in range(PYTHON_CALLS):
+        t0, c0 = time.perf_counter(), time.process_time()
+        res = f(*args)
+        t = (time.perf_counter() - t0, time.process_time() - c0)
+        if best is None or t[0] < best[1]:
+            best = (res, t[0], t[1])
+    return best
+
+
 def bench_phase(name, law, ctrl, spec_hash, n_points, reps, n_per_state, workdir, compiler,
                 tree_options, problem=None):
     from pwactl.export import export_c
@@ -256,18 +274,13 @@ def bench_phase(name, law, ctrl, spec_hash, n_points, reps, n_per_state, workdir
                  "reps": reps}
             c["speedup"] = c["sequential_ns"] / c["tree_ns"]
             Pb = np.resize(P, (10 ** 6, n))
-            t0, c0 = time.perf_counter(), time.process_time()
-            reg = evaluate(Pb, name)
-            c["python_batch_s"] = time.perf_counter() - t0
-            c["python_batch_cpu_s"] = time.process_time() - c0
+            reg, c["python_batch_s"], c["python_batch_cpu_s"] = _best_call(evaluate, Pb, name)
             if label == "inside" and ctrl is not None:
                 from pwactl.law.table import law_inputs
 
                 ok = reg >= 0
-                t0, c0 = time.perf_counter(), time.process_time()
-                law_inputs(law, reg[ok], Pb[ok])
-                c["law_inputs_s"] = time.perf_counter() - t0
-                c["law_inputs_cpu_s"] = time.process_time() - c0
+                _, c["law_inputs_s"], c["law_inputs_cpu_s"] = _best_call(
+                    law_inputs, law, reg[ok], Pb[ok])
             out["c"][label] = c
         if n_per_state and inside.shape[0]:
             Xs = np.vstack([inside[:n_per_state],
