@@ -84,6 +84,9 @@ if [[ -z ${SLURM_JOB_ID:-} ]]; then
     exit 75
 fi
 log "$reason; requeueing job $SLURM_JOB_ID"
+# The requeue ends this very job: SLURM signals it while scontrol still runs, which killed
+# scontrol and logged a second SIGTERM.  Ignored from here (scontrol inherits that).
+trap '' TERM
 if scontrol requeue "$SLURM_JOB_ID"; then
     exit 0  # the job is pending again; SLURM starts it anew (this script from the top)
 fi
