@@ -190,6 +190,10 @@ def test_sweep_runs_the_three_strategies_on_every_case(runner, tip_in, sweep_row
     text = runner.invoke(main, ["simulate", str(tip_in), "--sweep"])
     assert text.exit_code == 0, text.output
     n = {s: out["summary"][s]["reached"] for s in STRATEGIES}
+    lines = text.output.strip().splitlines()
+    assert lines[0].split()[-2:] == ["plant", "tgt"]  # the case's own target, last column
+    first = lines[1].split()  # nominal, explicit law: its plant is the spec's
+    assert first[-1] == f"{nominal['supervisor']['plant_target_time']:.4g}"
     assert text.output.strip().splitlines()[-1] == (
         f"explicit law: {n['supervisor']}/8 cases reach the target; LQ: {n['lq']}/8; "
         f"existing: {n['existing']}/8")

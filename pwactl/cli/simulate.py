@@ -96,6 +96,9 @@ def _print_sweep(problem, rows, tip_in, defaulted):
     from pwactl.sim.sweep import STRATEGY_TITLES, summary_line
 
     cols = (("traverse", "target_time"),) + _SWEEP_COLUMNS[1:] if tip_in else _SWEEP_COLUMNS[:1]
+    # the perturbed plant's own target (its inequalities with the case's parameters): what
+    # the physical conditions say, beside the controller's nominal target that "reached" uses
+    cols += (("plant tgt", "plant_target_time"),)
     width = max([24] + [len(r["case"]) + 2 for r in rows])
     if defaulted:
         click.echo(f"{problem.source}: no [simulation.sweep] table: nominal and a one-sample "
