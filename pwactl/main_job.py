@@ -107,14 +107,31 @@ def resume_build(run_dir, *, out=None, workers=None, scheduler=None, scheduler_f
     """
     from pwactl.law.region_law import LawDuringSynthesis
     from pwactl.reach import resume
+    from pwactl.reach.checkpoint import RunDirectory
+    from pwactl.version import __version__
 
+    if out is None:  # known before any work: the manifest, validated as resume() does
+        stored = RunDirectory.open(run_dir, __version__).manifest["settings"].get("out")
+        out = _stored_result_path(Path(run_dir), stored)
     with _executor(executor, workers, scheduler, scheduler_file) as ex:
         law_work = LawDuringSynthesis()  # the law of the layers this session computes
-        result, manifest = resume(run_dir, progress=progress, side_work=law_work, executor=ex)
-        out = out or manifest.get("settings", {}).get("out")
-        if not out:
-            raise CheckpointError(f"{run_dir}: the manifest names no result file")
+        result, _ = resume(run_dir, progress=progress, side_work=law_work, executor=ex)
         return _law_and_file(result, Path(out), Path(run_dir), ex, law_work, progress)
+
+
+def _stored_result_path(run_dir, stored):
+    """The result file a run was started for.  Runs record it absolute; a path recorded
+    relative (by older runs) is relative to wherever synth ran, so it is taken only beside a
+    run directory of the default name ``OUT.run``."""
+    if not stored:
+        raise CheckpointError(f"{run_dir}: the manifest names no result file")
+    path = Path(stored)
+    if path.is_absolute():
+        return path
+    if run_dir.name == f"{path.name}.run":
+        return run_dir.parent / path.name
+    raise CheckpointError(f"{run_dir}: the manifest names the result file {stored!r} relative to "
+                          "the directory synth ran in, which is not known here; name it with -o")
 
 
 class _executor:

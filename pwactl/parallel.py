@@ -289,7 +289,14 @@ class DaskCluster(Executor):
         elif scheduler_file is not None:
             self._client, self._own = _client_from_file(Client, str(scheduler_file)), True
         else:
-            self._client, self._own = Client(scheduler), True
+            try:
+                self._client, self._own = Client(scheduler), True
+            except (ValueError, TypeError) as exc:  # distributed's parse of the address
+                raise ClusterError(f"--scheduler {scheduler!r}: not a scheduler address "
+                                   f"({exc}); expected e.g. tcp://HOST:8786") from None
+            except OSError as exc:  # refused, unreachable, timed out
+                raise ClusterError(f"--scheduler {scheduler!r}: the scheduler does not answer "
+                                   f"({exc})") from None
         info = self._client.scheduler_info()
         self.workers = max(1, sum(w.get("nthreads", 1) for w in info.get("workers", {}).values()))
         self.description = f"dask at {self._client.scheduler.address} ({self.workers} threads)"

@@ -200,3 +200,78 @@ def test_scheduler_and_scheduler_file_together_are_refused(tmp_path, spec):
                                   "--scheduler-file", str(tmp_path / "s.json")])
     assert r.exit_code == 2
     assert "give --scheduler or --scheduler-file, not both" in r.output
+
+
+def _interrupted_run(cwd, spec, *args):
+    """A run started in ``cwd`` with the given synth arguments, stopped by SIGTERM after
+    its first steps (exit 75)."""
+    proc = subprocess.Popen(_pwactl("synth", spec, *args, *STEPS, "--checkpoint-every", 0),
+                            cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _wait_for_step(cwd / args[args.index("--run-dir") + 1] if "--run-dir" in args
+                   else cwd / f"{args[args.index('-o') + 1]}.run", proc, 1)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 75, err
+
+
+def test_resume_from_another_directory_writes_the_runs_own_file(tmp_path, spec, reference):
+    """`-o out.h5` typed relative: `pwactl resume` run elsewhere writes that same file, and
+    leaves a file of the same name in its own directory alone."""
+    here, elsewhere = tmp_path / "here", tmp_path / "elsewhere"
+    here.mkdir()
+    elsewhere.mkdir()
+    _interrupted_run(here, spec, "-o", "out.h5", "--run-dir", "job.run")
+    bystander = elsewhere / "out.h5"
+    bystander.write_text("not a pwactl file")
+    r = subprocess.run(_pwactl("resume", here / "job.run", "--workers", 1), cwd=elsewhere,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert bystander.read_text() == "not a pwactl file"
+    _assert_same(_arrays(here / "out.h5"), reference)
+
+
+def test_resume_of_a_run_that_recorded_a_relative_path(tmp_path, spec, reference):
+    """Older runs recorded OUT as typed.  Beside a run directory of the default name it is
+    the file next to it; elsewhere it is unknown, and `resume -o` names it."""
+    _interrupted_run(tmp_path, spec, "-o", "out.h5")
+    for run_dir, out in ((tmp_path / "out.h5.run", "out.h5"),):
+        man = json.loads((run_dir / "manifest.json").read_text())
+        man["settings"]["out"] = out
+        (run_dir / "manifest.json").write_text(json.dumps(man))
+    moved = tmp_path / "moved.run"
+    shutil.copytree(tmp_path / "out.h5.run", moved)
+    r = _run("resume", moved, "--workers", 1)
+    line = _one_error_line(r)
+    assert "relative to the directory synth ran in" in line and "-o" in line
+    r = _run("resume", moved, "-o", tmp_path / "named.h5", "--workers", 1)
+    assert r.returncode == 0, r.stderr
+    _assert_same(_arrays(tmp_path / "named.h5"), reference)
+    r = subprocess.run(_pwactl("resume", tmp_path / "out.h5.run", "--workers", 1),
+                       cwd=tmp_path.parent, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    _assert_same(_arrays(tmp_path / "out.h5"), reference)
+
+
+@pytest.mark.parametrize("edit", ["files not an object", "elapsed not a number",
+                                  "a phase entry not an object"])
+def test_resume_of_a_hand_edited_manifest_is_one_line(tmp_path, spec, edit):
+    _interrupted_run(tmp_path, spec, "-o", "out.h5")
+    path = tmp_path / "out.h5.run" / "manifest.json"
+    man = json.loads(path.read_text())
+    if edit == "files not an object":
+        man["files"] = "x"
+    elif edit == "elapsed not a number":
+        man["elapsed"] = "soon"
+    else:
+        man["phases"][next(iter(man["phases"]))] = 5
+    path.write_text(json.dumps(man))
+    line = _one_error_line(_run("resume", tmp_path / "out.h5.run", "--workers", 1))
+    assert "damaged checkpoint" in line
+
+
+def test_a_scheduler_address_that_is_no_address_is_one_line(tmp_path, spec):
+    pytest.importorskip("distributed")
+    line = _one_error_line(_run("synth", spec, "-o", tmp_path / "o.h5",
+                                "--scheduler", "notanaddress:xx"))
+    assert "--scheduler 'notanaddress:xx': not a scheduler address" in line
+    assert not (tmp_path / "o.h5").exists()

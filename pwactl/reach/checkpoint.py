@@ -107,6 +107,10 @@ class RunDirectory:
         for key in ("format", "pwactl_version", "spec_hash", "files", "phases", "settings"):
             if key not in m:
                 raise CheckpointError(f"{mpath}: damaged checkpoint manifest (missing {key!r})")
+        for key, kind in (("files", dict), ("phases", dict), ("settings", dict)):
+            if not isinstance(m[key], kind):
+                raise CheckpointError(f"{mpath}: damaged checkpoint manifest ({key!r} is not a "
+                                      f"JSON object)")
         if m["format"] != FORMAT_VERSION:
             raise CheckpointError(f"{mpath}: run directory format {m['format']} is not supported "
                                   f"(this pwactl writes format {FORMAT_VERSION})")

@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from pathlib import Path
 
 import numpy as np
 
-from pwactl.errors import Interrupted
+from pwactl.errors import CheckpointError, Interrupted
 from pwactl.geometry.operations import bounding_box
 from pwactl.parallel import StopFlag, StopRequested, make_executor
 from pwactl.results import Piece, PhaseLayers, SynthesisResult
@@ -344,8 +345,15 @@ class _Driver:
 
 
 def _settings(max_steps, max_regions, time_limit, checkpoint_every, out):
+    # the result path absolute: `pwactl resume` may run from another directory
     return {"max_steps": max_steps, "max_regions": max_regions, "time_limit": time_limit,
-            "checkpoint_every": checkpoint_every, "out": None if out is None else str(out)}
+            "checkpoint_every": checkpoint_every,
+            "out": None if out is None else str(Path(out).absolute())}
+
+
+def _source_path(source):
+    """The spec's path as the manifest records it: absolute where it names a file."""
+    return str(Path(source).absolute()) if source and Path(source).is_file() else str(source)
 
 
 def synthesize(problem, *, max_steps=None, max_regions=None, time_limit=None, workers=None,
@@ -402,7 +410,8 @@ def synthesize(problem, *, max_steps=None, max_regions=None, time_limit=None, wo
     rundir = None
     if run_dir is not None:
         rundir = RunDirectory.create(run_dir, problem, {
-            "pwactl_version": __version__, "source": str(problem.source), "settings": settings,
+            "pwactl_version": __version__, "source": _source_path(problem.source),
+            "settings": settings,
             "scaling": sc.to_dict(), "phases": {}, "elapsed": 0.0, "partial": None,
             "phase_order": phase_order(problem), "finished": False})
     states = {ph.name: PhaseState(ph.name) for ph in problem.phases}
@@ -454,20 +463,27 @@ def resume(run_dir, *, workers=None, scheduler=None, progress=False, side_work=N
     problem = load_spec(rd.spec_path)
     if m.get("source"):  # report the original spec path, not the run directory's copy
         problem = dataclasses.replace(problem, source=m["source"])
-    sc = Scaling.from_dict(m["scaling"])
-    states = {}
-    for k, ph in enumerate(problem.phases):
-        info = m["phases"].get(ph.name)
-        st = PhaseState(ph.name)
-        if info is not None:
-            st.layers = [layer_from_arrays(rd.read_arrays(f"p{k}_layer{j:05d}.npz"))
-                         for j in range(info["steps"] + 1)]
-            st.rows = [row_from_dict(r) for r in info["diagnostics"]]
-            st.done, st.stop_reason, st.elapsed = info["done"], info["stop_reason"], info["elapsed"]
-        states[ph.name] = st
-    partials = {name: (int(p["step"]), work_from_arrays(rd.read_arrays(p["file"])),
-                       float(p["seconds"]))
-                for name, p in _partial_entries(rd).items()}
-    result = _run(problem, m["settings"], rd, sc, states, float(m.get("elapsed", 0.0)), partials,
+    try:
+        sc = Scaling.from_dict(m["scaling"])
+        states = {}
+        for k, ph in enumerate(problem.phases):
+            info = m["phases"].get(ph.name)
+            st = PhaseState(ph.name)
+            if info is not None:
+                st.layers = [layer_from_arrays(rd.read_arrays(f"p{k}_layer{j:05d}.npz"))
+                             for j in range(info["steps"] + 1)]
+                st.rows = [row_from_dict(r) for r in info["diagnostics"]]
+                st.done, st.stop_reason = bool(info["done"]), info["stop_reason"]
+                st.elapsed = float(info["elapsed"])
+            states[ph.name] = st
+        partials = {name: (int(p["step"]), work_from_arrays(rd.read_arrays(p["file"])),
+                           float(p["seconds"]))
+                    for name, p in _partial_entries(rd).items()}
+        settings, elapsed = dict(m["settings"]), float(m.get("elapsed", 0.0))
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
+        # the files' hashes matched, so this is a manifest or file edited by hand
+        raise CheckpointError(f"{rd.path}: damaged checkpoint ({type(exc).__name__}: {exc}); "
+                              "start a new run with `pwactl synth`") from None
+    result = _run(problem, settings, rd, sc, states, elapsed, partials,
                   workers, scheduler, progress, side_work, executor)
     return result, rd.manifest
