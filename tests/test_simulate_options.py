@@ -62,6 +62,9 @@ def test_tip_in_options_compile(tmp_path):
      "missing required key 'contact_mode'"),
     (TIP_IN.replace('"co+"', '"co"'), "simulation.options.tip_in.contact_mode", "unknown mode"),
     (TIP_IN + "colour = 1\n", "simulation.options.tip_in.colour", "unknown key"),
+    ('input_delay = -2\n', "simulation.options.input_delay", "integer >= 0"),
+    ('input_delay = 1.5\n', "simulation.options.input_delay", "integer >= 0"),
+    ('acceleration_state = 7\n', "simulation.options.acceleration_state", "<= 3"),
 ])
 def test_bad_options_name_the_key(tmp_path, extra, key, message):
     res = CliRunner().invoke(main, ["check", str(powertrain_with(tmp_path, extra))])

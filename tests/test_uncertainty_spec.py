@@ -274,3 +274,11 @@ def test_bundled_robust_powertrain_compiles():
         assert not np.allclose(co_plus[0][0], co_plus[2][0])
         assert np.allclose(bl[0][0], bl[2][0]) and not np.allclose(bl[0][0], bl[1][0])
         assert np.max(np.maximum(-unc.w_lo, unc.w_hi) / sc.sx) < 1e-5
+
+
+def test_a_delay_beyond_the_bound_is_refused_before_any_matrix(tmp_path):
+    """input_delay = 100000 once asked for a 75 GiB matrix."""
+    from pwactl.spec.delay import MAX_INPUT_DELAY
+
+    err, text = spec_error(delayed(tmp_path, 100000))
+    assert err.key == "system.input_delay" and f"<= {MAX_INPUT_DELAY}" in text

@@ -13,7 +13,7 @@ from pwactl.model import Problem
 from .source import SpecSource
 from .phases import read_phases, split_rows
 from .simulation import read_simulation
-from .delay import apply_input_delay
+from .delay import MAX_INPUT_DELAY, apply_input_delay
 from .uncertainty import resolve_uncertainty
 from .system import global_constraints, modes as read_modes, parameters, system
 from .validation import build_phase, check_constraint_set, check_covers, check_modes
@@ -72,8 +72,8 @@ def load_spec(path):
     phases = check_covers(src, phases, symbolic,
                           simulation.x0 if simulation is not None else None, states)
     phases = resolve_uncertainty(src, data, phases, modes, states, inputs, Ts, disc, params)
-    delay = V.integer(src, "system.input_delay", data["system"]["input_delay"], 0) \
-        if "input_delay" in data["system"] else 0
+    delay = V.integer(src, "system.input_delay", data["system"]["input_delay"], 0,
+                      MAX_INPUT_DELAY) if "input_delay" in data["system"] else 0
     if delay:
         modes, phases, states, units, simulation = apply_input_delay(
             src, delay, modes, phases, states, units, inputs, params, simulation,

@@ -20,7 +20,12 @@ from pwactl.model import Cost, CoverSet, Mode, Uncertainty
 from .set_checks import chebyshev
 
 __all__ = ["buffer_names", "augment_model", "augment_problem_parts", "buffer_fill",
-           "apply_input_delay"]
+           "apply_input_delay", "MAX_INPUT_DELAY"]
+
+#: The largest ``input_delay`` a spec may give (samples).  Each sample adds ``m`` states,
+#: and pre-sets in the augmented dimension grow with it; a delay of 100 000 asked for a
+#: 75 GiB matrix before this bound.  It also bounds ``[simulation.options] input_delay``.
+MAX_INPUT_DELAY = 64
 
 
 def buffer_names(inputs, d):

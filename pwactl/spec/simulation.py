@@ -212,6 +212,12 @@ def _simulation_options(src, key, tbl, states, modes, params):
             raise src.error(kk, "reserved: write the sweep as the table [simulation.sweep]")
         elif k == "acceleration_state" and isinstance(v, str) and v in states:
             out[k] = states.index(v)
+        elif k == "acceleration_state" and not isinstance(v, str):
+            out[k] = V.integer(src, kk, v, 0, len(states) - 1)
+        elif k == "input_delay":
+            from .delay import MAX_INPUT_DELAY
+
+            out[k] = V.integer(src, kk, v, 0, MAX_INPUT_DELAY)
         else:
             out[k] = _options(src, kk, v, params)
     for k in ("figure", "metrics"):

@@ -63,9 +63,11 @@ def number(src, key, value, params, finite=True):
         raise src.error(key, str(exc), value if isinstance(value, str) else None) from None
 
 
-def integer(src, key, value, minimum=0):
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise src.error(key, f"expected an integer >= {minimum}, got {describe(value)}")
+def integer(src, key, value, minimum=0, maximum=None):
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum \
+            or (maximum is not None and value > maximum):
+        want = f">= {minimum}" if maximum is None else f">= {minimum} and <= {maximum}"
+        raise src.error(key, f"expected an integer {want}, got {describe(value)}")
     return int(value)
 
 
