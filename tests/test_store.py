@@ -268,3 +268,50 @@ def test_damaged_content_refused(di_file, tmp_path):
         del h["phases/000/law/F"]
     with pytest.raises(ResultFileError, match="damaged"):
         pwactl.load(copy)
+
+
+def _flip_first_byte(path, dataset):
+    """Flip the first stored byte of ``dataset`` in the file, behind h5py's back."""
+    with h5py.File(path, "r") as h:
+        ds = h[dataset]
+        offset = ds.id.get_chunk_info(0).byte_offset if ds.chunks else ds.id.get_offset()
+    data = bytearray(path.read_bytes())
+    data[offset] ^= 0xFF
+    path.write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize("dataset", ["phases/000/layers/mode", "phases/000/law/G",
+                                     "phases/000/law/layer"])
+def test_a_flipped_byte_in_a_small_dataset_is_refused(di_file, tmp_path, dataset):
+    """Every non-empty array carries a checksum, the small ones too (a flipped byte in
+    layers/mode once passed every command, verify included)."""
+    path, _, _ = di_file
+    copy = tmp_path / "flipped.h5"
+    copy.write_bytes(path.read_bytes())
+    _flip_first_byte(copy, dataset)
+    with pytest.raises(ResultFileError, match="damaged"):
+        pwactl.load(copy)
+
+
+@pytest.mark.parametrize("edit", ["nan gain", "short gain", "spec text"])
+def test_an_inconsistent_law_or_spec_text_is_refused(di_file, tmp_path, edit):
+    path, _, _ = di_file
+    copy = tmp_path / "edited.h5"
+    copy.write_bytes(path.read_bytes())
+    with h5py.File(copy, "r+") as h:
+        law = h["phases/000/law"]
+        if edit == "nan gain":
+            F = law["F"][()]
+            F[0] = np.nan
+            del law["F"]
+            law["F"] = F
+        elif edit == "short gain":
+            F = law["F"][()]
+            del law["F"]
+            law["F"] = F[:1]
+        else:
+            text = h["spec/text"][()]
+            del h["spec/text"]
+            h["spec/text"] = text.replace(b"=", b"= ", 1)
+    with pytest.raises(ResultFileError, match="damaged"):
+        pwactl.load(copy)

@@ -8,6 +8,7 @@ damaged are refused with one :class:`~pwactl.errors.ResultFileError`.
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -253,7 +254,34 @@ def _read_law(g, name):
                              successor=_arr(lg, "successor", np.int64),
                              bounds=_read_bounds(lg))
     geo = {k: _arr(lg, k) for k in ("chebyshev_centre", "chebyshev_radius", "bbox_lo", "bbox_hi")}
+    _check_law(law, geo)
     return law, geo
+
+
+def _check_law(law, geo):
+    """Shapes that agree and finite numbers where the law is evaluated: a file that fails
+    is refused, not evaluated into NaN inputs or exported (``verify`` proves the rest)."""
+    st = law.regions
+    R, n = st.offsets.size - 1, st.rows.shape[1]
+    m = law.G.shape[1] if law.G.ndim == 2 else -1
+    if law.F.shape != (R, m, n) or law.G.shape != (R, m) or m < 1:
+        raise ValueError(f"law/F {law.F.shape} and law/G {law.G.shape} do not fit {R} regions "
+                         f"of {n} states")
+    for key in ("layer", "mode", "piece", "successor"):
+        if getattr(law, key).shape != (R,):
+            raise ValueError(f"law/{key} has shape {getattr(law, key).shape}, not ({R},)")
+    if R and (law.layer.min() < 1 or law.mode.min() < 0):
+        raise ValueError("law/layer or law/mode out of range")
+    for key, shape in (("bbox_lo", (R, n)), ("bbox_hi", (R, n)), ("chebyshev_centre", (R, n)),
+                       ("chebyshev_radius", (R,))):
+        if geo[key].shape != shape:
+            raise ValueError(f"law/{key} has shape {geo[key].shape}, not {shape}")
+    arrays = {"law/rows": st.rows, "law/b": st.b, "law/F": law.F, "law/G": law.G}
+    if law.bounds is not None:
+        arrays.update({"law/bound_F": law.bounds.F, "law/bound_G": law.bounds.G})
+    for key, a in arrays.items():
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{key} holds non-finite numbers")
 
 
 def _read_bounds(lg):
@@ -285,6 +313,9 @@ def _read_all(h, path):
     attrs = {k: decode_str(h.attrs[k]) for k in ("schema_version", "pwactl_version", "spec_hash",
                                                  "created")}
     problem = _read_problem(h)
+    if problem.spec_text and problem.spec_hash and \
+            hashlib.sha256(problem.spec_text.encode("utf-8")).hexdigest() != problem.spec_hash:
+        raise ValueError("spec/text does not match its spec_hash")  # (a scalar: no checksum)
     layers, laws, geometry = {}, {}, {}
     for key in sorted(h["phases"]):
         g = h["phases"][key]

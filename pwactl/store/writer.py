@@ -29,12 +29,17 @@ __all__ = ["write_result", "write_checks"]
 
 # -- low-level helpers ------------------------------------------------------------------------
 def _put(group, name, data, dtype):
-    """Create dataset ``name`` with an explicit dtype; chunk + gzip + fletcher32 when large."""
+    """Create dataset ``name`` with an explicit dtype and a fletcher32 checksum (so a flipped
+    byte fails the read); large ones chunked and gzipped, small ones one chunk.  Scalars and
+    empty arrays cannot be chunked: they are stored plain."""
     arr = np.ascontiguousarray(np.asarray(data, dtype=dtype))
     if arr.ndim >= 1 and arr.shape[0] >= CHUNK_MIN_ROWS:
         chunks = (min(CHUNK_ROWS, arr.shape[0]),) + arr.shape[1:]
         return group.create_dataset(name, data=arr, dtype=dtype, chunks=chunks, compression="gzip",
                                     compression_opts=GZIP_LEVEL, shuffle=True, fletcher32=True)
+    if arr.ndim >= 1 and arr.size:
+        return group.create_dataset(name, data=arr, dtype=dtype, chunks=arr.shape,
+                                    fletcher32=True)
     return group.create_dataset(name, data=arr, dtype=dtype)
 
 
