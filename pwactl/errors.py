@@ -51,6 +51,11 @@ class CheckpointError(PwactlError, ValueError):
     """A run directory cannot be resumed (changed spec, other major version, damaged checkpoint)."""
 
 
+class OutputError(PwactlError, OSError):
+    """An output path cannot take the file: it is a directory, or its directory cannot be
+    made (a file stands in the way, no permission)."""
+
+
 class Interrupted(PwactlError, RuntimeError):
     """A run was stopped by SIGTERM/SIGINT after writing a valid checkpoint (exit 75)."""
 

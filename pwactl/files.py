@@ -11,14 +11,24 @@ import os
 from contextlib import contextmanager
 from pathlib import Path
 
+from pwactl.errors import OutputError
+
 __all__ = ["atomic_path", "atomic_write"]
 
 
 @contextmanager
 def atomic_path(path):
     """Yield a temporary path next to ``path`` to write to (by name: h5py, a compiler,
-    matplotlib); when the block ends normally it replaces ``path``, else it is removed."""
+    matplotlib); when the block ends normally it replaces ``path``, else it is removed.
+    Missing directories of ``path`` are made; a directory at ``path`` is refused
+    (:class:`~pwactl.errors.OutputError`)."""
     path = Path(path)
+    if path.is_dir():
+        raise OutputError(f"{path}: is a directory; expected a file name")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)  # as `synth -o new/dir/out.h5` does
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot make its directory ({exc.strerror or exc})") from None
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         yield tmp

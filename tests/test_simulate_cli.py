@@ -274,3 +274,22 @@ def test_powertrain_sweep_still_runs(powertrain, tmp_path):
     assert cases[0]["contact_time"] == nominal["contact_time"]
     assert cases[0]["target_time_in_order"] == nominal["target_times"]["contact"]
     assert png.read_bytes()[:8] == PNG
+
+
+def test_outputs_a_failing_option_would_cost_are_kept(zoh, tmp_path):
+    """A figure type matplotlib cannot write is refused before the CSV is written (it once
+    replaced the old CSV, then failed); a missing directory of an output is made; a
+    directory given as the output file is refused in one line."""
+    old = tmp_path / "trace.csv"
+    old.write_text("old\n")
+    res = run("simulate", zoh, "--x0", "2,0", "--t-end", 2, "--csv", old,
+              "--plot", tmp_path / "fig.xyz")
+    assert res.exit_code == 2 and "--plot" in res.output and ".png" in res.output, res.output
+    assert old.read_text() == "old\n"
+    deep = tmp_path / "new" / "dir" / "trace.csv"
+    res = run("simulate", zoh, "--x0", "2,0", "--t-end", 2, "--csv", deep)
+    assert res.exit_code == 0, res.output
+    assert read_csv(deep)[0][:4] == ["t", "p", "v", "u"]
+    res = run("inspect", zoh, "--plot", old)
+    assert res.exit_code == 2 and "is a file" in res.output
+    assert old.read_text() == "old\n"

@@ -109,3 +109,23 @@ def test_an_unreachable_target_is_a_warning_that_says_why(tmp_path):
     assert "under U" in r.stderr
     ctrl = pwactl.load(out)
     assert sum(len(L) for L in ctrl.layers["reach"].layers[1:]) == 0
+
+
+@pytest.mark.parametrize("args, says", [
+    (["synth", str(SPEC), "-o", "{tmp}/o.h5", "--workers", "0"], "--workers"),
+    (["synth", str(SPEC), "-o", "{tmp}/o.h5", "--workers", "100000"], "local processes per core"),
+    (["synth", str(SPEC), "-o", "{tmp}/o.h5", "--time-limit", "nan"], "finite number"),
+    (["synth", str(SPEC), "-o", "{tmp}/o.h5", "--checkpoint-every", "inf"], "finite number"),
+    (["synth", "{tmp}", "-o", "{tmp}/o.h5"], "is a directory"),
+    (["verify", "{tmp}/missing.h5", "--workers", "two"], "--workers"),
+    (["no-such-command"], "No such command"),
+])
+def test_usage_errors_are_one_line_with_exit_2(tmp_path, args, says):
+    """A bad option or argument gets what a bad spec gets: one line, exit 2, nothing run."""
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    r = subprocess.run([sys.executable, "-c", "from pwactl.cli import main; main()", *argv],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("pwactl: error: ") and says in lines[0], r.stderr
+    assert not (tmp_path / "o.h5").exists() and not (tmp_path / "o.h5.run").exists()

@@ -14,7 +14,8 @@ from pwactl.errors import exit_code  # noqa: E402
 
 
 class _Group(click.Group):
-    """Maps pwactl's errors to exit codes (:data:`pwactl.errors.EXIT_CODES`); no tracebacks.
+    """Maps pwactl's errors to exit codes (:data:`pwactl.errors.EXIT_CODES`) and click's usage
+    errors to one line and exit 2; no tracebacks.
 
     Subcommands are imported when they are looked up (``list_commands`` names them all,
     ``get_command`` imports one): ``pwactl synth`` does not pay for the imports of
@@ -33,6 +34,10 @@ class _Group(click.Group):
     def invoke(self, ctx):
         try:
             return super().invoke(ctx)
+        except click.UsageError as exc:  # a bad option or argument: one line, as for a spec
+            where = exc.ctx.command_path if exc.ctx is not None else ctx.command_path
+            click.echo(f"pwactl: error: {exc.format_message()} (see '{where} --help')", err=True)
+            ctx.exit(exc.exit_code)
         except Exception as exc:
             mapped = exit_code(exc)
             if mapped is None:

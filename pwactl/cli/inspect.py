@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import click
 import numpy as np
 
@@ -92,6 +94,8 @@ def command(result, plot_dir, slice_):
     hand-over, diagnostics."""
     from pwactl import load
 
+    if plot_dir is not None and Path(plot_dir).exists() and not Path(plot_dir).is_dir():
+        raise _BadInput(f"--plot {plot_dir}: is a file; expected a directory for the PNGs")
     ctrl = load(result)
     states = list(ctrl.problem.states)
     fixed = parse_slice(slice_, states) if slice_ is not None else None

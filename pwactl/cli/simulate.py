@@ -17,6 +17,8 @@ import click
 
 from pwactl.errors import SimulationError
 
+from .synth import local_workers
+
 
 def _floats(text, what):
     try:
@@ -86,6 +88,24 @@ _CSV_COLUMNS = ("case", "strategy", "input_delay", "success", "target_time",
                 "target_time_in_order", "plant_target_time", "end", "contact_time",
                 "relative_speed_at_contact", "jerk_at_contact", "peak_shaft_torque",
                 "acceleration_overshoot", "error")
+
+
+def _figure_format(ctx, param, value):
+    """``--plot`` callback: a file type matplotlib writes, checked before anything runs or is
+    written (a figure that fails last must not cost the CSV written before it)."""
+    if value is None:
+        return value
+    try:
+        from matplotlib.figure import Figure
+    except ImportError:  # the plot itself says how to install it
+        return value
+    kinds = Figure().canvas.get_supported_filetypes()
+    suffix = value.rsplit(".", 1)[-1].lower() if "." in value.rsplit("/", 1)[-1] else ""
+    if suffix not in kinds:
+        raise click.BadParameter(f"{value}: expected a file name ending in one of "
+                                 f"{', '.join('.' + k for k in sorted(kinds))}", ctx=ctx,
+                                 param=param)
+    return value
 
 
 def _reached(r):
@@ -208,7 +228,7 @@ def _sweep_command(ctrl, grid, points, workers, x0, t_end, plot_path, csv_path, 
 @click.option("--strategy", type=click.Choice(["supervisor", "lq", "existing"]),
               default="supervisor", show_default=True,
               help="Closed loop to run; lq and existing need [simulation.lq].")
-@click.option("--plot", "plot_path", type=click.Path(dir_okay=False),
+@click.option("--plot", "plot_path", type=click.Path(dir_okay=False), callback=_figure_format,
               help="Write the figure [simulation.options] figure selects: every state and input "
                    "(and the phase plane of a 2-D spec), or the tip-in Fig. 3; with --sweep, "
                    "the sweep's bars; with --sweep-grid, its success maps.")
@@ -225,7 +245,7 @@ def _sweep_command(ctrl, grid, points, workers, x0, t_end, plot_path, csv_path, 
                    "±30 %) on a grid, every strategy.")
 @click.option("--sweep-grid-points", type=click.IntRange(min=2),
               help="Points per axis of --sweep-grid (default: the spec's, else 7).")
-@click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True,
+@click.option("--workers", type=click.IntRange(min=1), callback=local_workers, default=1, show_default=True,
               help="Local worker processes for --sweep and --sweep-grid (same output).")
 @click.option("--no-open-loop", is_flag=True, help="Skip the open-loop MILP lower limit.")
 def command(result, x0_text, t_end, input_delay, strategy, plot_path, csv_path, as_json, sweep,

@@ -11,6 +11,32 @@ import click
 #: Exit code of a run stopped by SIGTERM/SIGINT with a valid checkpoint (EX_TEMPFAIL).
 EXIT_INTERRUPTED = 75
 
+#: Local worker processes per core at most (``--workers``); more only oversubscribe the
+#: machine, and 10^5 of them exhausted its memory.  Larger pools run under ``--scheduler``.
+WORKERS_PER_CORE = 4
+
+
+def local_workers(ctx, param, value):
+    """``--workers`` callback: at most :data:`WORKERS_PER_CORE` per core of this machine."""
+    import os
+
+    limit = WORKERS_PER_CORE * (os.cpu_count() or 1)
+    if value is not None and value > limit:
+        raise click.BadParameter(f"{value} is more than {WORKERS_PER_CORE} local processes per "
+                                 f"core ({limit} here); a dask scheduler (--scheduler) takes "
+                                 "more", ctx=ctx, param=param)
+    return value
+
+
+def finite_seconds(ctx, param, value):
+    """Callback of a duration option: a finite number (FloatRange lets NaN through)."""
+    import math
+
+    if value is not None and not math.isfinite(value):
+        raise click.BadParameter(f"expected a finite number of seconds, got {value}", ctx=ctx,
+                                 param=param)
+    return value
+
 
 def run_or_exit(ctx, fn):
     """Run ``fn`` with SIGTERM/SIGINT turned into a stop flag for the whole command (the
@@ -73,11 +99,12 @@ def report(built):
 @click.option("--max-steps", type=click.IntRange(min=0), help="Override every phase's max_steps.")
 @click.option("--max-regions", type=click.IntRange(min=1),
               help="Override every phase's max_regions (a cap on its pieces, not law regions).")
-@click.option("--time-limit", type=click.FloatRange(min=0),
+@click.option("--time-limit", type=click.FloatRange(min=0), callback=finite_seconds,
               help="Wall-time budget of the whole run in seconds (counted across resumes).")
 @click.option("--checkpoint-every", type=click.FloatRange(min=0), default=300.0,
+              callback=finite_seconds,
               show_default=True, help="Seconds between checkpoints inside a long step.")
-@click.option("--workers", type=click.IntRange(min=1),
+@click.option("--workers", type=click.IntRange(min=1), callback=local_workers,
               help="Local worker processes (default: all cores).")
 @scheduler_option
 @click.pass_context

@@ -13,6 +13,8 @@ import click
 
 from pwactl.verify import Progress, verify
 
+from .synth import local_workers
+
 
 def _write_json(path, text):
     from pwactl.files import atomic_write
@@ -27,7 +29,7 @@ def _write_json(path, text):
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the samples.")
 @click.option("--json", "json_file", type=click.Path(dir_okay=False),
               help="Also write the report as JSON to this file ('-' for stdout).")
-@click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True,
+@click.option("--workers", type=click.IntRange(min=1), callback=local_workers, default=1, show_default=True,
               help="Worker processes for the per-region checks.")
 @click.option("--max-failures", type=click.IntRange(min=0), default=1, show_default=True,
               help="Stop each check at this many certified failures (0: check every item).")
