@@ -4,6 +4,7 @@ untouched files pass; unusable files give ResultFileError / exit 2."""
 
 import json
 import shutil
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -11,6 +12,7 @@ import pytest
 from click.testing import CliRunner
 
 import pwactl
+from pwactl.cli import main
 from pwactl.errors import ResultFileError
 
 SPECS = {"di": ("specs/double_integrator.toml", 3), "sincos": ("specs/pwa_sincos.toml", 3)}
@@ -171,3 +173,36 @@ def test_cli_exit_codes(files, copy, tmp_path):
     bad.write_bytes(files["di"].read_bytes()[:1000])
     res = runner.invoke(main, ["verify", str(bad)])
     assert res.exit_code == 2
+
+
+def _synth(tmp_path, spec, margin):
+    text = (Path(__file__).resolve().parent.parent / spec).read_text()
+    if "[phases.regulate.synthesis]" not in text and "margin" not in text:
+        text += f"\n[phases.regulate.synthesis]\nmargin = {margin!r}\n"
+    spec = tmp_path / "spec.toml"
+    spec.write_text(text)
+    out = tmp_path / "out.h5"
+    r = CliRunner().invoke(main, ["synth", str(spec), "-o", str(out), "--workers", "1",
+                                  "--max-steps", "6"])
+    assert r.exit_code == 0, r.output
+    return out
+
+
+@pytest.mark.parametrize("spec, margin, passes", [
+    ("specs/double_integrator.toml", 0.0, False), ("specs/double_integrator.toml", 1e-4, True),
+    ("tests/specs/pwa3_saturating.toml", 1e-4, True)])
+def test_verify_float32_needs_room_for_the_rounding(tmp_path, spec, margin, passes):
+    """Without a margin the law steers onto region rows, which the float32 tables move inward:
+    an independent test saw the float32 C stall there while `verify --float32` passed.  Now
+    float32_margin fails that file; with a margin every check passes, `inputs` included (the
+    rounded gains of saturating regions once left the input bounds by 3e-7)."""
+    out = _synth(tmp_path, spec, margin)
+    r = CliRunner().invoke(main, ["verify", str(out), "--float32", "--json", "-", "--quiet"])
+    report = json.loads(r.output)
+    checks = {(c["name"], c["phase"]): c for c in report["checks"]}
+    (room,) = [c for k, c in checks.items() if k[0] == "float32_margin"]
+    assert room["passed"] is passes and r.exit_code == (0 if passes else 1), r.output
+    assert room["notes"]["largest_inward_move"] > 0
+    assert all(c["passed"] for k, c in checks.items() if k[0] != "float32_margin")
+    double = CliRunner().invoke(main, ["verify", str(out), "--quiet"])
+    assert double.exit_code == 0  # the stored double law is sound either way

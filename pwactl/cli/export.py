@@ -58,3 +58,11 @@ def command(result, c_dir, phase, float32):
                       if info["bound_rows"] else "")
                    + f"{info['table_bytes']} bytes of tables, built in {info['build_seconds']:.1f} s")
     click.echo(f"wrote {out.header} and {out.source}")
+    if float32:
+        for ph in problem.phases:
+            if ph.name in out.phases and ph.synthesis.margin <= 0:
+                click.echo(f"pwactl: warning: phase {ph.name} has no margin: its law steers onto "
+                           "region rows, which the float32 tables move inward, so its C code "
+                           "can report successors outside K_N (pwactl verify --float32 fails "
+                           "float32_margin); give [phases." + ph.name + ".synthesis] a margin",
+                           err=True)

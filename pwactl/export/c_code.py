@@ -105,7 +105,7 @@ def prepare_phase(name, law, float32=False, problem=None, **tree_options) -> Pha
         # rounded in the frame's coordinates, where the tables live (the tree is built on
         # the rounded rows, and referenced bounds are recomputed from them, so the code is
         # exactly the controller of the rounded law)
-        law, refs = rounded_law(law_z, refs, frame)
+        law, refs = rounded_law(law_z, refs, frame, problem)
         law_z = law
         tree = replace(build_search_tree(law, **tree_options), frame=frame)
     else:

@@ -45,6 +45,7 @@ from dataclasses import replace
 import numpy as np
 
 from pwactl.geometry.polytope import PolytopeStack
+from pwactl.geometry.tolerances import CONTAIN_TOL
 from pwactl.law.table import InputBounds, PiecewiseAffineLaw
 
 __all__ = ["FLOAT32_UNIT", "round_law_float32", "rounded_law", "float32_row_bound",
@@ -92,21 +93,78 @@ def round_law_float32(law: PiecewiseAffineLaw) -> PiecewiseAffineLaw:
                               successor=law.successor, bounds=law.bounds)
 
 
-def rounded_law(law_z, refs, frame):
+def rounded_law(law_z, refs, frame, problem=None):
     """``(law, refs)``: the law ``pwactl export --float32`` runs, from ``law_z`` (regions in
     ``frame``'s coordinates) and its bound references (None: none): rows, ``F`` and ``G``
     rounded (:func:`round_law_float32`), every referenced bound recomputed from the
-    rounded row it references (:func:`pwactl.export.bound_refs.bounds_from_rows`)."""
+    rounded row it references (:func:`pwactl.export.bound_refs.bounds_from_rows`).  With
+    ``problem``, a region law's offsets ``G`` are then moved back inside the phase's input
+    rows (:func:`gains_inside_inputs`)."""
     from pwactl.locate.hyperplanes import pool_hyperplanes
 
     from .bound_refs import bounds_from_rows, merge_shift
 
     law = round_law_float32(law_z)
+    if problem is not None and law.bounds is None:
+        law = gains_inside_inputs(law, problem, frame)
     if refs is None:
         return law, None
     bounds, refs = bounds_from_rows(law, refs, frame, exact=law_z.regions,
                                     merge=merge_shift(pool_hyperplanes(law.regions)), float32=True)
     return replace(law, bounds=bounds), refs
+
+
+def gains_inside_inputs(law32, problem, frame):
+    """A rounded region law with each ``G`` moved so that ``u = F x + G`` keeps every input
+    row of the phase on the region's accepted set, as the double law does.
+
+    Rounding ``F`` and ``G`` to nearest moves ``u`` by a few units in the last place; where
+    the double law's input touches a bound (it saturates on a face of the region), that
+    left it up to 3e-7 outside (scaled), and ``verify --float32`` failed ``inputs``.  Per
+    violated row ``[Cx Cu] (z, w) <= d`` (unit rows in the scaled coordinates verify uses)
+    the scaled offset moves by the violation along ``-Cu`` (HiGHS LP over the accepted set,
+    status checked; a row whose LP does not end optimal is left to ``verify``), and the new
+    ``G`` is rounded in the direction of the move.  The regions' rows are not touched."""
+    from pwactl.geometry.lp import solve_lp
+    from pwactl.locate.frame import problem_scaling
+
+    ph = next((p for p in problem.phases if p.name == law32.phase), None)
+    if ph is None:
+        return law32
+    n, m = problem.n, problem.m
+    sc = problem_scaling(problem)
+    C = sc.joint_set(ph.constraints)
+    rows = np.flatnonzero(np.any(C.A[:, n:] != 0, axis=1))
+    if rows.size == 0:
+        return law32
+    Cx, Cu, d = C.A[rows, :n], C.A[rows, n:], C.b[rows]
+    st = law32.regions
+    F, G = np.asarray(law32.F), np.array(law32.G, dtype=np.float64)
+    Fz = F * sc.sx[None, None, :] / sc.su[None, :, None]  # w = Fz z + Gz in scaled units
+    for r in range(len(law32)):
+        A, b = st.rows[st.offsets[r]:st.offsets[r + 1]], st.b[st.offsets[r]:st.offsets[r + 1]]
+        if A.shape[0] == 0:
+            continue
+        b = b + CONTAIN_TOL  # the accepted set, where the claims must hold
+        shift = np.zeros(m)
+        for k in range(rows.size):
+            Gz = (F[r] @ sc.cx + G[r] + shift * sc.su - sc.cu) / sc.su
+            c = Cx[k] + Cu[k] @ Fz[r]
+            res = solve_lp(-c, A, b, backend="highs")
+            if res.status != "optimal":
+                continue
+            excess = -res.fun + Cu[k] @ Gz - d[k]
+            if excess > 0:  # move along -Cu by the excess, plus the LP's own accuracy
+                shift -= (excess + 1e-12) * Cu[k] / (Cu[k] @ Cu[k])
+        if np.any(shift != 0):
+            want = G[r] + shift * sc.su
+            g32 = want.astype(np.float32)
+            down = (shift < 0) & (g32.astype(np.float64) > want)
+            up = (shift > 0) & (g32.astype(np.float64) < want)
+            g32 = np.where(down, np.nextafter(g32, np.float32(-np.inf)), g32)
+            g32 = np.where(up, np.nextafter(g32, np.float32(np.inf)), g32)
+            G[r] = g32.astype(np.float64)
+    return replace(law32, G=G)
 
 
 def round_box_outward(lo, hi):
@@ -150,6 +208,8 @@ def float32_u_bound(law: PiecewiseAffineLaw, X, region, rounded=None, unit=FLOAT
     ok = np.flatnonzero(region >= 0)
     r = region[ok]
     out[ok] = _affine_bound(law.F[r], law.G[r], X[ok], unit=unit)
+    if rounded is not None and rounded.bounds is None:  # G moved back inside the inputs
+        out[ok] += np.abs(rounded.G[r] - _f32(law.G[r]))
     if law.bounds is not None:
         other = None if rounded is None else rounded.bounds
         _widen_by_bounds(law.bounds, X, region, out, other)

@@ -91,13 +91,17 @@ def verify(path, samples=0, workers=1, seed=0, progress=None, checks=None,
     stored = read_result(path)
     laws = stored.laws
     if float32:
-        from .float32 import float32_laws
+        from .float32 import float32_laws, float32_room
 
         laws = float32_laws(stored.problem, laws)
     report = verify_objects(stored.problem, laws, stored.layers, samples=samples, seed=seed,
                             workers=workers, progress=progress, checks=checks,
                             source=str(path), max_failures=max_failures)
-    return replace(report, tables="float32") if float32 else report
+    if not float32:
+        return report
+    room = [] if checks is not None and "float32_margin" not in checks else \
+        float32_room(stored.problem, stored.laws, laws)
+    return replace(report, checks=list(report.checks) + room, tables="float32")
 
 
 class _CallableModule(type(sys.modules[__name__])):
