@@ -117,8 +117,9 @@ class PhaseLayers:
 
     @property
     def unreachable(self) -> bool:
-        """No state of X reaches the target in one step under U (every mode's pre-set of
-        the target is empty): the phase converged with no piece, its law is empty."""
+        """No state of X outside the target reaches it in one step under U (every mode's
+        pre-set of the target is empty or lies in the target): the phase converged with no
+        piece, its law is empty."""
         return self.stop_reason == "converged" and self.n_pieces == 0
 
     @property

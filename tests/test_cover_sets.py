@@ -91,3 +91,25 @@ def test_bad_cover_sets_are_one_line_with_the_key_path(tmp_path, cover, key, wor
     assert words in str(err.value)
     r = CliRunner().invoke(main, ["check", str(path)])
     assert r.exit_code == 2 and r.output.count("\n") == 1
+
+
+@pytest.mark.parametrize("cover, text, key", [
+    ('{ set = ["-2 <= p <= 2", "-1 <= v <= 1"] }', "a set of 4 inequalities", "set"),
+    ('{ hull = [[-2, 0], [2, 0], [0, 1]] }', "the hull of 3 points", "hull"),
+])
+def test_check_names_a_set_or_hull_cover(tmp_path, cover, text, key):
+    """`pwactl check` said "phase None's target" for these (and lost them in --json)."""
+    import json
+
+    from click.testing import CliRunner
+
+    from pwactl.cli import main
+
+    spec = _spec(tmp_path, cover)
+    r = CliRunner().invoke(main, ["check", str(spec)])
+    assert r.exit_code == 0 and f"until_covers {text}" in r.output, r.output
+    r = CliRunner().invoke(main, ["check", str(spec), "--json"])
+    cov = json.loads(r.output)["phases"][0]["stop"]["until_covers"]
+    assert key in cov and "phase" not in cov
+    if key == "set":
+        assert len(cov["set"]["b"]) == 4

@@ -36,7 +36,11 @@ def summary(problem):
         cover = None
         if cov is not None:
             cover = ({"points": cov.points.tolist()} if cov.points is not None else
-                     {"box": _poly(cov.box)} if cov.box is not None else {"phase": cov.phase})
+                     {"box": _poly(cov.box)} if cov.box is not None else
+                     {"hull": cov.hull_points.tolist(), "set": _poly(cov.polytope)}
+                     if cov.hull_points is not None else
+                     {"set": _poly(cov.polytope)} if cov.polytope is not None else
+                     {"phase": cov.phase})
         phases.append({
             "name": ph.name, "modes": list(ph.modes), "hands_over_to": ph.hands_over_to,
             "constraints": _poly(ph.constraints), "X": _poly(ph.X), "U": _poly(ph.U),
@@ -106,9 +110,13 @@ def render(problem):
             rules.append("until_converged")
         cov = st.until_covers
         if cov is not None:
-            rules.append("until_covers " + (f"{len(cov.points)} point(s)" if cov.points is not None
-                                            else "a box" if cov.box is not None
-                                            else f"phase {cov.phase}'s target"))
+            rules.append("until_covers " + (
+                f"{len(cov.points)} point(s)" if cov.points is not None
+                else "a box" if cov.box is not None
+                else f"the hull of {len(cov.hull_points)} points ({cov.polytope.n_rows} rows)"
+                if cov.hull_points is not None
+                else f"a set of {cov.polytope.n_rows} inequalities" if cov.polytope is not None
+                else f"phase {cov.phase}'s target"))
         lines.append("    stop: " + ", ".join(rules))
     sim = p.simulation
     if sim is not None:

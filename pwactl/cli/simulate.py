@@ -62,10 +62,13 @@ def _print_run(res, baselines):
     for e in res.events:
         click.echo(f"  {e['t']:8.4f} s  {_event_line(e)}")
     ol = res.open_loop.times if res.open_loop is not None else None
+    # the first phase's open-loop time is a lower limit; a later one starts where the previous
+    # optimum ended, so a closed loop can beat it (sim/openloop.py)
     click.echo("target reached [s]:  " + "  ".join(
         f"{p} {_fmt(res.metrics['target_times'][p])}"
-        + ("" if ol is None else f" (open-loop optimum {_fmt(ol.get(p))})")
-        for p in sc.phase_names))
+        + ("" if ol is None else f" (open-loop optimum {_fmt(ol.get(p))})" if k == 0
+           else f" (open-loop, phase by phase {_fmt(ol.get(p))})")
+        for k, p in enumerate(sc.phase_names)))
     m = res.metrics
     click.echo(f"final state: [{', '.join(f'{v:.6g}' for v in m['final_state'])}] after "
                f"{m['samples']} samples; {m['mode_switches']} mode switches; largest input "

@@ -176,9 +176,10 @@ class Progress:
 
 
 def unreachable_text(phase):
-    return (f"phase {phase}: the target is unreachable: no state of the phase's X reaches it "
-            "in one step under U (the pre-set of the target under every mode is empty); the "
-            "phase has no piece and its law is empty")
+    return (f"phase {phase}: the target is unreachable from outside it: no state of the "
+            "phase's X outside the target reaches it in one step under U (every mode's pre-set "
+            "of the target is empty or lies in the target); the phase has no piece and its law "
+            "is empty")
 
 
 def format_table(result, laws=None) -> str:

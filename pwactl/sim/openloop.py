@@ -8,7 +8,11 @@ solving a mixed-integer feasibility problem for ``N = 1, 2, ...``
 ``H_i x_k <= K_i`` and its dynamics ``x_{k+1} = A_i x_k + B_i u_k + f_i``; each ``M`` is the
 tightest bound of the row over the phase's bounding box.  Among the minimum-time
 sequences the one with the least total input variation ``sum |u_k - u_{k-1}|`` is taken.
-The next phase starts from the state the previous one ended in.
+The next phase starts from the state the previous one ended in.  So the first phase's time
+is a lower limit of every closed loop from ``x0``, but a later phase's is not: a closed loop
+may reach an earlier target later, in a state from which the next target is nearer (an
+independent test saw a two-phase 1-D loop beat the chain by one step).  A joint optimum
+over all phases would need the hand-over step as a decision; it is not computed.
 
 The result is re-simulated on the discrete PWA model with the modes chosen by the state
 (not by the MILP) and checked against the targets, so round-off in the big-M rows cannot
