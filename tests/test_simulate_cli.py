@@ -293,3 +293,26 @@ def test_outputs_a_failing_option_would_cost_are_kept(zoh, tmp_path):
     res = run("inspect", zoh, "--plot", old)
     assert res.exit_code == 2 and "is a file" in res.output
     assert old.read_text() == "old\n"
+
+
+@pytest.mark.parametrize("args, says", [
+    (("--x0", ""), "--x0: expected 2 finite"),
+    (("--x0", "1,2,3"), "--x0: expected 2 finite"),
+    (("--x0", "1,nan"), "--x0: expected 2 finite"),
+    (("--x0", "2,0", "--t-end", "-1"), "--t-end"),
+    (("--x0", "2,0", "--t-end", "nan"), "--t-end"),
+])
+def test_bad_x0_and_t_end_name_the_option(zoh, args, says):
+    """An empty --x0 once ran from the spec's x0; a wrong one said "x0:" (not the option)."""
+    res = run("simulate", zoh, *args)
+    assert res.exit_code == 2 and says in res.output, res.output
+    assert len(res.output.strip().splitlines()) == 1 and "Traceback" not in res.output
+
+
+def test_a_held_input_outside_u_is_refused_by_check(tmp_path):
+    text = (SPECS / "double_integrator.toml").read_text().replace(
+        "x0 = [4.5, 0]", "x0 = [4.5, 0]\nu0 = [7]")
+    spec = tmp_path / "di.toml"
+    spec.write_text(text)
+    res = run("check", spec)
+    assert res.exit_code == 2 and "simulation.initial_state.u0" in res.output, res.output

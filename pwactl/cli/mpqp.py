@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import zipfile
+from pathlib import Path
 
 import click
 import numpy as np
@@ -30,7 +31,9 @@ def load_problem(path):
         with np.load(path, allow_pickle=False) as z:
             data = {k: np.asarray(z[k]) for k in z.files}
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise SpecError(path, "", f"not a readable .npz file ({exc})") from None
+        why = "not a zip archive" if not zipfile.is_zipfile(path) and Path(path).is_file() \
+            else str(exc)  # numpy's own text suggests unpickling for any non-.npz file
+        raise SpecError(path, "", f"not a readable .npz file ({why})") from None
     missing = [k for k in _REQUIRED if k not in data]
     if missing:
         raise SpecError(path, missing[0], f"missing key; expected keys {' '.join(_REQUIRED)} "

@@ -27,6 +27,31 @@ def _floats(text, what):
         raise SimulationError(f"{what}: expected comma-separated numbers, got {text!r}") from None
 
 
+def _x0(problem, text):
+    """``--x0``: the plant's states (or every state of a delay-aware result), finite."""
+    import math
+
+    x0 = _floats(text, "--x0")
+    sizes = sorted({problem.n_plant, problem.n})
+    if len(x0) not in sizes or not all(math.isfinite(v) for v in x0):
+        want = " or ".join(str(k) for k in sizes)
+        raise SimulationError(f"--x0: expected {want} finite comma-separated numbers "
+                              f"({', '.join(problem.states[:problem.n_plant])}"
+                              + (f"; then {', '.join(problem.states[problem.n_plant:])}"
+                                 if problem.n > problem.n_plant else "") + f"), got {text!r}")
+    return x0
+
+
+def _positive_seconds(ctx, param, value):
+    """``--t-end`` callback: a finite duration above zero."""
+    import math
+
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise click.BadParameter(f"expected a positive number of seconds, got {value}",
+                                 ctx=ctx, param=param)
+    return value
+
+
 def _fmt(v, unit=""):
     return "-" if v is None else f"{v:.4g}{unit}"
 
@@ -223,7 +248,7 @@ def _sweep_command(ctrl, grid, points, workers, x0, t_end, plot_path, csv_path, 
               help="Initial state, comma-separated: the plant's states, or every state of a "
                    "delay-aware result (the input buffer too) (default: the spec's; needed "
                    "without [simulation]).")
-@click.option("--t-end", type=float,
+@click.option("--t-end", type=float, callback=_positive_seconds,
               help="Duration [s] (default: the spec's; needed without [simulation]).")
 @click.option("--input-delay", type=click.IntRange(min=0),
               help="Samples the plant applies each input late, in all (default: the spec's "
@@ -279,7 +304,7 @@ def command(result, x0_text, t_end, input_delay, strategy, plot_path, csv_path, 
         raise click.UsageError("--input-delay applies to one run; a sweep takes its delays "
                                "from [simulation.sweep]")
     ctrl = pwactl.load(result)
-    x0 = _floats(x0_text, "--x0") if x0_text else None
+    x0 = None if x0_text is None else _x0(ctrl.problem, x0_text)
     if sweep or sweep_grid:
         _sweep_command(ctrl, sweep_grid, sweep_grid_points, workers, x0, t_end, plot_path,
                        csv_path, as_json)

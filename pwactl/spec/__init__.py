@@ -58,13 +58,18 @@ def load_spec(path):
     n = len(states)
     modes = read_modes(src, data, states, inputs, Ts, disc, params)
     G0, h0 = global_constraints(src, data, states, inputs, params)
-    joint0, X0, _ = split_rows(G0, h0, n)
+    joint0, X0, U0 = split_rows(G0, h0, n)
     check_constraint_set(src, "constraints", joint0, X0, states, inputs)
     check_modes(src, modes, X0, states)
     simulation = read_simulation(src, data, states, inputs, modes, params)
     if simulation is not None and not X0.contains_point(simulation.x0):
         raise src.error("simulation.initial_state", "the initial state "
                         f"{[round(float(v), 6) for v in simulation.x0]} violates the state "
+                        "constraints")
+    if simulation is not None and simulation.u0 is not None and U0.n_rows \
+            and not U0.contains_point(simulation.u0):
+        raise src.error("simulation.initial_state.u0", "the input held before t = 0 "
+                        f"{[round(float(v), 6) for v in simulation.u0]} violates the input "
                         "constraints")
     drafts, symbolic = read_phases(src, data, states, inputs, [m.name for m in modes], G0, h0,
                                    params)

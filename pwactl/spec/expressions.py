@@ -104,7 +104,9 @@ class Affine:
 
 
 def _check_mag(value, what):
-    if not math.isfinite(value) or abs(value) > MAX_MAGNITUDE:
+    if not math.isfinite(value):
+        raise ExpressionError(f"{what} gives {value!r}: expected a finite number")
+    if abs(value) > MAX_MAGNITUDE:
         raise ExpressionError(f"{what} gives {value!r}, beyond the allowed magnitude "
                               f"{MAX_MAGNITUDE:g}")
     return value
