@@ -296,8 +296,8 @@ def test_outputs_a_failing_option_would_cost_are_kept(zoh, tmp_path):
 
 
 @pytest.mark.parametrize("args, says", [
-    (("--x0", ""), "--x0: expected 2 finite"),
-    (("--x0", "1,2,3"), "--x0: expected 2 finite"),
+    (("--x0", ""), "--x0: expected 2 finite values"),
+    (("--x0", "1,2,3"), "--x0: expected 2 finite values"),
     (("--x0", "1,nan"), "--x0: expected 2 finite"),
     (("--x0", "2,0", "--t-end", "-1"), "--t-end"),
     (("--x0", "2,0", "--t-end", "nan"), "--t-end"),

@@ -292,7 +292,7 @@ def test_spec_without_a_sweep_table(runner, plain):
     (["--sweep", "--workers", "0"], "--workers"),
     (["--sweep", "--sweep-grid"], "not both"),
     (["--sweep", "--sweep-grid-points", "3"], "needs --sweep-grid"),
-    (["--sweep", "--t-end", "-1"], "t_end: expected a positive duration"),
+    (["--sweep", "--t-end", "-1"], "'--t-end': expected a positive duration"),
     (["--sweep", "--x0", "1,2"], "x0: expected 3 finite values"),
 ])
 def test_bad_sweep_options_exit_2(runner, tip_in, args, message):
@@ -329,3 +329,27 @@ def test_sweep_key_in_options_is_refused(runner, tmp_path):
     spec.write_text(TIP_IN.replace("metrics = \"tip_in\"\n", "metrics = \"tip_in\"\nsweep = 1\n"))
     res = runner.invoke(main, ["check", str(spec)])
     assert res.exit_code == 2 and "simulation.options.sweep" in res.output
+
+
+def test_a_sweep_of_a_spec_with_an_inline_parameters_table(tmp_path):
+    """The perturbed plant is compiled from the parsed spec: an inline `parameters = {...}`
+    (which the old line-by-line rewrite of the text could not edit) sweeps like a table."""
+    from pathlib import Path
+
+    from click.testing import CliRunner
+
+    text = (Path(__file__).resolve().parent.parent / "specs" / "double_integrator.toml").read_text()
+    text = text.replace("[system]", "parameters = { g = 1.0, h = 0.5 }\n\n[system]", 1)
+    text = text.replace("B = [[0.5], [1]]", 'B = [["h"], ["g"]]')
+    text += "\n[simulation.sweep]\nparameters = [\"g\"]\nrelative = 0.1\ninput_delay = 0\n"
+    spec, out = tmp_path / "inline.toml", tmp_path / "inline.h5"
+    spec.write_text(text)
+    r = CliRunner().invoke(main, ["synth", str(spec), "-o", str(out), "--workers", "1",
+                                  "--max-steps", "4"])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(main, ["simulate", str(out), "--sweep", "--json"])
+    assert r.exit_code == 0, r.output
+    rows = json.loads(r.output)["cases"]
+    assert [row["case"] for row in rows] == ["nominal", "g -10%", "g +10%"]
+    assert all(row["error"] is None for row in rows)
+    assert rows[1]["overrides"] == {"g": pytest.approx(0.9)}

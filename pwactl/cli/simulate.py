@@ -32,13 +32,12 @@ def _x0(problem, text):
     import math
 
     x0 = _floats(text, "--x0")
-    sizes = sorted({problem.n_plant, problem.n})
-    if len(x0) not in sizes or not all(math.isfinite(v) for v in x0):
-        want = " or ".join(str(k) for k in sizes)
-        raise SimulationError(f"--x0: expected {want} finite comma-separated numbers "
-                              f"({', '.join(problem.states[:problem.n_plant])}"
-                              + (f"; then {', '.join(problem.states[problem.n_plant:])}"
-                                 if problem.n > problem.n_plant else "") + f"), got {text!r}")
+    n_plant, n = problem.n_plant, problem.n
+    if len(x0) not in (n_plant, n) or not all(math.isfinite(v) for v in x0):
+        want = f"{n_plant} finite values ({', '.join(problem.states[:n_plant])})"
+        if n > n_plant:
+            want += f" or {n} (with the buffer {', '.join(problem.states[n_plant:])})"
+        raise SimulationError(f"--x0: expected {want}, comma-separated; got {text!r}")
     return x0
 
 
@@ -47,7 +46,7 @@ def _positive_seconds(ctx, param, value):
     import math
 
     if value is not None and not (math.isfinite(value) and value > 0):
-        raise click.BadParameter(f"expected a positive number of seconds, got {value}",
+        raise click.BadParameter(f"expected a positive duration [s], got {value}",
                                  ctx=ctx, param=param)
     return value
 

@@ -25,12 +25,17 @@ _TOP_KEYS = ("name", "description", "parameters", "system", "modes", "constraint
              "simulation", "uncertainty")
 
 
-def load_spec(path):
+def load_spec(path, *, parameter_values=None, input_delay=None):
     """Read, validate and compile the spec at ``path``.
 
     Parameters
     ----------
     path : str or pathlib.Path
+    parameter_values : dict of str to float, optional
+        Numbers that replace these entries of ``[parameters]`` (a sweep's perturbed plant;
+        parameters derived from them follow).  Each must be a parameter of the spec.
+    input_delay : int, optional
+        Replaces ``[system] input_delay`` (0: the delay-free plant of a delay-aware spec).
 
     Returns
     -------
@@ -50,6 +55,15 @@ def load_spec(path):
     src = SpecSource(path)
     data = src.data
     V.check_keys(src, "", data, _TOP_KEYS, required=("system", "modes", "phases"))
+    if parameter_values:  # on the parsed tables: any TOML layout of [parameters] works
+        table = V.table(src, "parameters", data.get("parameters"), optional=True)
+        for k in parameter_values:
+            if k not in table:
+                raise src.error("parameters", f"no parameter {k!r} to replace")
+        data["parameters"] = {**table, **{k: float(v) for k, v in parameter_values.items()}}
+    if input_delay is not None:
+        data["system"] = {**V.table(src, "system", data["system"]),
+                          "input_delay": int(input_delay)}
     name = V.string(src, "name", data["name"]) if "name" in data else Path(path).stem
     description = V.string(src, "description", data["description"]) \
         if "description" in data else ""
