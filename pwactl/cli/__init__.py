@@ -31,19 +31,31 @@ class _Group(click.Group):
 
         return import_module(f"pwactl.cli.{name}").command
 
+    def parse_args(self, ctx, args):
+        try:
+            return super().parse_args(ctx, args)
+        except click.exceptions.NoArgsIsHelpError:  # bare `pwactl`: the help, as click does
+            raise
+        except click.UsageError as exc:  # an option of pwactl itself
+            _usage_line(ctx, exc)
+
     def invoke(self, ctx):
         try:
             return super().invoke(ctx)
         except click.UsageError as exc:  # a bad option or argument: one line, as for a spec
-            where = exc.ctx.command_path if exc.ctx is not None else ctx.command_path
-            click.echo(f"pwactl: error: {exc.format_message()} (see '{where} --help')", err=True)
-            ctx.exit(exc.exit_code)
+            _usage_line(ctx, exc)
         except Exception as exc:
             mapped = exit_code(exc)
             if mapped is None:
                 raise
             click.echo(f"pwactl: {mapped[1]}{exc}", err=True)
             ctx.exit(mapped[0])
+
+
+def _usage_line(ctx, exc):
+    where = exc.ctx.command_path if exc.ctx is not None else ctx.command_path
+    click.echo(f"pwactl: error: {exc.format_message()} (see '{where} --help')", err=True)
+    ctx.exit(exc.exit_code)
 
 
 #: One module per subcommand, each exposing ``command`` (a click.Command) of that name.
