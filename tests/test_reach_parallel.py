@@ -76,8 +76,10 @@ def test_a_given_executor_runs_the_batches_and_stays_open(serial):
 
 def test_dask_local_cluster_equals_serial(serial):
     distributed = pytest.importorskip("distributed")
+    # the scheduler serves HTTP even without a dashboard, on :8787 unless told otherwise:
+    # ":0" takes a free port, so a dask cluster already on the machine does not fail this
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
-                                  dashboard_address=None) as cluster:
+                                  dashboard_address=":0") as cluster:
         res = synthesize(sincos(StopRules(max_steps=5)), scheduler=cluster.scheduler_address)
     assert layers_signature(res, with_lps=False) == layers_signature(serial, with_lps=False)
     assert sum(r.lps for r in res.phases[0].diagnostics) > 0
