@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pwactl.errors import CheckpointError, Interrupted
-from pwactl.parallel import StopFlag, StopRequested, make_executor
+from pwactl.parallel import StopFlag, StopRequested, make_executor, stop_reason
 
 __all__ = ["Build", "build", "resume_build"]
 
@@ -173,8 +173,8 @@ def _law_and_file(result, out, run_dir, executor, law_work, progress):
             laws = explicit_laws(result.problem, result, executor=executor if left else None,
                                  solved=law_work.solved,
                                  should_stop=lambda: stop.signalled is not None)
-        except StopRequested:
-            raise Interrupted(f"interrupted by {stop.signalled} while computing the law; "
+        except StopRequested as stopped:
+            raise Interrupted(f"interrupted by {stop_reason(stop, stopped)} while computing the law; "
                               f"checkpoint in {run_dir}; resume with: pwactl resume {run_dir}"
                               ) from None
         sizes = ", ".join(f"{name} {len(law)}" for name, law in laws.items())

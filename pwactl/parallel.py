@@ -22,9 +22,9 @@ from collections import deque
 from concurrent.futures import Future
 from concurrent.futures.process import BrokenProcessPool
 
-from pwactl.errors import ClusterError, WorkerDied
+from pwactl.errors import ClusterError, Interrupted, WorkerDied
 
-__all__ = ["StopRequested", "StopFlag", "TaskQueue", "Executor", "InProcess", "LocalProcesses", "DaskCluster",
+__all__ = ["StopRequested", "ClusterLost", "stop_reason", "StopFlag", "TaskQueue", "Executor", "InProcess", "LocalProcesses", "DaskCluster",
            "make_executor", "batches", "POLL_SECONDS"]
 
 #: How often a wait looks at ``should_stop`` [s].
@@ -45,6 +45,28 @@ WORKERS_SETTLE = 2.0
 
 class StopRequested(Exception):
     """Raised by :meth:`TaskQueue.next_done` when ``should_stop()`` became true."""
+
+
+class ClusterLost(StopRequested):
+    """The dask cluster went away under a run (its scheduler closed, or no worker was left
+    for :data:`SCHEDULER_FILE_WAIT` seconds): the run stops as on a signal, with a valid
+    checkpoint and exit 75, so a batch job requeues and a new cluster continues it.
+    ``reason`` says what happened."""
+
+    def __init__(self, reason):
+        super().__init__(reason)
+        self.reason = reason
+
+
+def stop_reason(flag, exc):
+    """What stopped a run: the signal's name, else the lost cluster's reason."""
+    return flag.signalled or getattr(exc, "reason", None) or "a stop request"
+
+
+def _signalled():
+    """The signal the outermost :class:`StopFlag` caught, or None (no flag, no signal)."""
+    flag = StopFlag._outermost
+    return None if flag is None else flag.signalled
 
 
 _STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT)
@@ -152,13 +174,14 @@ class TaskQueue:
             try:
                 fut = self._finished.get(timeout=POLL_SECONDS)
             except queue.Empty:
+                self._ex.check_alive()
                 continue
             key = self._running.pop(fut, None)
             if key is None:
                 continue  # discarded
             try:
                 out = self._ex.result(fut)
-            except WorkerDied:
+            except (WorkerDied, ClusterLost):
                 if _stop_follows(should_stop):
                     raise StopRequested from None  # the same signal reached the workers
                 raise
@@ -194,6 +217,10 @@ class Executor:
 
     def queue(self):
         return TaskQueue(self)
+
+    def check_alive(self):
+        """Called while a queue waits: raises :class:`ClusterLost` when the executor can no
+        longer finish its batches."""
 
     def close(self, kill=False):
         pass
@@ -305,7 +332,31 @@ class DaskCluster(Executor):
         return self._client.submit(fn, payload, pure=False, priority=-1 if low else 0)
 
     def result(self, fut):
-        return fut.result()
+        from concurrent.futures import CancelledError
+
+        try:
+            return fut.result()
+        except CancelledError as exc:  # pwactl cancels only futures it no longer waits for
+            raise ClusterLost(f"the dask scheduler was lost ({exc})") from None
+
+    def check_alive(self):
+        """No worker for :data:`SCHEDULER_FILE_WAIT` seconds, or a scheduler that stopped
+        answering: :class:`ClusterLost` (dask itself would wait forever)."""
+        now = time.monotonic()
+        if now - getattr(self, "_checked", 0.0) < 1.0:
+            return
+        self._checked = now
+        try:
+            workers = len(self._client.scheduler_info().get("workers", {}))
+        except Exception as exc:  # noqa: BLE001 - closed comm, timeout: the scheduler is gone
+            raise ClusterLost(f"the dask scheduler does not answer ({exc})") from None
+        if workers:
+            self._no_worker_since = None
+            return
+        since = getattr(self, "_no_worker_since", None) or now
+        self._no_worker_since = since
+        if now - since > SCHEDULER_FILE_WAIT:
+            raise ClusterLost(f"no dask worker for {SCHEDULER_FILE_WAIT:.0f} s")
 
     def abandon(self, futures):
         try:
@@ -329,8 +380,17 @@ def _client_from_file(Client, path):
         except (OSError, ValueError, TypeError):
             return False
 
+    def stop_if_signalled(client=None):
+        # a preemption while waiting: exit 75 at once (nothing computed, the job requeues)
+        if _signalled() is not None:
+            if client is not None:
+                client.close(timeout=5)
+            raise Interrupted(f"interrupted by {_signalled()} while waiting for the dask "
+                              f"scheduler of {path}; nothing was computed")
+
     deadline = time.monotonic() + SCHEDULER_FILE_WAIT
     while not names_a_scheduler():
+        stop_if_signalled()
         if time.monotonic() > deadline:
             raise ClusterError(f"{path}: no dask scheduler file after {SCHEDULER_FILE_WAIT:.0f} "
                                f"s (start `dask scheduler --scheduler-file {path}` first)")
@@ -339,12 +399,13 @@ def _client_from_file(Client, path):
         client = Client(scheduler_file=path, timeout=max(1.0, deadline - time.monotonic()))
     except (OSError, TimeoutError) as exc:
         raise ClusterError(f"{path}: the scheduler it names does not answer ({exc})") from None
-    try:
-        client.wait_for_workers(1, timeout=max(1.0, deadline - time.monotonic()))
-    except TimeoutError:
-        client.close()
-        raise ClusterError(f"{path}: no dask worker connected to the scheduler within "
-                           f"{SCHEDULER_FILE_WAIT:.0f} s") from None
+    while not client.scheduler_info().get("workers"):
+        stop_if_signalled(client)
+        if time.monotonic() > deadline:
+            client.close()
+            raise ClusterError(f"{path}: no dask worker connected to the scheduler within "
+                               f"{SCHEDULER_FILE_WAIT:.0f} s")
+        time.sleep(0.2)
     count, since = 0, time.monotonic()
     while time.monotonic() - since < WORKERS_SETTLE and time.monotonic() < deadline:
         now = len(client.scheduler_info().get("workers", {}))

@@ -161,3 +161,63 @@ def test_workers_exit_when_their_parent_is_killed(tmp_path):
         finally:
             proc.kill()
     assert _gone(pids)
+
+
+class _LosesItsCluster(LocalProcesses):
+    """Local processes whose cluster is lost after ``keep`` finished batches (what a dask
+    scheduler that closes under the run looks like to the queue)."""
+
+    def __init__(self, workers, keep):
+        super().__init__(workers)
+        self.keep = keep
+
+    def result(self, fut):
+        from pwactl.parallel import ClusterLost
+
+        if self.keep <= 0:
+            raise ClusterLost("the dask scheduler was lost (test)")
+        self.keep -= 1
+        return super().result(fut)
+
+
+def test_a_lost_cluster_stops_the_run_with_a_checkpoint(tmp_path):
+    """A preempted SLURM job signals the dask scheduler too; pwactl then crashed with
+    FutureCancelledError and exit 1, and the job was not requeued.  Now the run stops as
+    on a signal (Interrupted: exit 75) and a resume gives the uninterrupted layers."""
+    from pathlib import Path
+
+    from pwactl.errors import Interrupted
+    from pwactl.reach import resume
+    from pwactl.spec import load_spec
+
+    spec = Path(__file__).resolve().parent.parent / "specs" / "pwa_sincos.toml"
+    plain = synthesize(load_spec(spec), max_steps=5, workers=1)
+    ex = _LosesItsCluster(2, keep=6)
+    try:
+        with pytest.raises(Interrupted, match="dask scheduler was lost"):
+            synthesize(load_spec(spec), max_steps=5, executor=ex, run_dir=tmp_path / "run",
+                       checkpoint_every=0.0)
+    finally:
+        ex.close()
+    res, _ = resume(tmp_path / "run", workers=1)
+    assert layers_signature(res) == layers_signature(plain)
+
+
+def test_a_dask_cluster_without_workers_is_lost_after_the_wait(monkeypatch):
+    """Every dask worker gone: dask would wait forever; the queue gives up after
+    SCHEDULER_FILE_WAIT without one (ClusterLost, exit 75 with the checkpoint)."""
+    distributed = pytest.importorskip("distributed")
+    import pwactl.parallel as par
+
+    monkeypatch.setattr(par, "SCHEDULER_FILE_WAIT", 1.0)
+    with distributed.LocalCluster(n_workers=0, processes=False, dashboard_address=":0") as cl:
+        ex = par.DaskCluster(cl.scheduler_address)
+        try:
+            with ex.queue() as q:
+                q.submit(0, _pid_after, 0.0)
+                t0 = time.monotonic()
+                with pytest.raises(par.ClusterLost, match="no dask worker"):
+                    q.next_done(lambda: False)
+                assert time.monotonic() - t0 < 30
+        finally:
+            ex.close()

@@ -9,6 +9,7 @@ import os
 import shutil
 import signal
 import subprocess
+import time
 
 import pytest
 
@@ -274,4 +275,21 @@ def test_a_scheduler_address_that_is_no_address_is_one_line(tmp_path, spec):
     line = _one_error_line(_run("synth", spec, "-o", tmp_path / "o.h5",
                                 "--scheduler", "notanaddress:xx"))
     assert "--scheduler 'notanaddress:xx': not a scheduler address" in line
+    assert not (tmp_path / "o.h5").exists()
+
+
+def test_sigterm_while_waiting_for_the_scheduler_file_exits_75_at_once(tmp_path, spec):
+    """The wait for a scheduler file (or its first worker) ignored SIGTERM for up to 120 s,
+    longer than SLURM's KillWait: now it exits 75 at once, with nothing computed."""
+    pytest.importorskip("distributed")
+    proc = subprocess.Popen(_pwactl("synth", spec, "-o", tmp_path / "o.h5",
+                                    "--scheduler-file", tmp_path / "never.json"),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(3.0)  # past the imports, in the wait
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 75, err
+    assert time.monotonic() - t0 < 20
+    assert "waiting for the dask scheduler" in err and "Traceback" not in err
     assert not (tmp_path / "o.h5").exists()

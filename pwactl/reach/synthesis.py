@@ -17,7 +17,7 @@ import numpy as np
 
 from pwactl.errors import CheckpointError, Interrupted
 from pwactl.geometry.operations import bounding_box
-from pwactl.parallel import StopFlag, StopRequested, make_executor
+from pwactl.parallel import ClusterLost, StopFlag, StopRequested, make_executor, stop_reason
 from pwactl.results import Piece, PhaseLayers, SynthesisResult
 from pwactl.scaling import Scaling
 
@@ -218,9 +218,9 @@ class _Driver:
 
             try:
                 layer, row = next_layer(geom, st.layers, rules, run, work, self.executor.workers)
-            except StopRequested:
+            except StopRequested as stopped:
                 st.elapsed = phase_elapsed()
-                if self.stop.signalled is not None:
+                if self.stop.signalled is not None or isinstance(stopped, ClusterLost):
                     save()  # the finished tasks of this step
                     raise
                 reason = "time_limit"  # the step's unfinished work is dropped
@@ -244,8 +244,8 @@ class _Driver:
         try:
             if self._covers(q, st, rules, should_stop):
                 return "covers"
-        except StopRequested:
-            if self.stop.signalled is not None:
+        except StopRequested as stopped:
+            if self.stop.signalled is not None or isinstance(stopped, ClusterLost):
                 raise  # the layers are complete; a resume repeats the check
             return "time_limit"
         if rules.max_regions is not None and st.n_pieces >= rules.max_regions:
@@ -312,9 +312,9 @@ class _Driver:
             if self.stop.signalled is not None:
                 raise StopRequested
             return self._result()
-        except StopRequested:
+        except StopRequested as stopped:
             where = self.rundir.path if self.rundir is not None else None
-            msg = f"interrupted by {self.stop.signalled}"
+            msg = f"interrupted by {stop_reason(self.stop, stopped)}"
             if where is not None:
                 msg += f"; checkpoint in {where}; resume with: pwactl resume {where}"
             exc = Interrupted(msg)
