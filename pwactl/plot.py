@@ -346,11 +346,15 @@ def plot_slices(ctrl, out_dir, fixed, resolution=400):
     for name in ctrl.phase_names:
         X = prob.phase(name).X
         geo = ctrl.law_geometry.get(name)
-        lo = geo["bbox_lo"].min(axis=0) if geo else np.full(prob.n, -1.0)
-        hi = geo["bbox_hi"].max(axis=0) if geo else np.full(prob.n, 1.0)
+        has = geo is not None and len(geo["bbox_lo"]) > 0  # a law with no region: X's box
+        lo = geo["bbox_lo"].min(axis=0) if has else np.full(prob.n, -1.0)
+        hi = geo["bbox_hi"].max(axis=0) if has else np.full(prob.n, 1.0)
         xlo, xhi = bounding_box(X)
-        lo = np.where(np.isfinite(xlo), np.minimum(lo, xlo), lo)
-        hi = np.where(np.isfinite(xhi), np.maximum(hi, xhi), hi)
+        lo = np.where(np.isfinite(xlo), np.minimum(lo, xlo) if has else xlo, lo)
+        hi = np.where(np.isfinite(xhi), np.maximum(hi, xhi) if has else xhi, hi)
+        if len(free) == 1:  # a 1-D problem: the layer along the state
+            files.append(_layer_line(ctrl, name, free[0], lo, hi, resolution, out_dir, plt))
+            continue
         g0 = np.linspace(lo[free[0]], hi[free[0]], resolution)
         g1 = np.linspace(lo[free[1]], hi[free[1]], resolution)
         G0, G1 = np.meshgrid(g0, g1)
@@ -375,6 +379,23 @@ def plot_slices(ctrl, out_dir, fixed, resolution=400):
     return files
 
 
+def _layer_line(ctrl, name, axis, lo, hi, resolution, out_dir, plt):
+    """``slice_<phase>.png`` of a 1-D problem: the layer of each state along its axis."""
+    prob = ctrl.problem
+    x = np.linspace(lo[axis], hi[axis], 4 * resolution)
+    layer = ctrl.evaluate(x[:, None], phase=name).layer
+    fig, ax = plt.subplots(figsize=(6, 3))
+    ax.step(x, np.where(layer >= 0, layer, np.nan), where="mid")
+    ax.set_xlabel(prob.states[axis])
+    ax.set_ylabel("layer (steps to target)")
+    ax.set_title(f"phase {name}: layer along {prob.states[axis]} (gaps: outside K_N)",
+                 fontsize=9)
+    fig.tight_layout()
+    path = Path(out_dir) / f"slice_{name}.png"
+    _save(fig, path, plt, dpi=100)
+    return path
+
+
 def plot_inspect(ctrl, out_dir, fixed=None):
     """The figures of ``pwactl inspect --plot DIR``: growth curves and slices; the paths.
 
@@ -388,6 +409,7 @@ def plot_inspect(ctrl, out_dir, fixed=None):
         fixed = {}
         if ctrl.phase_names and n > 2:
             geo = ctrl.law_geometry.get(ctrl.phase_names[0])
-            centre = geo["chebyshev_centre"][0] if geo else np.zeros(n)
+            centre = geo["chebyshev_centre"][0] if geo and len(geo["chebyshev_centre"]) \
+                else np.zeros(n)
             fixed = {i: float(centre[i]) for i in range(2, n)}
     return plot_growth(ctrl, out_dir) + plot_slices(ctrl, out_dir, fixed)

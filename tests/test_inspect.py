@@ -54,3 +54,44 @@ def test_not_a_result(tmp_path):
     bad.write_bytes(b"garbage")
     out = run(["inspect", str(bad)])
     assert out.exit_code == 2 and "not an HDF5 file" in out.output
+
+
+ONE_D = """
+[system]
+states = ["x"]
+inputs = ["u"]
+sample_time = 1
+discretization = "discrete"
+[modes.only]
+A = [[1]]
+B = [1]
+[constraints]
+states = { x = [-5, 5] }
+inputs = { u = [-1, 1] }
+[phases.reach]
+target = ["-0.5 <= x <= 0.5"]
+[phases.reach.cost]
+Q = 1
+R = 1
+[phases.reach.stop]
+max_steps = 5
+"""
+
+
+@pytest.mark.parametrize("spec", ["one-d", "tests/specs/unreachable_target.toml"])
+def test_plot_of_a_1d_result_and_of_a_law_without_regions(tmp_path, spec):
+    """Both crashed after writing the growth figure (IndexError, zero-size reduction)."""
+    from pathlib import Path
+
+    pytest.importorskip("matplotlib")
+    if spec == "one-d":
+        path = tmp_path / "oned.toml"
+        path.write_text(ONE_D)
+    else:
+        path = Path(__file__).resolve().parent.parent / spec
+    out = tmp_path / "r.h5"
+    r = run(["synth", str(path), "-o", str(out), "--workers", "1"])
+    assert r.exit_code == 0, r.output
+    r = run(["inspect", str(out), "--plot", str(tmp_path / "figs")])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "figs" / "slice_reach.png").read_bytes()[:4] == b"\x89PNG"
