@@ -22,7 +22,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from pwactl.geometry.tolerances import CONTAIN_TOL
-from pwactl.law.point_location import locate_sequential
 from pwactl.law.table import law_inputs
 
 __all__ = ["Controller", "EvalResult", "load", "TREE_MIN_BATCH"]
@@ -209,7 +208,7 @@ class Controller:
             if name in self._locators or todo.size >= TREE_MIN_BATCH:
                 r = self.locator(name).locate_scaled(Zt)
             else:  # a few states (the supervisor's steps): no tree build for them
-                r = locate_sequential(tables.scaled_regions, Zt)
+                r = tables.locate_sequential(Zt)
             hit = np.flatnonzero(r >= 0)
             all_hit = hit.size == r.size
             uh = law_inputs(law, r if all_hit else r[hit], Xt if all_hit else Xt[hit])
@@ -261,6 +260,19 @@ class PhaseTables:
             self.target_A, self.target_b = frame.rows(ph.target.A, ph.target.b)
             self.inputs = AdmissibleInputs(ph.constraints, n, m, sc)
         self.has_target = ph is not None
+        self._pool = None
+    def locate_sequential(self, Z):
+        """First region holding each state of ``Z`` (frame coordinates), with the tree's and
+        the C's row test on the same merged rows (compiled): the tree's answer for every
+        state, at the tolerance's edge too (numpy's matrix product rounds differently, and
+        gave another region there for 1 state in 6 exactly ``CONTAIN_TOL`` outside a facet)."""
+        from pwactl.locate.hyperplanes import pool_hyperplanes
+        from pwactl.locate.tree_kernel import locate_pool_sequential
+
+        if self._pool is None:
+            self._pool = pool_hyperplanes(self.scaled_regions)
+        return locate_pool_sequential(self._pool, Z, CONTAIN_TOL)
+
     def in_target(self, Z):
         """True for the states (frame coordinates) in the phase's target, within
         ``CONTAIN_TOL`` (compiled; the exported C's test, in the same order)."""

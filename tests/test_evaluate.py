@@ -213,3 +213,34 @@ def test_large_batches_use_the_search_tree(di):
     ok = big.region >= 0
     np.testing.assert_allclose(big.u[ok], np.einsum("kij,kj->ki", law.F[big.region[ok]], X[ok])
                                + law.G[big.region[ok]], atol=1e-12)
+
+
+def test_a_few_states_get_the_trees_answer_at_the_tolerance_edge(tmp_path):
+    """States placed CONTAIN_TOL (give or take 1e-13) outside each facet, scaled: the
+    small-batch search and the search tree (and so the C) give the same region.  numpy's
+    matrix product once answered differently for about 1 state in 6 there."""
+    from pathlib import Path
+
+    from pwactl.cli import main
+    from pwactl.geometry.tolerances import CONTAIN_TOL
+
+    spec = Path(__file__).resolve().parent.parent / "specs" / "pwa_sincos.toml"
+    out = tmp_path / "s.h5"
+    r = CliRunner().invoke(main, ["synth", str(spec), "-o", str(out), "--workers", "1",
+                                  "--max-steps", "5"])
+    assert r.exit_code == 0, r.output
+    ctrl = pwactl.load(out)
+    (phase,) = ctrl.phase_names
+    st = ctrl.phase_tables(phase).scaled_regions
+    centres = ctrl.frame.to_z(ctrl.law_geometry[phase]["chebyshev_centre"])
+    Z = []
+    for k in range(len(st)):
+        for a, b in zip(st.rows[st.offsets[k]:st.offsets[k + 1]], st.b[st.offsets[k]:st.offsets[k + 1]]):
+            for eps in (CONTAIN_TOL - 1e-13, CONTAIN_TOL, CONTAIN_TOL + 1e-13, 0.0):
+                Z.append(centres[k] + (b + eps - a @ centres[k]) * a)
+    X = np.asarray(Z) * ctrl.frame.scale + ctrl.frame.centre
+    small = np.concatenate([ctrl.evaluate(X[i:i + 7], phase=phase).region
+                            for i in range(0, len(X), 7)])
+    tree = ctrl.locator(phase).locate(X)
+    assert len(X) > 200
+    np.testing.assert_array_equal(small, tree)

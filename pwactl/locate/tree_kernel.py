@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["locate_tree"]
+__all__ = ["locate_tree", "locate_pool_sequential"]
 
 
 @njit(cache=True, nogil=True)
@@ -176,6 +176,27 @@ def locate_tree(tree, X):
             k["erows_off"], k["ea"], k["eb"], k["pa"], k["pb"], k["refs"], k["roff"],
             np.float64(tree.tol), out, near)
     return out, near
+
+
+@njit(cache=True, nogil=True)
+def _locate_pool_sequential(X, pa, pb, refs, roff, tol, out):
+    for i in range(X.shape[0]):
+        out[i] = _sequential(X[i], pa, pb, refs, roff, tol)
+
+
+def locate_pool_sequential(pool, Z, tol):
+    """The first region of ``pool`` (a :class:`~pwactl.locate.hyperplanes.HyperplanePool` of
+    the law's scaled rows) holding each state of ``Z`` within ``tol``, by the row test of
+    the tree kernel and the exported C (``a z - b <= tol``, summed in coordinate order): the
+    same answer as :func:`locate_tree` for every state, without building the tree.  For
+    the few states of a simulation step, serially.  (N,) int64."""
+    Z = np.ascontiguousarray(np.atleast_2d(np.asarray(Z, dtype=np.float64)))
+    out = np.empty(Z.shape[0], dtype=np.int64)
+    _locate_pool_sequential(Z, np.ascontiguousarray(pool.a), np.ascontiguousarray(pool.b),
+                            np.ascontiguousarray(pool.refs, dtype=np.int64),
+                            np.ascontiguousarray(pool.offsets, dtype=np.int64),
+                            np.float64(tol), out)
+    return out
 
 
 @njit(cache=True, nogil=True, parallel=True)
