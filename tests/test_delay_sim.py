@@ -350,3 +350,22 @@ def test_sweep_case_runs_the_perturbed_delay_free_plant_late(tmp_path):
         x = A @ x + 0.8 * B * tr.sample_u[k, 0]
         assert np.allclose(tr.sample_x[k + 1], x, atol=1e-7)
     assert rows[0]["success"] == (rows[0]["target_time"] is not None)
+
+
+def test_sweep_nominal_case_starts_from_the_specs_buffer(tmp_path):
+    """The sweep passed the plant's x0 alone, which dropped u0 from the delay buffer: its
+    nominal case ran from another state than a plain simulate (found by an independent test
+    session).  Now both start with the buffer holding u0."""
+    from pwactl.sim import run_sweep
+
+    spec = tmp_path / "u0.toml"
+    spec.write_text(spec_text(1, discrete=True, extra=SIM.replace("u0 = [0.0]", "u0 = [0.7]")))
+    h5 = tmp_path / "u0.h5"
+    res = run("synth", spec, "-o", h5, "--workers", "1")
+    assert res.exit_code == 0, res.output
+    ctrl = pwactl.load(h5)
+    plain = pwactl.simulate(h5, open_loop=False)
+    assert np.allclose(plain.scenario.buffer0, [0.7])
+    rows = run_sweep(ctrl.problem, ctrl)
+    assert rows[0]["case"] == "nominal"
+    assert rows[0]["target_time"] == plain.metrics["target_times"]["park"]

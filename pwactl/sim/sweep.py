@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from pwactl.errors import SimulationError
 
 from .recompile import plant_problem, recompiled
@@ -106,6 +108,12 @@ def _case_rows(problem, controller, case, strategies, t_end, x0):
     plant = plant_problem(problem, overrides)  # delay-free: the plant's own states
     start = x0 if x0 is not None else (plant.simulation.x0 if plant.simulation is not None
                                        else None)
+    if x0 is None and start is not None and problem.input_delay and \
+            plant.simulation.u0 is not None:
+        # the buffer of the spec's x0 holds u0, as in a plain simulate: a plant-only x0
+        # would start it from the held-input default instead
+        u0 = np.asarray(plant.simulation.u0, float).reshape(-1)
+        start = np.concatenate([np.asarray(start, float), np.tile(u0, problem.input_delay)])
     last = problem.phases[-1]
     nominal_plant = plant is problem or not overrides
     rows = []
