@@ -9,9 +9,9 @@ Per phase, in the coordinates the tables live in (``ctrl.frame``: unit rows in `
 - **what a row cuts off**: for every ``--every``-th region, how far the region grows along a
   row when that row alone is dropped (the LP ``max a_i z`` over the other rows, in a box of
   half-width 2), counted above thresholds from 1e-9 to 1e-2;
-- **the float32 floor**: distinct irredundant rows times 16 bytes, the least a row takes in
-  ``float`` (three numbers fix a unit normal in 4-D, one the offset), before any bound,
-  index or tree byte.
+- **the float32 floor**: distinct irredundant rows times ``4 n`` bytes, the least a row
+  takes in ``float`` (``n - 1`` numbers fix a unit normal in ``n`` dimensions, one the
+  offset; 16 bytes for the powertrain's 4 states), before any bound, index or tree byte.
 
 This is an analysis, not a timed benchmark: it prints counts, not ratios.
 """
@@ -68,7 +68,8 @@ def phase_figures(ctrl, name, every):
     distinct = np.unique(np.round(np.vstack(normals), 12), axis=0).shape[0]
     cuts = np.array(cuts)
     return {"regions": len(law.regions), "rows": rows, "irredundant": kept,
-            "distinct": distinct, "floor_bytes": 16 * distinct, "sampled_rows": cuts.size,
+            "distinct": distinct, "floor_bytes": 4 * law.regions.dim * distinct,
+            "sampled_rows": cuts.size,
             "cut_above": {t: int((cuts > t).sum()) for t in THRESHOLDS}}
 
 
@@ -84,11 +85,11 @@ def main(argv=None):
         total += f["floor_bytes"]
         print(f"{name}: {f['regions']} regions, {f['rows']} rows, {f['irredundant']} irredundant, "
               f"{f['distinct']} distinct irredundant rows -> float32 floor "
-              f"{f['floor_bytes'] / 1000:.0f} kB")
+              f"{f['floor_bytes'] / 1000:.1f} kB")
         cut = ", ".join(f"> {t:g}: {c}" for t, c in f["cut_above"].items())
         print(f"  of {f['sampled_rows']} rows (1 region in {args.every}), dropping one alone "
               f"grows the region by {cut}")
-    print(f"all phases: float32 floor of the location rows {total / 1000:.0f} kB")
+    print(f"all phases: float32 floor of the location rows {total / 1000:.1f} kB")
 
 
 if __name__ == "__main__":

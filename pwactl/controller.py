@@ -160,6 +160,8 @@ class Controller:
         return self._locators[name]
 
     def _phase_name(self, phase):
+        if isinstance(phase, (bool, np.bool_)):
+            raise TypeError(f"phase must be a name or an index, not {phase!r}")
         if isinstance(phase, (int, np.integer)):
             if not 0 <= int(phase) < len(self.phase_names):
                 raise KeyError(f"phase index {phase} out of range 0..{len(self.phase_names) - 1}")
@@ -184,6 +186,8 @@ class Controller:
         -------
         EvalResult
         """
+        if np.iscomplexobj(X):  # numpy would keep the real part, with a warning only
+            raise TypeError("states must be real numbers, got a complex array")
         X = np.asarray(X, dtype=np.float64)
         single = X.ndim == 1
         X2 = np.atleast_2d(X)

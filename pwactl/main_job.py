@@ -166,7 +166,8 @@ def _law_and_file(result, out, run_dir, executor, law_work, progress):
     forms = sorted({"clipped QP minimisers" if result.problem.phase(ph.phase).synthesis.law
                     == "clipped" else "mp-QPs" for ph in result.phases})
     prog.note(f"law: {' and '.join(forms)} of the pieces ({pieces}"
-              + (f"; {done} solved during the synthesis" if done else "") + ")")
+              + (f"; {done} solved beside the synthesis, the last while it waited for them"
+                 if done else "") + ")")
     t0 = time.monotonic()
     with StopFlag() as stop:
         try:

@@ -244,3 +244,20 @@ def test_a_few_states_get_the_trees_answer_at_the_tolerance_edge(tmp_path):
     tree = ctrl.locator(phase).locate(X)
     assert len(X) > 200
     np.testing.assert_array_equal(small, tree)
+
+
+def test_eval_reads_a_spreadsheets_bom_and_names_a_column_given_twice(di):
+    path, _, _ = di
+    r = run(["eval", str(path), "--points", "-"], stdin="\ufeffp,v\n0.5,0.1\n")
+    assert r.exit_code == 0, r.output
+    r = run(["eval", str(path), "--points", "-"], stdin="p,p\n0.5,0.1\n")
+    assert r.exit_code == 2 and "twice: p" in r.output
+
+
+def test_evaluate_refuses_complex_states_and_a_boolean_phase(di):
+    path, _, _ = di
+    ctrl = pwactl.load(path)
+    with pytest.raises(TypeError, match="real"):
+        ctrl.evaluate(np.array([0.5 + 1j, 0.1]))
+    with pytest.raises(TypeError, match="phase"):
+        ctrl.evaluate([0.5, 0.1], phase=True)

@@ -34,6 +34,7 @@ def read_points(text: str, source: str, states) -> np.ndarray:
     then name every state exactly once (any order, no other columns).
     Without a header every row holds the n states in ``states`` order.
     """
+    text = text.removeprefix("\ufeff")  # the byte-order mark spreadsheets write first
     rows = [r for r in csv.reader(io.StringIO(text)) if r and any(f.strip() for f in r)]
     n = len(states)
     if not rows:
@@ -43,10 +44,12 @@ def read_points(text: str, source: str, states) -> np.ndarray:
     if not any(_is_number(f) for f in header):
         unknown = [f for f in header if f not in states]
         missing = [s for s in states if s not in header]
-        if unknown or missing or len(header) != n:
+        twice = sorted({f for f in header if header.count(f) > 1})
+        if unknown or missing or twice or len(header) != n:
             raise _BadInput(f"{source}: line 1: header must name the states {', '.join(states)} "
-                            f"(unknown: {', '.join(unknown) or '-'}; "
-                            f"missing: {', '.join(missing) or '-'})")
+                            f"once each (unknown: {', '.join(unknown) or '-'}; "
+                            f"missing: {', '.join(missing) or '-'}"
+                            + (f"; twice: {', '.join(twice)}" if twice else "") + ")")
         order = [header.index(s) for s in states]
         rows, first_line = rows[1:], 2
     else:
