@@ -347,7 +347,8 @@ class DaskCluster(Executor):
             return
         self._checked = now
         try:
-            workers = len(self._client.scheduler_info().get("workers", {}))
+            # one worker listed is enough to know there is one (a cheap call on big clusters)
+            workers = len(self._client.scheduler_info(n_workers=1).get("workers", {}))
         except Exception as exc:  # noqa: BLE001 - closed comm, timeout: the scheduler is gone
             raise ClusterLost(f"the dask scheduler does not answer ({exc})") from None
         if workers:
