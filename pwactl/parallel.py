@@ -306,6 +306,8 @@ class DaskCluster(Executor):
     futures are cancelled (a batch running in a dask worker finishes there, unused)."""
 
     def __init__(self, scheduler=None, scheduler_file=None):
+        self._checked = 0.0  # when check_alive last asked the scheduler (monotonic s)
+        self._no_worker_since = None  # since when it has seen no worker
         try:
             from distributed import Client
         except ImportError as exc:  # pragma: no cover - depends on the environment
@@ -343,7 +345,7 @@ class DaskCluster(Executor):
         """No worker for :data:`SCHEDULER_FILE_WAIT` seconds, or a scheduler that stopped
         answering: :class:`ClusterLost` (dask itself would wait forever)."""
         now = time.monotonic()
-        if now - getattr(self, "_checked", 0.0) < 1.0:
+        if now - self._checked < 1.0:
             return
         self._checked = now
         try:
@@ -354,9 +356,9 @@ class DaskCluster(Executor):
         if workers:
             self._no_worker_since = None
             return
-        since = getattr(self, "_no_worker_since", None) or now
-        self._no_worker_since = since
-        if now - since > SCHEDULER_FILE_WAIT:
+        if self._no_worker_since is None:
+            self._no_worker_since = now
+        if now - self._no_worker_since > SCHEDULER_FILE_WAIT:
             raise ClusterLost(f"no dask worker for {SCHEDULER_FILE_WAIT:.0f} s")
 
     def abandon(self, futures):
