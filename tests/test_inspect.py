@@ -95,3 +95,32 @@ def test_plot_of_a_1d_result_and_of_a_law_without_regions(tmp_path, spec):
     r = run(["inspect", str(out), "--plot", str(tmp_path / "figs")])
     assert r.exit_code == 0, r.output
     assert (tmp_path / "figs" / "slice_reach.png").read_bytes()[:4] == b"\x89PNG"
+
+
+ROBUST_1D = ONE_D.replace("[modes.only]\nA = [[1]]", "[parameters]\na = 1.0\n[modes.only]\nA = [[\"a\"]]") \
+    + """
+[uncertainty]
+parameters = { a = ["0.9*a", "1.1*a"] }
+disturbance = { x = [-0.05, 0.02] }
+"""
+
+
+def test_summary_names_the_uncertainty_and_the_delay(tmp_path):
+    """A robust phase shows its parameter box, disturbance and gap; a delayed spec its
+    buffer states."""
+    spec = tmp_path / "robust.toml"
+    spec.write_text(ROBUST_1D)
+    out = tmp_path / "r.h5"
+    r = run(["synth", str(spec), "-o", str(out), "--workers", "1"])
+    assert r.exit_code == 0, r.output
+    text = run(["inspect", str(out)]).output
+    assert "robust: parameters a in [0.9, 1.1] (2 vertex models per mode at most)" in text
+    assert "disturbance x [-0.05, 0.02]" in text and "input delay" not in text
+
+    spec.write_text(ONE_D.replace('discretization = "discrete"',
+                                  'discretization = "discrete"\ninput_delay = 2'))
+    r = run(["synth", str(spec), "-o", str(out), "--workers", "1"])
+    assert r.exit_code == 0, r.output
+    text = run(["inspect", str(out)]).output
+    assert "input delay: 2 sample(s); the last 2 states are the pending inputs (u_delay1, u_delay2)" in text
+    assert "robust:" not in text
