@@ -13,7 +13,7 @@ from pathlib import Path
 
 from pwactl.errors import OutputError
 
-__all__ = ["atomic_path", "atomic_write"]
+__all__ = ["atomic_path", "atomic_write", "atomic_write_all"]
 
 
 @contextmanager
@@ -47,6 +47,37 @@ def atomic_write(path, data) -> None:
         data = data.encode("utf-8")
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
+
+
+def atomic_write_all(files) -> None:
+    """Write several files (``{path: bytes or str}``) so that none is replaced unless every
+    one was written: all are written and fsynced under temporary names first, then renamed
+    into place one after the other (a header never lands beside a stale source)."""
+    staged = []
+    try:
+        for path, data in files.items():
+            path = Path(path)
+            if path.is_dir():
+                raise OutputError(f"{path}: is a directory; expected a file name")
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise OutputError(f"{path}: cannot make its directory "
+                                  f"({exc.strerror or exc})") from None
+            tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+            staged.append((tmp, path))
+            with open(tmp, "wb") as fh:
+                fh.write(data.encode("utf-8") if isinstance(data, str) else data)
+                fh.flush()
+                os.fsync(fh.fileno())
+    except BaseException:
+        for tmp, _ in staged:
+            tmp.unlink(missing_ok=True)
+        raise
+    for tmp, path in staged:
+        os.replace(tmp, path)
+    for parent in {path.parent for _, path in staged}:
+        _fsync_dir(parent)
 
 
 def _fsync_dir(directory: Path) -> None:

@@ -19,6 +19,7 @@ from click.testing import CliRunner
 
 import pwactl
 from pwactl.cli import main
+from pwactl.errors import PwactlError
 from pwactl.export import export_c
 from pwactl.export.c_build import CController, build_shared_library, find_c_compiler
 from pwactl.export.c_code import prepare_phase
@@ -255,3 +256,46 @@ def test_entry_pairs_equal_the_python_tree(tmp_path, paired, monkeypatch):
     X = np.random.default_rng(4).uniform(-3.5, 3.5, (N_STATES, 2))
     _, region = lib.evaluate(X, "tree")
     assert np.array_equal(region, prepare_phase("synthetic", law, leaf_rows=24).tree.locate(X))
+
+
+@needs_cc
+@pytest.mark.parametrize("names", [("pwactl",), ("a", "a_grp"), ("a", "a_node", "pwactl_in")])
+def test_phase_names_that_spell_other_c_names_still_compile(tmp_path, names):
+    """Phase "pwactl" made a table pwactl_layer beside the function pwactl_layer, and
+    phases "a", "a_grp" two tables a_grp_box: gcc refused the file that export wrote."""
+    rng = np.random.default_rng(2)
+    laws = {name: grid_law([0, 0], [1, 1], 2, rng=rng, phase=name) for name in names}
+    out = build(tmp_path, laws)
+    X = rng.uniform(0, 1, (100, 2))
+    for name in names:
+        lib = CController(tmp_path / "libctl.so", 2, 1, suffix="_" + name if len(names) > 1 else "")
+        _, region = lib.evaluate(X)
+        law = laws[name]
+        ref, _ = first_hit_u(law, X, margins(law, X))
+        clear = np.abs(margins(law, X) - CONTAIN_TOL).min(axis=1) > 1e-6
+        assert np.array_equal(region[clear], ref[clear])
+    assert "pwactl_eval" in out.header.read_text()
+
+
+def test_phase_names_with_one_c_name_are_refused(tmp_path):
+    rng = np.random.default_rng(3)
+    laws = {name: grid_law([0, 0], [1, 1], 2, rng=rng, phase=name) for name in ("go-1", "go_1")}
+    with pytest.raises(PwactlError, match="phases 'go-1', 'go_1' give the same C name"):
+        export_c(laws, tmp_path / "c")
+    assert not (tmp_path / "c" / "pwactl_controller.h").exists()
+
+
+def test_export_replaces_both_files_or_neither(di_file, tmp_path):
+    """A failure writing the .c left the new header beside the old source."""
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "pwactl_controller.h").write_text("old header")
+    (out / "pwactl_controller.c").mkdir()  # the source cannot be written
+    res = CliRunner().invoke(main, ["export", str(di_file), "--c", str(out)])
+    assert res.exit_code == 2 and "is a directory" in res.output
+    assert (out / "pwactl_controller.h").read_text() == "old header"
+    assert sorted(p.name for p in out.iterdir()) == ["pwactl_controller.c", "pwactl_controller.h"]
+    blocker = tmp_path / "afile"
+    blocker.write_text("x")
+    res = CliRunner().invoke(main, ["export", str(di_file), "--c", str(blocker / "sub")])
+    assert res.exit_code == 2 and "--c" in res.output and "Traceback" not in res.output

@@ -30,6 +30,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from pwactl.errors import PwactlError
 from pwactl.geometry.polytope import Polytope
 from pwactl.geometry.tolerances import CONTAIN_TOL, FEAS_TOL
 from pwactl.locate import SearchTree, build_search_tree
@@ -69,6 +70,17 @@ class PhaseExport:
 _NO_STATE = 3.0e38
 #: Stands in for an infinite input bound (the largest finite double).
 _DBL_MAX = float(np.finfo(np.float64).max)
+
+
+#: A definition at file scope in the generated code: its name, before ``[`` or ``(``.
+_DEFINITION = re.compile(r"^(?:static\s+)?(?:const\s+)?[A-Za-z_]\w*\s+\**([A-Za-z_]\w*)\s*[\[(]",
+                         re.MULTILINE)
+
+
+def _doubly_defined(code: str) -> list:
+    """Names that ``code`` defines more than once at file scope."""
+    names = _DEFINITION.findall(code)
+    return sorted({n for n in names if names.count(n) > 1})
 
 
 def c_identifier(name: str) -> str:
@@ -647,14 +659,23 @@ def generate_c(phases, spec_hash="", header_name="pwactl_controller", state_name
     suffixed = len(phases) > 1 if suffixed is None else suffixed
     symbols = [p.symbol for p in phases]
     if len(set(symbols)) != len(symbols):
-        raise ValueError(f"phase names collide as C identifiers: {symbols}")
+        twins = sorted({p.name for p in phases if symbols.count(p.symbol) > 1})
+        raise PwactlError(f"phases {', '.join(map(repr, twins))} give the same C name "
+                          f"({', '.join(sorted({c_identifier(t) for t in twins}))}); rename one, "
+                          "or export one phase at a time with --phase")
     f32 = phases[0].float32
     scalar = "float" if f32 else "double"
     guard = c_identifier(header_name).upper() + "_H"
     codes, table_bytes, table_parts, summary, protos = [], {}, {}, [], []
-    for p in phases:
+    generated = [_phase_code(p, "_" + p.symbol if suffixed else "", scalar) for p in phases]
+    if _doubly_defined("".join(g[0] for g in generated)):
+        # a phase name that makes one table's name another's or a function's (phases "a"
+        # and "a_grp": a_grp_box; phase "pwactl": pwactl_layer): indexed internal names
+        generated = [_phase_code(replace(p, symbol=f"pwactl_p{k}"),
+                                 "_" + p.symbol if suffixed else "", scalar)
+                     for k, p in enumerate(phases)]
+    for p, (code, nbytes, parts) in zip(phases, generated):
         suffix = "_" + p.symbol if suffixed else ""
-        code, nbytes, parts = _phase_code(p, suffix, scalar)
         codes.append(code)
         table_bytes[p.name] = nbytes
         table_parts[p.name] = parts

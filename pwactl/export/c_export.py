@@ -5,8 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from pwactl.errors import PwactlError
-from pwactl.files import atomic_write
+from pwactl.errors import OutputError, PwactlError
+from pwactl.files import atomic_write_all
 
 from .c_code import generate_c, prepare_phase
 
@@ -32,10 +32,6 @@ class ExportResult:
     header: Path
     source: Path
     phases: dict
-
-
-def _write(path: Path, text: str):
-    atomic_write(path, text)
 
 
 def export_c(laws, out_dir, phase=None, float32=False, spec_hash="", state_names=None,
@@ -80,10 +76,13 @@ def export_c(laws, out_dir, phase=None, float32=False, spec_hash="", state_names
                                         state_names=state_names, input_names=input_names,
                                         version=version)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"--c {out_dir}: cannot make the directory "
+                          f"({exc.strerror or exc})") from None
     h, c = out / f"{HEADER_NAME}.h", out / f"{HEADER_NAME}.c"
-    _write(h, header)
-    _write(c, source)
+    atomic_write_all({h: header, c: source})
     suffixed = len(prepared) > 1
     info = {}
     for p in prepared:
