@@ -45,6 +45,20 @@ def test_one_pass_reader_agrees_with_the_field_by_field_one(text):
         assert fast[1] == slow[1]
 
 
+@pytest.mark.parametrize("text,ok", [("1_0,2,3\n", False), ("a,b,c\n1,2,3_0\n", False),
+                                     ("1.5,2,3\n", True)])
+def test_numbers_have_no_underscore(text, ok):
+    kind, value = _outcome(ev.read_points, text)
+    assert (kind == "ok") == ok
+    if not ok:
+        assert "not a number" in value
+
+
+def test_a_header_may_name_states_called_inf_and_nan():
+    X = ev.read_points("nan,inf\n0.5,0.25\n", "f.csv", ["inf", "nan"])
+    assert X.tolist() == [[0.25, 0.5]]
+
+
 def test_writer_writes_repr_and_quotes_phase_names():
     rng = np.random.default_rng(0)
     N = 2000

@@ -12,6 +12,7 @@ tree and the C tree agree everywhere.
 """
 
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -299,3 +300,36 @@ def test_export_replaces_both_files_or_neither(di_file, tmp_path):
     blocker.write_text("x")
     res = CliRunner().invoke(main, ["export", str(di_file), "--c", str(blocker / "sub")])
     assert res.exit_code == 2 and "--c" in res.output and "Traceback" not in res.output
+
+
+@needs_cc
+def test_float32_header_bound_counts_the_moved_gains(tmp_path):
+    """An independent test found the float C's u up to 92 times the header's bound away from
+    the double law's: the bound left out the gains that export moved back inside a mixed
+    input row after rounding.  The header now states that move, and the bound holds."""
+    import re
+
+    spec = Path(__file__).resolve().parent / "specs" / "float32_two_inputs.toml"
+    h5 = tmp_path / "two.h5"
+    r = CliRunner().invoke(main, ["synth", str(spec), "-o", str(h5), "--workers", "1"])
+    assert r.exit_code == 0, r.output
+    ctrl = pwactl.load(h5)
+    out = export_c(ctrl.laws, tmp_path / "c", float32=True, problem=ctrl.problem)
+    stderr = build_shared_library([out.source], tmp_path / "libctl.so",
+                                  extra_flags=("-Werror", "-I", str(out.header.parent)))
+    assert stderr.strip() == ""
+    moved = re.search(r"\|dG_i\| <= ([^:]+):", out.header.read_text())
+    assert moved is not None
+    dG = np.array([float(v) for v in moved.group(1).split(",")])
+    lib = CController(tmp_path / "libctl.so", 2, 2)
+    rng = np.random.default_rng(0)
+    X = rng.uniform([-3, -0.002], [3, 0.002], (20000, 2))
+    U, region = lib.evaluate(X)
+    ref = ctrl.evaluate(X)
+    same = np.flatnonzero((region == ref.region) & (region >= 0))
+    assert same.size > 1000
+    law = ctrl.laws["s"]
+    F, G = law.F[region[same]], law.G[region[same]]
+    bound = (2.0 ** -24 + 4 * 2.0 ** -53) * (np.einsum("kij,kj->ki", np.abs(F), np.abs(X[same]))
+                                           + np.abs(G)) + dG
+    assert np.all(np.abs(U[same] - ref.u[same]) <= bound * (1 + 1e-9))

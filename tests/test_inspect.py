@@ -43,7 +43,8 @@ def test_plots(di_path, tmp_path):
 
 
 @pytest.mark.parametrize("slice_,message", [("p=1", "fix 0 of the states"), ("q=1", "NAME=VALUE"),
-                                            ("p=x", "not a number")])
+                                            ("p=x", "not a number"),
+                                            ("p=1,p=2", "p is fixed twice")])
 def test_bad_slice(di_path, tmp_path, slice_, message):
     out = run(["inspect", str(di_path), "--plot", str(tmp_path), "--slice", slice_])
     assert out.exit_code == 2 and message in out.output
@@ -124,3 +125,9 @@ def test_summary_names_the_uncertainty_and_the_delay(tmp_path):
     text = run(["inspect", str(out)]).output
     assert "input delay: 2 sample(s); the last 2 states are the pending inputs (u_delay1, u_delay2)" in text
     assert "robust:" not in text
+
+
+def test_slice_without_plot_is_refused_before_any_output(di_path):
+    out = run(["inspect", str(di_path), "--slice", "p=1"])
+    assert out.exit_code == 2 and "--slice needs --plot DIR" in out.output
+    assert "phase regulate" not in out.output

@@ -206,3 +206,18 @@ def test_verify_float32_needs_room_for_the_rounding(tmp_path, spec, margin, pass
     assert all(c["passed"] for k, c in checks.items() if k[0] != "float32_margin")
     double = CliRunner().invoke(main, ["verify", str(out), "--quiet"])
     assert double.exit_code == 0  # the stored double law is sound either way
+
+
+def test_verify_float32_passes_a_phase_without_regions(tmp_path):
+    """An empty law has no row to move: float32_margin failed it for want of a margin, and
+    export --float32 warned about it."""
+    spec = Path(__file__).resolve().parent / "specs" / "unreachable_target.toml"
+    out = tmp_path / "empty.h5"
+    r = CliRunner().invoke(main, ["synth", str(spec), "-o", str(out), "--workers", "1"])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(main, ["verify", str(out), "--float32", "--json", "-", "--quiet"])
+    assert r.exit_code == 0, r.output
+    (room,) = [c for c in json.loads(r.output)["checks"] if c["name"] == "float32_margin"]
+    assert room["passed"] and room["notes"]["largest_inward_move"] == 0
+    r = CliRunner().invoke(main, ["export", str(out), "--c", str(tmp_path / "c"), "--float32"])
+    assert r.exit_code == 0 and "no margin" not in r.output

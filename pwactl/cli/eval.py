@@ -20,11 +20,19 @@ class _BadInput(click.ClickException):
 
 
 def _is_number(token: str) -> bool:
+    if "_" in token:  # Python's float() reads 1_0 as 10; a CSV number has no underscore
+        return False
     try:
         float(token)
     except ValueError:
         return False
     return True
+
+
+def _is_header(fields, states) -> bool:
+    """A first line is a header when it names exactly the states (even states called
+    ``inf`` or ``nan``) or holds no number at all."""
+    return sorted(fields) == sorted(states) or not any(_is_number(f) for f in fields)
 
 
 def read_points(text: str, source: str, states) -> np.ndarray:
@@ -44,7 +52,7 @@ def read_points(text: str, source: str, states) -> np.ndarray:
         raise _BadInput(f"{source}: no points (expected CSV rows of {n} numbers: {', '.join(states)})")
     order = list(range(n))
     header = [f.strip() for f in rows[0]]
-    if not any(_is_number(f) for f in header):
+    if _is_header(header, states):
         unknown = [f for f in header if f not in states]
         missing = [s for s in states if s not in header]
         twice = sorted({f for f in header if header.count(f) > 1})
@@ -62,6 +70,8 @@ def read_points(text: str, source: str, states) -> np.ndarray:
         if len(row) != n:
             raise _BadInput(f"{source}: line {i + first_line}: expected {n} values, got {len(row)}")
         try:
+            if any("_" in f for f in row):
+                raise ValueError
             X[i] = [float(row[k]) for k in order]
         except ValueError:
             raise _BadInput(f"{source}: line {i + first_line}: not a number in {row!r}") from None
@@ -76,13 +86,13 @@ def _read_plain(text, states):
     first-line header that names each state once, parsed by numpy in one pass; None for
     anything else (:func:`read_points` then reads it field by field, and names the line at
     fault).  A 10^6-state file: 4 s instead of 10."""
-    if '"' in text:
+    if '"' in text or "_" in text:
         return None
     n = len(states)
     first, _, rest = text.partition("\n")
     header = [f.strip() for f in first.split(",")]
     order = list(range(n))
-    if not any(_is_number(f) for f in header):
+    if _is_header(header, states):
         if sorted(header) != sorted(states) or len(set(header)) != n:
             return None
         order, text = [header.index(s) for s in states], rest

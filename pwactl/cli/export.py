@@ -60,7 +60,7 @@ def command(result, c_dir, phase, float32):
     click.echo(f"wrote {out.header} and {out.source}")
     if float32:
         for ph in problem.phases:
-            if ph.name in out.phases and ph.synthesis.margin <= 0:
+            if ph.name in out.phases and ph.synthesis.margin <= 0 and len(laws[ph.name]):
                 click.echo(f"pwactl: warning: phase {ph.name} has no margin: its law steers onto "
                            "region rows, which the float32 tables move inward, so its C code "
                            "can report successors outside K_N (pwactl verify --float32 fails "

@@ -94,6 +94,8 @@ def parse_slice(text, states):
         name = name.strip()
         if not eq or name not in states:
             raise _BadInput(f"--slice: {item!r}: expected NAME=VALUE with NAME one of {', '.join(states)}")
+        if states.index(name) in fixed:
+            raise _BadInput(f"--slice: {name} is fixed twice")
         try:
             fixed[states.index(name)] = float(value)
         except ValueError:
@@ -116,6 +118,8 @@ def command(result, plot_dir, slice_):
     hand-over, diagnostics."""
     from pwactl import load
 
+    if slice_ is not None and plot_dir is None:
+        raise _BadInput("--slice needs --plot DIR")
     if plot_dir is not None and Path(plot_dir).exists() and not Path(plot_dir).is_dir():
         raise _BadInput(f"--plot {plot_dir}: is a file; expected a directory for the PNGs")
     ctrl = load(result)
@@ -124,8 +128,6 @@ def command(result, plot_dir, slice_):
     for line in summary_lines(ctrl, result):
         click.echo(line)
     if plot_dir is None:
-        if fixed is not None:
-            raise _BadInput("--slice needs --plot DIR")
         return
     from pwactl.plot import plot_inspect
 

@@ -64,6 +64,10 @@ class PhaseExport:
     target_b: np.ndarray
     bound_refs: object = None
     row_codes: np.ndarray | None = None
+    #: With ``float32``: per input, the most a region's ``G`` was moved back inside the input
+    #: rows after rounding (:func:`~pwactl.export.float32.gains_inside_inputs`); the header's
+    #: error bound adds it.
+    gain_shift: np.ndarray | None = None
 
 
 #: Stands in for an infinite group-box bound in the tables (float32-representable).
@@ -117,10 +121,14 @@ def prepare_phase(name, law, float32=False, problem=None, **tree_options) -> Pha
         # rounded in the frame's coordinates, where the tables live (the tree is built on
         # the rounded rows, and referenced bounds are recomputed from them, so the code is
         # exactly the controller of the rounded law)
+        stored_G = np.asarray(law.G, dtype=np.float64)
         law, refs = rounded_law(law_z, refs, frame, problem)
         law_z = law
+        gain_shift = np.max(np.abs(np.asarray(law.G) - stored_G.astype(np.float32)), axis=0,
+                            initial=0.0)
         tree = replace(build_search_tree(law, **tree_options), frame=frame)
     else:
+        gain_shift = None
         tree = build_search_tree(law, frame=frame, **tree_options)
         if refs is not None:  # the bounds the code computes (its intervals hold the stored ones)
             bounds, refs = bounds_from_rows(law_z, refs, frame, merge=merge_shift(tree.pool))
@@ -147,7 +155,7 @@ def prepare_phase(name, law, float32=False, problem=None, **tree_options) -> Pha
                        group_hull_ext=ext32.astype(np.float64))
     return PhaseExport(name=name, symbol=c_identifier(name), law=law, tree=tree, float32=float32,
                        frame=frame, inputs=inputs, target_A=target_A, target_b=target_b,
-                       bound_refs=refs, row_codes=row_codes)
+                       bound_refs=refs, row_codes=row_codes, gain_shift=gain_shift)
 
 
 def _index_type(values, signed=False):
@@ -713,6 +721,13 @@ def generate_c(phases, spec_hash="", header_name="pwactl_controller", state_name
                 " * law's stored bound rows stay double (error (N+2) 2^-53 (|F_b| |x| + |G_b|) each),\n"
                 " * its bounds by reference are computed from the rounded successor rows\n"
                 " * (pwactl.export.bound_refs; pwactl verify --float32 proves this law).\n")
+        for p in phases:
+            if p.gain_shift is not None and np.any(p.gain_shift > 0):
+                prec += (f" * Phase \"{p.name}\": plus |dG_i| <= "
+                         + ", ".join(f"{v:.3g}" for v in p.gain_shift)
+                         + ": rounding put u = F x + G of some regions outside an input\n"
+                         " * row where the law saturates, and their G was moved back inside\n"
+                         " * (pwactl.export.float32.gains_inside_inputs).\n")
     else:
         prec = " * Tables and arithmetic are double.\n"
     head = (f"/* {header_name} -- explicit minimum-time controller exported by pwactl {version}.\n"

@@ -67,7 +67,7 @@ def float32_room(problem, laws, rounded):
         room = margin - moved
         res = CheckResult("float32_margin", name, checked=1, items=1, worst_margin=room,
                           notes={"margin": margin, "largest_inward_move": moved})
-        if room <= 0:
+        if moved > 0.0 and room <= 0:  # no row moved (an empty law): nothing to room
             res.failures.append(Failure(
                 -1, f"the float32 tables move region rows inward by up to {moved:.2e} (scaled), "
                     f"more than the phase's margin {margin:.2e}: a successor the law puts on a "
