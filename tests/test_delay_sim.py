@@ -165,6 +165,29 @@ def test_verify_passes_and_layers_are_the_delayed_minimum(results, kind):
     assert inside > 20
 
 
+@pytest.mark.parametrize("delay, verdict", [(0, 1), (2, 1), (3, 2), (-1, 2), (None, 1)])
+def test_verify_checks_the_stored_delay(results, tmp_path, delay, verdict):
+    """An independent test edited /model's input_delay: verify passed every value, and the
+    reader took 5 (a plant of -2 states)."""
+    import shutil
+
+    import h5py
+
+    h5 = tmp_path / "edited.h5"
+    shutil.copy(results["discrete"][1], h5)
+    with h5py.File(h5, "r+") as f:
+        if delay is None:
+            del f["model"].attrs["input_delay"]
+        else:
+            f["model"].attrs["input_delay"] = np.int64(delay)
+    res = run("verify", h5)
+    assert res.exit_code == verdict, res.output
+    if verdict == 1:
+        assert f"system.input_delay: stored {delay or 0} vs spec 1" in res.output
+    else:
+        assert "does not fit 3 states and 1 inputs" in res.output and "Traceback" not in res.output
+
+
 # -- simulate -----------------------------------------------------------------------------
 @pytest.mark.parametrize("kind", ["zoh", "discrete"])
 def test_simulate_reaches_the_target_in_the_minimum_time(results, kind):

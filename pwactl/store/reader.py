@@ -207,6 +207,10 @@ def _read_problem(h):
     names = decode_str_array(g["parameter_names"][()])
     values = _arr(g, "parameter_values")
     sim = _read_simulation(g["simulation"]) if "simulation" in g else None
+    n, m = len(g["states"][()]), len(g["inputs"][()])
+    delay = _opt_attr(g, "input_delay", int) or 0
+    if delay < 0 or m * delay >= n:
+        raise ValueError(f"model input_delay {delay} does not fit {n} states and {m} inputs")
     return Problem(name=decode_str(g.attrs["name"]), states=decode_str_array(g["states"][()]),
                    inputs=decode_str_array(g["inputs"][()]), units=_json(g, "units"),
                    Ts=float(g.attrs["Ts"]), modes=tuple(modes), phases=phases,
@@ -216,7 +220,7 @@ def _read_problem(h):
                    source=decode_str(g.attrs["source"]),
                    discretization=decode_str(g.attrs["discretization"]),
                    description=decode_str(g.attrs["description"]),
-                   input_delay=_opt_attr(g, "input_delay", int) or 0)
+                   input_delay=delay)
 
 
 # -- per phase --------------------------------------------------------------------------------

@@ -60,6 +60,9 @@ def model_differences(stored, compiled):
             diffs.append(f"{attr}: stored {getattr(stored, attr)} vs spec {getattr(compiled, attr)}")
     if diffs:
         return diffs
+    if stored.input_delay != compiled.input_delay:
+        diffs.append(f"system.input_delay: stored {stored.input_delay} vs spec "
+                     f"{compiled.input_delay}")
     if not _close(stored.Ts, compiled.Ts):
         diffs.append(f"Ts: stored {stored.Ts} vs spec {compiled.Ts}")
     names_s = [md.name for md in stored.modes]
