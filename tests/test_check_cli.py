@@ -129,3 +129,23 @@ def test_help_and_version(runner):
     assert res.exit_code == 0 and "--json" in res.stdout
     res = runner.invoke(main, ["--version"])
     assert res.exit_code == 0 and pwactl.__version__ in res.stdout
+
+
+def test_summary_names_the_uncertainty_and_the_delay(tmp_path):
+    from click.testing import CliRunner
+
+    toy = HERE / "specs" / "uncert_toy.toml"
+    out = CliRunner().invoke(main, ["check", str(toy)])
+    assert out.exit_code == 0, out.output
+    assert out.output.count("robust: parameters mass in [0.8, 1.25], k in [1.4, 2.6] "
+                            "(4 vertex models per mode at most)") >= 1
+    assert "disturbance x2 [-0.01, 0.02]" in out.output and "input delay" not in out.output
+    data = json.loads(CliRunner().invoke(main, ["check", "--json", str(toy)]).output)
+    assert data["input_delay"] == 0
+    assert data["phases"][0]["uncertainty"]["parameters"] == {"mass": [0.8, 1.25], "k": [1.4, 2.6]}
+    delayed = tmp_path / "delayed.toml"
+    delayed.write_text((SPECS / "double_integrator.toml").read_text().replace(
+        "[system]\n", "[system]\ninput_delay = 1\n", 1))
+    out = CliRunner().invoke(main, ["check", str(delayed)])
+    assert out.exit_code == 0, out.output
+    assert "input delay 1 sample(s): the last 1 states are the pending inputs" in out.output

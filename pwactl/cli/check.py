@@ -41,7 +41,13 @@ def summary(problem):
                      if cov.hull_points is not None else
                      {"set": _poly(cov.polytope)} if cov.polytope is not None else
                      {"phase": cov.phase})
+        unc = ph.uncertainty
         phases.append({
+            "uncertainty": None if unc is None else {
+                "parameters": {k: list(v) for k, v in unc.parameters.items()},
+                "vertex_models": [len(m) for m in unc.vertex_models],
+                "disturbance": [unc.disturbance_lo.tolist(), unc.disturbance_hi.tolist()],
+                "gap": [unc.gap_lo.tolist(), unc.gap_hi.tolist()]},
             "name": ph.name, "modes": list(ph.modes), "hands_over_to": ph.hands_over_to,
             "constraints": _poly(ph.constraints), "X": _poly(ph.X), "U": _poly(ph.U),
             "target": _poly(ph.target),
@@ -53,6 +59,7 @@ def summary(problem):
     out = {"name": problem.name, "source": problem.source, "spec_hash": problem.spec_hash,
            "states": list(problem.states), "inputs": list(problem.inputs),
            "units": problem.units, "Ts": problem.Ts, "discretization": problem.discretization,
+           "input_delay": problem.input_delay,
            "parameters": problem.parameters, "modes": modes, "phases": phases,
            "simulation": None}
     if sim is not None:
@@ -62,6 +69,20 @@ def summary(problem):
             "duration": sim.t_end, "setpoints": sim.setpoints,
             "lq_mode": sim.lq_mode, "options": sim.options}
     return out
+
+
+def uncertainty_line(unc, prob):
+    """One line: the phase's parameter intervals, vertex models, disturbance and gap boxes."""
+    params = ", ".join(f"{k} in [{lo:g}, {hi:g}]" for k, (lo, hi) in unc.parameters.items())
+    models = max((len(m) for m in unc.vertex_models), default=1)
+
+    def box(lo, hi):
+        on = [j for j in range(prob.n) if lo[j] != 0.0 or hi[j] != 0.0]
+        return ", ".join(f"{prob.states[j]} [{lo[j]:.3g}, {hi[j]:.3g}]" for j in on) or "none"
+
+    return (f"robust: parameters {params or 'none'} ({models} vertex models per mode at most); "
+            f"disturbance {box(unc.disturbance_lo, unc.disturbance_hi)}; "
+            f"discretisation gap {box(unc.gap_lo, unc.gap_hi)}")
 
 
 def _mat(M, indent="      "):
@@ -82,8 +103,11 @@ def render(problem):
              f"problem {p.name}: {p.n} states ({', '.join(units)}), {p.m} inputs "
              f"({', '.join(iunits)})",
              f"sample time {p.Ts:g} s, discretization {p.discretization}"
-             + (" (exact ZOH of the continuous affine model)" if p.discretization == "zoh" else ""),
-             "", f"modes ({len(p.modes)}):"]
+             + (" (exact ZOH of the continuous affine model)" if p.discretization == "zoh" else "")]
+    if p.input_delay:
+        lines.append(f"input delay {p.input_delay} sample(s): the last {p.n - p.n_plant} states "
+                     f"are the pending inputs ({', '.join(p.states[p.n_plant:])})")
+    lines += ["", f"modes ({len(p.modes)}):"]
     for md in p.modes:
         ev = np.linalg.eigvals(md.A)
         lines += [f"  {md.name}: domain {md.domain.n_rows} inequalities",
@@ -102,6 +126,8 @@ def render(problem):
             lines.append(f"    {label}: {P.n_rows} rows, Chebyshev radius {r:.4g}")
         c, _ = _ball(ph.target)
         lines.append(f"    target centre: {_names(p.states, c)}")
+        if ph.uncertainty is not None:
+            lines.append("    " + uncertainty_line(ph.uncertainty, p))
         st = ph.stop
         rules = [f"{k}={v}" for k, v in (("max_steps", st.max_steps),
                                           ("max_regions", st.max_regions),

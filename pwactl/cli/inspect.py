@@ -7,6 +7,7 @@ from pathlib import Path
 import click
 import numpy as np
 
+from pwactl.cli.check import uncertainty_line
 from pwactl.cli.eval import _BadInput
 
 _STEP_COLUMNS = ("step", "generated", "pruned", "merged", "pieces", "total_pieces",
@@ -36,7 +37,7 @@ def summary_lines(ctrl, path):
         yield f"phase {name}: {steps} steps, stop reason: {pl.stop_reason}"
         unc = getattr(phases.get(name), "uncertainty", None)
         if unc is not None:
-            yield "  " + _uncertainty_line(unc, prob)
+            yield "  " + uncertainty_line(unc, prob)
         per_layer = [len(layer) for layer in pl.layers]
         yield "  pieces per layer: " + " ".join(f"{j}:{c}" for j, c in enumerate(per_layer))
         if law is not None:
@@ -70,20 +71,6 @@ def summary_lines(ctrl, path):
                     else:
                         cells.append(f"{v:>{w}d}")
                 yield "  " + " ".join(cells)
-
-
-def _uncertainty_line(unc, prob):
-    """One line: the phase's parameter intervals, vertex models, disturbance and gap boxes."""
-    params = ", ".join(f"{k} in [{lo:g}, {hi:g}]" for k, (lo, hi) in unc.parameters.items())
-    models = max((len(m) for m in unc.vertex_models), default=1)
-
-    def box(lo, hi):
-        on = [j for j in range(prob.n) if lo[j] != 0.0 or hi[j] != 0.0]
-        return ", ".join(f"{prob.states[j]} [{lo[j]:.3g}, {hi[j]:.3g}]" for j in on) or "none"
-
-    return (f"robust: parameters {params or 'none'} ({models} vertex models per mode at most); "
-            f"disturbance {box(unc.disturbance_lo, unc.disturbance_hi)}; "
-            f"discretisation gap {box(unc.gap_lo, unc.gap_hi)}")
 
 
 def parse_slice(text, states):
