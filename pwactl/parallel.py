@@ -145,6 +145,7 @@ class TaskQueue:
         self._low = deque(t for t in self._low if t[0] not in keys)
         for fut in [f for f, k in self._running.items() if k in keys]:
             del self._running[fut]  # it runs on, unused (abandon() kills or cancels)
+        self._hand_out()  # low batches held back behind the withdrawn ones
 
     def _hand_out(self):
         ex = self._ex
@@ -170,7 +171,9 @@ class TaskQueue:
                 key, fn, payload = (self._waiting or self._low).popleft()
                 return key, fn(payload)
             if not self._running:
-                raise LookupError("next_done on an empty task queue")
+                self._hand_out()
+                if not self._running:
+                    raise LookupError("next_done on an empty task queue")
             try:
                 fut = self._finished.get(timeout=POLL_SECONDS)
             except queue.Empty:

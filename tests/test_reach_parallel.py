@@ -132,6 +132,24 @@ def test_in_process_low_batches_run_after_the_others_and_stop_between_batches():
     assert order == ["a", "b", "low"]
 
 
+def test_low_batches_behind_withdrawn_ones_still_run():
+    """A time limit withdraws the step's batches; the law's low batches queued behind them
+    were never handed out, and `synth --workers 2 --time-limit` ended in "next_done on an
+    empty task queue" (an independent test, 4 runs of 4)."""
+    ex = LocalProcesses(2)
+    try:
+        with ex.queue() as q:
+            for i in range(3):
+                q.submit(("round", i), time.sleep, 0.5)
+            q.submit("low-1", abs, -1, low=True)
+            q.submit("low-2", abs, -2, low=True)
+            q.discard([("round", i) for i in range(3)])
+            got = dict(q.next_done(lambda: False) for _ in range(2))
+        assert got == {"low-1": 1, "low-2": 2}
+    finally:
+        ex.close()
+
+
 def test_workers_exit_when_their_parent_is_killed(tmp_path):
     """``kill -9`` of the parent: no worker is left behind (they check on their parent)."""
     script = tmp_path / "parent.py"
