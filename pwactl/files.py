@@ -13,7 +13,7 @@ from pathlib import Path
 
 from pwactl.errors import OutputError
 
-__all__ = ["atomic_path", "atomic_write", "atomic_write_all"]
+__all__ = ["atomic_path", "atomic_write", "atomic_write_all", "check_output_path"]
 
 
 @contextmanager
@@ -47,6 +47,29 @@ def atomic_write(path, data) -> None:
         data = data.encode("utf-8")
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
+
+
+def check_output_path(path, inputs=(), what="-o"):
+    """Refuse, before any work, an output ``path`` that cannot take the file: a directory,
+    one of the ``inputs`` (the spec: ``-o spec.toml`` would replace it with HDF5), or a
+    directory that cannot be made or written (:class:`~pwactl.errors.OutputError`)."""
+    path = Path(path)
+    if path.is_dir():
+        raise OutputError(f"{what} {path}: is a directory; expected a file name")
+    for given in inputs:
+        if isinstance(given, (str, os.PathLike)) and Path(given).exists() and path.exists() \
+                and os.path.samefile(given, path):
+            raise OutputError(f"{what} {path}: is the input {given}; name another file")
+    blocker = next((p for p in [path.parent, *path.parent.parents] if p.exists()), None)
+    if blocker is not None and not blocker.is_dir():
+        raise OutputError(f"{what} {path}: {blocker} is a file, not a directory")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{what} {path}: cannot make its directory "
+                          f"({exc.strerror or exc})") from None
+    if not os.access(path.parent, os.W_OK):
+        raise OutputError(f"{what} {path}: cannot write in {path.parent}")
 
 
 def atomic_write_all(files) -> None:

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pwactl.errors import CheckpointError, Interrupted
+from pwactl.files import check_output_path
 from pwactl.parallel import StopFlag, StopRequested, make_executor, stop_reason
 
 __all__ = ["Build", "build", "resume_build"]
@@ -69,6 +70,7 @@ def build(spec, out, *, run_dir=None, resume=False, max_steps=None, max_regions=
     from pwactl.reach import Progress, synthesize
     from pwactl.spec import load_spec
 
+    check_output_path(out, inputs=(spec,))
     run_dir = Path(run_dir or f"{out}.run")
     if resume:
         from pwactl.reach.run_plan import plan_run
@@ -113,6 +115,7 @@ def resume_build(run_dir, *, out=None, workers=None, scheduler=None, scheduler_f
     if out is None:  # known before any work: the manifest, validated as resume() does
         stored = RunDirectory.open(run_dir, __version__).manifest["settings"].get("out")
         out = _stored_result_path(Path(run_dir), stored)
+    check_output_path(out)
     with _executor(executor, workers, scheduler, scheduler_file) as ex:
         law_work = LawDuringSynthesis()  # the law of the layers this session computes
         result, _ = resume(run_dir, progress=progress, side_work=law_work, executor=ex)
@@ -166,8 +169,7 @@ def _law_and_file(result, out, run_dir, executor, law_work, progress):
     forms = sorted({"clipped QP minimisers" if result.problem.phase(ph.phase).synthesis.law
                     == "clipped" else "mp-QPs" for ph in result.phases})
     prog.note(f"law: {' and '.join(forms)} of the pieces ({pieces}"
-              + (f"; {done} solved beside the synthesis, the last while it waited for them"
-                 if done else "") + ")")
+              + (f"; {done} solved during the synthesis" if done else "") + ")")
     t0 = time.monotonic()
     with StopFlag() as stop:
         try:

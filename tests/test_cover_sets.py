@@ -82,6 +82,13 @@ def test_cover_sets_survive_the_result_file(tmp_path):
     ('{ set = ["u <= 1"] }', "until_covers.set[0]", ""),
     ('{ set = [] }', "until_covers.set", "non-empty"),
     ('{ cone = [1] }', "until_covers", "exactly one of"),
+    # thinner than the covering test resolves (scaled radius 1e-6 here): counted as covered
+    # at step 0 with none of it in K_N (an independent test)
+    ('{ box = { p = [1, 1], v = [-3, 3] } }', "until_covers.box", "too thin to cover"),
+    ('{ box = { p = [1, 1.00001], v = [-3, 3] } }', "until_covers.box", "radius 1e-06"),
+    ('{ set = ["p >= 1", "p <= 1.00001", "-3 <= v <= 3"] }', "until_covers.set",
+     "too thin to cover"),
+    ('{ phase = "regulate" }', "until_covers.phase", "cannot cover its own target"),
 ])
 def test_bad_cover_sets_are_one_line_with_the_key_path(tmp_path, cover, key, words):
     path = _spec(tmp_path, cover)

@@ -119,9 +119,15 @@ def test_an_unreachable_target_is_a_warning_that_says_why(tmp_path):
     (["synth", "{tmp}", "-o", "{tmp}/o.h5"], "is a directory"),
     (["verify", "{tmp}/missing.h5", "--workers", "two"], "--workers"),
     (["no-such-command"], "No such command"),
+    (["synth", str(SPEC), "-o", "{tmp}/o.h5", "--max-steps", "0"], "--max-steps"),
+    (["synth", str(SPEC), "-o", "{tmp}/o.h5", "--time-limit", "0"], "--time-limit"),
+    (["synth", str(SPEC), "-o", "{tmp}/afile/o.h5"], "afile is a file, not a directory"),
+    (["synth", str(SPEC), "-o", "{tmp}/o.h5", "--run-dir", "{tmp}/afile/run"],
+     "cannot make the run directory"),
 ])
 def test_usage_errors_are_one_line_with_exit_2(tmp_path, args, says):
     """A bad option or argument gets what a bad spec gets: one line, exit 2, nothing run."""
+    (tmp_path / "afile").write_text("in the way")
     argv = [a.replace("{tmp}", str(tmp_path)) for a in args]
     r = subprocess.run([sys.executable, "-c", "from pwactl.cli import main; main()", *argv],
                        capture_output=True, text=True, timeout=120)
@@ -129,3 +135,14 @@ def test_usage_errors_are_one_line_with_exit_2(tmp_path, args, says):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("pwactl: error: ") and says in lines[0], r.stderr
     assert not (tmp_path / "o.h5").exists() and not (tmp_path / "o.h5.run").exists()
+
+
+def test_output_that_is_the_spec_is_refused(tmp_path):
+    """`synth x.toml -o x.toml` replaced the spec with HDF5 (an independent test)."""
+    spec = tmp_path / "x.toml"
+    spec.write_text(SPEC.read_text())
+    r = subprocess.run([sys.executable, "-c", "from pwactl.cli import main; main()", "synth",
+                        "x.toml", "-o", "./x.toml"], capture_output=True, text=True, timeout=120,
+                       cwd=tmp_path)
+    assert r.returncode == 2 and "is the input x.toml" in r.stderr, r.stderr
+    assert spec.read_text() == SPEC.read_text() and not (tmp_path / "x.toml.run").exists()

@@ -10,6 +10,7 @@ import shutil
 import signal
 import subprocess
 import time
+from pathlib import Path
 
 import pytest
 
@@ -229,6 +230,23 @@ def test_resume_from_another_directory_writes_the_runs_own_file(tmp_path, spec, 
     assert r.returncode == 0, r.stderr
     assert bystander.read_text() == "not a pwactl file"
     _assert_same(_arrays(here / "out.h5"), reference)
+
+
+def test_a_resumed_file_names_the_spec_as_synth_was_given_it(tmp_path, spec):
+    """A run started as `synth ../spec.toml` recorded that path; after a kill and a resume
+    from elsewhere the file named the spec by its absolute path (an independent test)."""
+    import h5py
+
+    here, elsewhere = tmp_path / "here", tmp_path / "elsewhere"
+    here.mkdir()
+    elsewhere.mkdir()
+    _interrupted_run(here, Path("..") / spec.name, "-o", "out.h5")
+    r = subprocess.run(_pwactl("resume", here / "out.h5.run", "--workers", 1), cwd=elsewhere,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    with h5py.File(here / "out.h5", "r") as f:
+        sources = {bytes(f[g].attrs["source"]).decode() for g in ("spec", "model")}
+    assert sources == {"../spec.toml"}
 
 
 def test_resume_of_a_run_that_recorded_a_relative_path(tmp_path, spec, reference):

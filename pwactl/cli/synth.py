@@ -96,10 +96,11 @@ def report(built):
               help="Continue the run in the run directory if it holds one of SPEC (start one "
                    "if it is empty or missing; exit 0 at once if OUT is its finished result; "
                    "refuse a run of another spec): the command of a requeued batch job.")
-@click.option("--max-steps", type=click.IntRange(min=0), help="Override every phase's max_steps.")
+@click.option("--max-steps", type=click.IntRange(min=1), help="Override every phase's max_steps.")
 @click.option("--max-regions", type=click.IntRange(min=1),
-              help="Override every phase's max_regions (a cap on its pieces, not law regions).")
-@click.option("--time-limit", type=click.FloatRange(min=0), callback=finite_seconds,
+              help="Override every phase's max_regions: stop after the step that reaches at least "
+                   "this many pieces (not law regions).")
+@click.option("--time-limit", type=click.FloatRange(min=0, min_open=True), callback=finite_seconds,
               help="Wall-time budget of the whole run in seconds (counted across resumes).")
 @click.option("--checkpoint-every", type=click.FloatRange(min=0), default=300.0,
               callback=finite_seconds,

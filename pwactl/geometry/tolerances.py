@@ -43,6 +43,12 @@ REL_TOL = 1e-9
 CONTAIN_TOL = 1e-7
 ACCEPT_SLACK = 1e-12
 MIN_RADIUS = 1e-6
+#: An ``until_covers`` set (box, set, hull, or the phase whose target is to be covered) must
+#: hold a ball of this radius in the problem's scaled coordinates (every state axis of the
+#: phases' X box mapped to [-1, 1]): the covering test ignores uncovered slivers of radius
+#: ``MIN_RADIUS`` there, so a set not much thicker could count as covered at step 0 with none
+#: of it in K_N (an independent test: x1 in [1, 1.00001] of a box [-5, 5]).
+COVER_MIN_RADIUS = 5e-6
 EMPTY_TOL = 1e-9
 REDUNDANT_TOL = 1e-9
 MERGE_TOL = 1e-6

@@ -82,7 +82,11 @@ class RunDirectory:
                     f.unlink()
         elif rd.path.exists() and not rd.path.is_dir():
             raise CheckpointError(f"{rd.path}: run directory path exists and is not a directory")
-        rd.path.mkdir(parents=True, exist_ok=True)
+        try:
+            rd.path.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise CheckpointError(f"{rd.path}: cannot make the run directory "
+                                  f"({exc.strerror or exc})") from None
         text = problem.spec_text.encode()
         atomic_write(rd.path / SPEC_COPY, text)
         rd.manifest = dict(manifest, format=FORMAT_VERSION, spec_hash=_sha256(text),

@@ -303,12 +303,18 @@ class _Driver:
                 for name in phase_order(self.problem):
                     self._phase(q, index[name], self.problem.phase(name))
                 self.final_elapsed = self.elapsed()
+                t_side = None
                 if self.side_left:
                     label = getattr(self.side_work, "label", "side tasks")
-                    self.progress.note(f"synthesis done; {self.side_left} {label} still running")
+                    how = "left to solve" if self.executor.in_process else "still running"
+                    self.progress.note(f"synthesis done; {self.side_left} {label} {how}")
+                    t_side = time.monotonic()
                 while self.side_left:
                     key, out = q.next_done(lambda: self.stop.signalled is not None)
                     self._collect_side(key[1], out)
+                if t_side is not None:
+                    self.progress.note(f"{label}: the last ones done in "
+                                       f"{time.monotonic() - t_side:.1f} s")
             if self.stop.signalled is not None:
                 raise StopRequested
             return self._result()
@@ -411,6 +417,7 @@ def synthesize(problem, *, max_steps=None, max_regions=None, time_limit=None, wo
     if run_dir is not None:
         rundir = RunDirectory.create(run_dir, problem, {
             "pwactl_version": __version__, "source": _source_path(problem.source),
+            "source_given": str(problem.source),
             "settings": settings,
             "scaling": sc.to_dict(), "phases": {}, "elapsed": 0.0, "partial": None,
             "phase_order": phase_order(problem), "finished": False})
@@ -461,8 +468,8 @@ def resume(run_dir, *, workers=None, scheduler=None, progress=False, side_work=N
     rd = RunDirectory.open(run_dir, __version__)
     m = rd.manifest
     problem = load_spec(rd.spec_path)
-    if m.get("source"):  # report the original spec path, not the run directory's copy
-        problem = dataclasses.replace(problem, source=m["source"])
+    if m.get("source"):  # the original spec path as synth was given it, not the run's copy
+        problem = dataclasses.replace(problem, source=m.get("source_given") or m["source"])
     try:
         sc = Scaling.from_dict(m["scaling"])
         states = {}

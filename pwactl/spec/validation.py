@@ -19,7 +19,7 @@ import dataclasses
 import numpy as np
 
 from pwactl.geometry import Polytope
-from pwactl.geometry.tolerances import CONTAIN_TOL, MIN_RADIUS
+from pwactl.geometry.tolerances import CONTAIN_TOL, COVER_MIN_RADIUS, MIN_RADIUS
 from pwactl.model import Cost, CoverSet, Phase
 
 from .phases import read_cost, split_rows
@@ -139,6 +139,10 @@ def check_covers(src, phases, symbolic, x0, states):
                     raise src.error(f"{key}.points[{k}]", f"point {_fmt(states, p)} is outside "
                                     "the phase's state constraints and can never be covered")
         elif cov is not None:
+            if cov.phase == ph.name:
+                raise src.error(f"{key}.phase", f"phase {ph.name} cannot cover its own target "
+                                "(the target is layer 0: the phase would stop before its first "
+                                "step); name the phase that hands over to this one")
             P = cov.region if cov.region is not None else by_name[cov.phase].target
             if cov.polytope is not None:
                 _, r = chebyshev(P)
@@ -154,5 +158,30 @@ def check_covers(src, phases, symbolic, x0, states):
                 at = f", e.g. at {_fmt(states, w)}" if w is not None else " (it is unbounded)"
                 raise src.error(key, f"the set to cover is not inside the phase's state "
                                 f"constraints{at}")
+            r = _scaled_radius(P, phases)
+            if r <= COVER_MIN_RADIUS:
+                kind = next(k for k in ("box", "hull", "set", "phase")
+                            if getattr(cov, {"phase": "phase", "box": "box", "hull": "hull_points",
+                                             "set": "polytope"}[k]) is not None)
+                what = f"phase {cov.phase}'s target" if kind == "phase" else "the set to cover"
+                raise src.error(f"{key}.{kind}", f"{what} is too thin to cover: its largest "
+                                f"inscribed ball has radius {r:.3g} in scaled units (each state "
+                                f"axis of X mapped to [-1, 1]), expected > {COVER_MIN_RADIUS:g}; "
+                                "widen it, or list the states to cover as points = [...]")
         out.append(ph)
     return tuple(out)
+
+
+def _scaled_radius(P, phases):
+    """Chebyshev radius of ``P`` in the problem's scaled coordinates
+    (:meth:`pwactl.scaling.Scaling.from_problem`: the union of the phases' X boxes)."""
+    from pwactl.geometry.operations import bounding_box
+    from pwactl.scaling import centre_scale
+
+    n = P.A.shape[1]
+    lo, hi = np.full(n, np.inf), np.full(n, -np.inf)
+    for ph in phases:
+        a, b = bounding_box(ph.X)
+        lo, hi = np.minimum(lo, a), np.maximum(hi, b)
+    c, s = centre_scale(lo, hi)
+    return chebyshev(Polytope(P.A * s, P.b - P.A @ c))[1]
