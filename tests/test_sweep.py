@@ -353,3 +353,34 @@ def test_a_sweep_of_a_spec_with_an_inline_parameters_table(tmp_path):
     assert [row["case"] for row in rows] == ["nominal", "g -10%", "g +10%"]
     assert all(row["error"] is None for row in rows)
     assert rows[1]["overrides"] == {"g": pytest.approx(0.9)}
+
+
+@pytest.mark.parametrize("variant", ["u0", "delay-aware"])
+def test_a_sweep_case_on_the_nominal_plant_is_a_plain_simulate(tmp_path, variant):
+    """The sweep passed the spec's x0 as a new one and dropped what it starts with: its
+    u0 (a delayed plant's inputs before t = 0, the LQ's first input) and, for a
+    delay-aware spec, the buffer the spec compiles (the centre of U here).  Its nominal
+    and delay rows then differed from `pwactl simulate` (an independent test)."""
+    from click.testing import CliRunner
+
+    import pwactl
+    from pwactl.sim.run import simulate_problem
+    from pwactl.sim.sweep import run_cases
+
+    if variant == "u0":
+        text = TIP_IN.replace("u0 = [0]", "u0 = [0.3]")
+    else:
+        text = TIP_IN.replace('discretization = "zoh"', 'discretization = "zoh"\ninput_delay = 1') \
+            .replace("u0 = [0]\n", "").replace("inputs = { u = [-3, 3] }", "inputs = { u = [-2, 3] }")
+    h5 = _synth(CliRunner(), tmp_path, variant, text)
+    ctrl = pwactl.load(h5)
+    problem, last = ctrl.problem, ctrl.problem.phases[-1].name
+    cases = [("nominal", {}, None), ("late", {}, problem.input_delay + 1)]
+    rows = run_cases(problem, ctrl, cases, strategies=STRATEGIES)
+    assert len(rows) == 2 * len(STRATEGIES)
+    for row in rows:
+        plain = simulate_problem(problem, ctrl, strategy=row["strategy"], open_loop=False,
+                                 input_delay=None if row["case"] == "nominal" else row["input_delay"])
+        assert row["target_time_in_order"] == plain.metrics["target_times"][last], row
+        assert all(row[k] == plain.metrics[k] for k in ("contact_time", "peak_shaft_torque",
+                                                         "acceleration_overshoot")), row

@@ -143,7 +143,7 @@ def _events(problem, trace):
 
 
 def simulate_problem(problem, controller=None, *, strategy="supervisor", x0=None, t_end=None,
-                     input_delay=None, plant_problem=None, open_loop=True):
+                     input_delay=None, plant_problem=None, open_loop=True, u0=None):
     """Closed loop of ``problem`` (and its explicit ``controller`` for the supervisor).
 
     The plant is the continuous PWA model for a ``zoh`` spec and the discrete map for a
@@ -164,6 +164,8 @@ def simulate_problem(problem, controller=None, *, strategy="supervisor", x0=None
     x0, t_end, input_delay : optional overrides of the ``[simulation]`` section (x0 and
         t_end are required when the spec has none; x0 of the plant's states, or of every
         state of a delay-aware problem; input_delay: the plant's total delay in samples).
+    u0 : optional
+        The input held before t = 0 for a plant-only ``x0`` (:meth:`Scenario.from_problem`).
     plant_problem : pwactl.model.Problem, optional
         Problem whose modes form the plant (a perturbed model; a delay-aware one stands for
         its delay-free plant); default ``problem``'s.
@@ -178,7 +180,7 @@ def simulate_problem(problem, controller=None, *, strategy="supervisor", x0=None
 
     if strategy not in STRATEGIES:
         raise SimulationError(f"strategy: expected one of {', '.join(STRATEGIES)}, got {strategy!r}")
-    sc = Scenario.from_problem(problem, x0=x0, t_end=t_end, input_delay=input_delay)
+    sc = Scenario.from_problem(problem, x0=x0, t_end=t_end, input_delay=input_delay, u0=u0)
     if not (sc.t_end > 0 and math.isfinite(sc.t_end)):
         raise SimulationError(f"t_end: expected a positive duration, got {sc.t_end}")
     if strategy != "supervisor" and not sc.has_lq:

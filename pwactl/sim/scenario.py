@@ -131,11 +131,13 @@ class Scenario:
         return float(self.tip_in["gear_ratio"]) if self.tip_in else 1.0
 
     @classmethod
-    def from_problem(cls, problem, x0=None, t_end=None, input_delay=None):
+    def from_problem(cls, problem, x0=None, t_end=None, input_delay=None, u0=None):
         """The scenario of ``problem``'s ``[simulation]`` with optional overrides.
 
         ``x0``: the plant's ``problem.n_plant`` states, or (delay-aware problem) every
-        state, the buffer included; ``input_delay``: the plant's total delay.
+        state, the buffer included; ``input_delay``: the plant's total delay; ``u0``: the
+        input held before t = 0 for a plant-only ``x0`` (default: what a new x0 gets; the
+        sweep passes the spec's own, its cases starting from the spec's x0).
         """
         from .recompile import delay_free
 
@@ -179,7 +181,8 @@ class Scenario:
         if buffer0.size:  # the inputs commanded before t = 0: the last one is held
             u0 = buffer0[:m]
         else:
-            u0 = None if given or sim is None else sim.u0
+            if u0 is None:
+                u0 = None if given or sim is None else sim.u0
             if u0 is None:  # a new x0: the held input is the engine torque state when named
                 tq = (tip_in or {}).get("engine_torque")
                 u0 = x0[[problem.states.index(tq)]] if tq is not None and m == 1 \

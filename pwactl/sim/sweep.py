@@ -108,12 +108,18 @@ def _case_rows(problem, controller, case, strategies, t_end, x0):
     plant = plant_problem(problem, overrides)  # delay-free: the plant's own states
     start = x0 if x0 is not None else (plant.simulation.x0 if plant.simulation is not None
                                        else None)
-    if x0 is None and start is not None and problem.input_delay and \
-            plant.simulation.u0 is not None:
-        # the buffer of the spec's x0 holds u0, as in a plain simulate: a plant-only x0
-        # would start it from the held-input default instead
-        u0 = np.asarray(plant.simulation.u0, float).reshape(-1)
-        start = np.concatenate([np.asarray(start, float), np.tile(u0, problem.input_delay)])
+    held = None
+    if x0 is None and start is not None:
+        # the case's own x0 (perturbed with the plant's parameters) starts as the spec's does
+        # in a plain simulate: with its u0 held, and a delay buffer as the spec compiles it
+        # (u0, or the Chebyshev centre of U)
+        held = plant.simulation.u0 if plant.simulation.u0 is not None else \
+            (problem.simulation.u0 if problem.simulation is not None else None)
+        if problem.input_delay and problem.simulation is not None:
+            buffer = np.asarray(problem.simulation.x0, float)[problem.n_plant:]
+            if held is not None:
+                buffer = np.tile(np.asarray(held, float).reshape(-1), problem.input_delay)
+            start = np.concatenate([np.asarray(start, float), buffer])
     last = problem.phases[-1]
     nominal_plant = plant is problem or not overrides
     rows = []
@@ -125,7 +131,8 @@ def _case_rows(problem, controller, case, strategies, t_end, x0):
                **{k: None for k in ROW_METRICS}}
         try:
             res = simulate_problem(problem, controller, strategy=strat, x0=start, t_end=t_end,
-                                   input_delay=delay, plant_problem=plant, open_loop=False)
+                                   input_delay=delay, plant_problem=plant, open_loop=False,
+                                   u0=held)
         except SimulationError as exc:  # e.g. the perturbed plant leaves every mode's domain
             row["error"] = str(exc)
             rows.append(row)
