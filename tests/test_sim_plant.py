@@ -70,3 +70,72 @@ def test_mode_on_shared_facet_follows_the_flow():
     opening = np.array([12 * 29.0, 30.0, a, 0.0])   # moving back into bl
     assert plant.mode_at(closing, [0.0]) == 2
     assert plant.mode_at(opening, [0.0]) == 1
+
+
+def test_a_sample_without_a_switch_ends_at_the_mode_exact_flow():
+    """The end state is the matrix exponential's, i.e. the spec's own ZOH model to
+    round-off: the integrator's 1e-11 moved states the law puts 1e-12 inside their
+    successor's edge out of it, and steps were lost (an independent test)."""
+    pb = powertrain_problem()
+    plant = HybridPlant(pb)
+    x = np.array([12 * 30.0, 30.0, -0.02, 5.0])
+    md = pb.modes[1]
+    for k in range(6):
+        want = md.A @ x + md.B @ np.array([40.0]) + md.f
+        x, tr = plant.step(x, [40.0], k * pb.Ts, pb.Ts)
+        assert not tr.switches
+        np.testing.assert_allclose(x, want, rtol=1e-14, atol=1e-12)
+        assert np.array_equal(tr.x[-1], x)
+
+
+def _double_integrator_plant():
+    from pwactl.spec import load_spec
+
+    text = """
+[system]
+states = ["p", "v"]
+inputs = ["u"]
+sample_time = 0.5
+discretization = "zoh"
+[modes.left]
+A = [[0, 1], [0, 0]]
+B = [0, 1]
+domain = ["p <= 0"]
+[modes.right]
+A = [[0, 1], [0, -0.5]]
+B = [0, 1]
+domain = ["p >= 0"]
+[constraints]
+states = { p = [-5, 5], v = [-5, 5] }
+inputs = { u = [-1, 1] }
+[phases.go]
+target = ["-0.5 <= p <= 0.5", "-0.5 <= v <= 0.5"]
+[phases.go.cost]
+Q = [1, 1]
+R = 1
+[phases.go.stop]
+max_steps = 1
+"""
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "di.toml"
+        path.write_text(text)
+        return HybridPlant(load_spec(path))
+
+
+@pytest.mark.parametrize("v0", np.linspace(0.3, 2.0, 12))
+def test_a_facet_met_at_the_sample_instant_is_one_switch(v0):
+    """The flow meets p = 0 at t = Ts within round-off: no event fires inside the sample,
+    and the next sample starts in the other mode.  That switch went unreported."""
+    plant = _double_integrator_plant()
+    Ts, u = 0.5, 0.2
+    x = np.array([-(v0 * Ts + u * Ts ** 2 / 2), v0])  # left mode's flow reaches p = 0 at Ts
+    x, first = plant.step(x, [u], 0.0, Ts)
+    assert abs(x[0]) < 1e-12
+    mode = int(first.mode[-1])
+    x, second = plant.step(x, [u], Ts, Ts, mode_hint=mode)
+    switches = first.switches + second.switches
+    assert len(switches) == 1 and switches[0][1:3] == (0, 1), switches
+    assert switches[0][0] == pytest.approx(Ts, abs=1e-9) and switches[0][3] > 0

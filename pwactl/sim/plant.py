@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.integrate import solve_ivp
+from scipy.linalg import expm
 
 from pwactl.errors import SimulationError
 from pwactl.geometry.tolerances import CONTAIN_TOL, ODE_ATOL, ODE_RTOL, REL_TOL
@@ -43,6 +44,16 @@ class ContinuousMode:
     def rate(self, x, u):
         """``dx/dt`` of this mode at ``x`` under input ``u``."""
         return self.Ac @ x + self.Bc @ u + self.fc
+
+    def flow(self, x, u, dt):
+        """The exact state after ``dt`` of this mode's flow from ``x`` with ``u`` held: the
+        affine system's matrix exponential (what a ``zoh`` spec's discrete model is)."""
+        n = x.size
+        M = np.zeros((n + 1, n + 1))
+        M[:n, :n] = self.Ac
+        M[:n, n] = self.Bc @ u + self.fc
+        E = expm(M * dt)
+        return E[:n, :n] @ x + E[:n, n]
 
 
 @dataclass(frozen=True, eq=False)
@@ -142,6 +153,12 @@ class HybridPlant:
         t, t_end = float(t0), float(t0) + float(Ts)
         mode = self.mode_at(x, u, hint=mode_hint)
         ts, xs, ms, switches = [t], [x.copy()], [mode], []
+        if mode_hint is not None and mode != mode_hint:
+            # the last sample ended on the facet (the flow met it at the sample instant, no
+            # event inside): the switch happens here, through the old mode's nearest facet
+            old = self.modes[mode_hint]
+            j = int(np.argmax(old.H @ x - old.K))
+            switches.append((t, int(mode_hint), mode, float(old.H[j] @ old.rate(x, u))))
         grid = np.linspace(t, t_end, self.points_per_sample + 1)[1:]
         for _ in range(MAX_SWITCHES_PER_SAMPLE):
             md = self.modes[mode]
@@ -158,7 +175,11 @@ class HybridPlant:
                 xs.append(xk.copy())
                 ms.append(mode)
             if sol.status == 0:
-                x = ys[:, -1].copy()  # t_eval ends exactly at t_end
+                # no facet met up to t_end: the end state is the mode's exact flow (the
+                # integrator's ~1e-11 would flip the layer of a state the law puts 1e-12
+                # inside its successor's edge; an independent test saw steps lost so)
+                x = md.flow(x, u, t_end - t)
+                xs[-1] = x.copy()  # t_eval ends exactly at t_end
                 break
             # a facet was hit: restart in the mode the flow enters
             j = next(k for k, te in enumerate(sol.t_events) if te.size)
