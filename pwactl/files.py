@@ -25,6 +25,9 @@ def atomic_path(path):
     path = Path(path)
     if path.is_dir():
         raise OutputError(f"{path}: is a directory; expected a file name")
+    blocker = next((p for p in [path.parent, *path.parent.parents] if p.exists()), None)
+    if blocker is not None and not blocker.is_dir():
+        raise OutputError(f"{path}: {blocker} is a file, not a directory")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)  # as `synth -o new/dir/out.h5` does
     except OSError as exc:

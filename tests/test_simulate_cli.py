@@ -301,6 +301,7 @@ def test_outputs_a_failing_option_would_cost_are_kept(zoh, tmp_path):
     (("--x0", "1,nan"), "--x0: expected 2 finite"),
     (("--x0", "2,0", "--t-end", "-1"), "--t-end"),
     (("--x0", "2,0", "--t-end", "nan"), "--t-end"),
+    (("--x0", "2,,0"), "--x0: expected comma-separated numbers"),
 ])
 def test_bad_x0_and_t_end_name_the_option(zoh, args, says):
     """An empty --x0 once ran from the spec's x0; a wrong one said "x0:" (not the option)."""
@@ -316,3 +317,15 @@ def test_a_held_input_outside_u_is_refused_by_check(tmp_path):
     spec.write_text(text)
     res = run("check", spec)
     assert res.exit_code == 2 and "simulation.initial_state.u0" in res.output, res.output
+
+
+def test_an_output_that_cannot_be_written_stops_the_run_before_any_is(zoh, tmp_path):
+    """`--csv keep.csv --plot afile/x.png` replaced keep.csv, then failed on the plot."""
+    pytest.importorskip("matplotlib")
+    keep, blocker = tmp_path / "keep.csv", tmp_path / "afile"
+    keep.write_text("old\n")
+    blocker.write_text("in the way")
+    res = run("simulate", zoh, "--x0", "2,0", "--t-end", 2, "--csv", keep,
+              "--plot", blocker / "x.png")
+    assert res.exit_code == 2 and "afile is a file, not a directory" in res.output, res.output
+    assert keep.read_text() == "old\n"

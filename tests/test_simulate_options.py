@@ -93,3 +93,33 @@ def test_without_simulation_x0_and_t_end_are_required(tmp_path):
     assert pb.simulation is None
     with pytest.raises(SimulationError, match="no \\[simulation\\] section"):
         simulate_problem(pb, strategy="supervisor", controller=object(), x0=np.zeros(2))
+
+
+@pytest.mark.parametrize("t_end, samples", [(2.5, 2), (3.5, 3), (3.0, 3), (0.4, None)])
+def test_the_duration_takes_the_whole_samples_in_it(t_end, samples):
+    """t_end was rounded half to even: 0.8 s at Ts 0.5 ran to 1.0 s, 2.5 s two samples and
+    3.5 s four (an independent test).  Now never past t_end; under one sample is refused."""
+    pb = load_spec(SPECS / "double_integrator.toml")
+    ctrl = _ZeroLaw(pb)
+    if samples is None:
+        with pytest.raises(SimulationError, match="shorter than one sample"):
+            simulate_problem(pb, ctrl, t_end=t_end, open_loop=False)
+        return
+    res = simulate_problem(pb, ctrl, t_end=t_end, open_loop=False)
+    assert res.metrics["end"]["reason"] == "duration"
+    assert len(res.trace.sample_u) == samples and res.trace.sample_t[-1] == samples * pb.Ts
+
+
+class _ZeroLaw:
+    """A controller that holds every state of the box with u = 0 (a law is not the point)."""
+
+    def __init__(self, problem):
+        self.n = problem.n
+
+    def evaluate(self, X, phase=None):
+        from pwactl.controller import EvalResult
+
+        X = np.atleast_2d(X)
+        N = X.shape[0]
+        return EvalResult(np.zeros((N, 1)), np.zeros(N, dtype=np.int64),
+                          np.ones(N, dtype=np.int64), np.zeros(N, dtype=np.int64))

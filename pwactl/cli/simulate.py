@@ -22,7 +22,8 @@ from .synth import local_workers
 
 def _floats(text, what):
     try:
-        return [float(v) for v in text.split(",") if v.strip()]
+        # an empty field is an error, not dropped ("1,,2" is no 2-state x0)
+        return [float(v) for v in text.split(",")] if text.strip() else []
     except ValueError:
         raise SimulationError(f"{what}: expected comma-separated numbers, got {text!r}") from None
 
@@ -248,7 +249,8 @@ def _sweep_command(ctrl, grid, points, workers, x0, t_end, plot_path, csv_path, 
                    "delay-aware result (the input buffer too) (default: the spec's; needed "
                    "without [simulation]).")
 @click.option("--t-end", type=float, callback=_positive_seconds,
-              help="Duration [s] (default: the spec's; needed without [simulation]).")
+              help="Duration [s]: the run takes the whole samples that fit in it (default: "
+                   "the spec's; needed without [simulation]).")
 @click.option("--input-delay", type=click.IntRange(min=0),
               help="Samples the plant applies each input late, in all (default: the spec's "
                    "[simulation.options] input_delay, else [system] input_delay, else 0).")
@@ -297,6 +299,13 @@ def command(result, x0_text, t_end, input_delay, strategy, plot_path, csv_path, 
 
     if sweep and sweep_grid:
         raise click.UsageError("give --sweep or --sweep-grid, not both")
+    from pwactl.files import check_output_path
+
+    # every output can take its file before anything runs or is written: a plot that cannot
+    # be written once left a CSV already replaced
+    for flag, path in (("--csv", csv_path), ("--plot", plot_path)):
+        if path:
+            check_output_path(path, inputs=(result,), what=flag)
     if sweep_grid_points is not None and not sweep_grid:
         raise click.UsageError("--sweep-grid-points needs --sweep-grid")
     if (sweep or sweep_grid) and input_delay is not None:

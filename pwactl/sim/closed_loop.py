@@ -102,7 +102,7 @@ def run_closed_loop(plant, policy, x0, t_end, Ts, u_before, input_delay=0, feed_
     -------
     Trace
     """
-    K = int(round(t_end / Ts))
+    K = int(np.floor(t_end / Ts + 1e-9))  # whole samples, never past t_end (0.6 / 0.01 = 59.999...)
     x = np.asarray(x0, float).copy()
     u_before = np.asarray(u_before, float).reshape(-1)
     m = u_before.size

@@ -183,6 +183,9 @@ def simulate_problem(problem, controller=None, *, strategy="supervisor", x0=None
     sc = Scenario.from_problem(problem, x0=x0, t_end=t_end, input_delay=input_delay, u0=u0)
     if not (sc.t_end > 0 and math.isfinite(sc.t_end)):
         raise SimulationError(f"t_end: expected a positive duration, got {sc.t_end}")
+    if sc.t_end < sc.Ts * (1 - 1e-9):
+        raise SimulationError(f"t_end: {sc.t_end:g} s is shorter than one sample "
+                              f"(Ts = {sc.Ts:g} s); the run takes whole samples")
     if strategy != "supervisor" and not sc.has_lq:
         raise SimulationError(f"{problem.source}: simulation.lq: strategy {strategy!r} runs the "
                               "back-up LQ, and none is configured (give Q and R)")

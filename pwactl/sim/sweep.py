@@ -174,6 +174,9 @@ def run_cases(problem, controller, cases, strategies=None, t_end=None, x0=None, 
     sc = Scenario.from_problem(problem, x0=x0, t_end=t_end)
     if not (sc.t_end > 0 and math.isfinite(sc.t_end)):
         raise SimulationError(f"t_end: expected a positive duration, got {sc.t_end}")
+    if sc.t_end < sc.Ts * (1 - 1e-9):
+        raise SimulationError(f"t_end: {sc.t_end:g} s is shorter than one sample "
+                              f"(Ts = {sc.Ts:g} s); the run takes whole samples")
     if not sc.has_lq and set(strategies) - {"supervisor"}:
         raise SimulationError(f"{problem.source}: simulation.lq: the strategies "
                               f"{', '.join(s for s in strategies if s != 'supervisor')} run the "
