@@ -143,7 +143,9 @@ def _reached(r):
 def _print_sweep(problem, rows, tip_in, defaulted):
     from pwactl.sim.sweep import STRATEGY_TITLES, summary_line
 
-    cols = (("traverse", "target_time"),) + _SWEEP_COLUMNS[1:] if tip_in else _SWEEP_COLUMNS[:1]
+    # "target": the first sample in the last target by any route (a single run's "traverse"
+    # is the time through the phases in order, which LQ alone has not)
+    cols = _SWEEP_COLUMNS if tip_in else _SWEEP_COLUMNS[:1]
     # the perturbed plant's own target (its inequalities with the case's parameters): what
     # the physical conditions say, beside the controller's nominal target that "reached" uses
     cols += (("plant tgt", "plant_target_time"),)
