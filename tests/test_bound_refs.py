@@ -141,7 +141,7 @@ def test_references_shrink_the_bound_tables(sincos, tmp_path):
     ctrl, phase, frame, law, law_z = sincos
     K, n = int(law.bounds.offsets[-1]), ctrl.problem.n
     parts = export_c(ctrl.laws, tmp_path, problem=ctrl.problem).phases[phase]["table_parts"]
-    bare = export_c(ctrl.laws, tmp_path / "bare").phases[phase]["table_parts"]  # no problem
+    bare = export_c(ctrl.laws, tmp_path / "bare", problem=None).phases[phase]["table_parts"]
     assert bare["bounds"] >= K * (n + 1) * 8  # every bound a stored row
     # a reference (2 bytes) and its reciprocal (8) against n + 1 doubles, plus per region
     # an offset and per mode its dynamics: smaller even on this small law

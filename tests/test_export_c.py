@@ -56,7 +56,7 @@ def first_hit_u(law, X, M):
 
 
 def build(tmp_path, laws, **kw):
-    out = export_c(laws, tmp_path / "c", **kw)
+    out = export_c(laws, tmp_path / "c", **{"problem": None, **kw})
     stderr = build_shared_library([out.source], tmp_path / "libctl.so",
                                   extra_flags=("-Werror", "-I", str(out.header.parent)))
     assert stderr.strip() == ""
@@ -166,7 +166,7 @@ def test_several_phases_get_suffixed_functions(tmp_path):
 @needs_cc
 def test_header_compiles_alone_and_from_cplusplus_style_driver(tmp_path):
     law = grid_law([0, 0], [1, 1], 2, rng=np.random.default_rng(0))
-    out = export_c({"g": law}, tmp_path / "c")
+    out = export_c({"g": law}, tmp_path / "c", problem=None)
     driver = tmp_path / "main.c"
     driver.write_text('#include <stdio.h>\n#include "pwactl_controller.h"\n'
                       'int main(void) { double x[PWACTL_N] = {0.3, 0.6}; double u[PWACTL_M];\n'
@@ -282,7 +282,7 @@ def test_phase_names_with_one_c_name_are_refused(tmp_path):
     rng = np.random.default_rng(3)
     laws = {name: grid_law([0, 0], [1, 1], 2, rng=rng, phase=name) for name in ("go-1", "go_1")}
     with pytest.raises(PwactlError, match="phases 'go-1', 'go_1' give the same C name"):
-        export_c(laws, tmp_path / "c")
+        export_c(laws, tmp_path / "c", problem=None)
     assert not (tmp_path / "c" / "pwactl_controller.h").exists()
 
 
@@ -333,3 +333,19 @@ def test_float32_header_bound_counts_the_moved_gains(tmp_path):
     bound = (2.0 ** -24 + 4 * 2.0 ** -53) * (np.einsum("kij,kj->ki", np.abs(F), np.abs(X[same]))
                                            + np.abs(G)) + dG
     assert np.all(np.abs(U[same] - ref.u[same]) <= bound * (1 + 1e-9))
+
+
+def test_the_library_export_of_a_controller_is_the_cli_export(di_file, tmp_path):
+    """`pwactl.export(ctrl.laws, DIR)` without problem= wrote a C whose inputs left U (up to
+    3.9 with |u| <= 1) and which never saw a target (an independent test): a dict of laws
+    now needs problem=, and a Controller exports as the CLI does."""
+    ctrl = pwactl.load(di_file)
+    with pytest.raises(TypeError, match="problem=ctrl.problem"):
+        pwactl.export(ctrl.laws, tmp_path / "bare")
+    lib_out = pwactl.export(ctrl, tmp_path / "lib")
+    res = CliRunner().invoke(main, ["export", str(di_file), "--c", str(tmp_path / "cli")])
+    assert res.exit_code == 0, res.output
+    for suffix in (".h", ".c"):
+        lib_text = (tmp_path / "lib" / f"pwactl_controller{suffix}").read_text()
+        cli_text = (tmp_path / "cli" / f"pwactl_controller{suffix}").read_text()
+        assert lib_text.replace(pwactl.__version__, "") == cli_text.replace(pwactl.__version__, "")

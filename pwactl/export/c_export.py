@@ -34,14 +34,22 @@ class ExportResult:
     phases: dict
 
 
+#: ``export_c``'s ``problem`` when not given: a dict of laws then needs it said.
+_NO_PROBLEM_GIVEN = object()
+
+
 def export_c(laws, out_dir, phase=None, float32=False, spec_hash="", state_names=None,
-             input_names=None, version="", log=None, problem=None, **tree_options) -> ExportResult:
+             input_names=None, version="", log=None, problem=_NO_PROBLEM_GIVEN,
+             **tree_options) -> ExportResult:
     """Generate ``pwactl_controller.h`` / ``.c`` in ``out_dir`` for ``laws``.
+
+    ``pwactl.export(ctrl, DIR)`` exports a loaded result as ``pwactl export`` does.
 
     Parameters
     ----------
-    laws : dict[str, PiecewiseAffineLaw]
-        Phase name -> law (``ctrl.laws``).
+    laws : Controller or dict[str, PiecewiseAffineLaw]
+        A loaded result (``pwactl.load``: its laws, problem, spec hash and names), or phase
+        name -> law (``ctrl.laws``), which then needs ``problem``.
     out_dir : path
         Created if missing; files are written under a temporary name and
         renamed into place.
@@ -51,12 +59,26 @@ def export_c(laws, out_dir, phase=None, float32=False, spec_hash="", state_names
         suffixed set of functions each (``pwactl_eval_<phase>``).
     float32 : bool
         Store tables as ``float`` (see :mod:`pwactl.export.float32`).
-    problem : pwactl.model.Problem, optional
+    problem : pwactl.model.Problem or None
         The result's problem (``ctrl.problem``): its scaled coordinates, each phase's
         admissible inputs and target (see :func:`~pwactl.export.c_code.prepare_phase`).
+        Required with a dict of laws; ``None`` only for bare laws that have none (the C
+        then neither bounds the inputs nor knows a target).
     tree_options
         Passed to :func:`pwactl.locate.build_search_tree`.
     """
+    if hasattr(laws, "laws") and hasattr(laws, "problem"):  # a Controller
+        ctrl = laws
+        laws = {name: ctrl.laws[name] for name in ctrl.phase_names}
+        problem = ctrl.problem if problem is _NO_PROBLEM_GIVEN else problem
+        spec_hash = spec_hash or str(ctrl.attrs.get("spec_hash", ""))
+        state_names = state_names or list(ctrl.problem.states)
+        input_names = input_names or list(ctrl.problem.inputs)
+    elif problem is _NO_PROBLEM_GIVEN:
+        raise TypeError("export_c(laws, ...): give problem=ctrl.problem (the inputs the C must "
+                        "keep and the targets; without them its inputs are unbounded), or "
+                        "export the Controller itself: pwactl.export(ctrl, DIR); problem=None "
+                        "only for bare laws without constraints")
     if phase is not None:
         if phase not in laws:
             raise PwactlError(f"--phase: unknown phase {phase!r}; phases are "
