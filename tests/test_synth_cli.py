@@ -146,3 +146,21 @@ def test_output_that_is_the_spec_is_refused(tmp_path):
                        cwd=tmp_path)
     assert r.returncode == 2 and "is the input x.toml" in r.stderr, r.stderr
     assert spec.read_text() == SPEC.read_text() and not (tmp_path / "x.toml.run").exists()
+
+
+def test_a_run_dir_with_other_files_is_refused(tmp_path):
+    """`--run-dir .` in a folder holding the user's own spec.toml replaced it with the run's
+    spec copy (an independent test); a stray manifest.json was called an unfinished run."""
+    mine = tmp_path / "spec.toml"
+    mine.write_text("my own notes")
+    r = subprocess.run([sys.executable, "-c", "from pwactl.cli import main; main()", "synth",
+                        str(SPEC), "-o", str(tmp_path / "o.h5"), "--run-dir", str(tmp_path),
+                        "--workers", "1"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "holds files and no pwactl run" in r.stderr, r.stderr
+    assert mine.read_text() == "my own notes"
+    mine.unlink()
+    (tmp_path / "manifest.json").write_text('{"some": "thing"}')
+    r = subprocess.run([sys.executable, "-c", "from pwactl.cli import main; main()", "synth",
+                        str(SPEC), "-o", str(tmp_path / "o.h5"), "--run-dir", str(tmp_path),
+                        "--workers", "1"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "is not a pwactl run's" in r.stderr, r.stderr

@@ -101,12 +101,29 @@ if [[ -z ${SLURM_JOB_ID:-} ]]; then
     log "$reason; not under SLURM: run the same command again to continue"
     exit 75
 fi
-log "$reason; requeueing job $SLURM_JOB_ID"
+job_state() {
+    scontrol show job "$SLURM_JOB_ID" 2>/dev/null | grep -o 'JobState=[A-Z_]*' | head -n 1 | cut -d= -f2
+}
 # The requeue ends this very job: SLURM signals it while scontrol still runs, which killed
 # scontrol and logged a second SIGTERM.  Ignored from here (scontrol inherits that).
 trap '' TERM
+case $(job_state) in
+    CANCELLED*)  # scancel JOBID: the user stops the job; SLURM's signal reached pwactl
+        log "$reason; job $SLURM_JOB_ID was cancelled: not requeued (sbatch the same" \
+            "command, or pwactl resume $run_dir, continues the run)"
+        exit 75 ;;
+    PENDING|REQUEUE*)  # scontrol requeue by an admin, or a preemption in REQUEUE mode
+        log "$reason; SLURM has already requeued job $SLURM_JOB_ID"
+        exit 0 ;;
+esac
+log "$reason; requeueing job $SLURM_JOB_ID"
 if scontrol requeue "$SLURM_JOB_ID"; then
-    exit 0
+    exit 0  # the job is pending again; SLURM starts it anew (this script from the top)
 fi
+case $(job_state) in
+    PENDING|REQUEUE*)
+        log "SLURM has already requeued job $SLURM_JOB_ID"
+        exit 0 ;;
+esac
 log "scontrol requeue failed: submit the job again (it continues the run)"
 exit 75

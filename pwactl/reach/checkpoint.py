@@ -71,10 +71,12 @@ class RunDirectory:
         if mpath.exists():
             try:
                 old = json.loads(mpath.read_text())
-                finished = bool(old.get("finished"))
             except (OSError, ValueError):
-                finished = False
-            if not finished:
+                old = None
+            if not isinstance(old, dict) or "format" not in old or "spec_hash" not in old:
+                raise CheckpointError(f"{rd.path}: its {MANIFEST} is not a pwactl run's; give "
+                                      "--run-dir a new or empty directory")
+            if not old.get("finished"):
                 raise CheckpointError(f"{rd.path}: holds an unfinished run; continue it with "
                                       f"`pwactl resume {rd.path}` or delete the directory")
             for f in rd.path.iterdir():
@@ -82,6 +84,13 @@ class RunDirectory:
                     f.unlink()
         elif rd.path.exists() and not rd.path.is_dir():
             raise CheckpointError(f"{rd.path}: run directory path exists and is not a directory")
+        elif rd.path.is_dir() and any(not f.name.startswith(".") and not (
+                f.name == SPEC_COPY and f.is_file()
+                and f.read_bytes() == problem.spec_text.encode()) for f in rd.path.iterdir()):
+            # (this spec's copy alone, or temporary files: a run killed before its manifest)
+            # a run writes its spec copy and layer files here: never over a user's files
+            raise CheckpointError(f"{rd.path}: holds files and no pwactl run; give --run-dir a "
+                                  "new or empty directory")
         try:
             rd.path.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
