@@ -12,6 +12,7 @@ one (they are replaced on the next use).
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import queue
@@ -54,6 +55,7 @@ class ClusterLost(StopRequested):
     ``reason`` says what happened."""
 
     def __init__(self, reason):
+        reason = " ".join(str(reason).split())  # dask's messages span lines: one line
         super().__init__(reason)
         self.reason = reason
 
@@ -316,6 +318,9 @@ class DaskCluster(Executor):
         except ImportError as exc:  # pragma: no cover - depends on the environment
             raise RuntimeError("dask needs dask.distributed: pip install 'pwactl[dist]'") \
                 from exc
+        # distributed logs a lost connection with tracebacks; pwactl reports it in one line
+        # (ClusterLost, exit 75)
+        logging.getLogger("distributed.client").setLevel(logging.CRITICAL)
         if isinstance(scheduler, Client):
             self._client, self._own = scheduler, False
         elif scheduler_file is not None:
@@ -351,6 +356,8 @@ class DaskCluster(Executor):
         if now - self._checked < 1.0:
             return
         self._checked = now
+        if not _connected(self._client):  # a reconnecting client would block on the call
+            raise ClusterLost("the dask scheduler was lost (its connection closed)")
         try:
             # one worker listed is enough to know there is one (a cheap call on big clusters)
             workers = len(self._client.scheduler_info(n_workers=1).get("workers", {}))
@@ -375,13 +382,24 @@ class DaskCluster(Executor):
             self._client.close(**({"timeout": 5} if kill else {}))
 
 
+def _connected(client):
+    """Whether ``client`` still holds its connection to the scheduler (distributed drops the
+    comm at once when the scheduler goes, and keeps answering from cached state)."""
+    comm = getattr(getattr(client, "scheduler_comm", None), "comm", None)
+    return client.status in ("running", "newly-created") and comm is not None \
+        and not comm.closed()
+
+
 def _client_from_file(Client, path):
     """A client of the scheduler a scheduler file names, once the file is complete and a
     worker has connected (dask itself would wait for the file forever)."""
 
+    seen = {"file": False}
+
     def names_a_scheduler():
         try:
             with open(path) as fh:
+                seen["file"] = True
                 return "address" in json.load(fh)
         except (OSError, ValueError, TypeError):
             return False
@@ -398,15 +416,30 @@ def _client_from_file(Client, path):
     while not names_a_scheduler():
         stop_if_signalled()
         if time.monotonic() > deadline:
+            if seen["file"]:
+                raise ClusterError(f"{path}: not a dask scheduler file (no JSON with an "
+                                   f"'address' after {SCHEDULER_FILE_WAIT:.0f} s)")
             raise ClusterError(f"{path}: no dask scheduler file after {SCHEDULER_FILE_WAIT:.0f} "
                                f"s (start `dask scheduler --scheduler-file {path}` first)")
         time.sleep(0.1)
     try:
         client = Client(scheduler_file=path, timeout=max(1.0, deadline - time.monotonic()))
+    except (ValueError, TypeError) as exc:  # distributed's parse of the file's address
+        raise ClusterError(f"{path}: its address is not a scheduler address "
+                           f"({' '.join(str(exc).split())})") from None
     except (OSError, TimeoutError) as exc:
-        raise ClusterError(f"{path}: the scheduler it names does not answer ({exc})") from None
-    while not client.scheduler_info().get("workers"):
+        raise ClusterError(f"{path}: the scheduler it names does not answer "
+                           f"({' '.join(str(exc).split())})") from None
+    while True:
         stop_if_signalled(client)
+        if not _connected(client):  # before asking: a reconnecting client blocks on it
+            # the scheduler went away before any worker came: a lost cluster (exit 75, the
+            # job requeues), not a missing worker
+            client.close(timeout=5)
+            raise Interrupted(f"the dask scheduler of {path} was lost while waiting for a "
+                              "worker; nothing was computed")
+        if client.scheduler_info().get("workers"):
+            break
         if time.monotonic() > deadline:
             client.close()
             raise ClusterError(f"{path}: no dask worker connected to the scheduler within "

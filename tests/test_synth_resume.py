@@ -311,3 +311,40 @@ def test_sigterm_while_waiting_for_the_scheduler_file_exits_75_at_once(tmp_path,
     assert time.monotonic() - t0 < 20
     assert "waiting for the dask scheduler" in err and "Traceback" not in err
     assert not (tmp_path / "o.h5").exists()
+
+
+@pytest.mark.parametrize("address", ['"foo:bar"', "5"])
+def test_a_scheduler_file_whose_address_is_no_address_is_one_line(tmp_path, spec, address):
+    """It was a traceback and exit 1 (an independent test)."""
+    pytest.importorskip("distributed")
+    f = tmp_path / "s.json"
+    f.write_text(f'{{"address": {address}}}')
+    line = _one_error_line(_run("synth", spec, "-o", tmp_path / "o.h5", "--scheduler-file", f))
+    assert f"{f}: its address is not a scheduler address" in line
+
+
+def test_a_scheduler_lost_before_its_first_worker_exits_75(tmp_path, spec):
+    """pwactl waited out the 120 s for a worker, then said exit 2 "no worker": a crashed
+    scheduler is a lost cluster, which a batch job requeues (exit 75)."""
+    pytest.importorskip("distributed")
+    f = tmp_path / "s.json"
+    sched = subprocess.Popen(["dask", "scheduler", "--scheduler-file", str(f), "--port", "0",
+                              "--dashboard-address", ":0"], stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL, env={**os.environ, "PYTHONWARNINGS": "ignore"})
+    try:
+        proc = subprocess.Popen(_pwactl("synth", spec, "-o", tmp_path / "o.h5",
+                                        "--scheduler-file", f),
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        for _ in range(300):  # the client connected: it waits for a worker now
+            if f.exists() and sched.poll() is None and proc.poll() is None:
+                time.sleep(4.0)
+                break
+            time.sleep(0.1)
+        sched.terminate()
+        sched.wait(timeout=30)
+        _, err = proc.communicate(timeout=90)
+    finally:
+        if sched.poll() is None:
+            sched.kill()
+    assert proc.returncode == 75, err
+    assert "was lost while waiting for a worker" in err and "Traceback" not in err
