@@ -281,7 +281,8 @@ def _flip_first_byte(path, dataset):
 
 
 @pytest.mark.parametrize("dataset", ["phases/000/layers/mode", "phases/000/law/G",
-                                     "phases/000/law/layer"])
+                                     "phases/000/law/layer", "phases/000/diagnostics",
+                                     "model/states", "model/phases/000/modes"])
 def test_a_flipped_byte_in_a_small_dataset_is_refused(di_file, tmp_path, dataset):
     """Every non-empty array carries a checksum, the small ones too (a flipped byte in
     layers/mode once passed every command, verify included)."""

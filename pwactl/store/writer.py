@@ -43,6 +43,12 @@ def _put(group, name, data, dtype):
     return group.create_dataset(name, data=arr, dtype=dtype)
 
 
+def _put_names(group, name, names):
+    """A list of names: a 1-D fixed-length ``|S<k>`` array, checksummed like every array."""
+    arr = encode_str_array(names)
+    return _put(group, name, arr, arr.dtype)
+
+
 def _put_polytope(group, prefix, P):
     _put(group, f"{prefix}_A", P.A.reshape(P.n_rows, P.dim), "<f8")
     _put(group, f"{prefix}_b", P.b, "<f8")
@@ -96,11 +102,11 @@ def _write_model(g, problem):
     g.attrs["description"] = encode_str(getattr(problem, "description", ""))
     if problem.input_delay:
         g.attrs["input_delay"] = np.int64(problem.input_delay)
-    g.create_dataset("states", data=encode_str_array(problem.states))
-    g.create_dataset("inputs", data=encode_str_array(problem.inputs))
+    _put_names(g, "states", problem.states)
+    _put_names(g, "inputs", problem.inputs)
     _put_json(g, "units", dict(problem.units))
     names = sorted(problem.parameters)
-    g.create_dataset("parameter_names", data=encode_str_array(names))
+    _put_names(g, "parameter_names", names)
     _put(g, "parameter_values", [float(problem.parameters[k]) for k in names], "<f8")
     modes = g.create_group("modes")
     for i, md in enumerate(problem.modes):
@@ -123,7 +129,7 @@ def _write_model(g, problem):
 def _write_phase_def(pg, ph):
     pg.attrs["name"] = encode_str(ph.name)
     _set_opt_attr(pg, "hands_over_to", ph.hands_over_to, "str")
-    pg.create_dataset("modes", data=encode_str_array(ph.modes))
+    _put_names(pg, "modes", ph.modes)
     for key in ("constraints", "X", "U", "target"):
         _put_polytope(pg, key, getattr(ph, key))
     cg = pg.create_group("cost")
@@ -167,7 +173,7 @@ def _write_phase_def(pg, ph):
 def _write_uncertainty(ug, unc):
     """``phases/NNN/uncertainty``: the parameter box, disturbance, vertex models, gap."""
     names = list(unc.parameters)
-    ug.create_dataset("parameter_names", data=encode_str_array(names))
+    u_put_names(g, "parameter_names", names)
     _put(ug, "parameter_lo", [unc.parameters[k][0] for k in names], "<f8")
     _put(ug, "parameter_hi", [unc.parameters[k][1] for k in names], "<f8")
     for key in ("disturbance_lo", "disturbance_hi", "gap_lo", "gap_hi"):
@@ -240,7 +246,7 @@ def _write_diagnostics(g, rows):
         for key in STEP_FIELDS:
             value = getattr(row, STEP_ATTRIBUTE.get(key, key))
             table[i][key] = str(value).encode("utf-8") if key == "volume_method" else value
-    g.create_dataset("diagnostics", data=table, dtype=STEP_DTYPE)
+    _put(g, "diagnostics", table, STEP_DTYPE)
 
 
 def _write_phase_result(g, pl, law, n, m, scaling=None):
