@@ -131,3 +131,16 @@ def test_slice_without_plot_is_refused_before_any_output(di_path):
     out = run(["inspect", str(di_path), "--slice", "p=1"])
     assert out.exit_code == 2 and "--slice needs --plot DIR" in out.output
     assert "phase regulate" not in out.output
+
+
+def test_ctrl_c_is_exit_130_not_the_1_of_a_failed_check(di_path, monkeypatch):
+    """Ctrl-C during verify, simulate or export printed "Aborted!" and exited 1, which
+    verify uses for a failed check (an independent test)."""
+    import pwactl.cli.inspect as inspect_cli
+
+    def interrupted(*_):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(inspect_cli, "summary_lines", interrupted)
+    out = run(["inspect", str(di_path)])
+    assert out.exit_code == 130 and "interrupted (Ctrl-C)" in out.output

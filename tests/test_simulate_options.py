@@ -74,14 +74,18 @@ def test_bad_options_name_the_key(tmp_path, extra, key, message):
 
 
 def test_lq_on_a_discrete_spec_is_refused_in_one_line(tmp_path):
+    """check and synth took it; only simulate refused it, first asking for an
+    acceleration_state (an independent test).  The spec is refused, with the key."""
+    from pwactl.errors import SpecError
+
     text = (SPECS / "double_integrator.toml").read_text()
     path = tmp_path / "di.toml"
-    path.write_text(text + '\n[simulation.lq]\nQ = [1, 1]\nR = 1\n'
-                    '[simulation.options]\nacceleration_state = "v"\n')
-    pb = load_spec(path)
-    assert pb.simulation.options["acceleration_state"] == 1
-    with pytest.raises(SimulationError, match="discrete"):
-        simulate_problem(pb, strategy="lq", open_loop=False)
+    path.write_text(text + '\n[simulation.lq]\nQ = [1, 1]\nR = 1\n')
+    with pytest.raises(SpecError, match="discrete") as err:
+        load_spec(path)
+    assert err.value.key == "simulation.lq"
+    r = CliRunner().invoke(main, ["check", str(path)])
+    assert r.exit_code == 2 and "simulation.lq" in r.output and r.output.count("\n") == 1
 
 
 def test_without_simulation_x0_and_t_end_are_required(tmp_path):

@@ -245,8 +245,9 @@ def test_quasi_steady_solves_linear_conditions(tmp_path):
     assert s.setpoints == {"r": 2.0} and s.lq_Qi == 3.0 and np.allclose(s.lq_Q, np.diag([1, 0]))
     assert s.options == {"foo": 2.0, "bar": {"baz": [1.0, 1.0]}, "flag": True}
     # the same condition on a discrete model means x+ = x in those directions
+    no_lq = sim.replace('[simulation.lq]\nQ = [1, 0]\nR = 1\nQi = 3\n', "")
     p = load(tmp_path, disc="discrete", modes=QS_MODES.replace("-1, 1", "0.5, 0.1")
-             .replace("0, -2", "0, 0.5"), extra=sim)
+             .replace("0, -2", "0, 0.5"), extra=no_lq)
     s, m = p.simulation, p.mode("only")
     assert np.allclose(m.A @ s.x0 + m.B @ s.u0 + m.f, s.x0)
 

@@ -44,12 +44,21 @@ class _Group(click.Group):
             return super().invoke(ctx)
         except click.UsageError as exc:  # a bad option or argument: one line, as for a spec
             _usage_line(ctx, exc)
+        except KeyboardInterrupt:
+            # Ctrl-C outside a run that checkpoints (synth and resume exit 75 there): not the
+            # 1 of a failed check or a solver, but the shell's 128 + SIGINT
+            click.echo("pwactl: interrupted (Ctrl-C); nothing was written", err=True)
+            ctx.exit(EXIT_CTRL_C)
         except Exception as exc:
             mapped = exit_code(exc)
             if mapped is None:
                 raise
             click.echo(f"pwactl: {mapped[1]}{exc}", err=True)
             ctx.exit(mapped[0])
+
+
+#: Exit status of a command stopped by Ctrl-C outside a checkpointed run (128 + SIGINT).
+EXIT_CTRL_C = 130
 
 
 def _usage_line(ctx, exc):

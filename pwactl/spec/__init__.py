@@ -76,6 +76,10 @@ def load_spec(path, *, parameter_values=None, input_delay=None):
     check_constraint_set(src, "constraints", joint0, X0, states, inputs)
     check_modes(src, modes, X0, states)
     simulation = read_simulation(src, data, states, inputs, modes, params)
+    if simulation is not None and simulation.lq_Q is not None and disc == "discrete":
+        raise src.error("simulation.lq", "the back-up LQ tracks an acceleration of the "
+                        "continuous model, and a \"discrete\" spec has none; remove "
+                        "[simulation.lq] (or give the modes as a \"zoh\" spec)")
     if simulation is not None and not X0.contains_point(simulation.x0):
         raise src.error("simulation.initial_state", "the initial state "
                         f"{[round(float(v), 6) for v in simulation.x0]} violates the state "
