@@ -55,6 +55,7 @@ def test_polytope_parameter_set_and_plain_output(runner, tmp_path):
     (dict(H=-np.eye(2)), "positive definite"),
     (dict(A=np.ones((3, 5))), "A"),
     (dict(thmin=[-1, -1, -1]), "thmin"),
+    (dict(Ath=np.eye(2), bth=np.ones(2)), "not both"),
 ])
 def test_bad_npz_exit_2_one_line(runner, tmp_path, change, key):
     H, f, F, A, b, B, Th = _di(2)

@@ -104,6 +104,9 @@ def test_reversed_layers_work_is_bounded(files, tmp_path):
     assert not bad.passed and any(c.cut_short for c in bad.failed)
     every, every_lps = _lps(path, max_failures=None)
     assert len([f for c in every.failed for f in c.failures]) > len(bad.failed)
+    # 0 means every item, as the CLI's --max-failures 0 (the library raised ValueError)
+    zero, _ = _lps(path, max_failures=0)
+    assert [len(c.failures) for c in zero.failed] == [len(c.failures) for c in every.failed]
     # stopping at the first failure saves work; the damaged file costs a small multiple of
     # the good one's LPs (measured 3.7x here: relabelled pieces and regions that still map
     # into lower labels need real covering proofs where the good file takes shortcuts), not

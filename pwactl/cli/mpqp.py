@@ -46,6 +46,9 @@ def load_problem(path):
         raise SpecError(path, "H", f"expected a square matrix, got shape {data['H'].shape}")
     F = data["F"]
     nth = F.shape[1] if F.ndim == 2 else (1 if F.ndim <= 1 else None)
+    if ("thmin" in data or "thmax" in data) and ("Ath" in data or "bth" in data):
+        raise SpecError(path, "thmin", "give the parameter set as thmin/thmax (a box) or as "
+                        "Ath/bth (a polytope), not both")
     if "thmin" in data and "thmax" in data:
         lo, hi = data["thmin"].reshape(-1).astype(float), data["thmax"].reshape(-1).astype(float)
         if lo.shape != hi.shape or (nth is not None and lo.size != nth):

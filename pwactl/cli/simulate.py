@@ -278,7 +278,10 @@ def _sweep_command(ctrl, grid, points, workers, x0, t_end, plot_path, csv_path, 
               help="Points per axis of --sweep-grid (default: the spec's, else 7).")
 @click.option("--workers", type=click.IntRange(min=1), callback=local_workers, default=1, show_default=True,
               help="Local worker processes for --sweep and --sweep-grid (same output).")
-@click.option("--no-open-loop", is_flag=True, help="Skip the open-loop MILP lower limit.")
+@click.option("--no-open-loop", is_flag=True,
+              help="Skip the open-loop MILP optimum (a lower limit for the first phase; the "
+                   "later phases', computed phase by phase from where the previous one ended, "
+                   "are not).")
 def command(result, x0_text, t_end, input_delay, strategy, plot_path, csv_path, as_json, sweep,
             sweep_grid, sweep_grid_points, workers, no_open_loop):
     """Simulate the controller in RESULT in closed loop from x0.

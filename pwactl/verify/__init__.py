@@ -69,7 +69,7 @@ def verify(path, samples=0, workers=1, seed=0, progress=None, checks=None,
     max_failures : int or None
         Each check stops at its ``max_failures``-th certified failure (default 1:
         a damaged file fails fast, with the first failing item and its witness);
-        None: every item of every check is evaluated.  Either way each covering
+        None or 0 (as ``--max-failures 0``): every item of every check is evaluated.  Either way each covering
         search has a work bound (:mod:`pwactl.verify.cover_search`).
     float32 : bool
         Verify the laws as ``pwactl export --float32`` rounds them (the law the float32 C

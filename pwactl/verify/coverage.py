@@ -156,7 +156,7 @@ def overlaps_evaluate(ctx, phase, r):
             continue
         # the first confirmed violation ends the item (work bound: a relabelled law makes
         # nearly every pair a violation, each confirmed by an exact LP)
-        fail = Failure(r, f"region (layer {layer[r]}) precedes region {q} (layer {layer[q]}) "
+        fail = Failure(r, f"region {r} (layer {layer[r]}) precedes region {q} (layer {layer[q]}) "
                        f"it overlaps (radius {rad:.3e}): first hit loses minimum time",
                        _wit(c), what="pair", other=int(q))
         return MIN_RADIUS - rad, fail, {"same_layer_overlaps": same}

@@ -241,8 +241,10 @@ def verify_objects(problem, laws, layers, samples=0, seed=0, workers=1, progress
     -------
     VerifyReport
     """
-    if max_failures is not None and max_failures < 1:
-        raise ValueError(f"max_failures must be None or >= 1, got {max_failures}")
+    if max_failures is not None and max_failures < 0:
+        raise ValueError(f"max_failures must be None or >= 0, got {max_failures}")
+    if max_failures == 0:  # as the CLI's --max-failures 0: every item
+        max_failures = None
     t0 = time.perf_counter()
     progress = progress or Progress(enabled=False)
     ctx = VerifyContext.build(problem, laws, layers, source)
