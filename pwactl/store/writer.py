@@ -173,7 +173,7 @@ def _write_phase_def(pg, ph):
 def _write_uncertainty(ug, unc):
     """``phases/NNN/uncertainty``: the parameter box, disturbance, vertex models, gap."""
     names = list(unc.parameters)
-    u_put_names(g, "parameter_names", names)
+    _put_names(ug, "parameter_names", names)
     _put(ug, "parameter_lo", [unc.parameters[k][0] for k in names], "<f8")
     _put(ug, "parameter_hi", [unc.parameters[k][1] for k in names], "<f8")
     for key in ("disturbance_lo", "disturbance_hi", "gap_lo", "gap_hi"):
