@@ -9,6 +9,7 @@ import os
 import shutil
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -328,7 +329,8 @@ def test_a_scheduler_lost_before_its_first_worker_exits_75(tmp_path, spec):
     scheduler is a lost cluster, which a batch job requeues (exit 75)."""
     pytest.importorskip("distributed")
     f = tmp_path / "s.json"
-    sched = subprocess.Popen(["dask", "scheduler", "--scheduler-file", str(f), "--port", "0",
+    sched = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler",
+                              "--scheduler-file", str(f), "--port", "0",
                               "--dashboard-address", ":0"], stdout=subprocess.DEVNULL,
                              stderr=subprocess.DEVNULL, env={**os.environ, "PYTHONWARNINGS": "ignore"})
     try:
