@@ -101,24 +101,18 @@ if [[ -z ${SLURM_JOB_ID:-} ]]; then
     log "$reason; not under SLURM: run the same command again to continue"
     exit 75
 fi
-# "STATE REASON" of this job, e.g. "COMPLETING None" after a plain scancel, "COMPLETING
-# TimeLimit" at the time limit, "RUNNING None" after `scancel --signal=TERM --full`
 job_state() {
-    scontrol show job "$SLURM_JOB_ID" 2>/dev/null \
-        | grep -o 'JobState=[A-Z_]*\|Reason=[A-Za-z_]*' | cut -d= -f2 | head -n 2 | tr '\n' ' '
+    scontrol show job "$SLURM_JOB_ID" 2>/dev/null | grep -o 'JobState=[A-Z_]*' | head -n 1 | cut -d= -f2
 }
 # The requeue ends this very job: SLURM signals it while scontrol still runs, which killed
 # scontrol and logged a second SIGTERM.  Ignored from here (scontrol inherits that).
 trap '' TERM
 case $(job_state) in
-    CANCELLED*|"COMPLETING None"*)
-        # scancel JOBID (the user stops the job for good) or scontrol requeue JOBID (SLURM
-        # requeues it itself): in neither case does this script requeue it
-        log "$reason; job $SLURM_JOB_ID was cancelled or requeued by SLURM: not requeued" \
-            "here (after a cancel, sbatch the same command or pwactl resume $run_dir" \
-            "continues the run)"
+    CANCELLED*)  # scancel JOBID: the user stops the job; SLURM's signal reached pwactl
+        log "$reason; job $SLURM_JOB_ID was cancelled: not requeued (sbatch the same" \
+            "command, or pwactl resume $run_dir, continues the run)"
         exit 75 ;;
-    PENDING*|REQUEUE*)  # scontrol requeue by an admin, or a preemption in REQUEUE mode
+    PENDING|REQUEUE*)  # scontrol requeue by an admin, or a preemption in REQUEUE mode
         log "$reason; SLURM has already requeued job $SLURM_JOB_ID"
         exit 0 ;;
 esac
@@ -127,7 +121,7 @@ if scontrol requeue "$SLURM_JOB_ID"; then
     exit 0  # the job is pending again; SLURM starts it anew (this script from the top)
 fi
 case $(job_state) in
-    PENDING*|REQUEUE*)
+    PENDING|REQUEUE*)
         log "SLURM has already requeued job $SLURM_JOB_ID"
         exit 0 ;;
 esac
